@@ -1,0 +1,18 @@
+# SB3 DQN hyperparameters keyed by env id (rl-zoo style); `default` fills what an entry lacks.
+default:
+  policy: MlpPolicy
+  policy_kwargs: {net_arch: [256, 256]}
+  learning_rate: 5.0e-4
+  buffer_size: 15000
+  learning_starts: 200
+  batch_size: 32
+  gamma: 0.8
+  train_freq: 1
+  gradient_steps: 1
+  target_update_interval: 50
+  exploration_fraction: 0.7
+  exploration_final_eps: 0.05
+highway-fast-v0:
+  learning_starts: 200
+highway-v0:
+  learning_starts: 200

@@ -1,0 +1,40 @@
+"""Backends: one file each behind one small protocol; ``make_backend`` maps names to classes."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from offline_llmrl.decision import Decision, DecisionRequest
+
+BACKENDS = ("none", "rules", "llama", "openai")
+
+
+class Backend(Protocol):
+    name: str
+    model_id: str
+
+    def decide(self, request: DecisionRequest) -> Decision: ...
+
+
+class BackendError(RuntimeError):
+    """A backend that cannot run; the message names the fix."""
+
+
+def make_backend(name: str, **options: Any) -> Backend | None:
+    """``none`` gives ``None`` (env reward only); other names build their backend."""
+    if name == "none":
+        return None
+    if name == "rules":
+        from offline_llmrl.backends.rules import RulesBackend
+
+        return RulesBackend(style=options.get("style", "default"))
+    if name == "llama":
+        from offline_llmrl.backends.llama import LlamaBackend
+
+        return LlamaBackend(**{k: v for k, v in options.items() if k != "style"})
+    if name == "openai":
+        from offline_llmrl.backends.openai_chat import OpenAIBackend
+
+        return OpenAIBackend(**{k: v for k, v in options.items()
+                                if k in ("model", "base_url", "timeout_s")})
+    raise BackendError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")

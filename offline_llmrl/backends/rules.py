@@ -1,0 +1,81 @@
+"""A deterministic backend that decides as the prompt tells a careful driver to."""
+
+from __future__ import annotations
+
+import time
+
+from offline_llmrl.decision import Decision, DecisionRequest
+from offline_llmrl.scene import DEFAULT_HEADWAYS, Headways, Scene, assess, safe_actions
+
+# Style profiles: headways [s] the rules apply; the prompt's style text names the same intent.
+STYLES: dict[str, Headways] = {
+    "default": DEFAULT_HEADWAYS,
+    "refined": DEFAULT_HEADWAYS,
+    "conservative": Headways(accelerate=7.0, keep_speed=6.0, decelerate=4.0, lane_change=4.5),
+    "aggressive": Headways(accelerate=3.0, keep_speed=3.5, decelerate=2.0, lane_change=2.0),
+}
+
+
+def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
+    """Available actions, best first.
+
+    IDLE by default; FASTER when accelerating is safe; a lane change only when the current
+    lane is blocked (accelerating is unsafe) and the target lane is safe and freer; SLOWER when
+    keeping speed is unsafe. Safe actions always rank above unsafe ones.
+    """
+    safety = scene.safety if headways == DEFAULT_HEADWAYS else assess(
+        scene.ego, scene.lanes, headways)
+    safe = safe_actions(scene, safety)
+    avail = list(scene.available_actions)
+    blocked = not safety.accelerate
+    lane_changes = sorted(
+        (a for a in ("LANE_LEFT", "LANE_RIGHT") if safe.get(a)),
+        key=lambda a: -_room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)),
+    )
+    room_here = _room(scene, scene.ego.lane)
+    better_lanes = [a for a in lane_changes
+                    if _room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)) > room_here]
+    if not safe.get("IDLE", False):
+        preferred = better_lanes + ["SLOWER"] + lane_changes + ["IDLE", "FASTER"]
+    elif not blocked:
+        preferred = ["FASTER", "IDLE"] + lane_changes + ["SLOWER"]
+    else:
+        preferred = better_lanes + ["IDLE", "SLOWER"] + lane_changes + ["FASTER"]
+    order: list[str] = []
+    for a in preferred + ["IDLE", "SLOWER", "FASTER", "LANE_LEFT", "LANE_RIGHT"]:
+        if a in avail and a not in order:
+            order.append(a)
+    # safe first, keeping the preference order within each group
+    return [a for a in order if safe.get(a)] + [a for a in order if not safe.get(a)]
+
+
+def _room(scene: Scene, lane: int) -> float:
+    """Free road ahead in a lane [m]; a lane with nobody ahead has all the view range."""
+    lv = scene.lane(lane)
+    if lv is None:
+        return -1.0
+    return lv.ahead.distance if lv.ahead else 1e6
+
+
+class RulesBackend:
+    """Reads the same request as every backend; needs no model."""
+
+    name = "rules"
+
+    def __init__(self, style: str = "default") -> None:
+        if style not in STYLES:
+            style = "default"
+        self.style = style
+        self.headways = STYLES[style]
+        self.model_id = f"rules-{style}"
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        t0 = time.perf_counter()
+        order = rank(request.scene, self.headways)
+        second = order[1] if len(order) > 1 else order[0]
+        return Decision(
+            best=order[0],
+            second=second if request.mode == "two" else None,
+            raw=f'{{"decision": "{order[0]}"}}',
+            latency_s=time.perf_counter() - t0,
+        )

@@ -1,0 +1,115 @@
+"""The ``Decision`` value, the request every backend reads, grammar files and the parser."""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from offline_llmrl.actions import ACTIONS
+from offline_llmrl.paths import data_dir
+from offline_llmrl.scene import Scene
+
+GRAMMAR_FILES = {"one": "decision_one.gbnf", "two": "decision_two.gbnf"}
+
+
+class ParseError(ValueError):
+    """An answer that names no action."""
+
+
+@dataclass
+class DecisionRequest:
+    """What a backend is asked: the rendered chat, the scene it came from, the answer shape."""
+
+    messages: list[dict[str, str]]
+    scene: Scene
+    mode: str = "one"  # "one": best only; "two": best and second best
+    variant: str = "default"
+    prefix_chars: int = 0  # length of the fixed part at the start of the system message
+
+    @property
+    def allowed(self) -> tuple[str, ...]:
+        return self.scene.available_actions
+
+    def prompt_bytes(self) -> bytes:
+        return json.dumps([self.mode, self.messages], ensure_ascii=False).encode()
+
+
+@dataclass
+class Decision:
+    best: str
+    second: str | None = None
+    raw: str = ""
+    scores: dict[str, float] | None = None
+    latency_s: float = 0.0
+    cached: bool = False
+    valid: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "best": self.best,
+            "second": self.second,
+            "raw": self.raw,
+            "scores": self.scores,
+            "latency_s": round(self.latency_s, 6),
+            "cached": self.cached,
+            "valid": self.valid,
+        }
+
+
+def grammar_path(mode: str, folder: Path | None = None) -> Path:
+    return (folder or data_dir("grammars")) / GRAMMAR_FILES[mode]
+
+
+def read_grammar(mode: str, folder: Path | None = None) -> str:
+    path = grammar_path(mode, folder)
+    text = path.read_text()
+    check_grammar(text, path)
+    return text
+
+
+def check_grammar(text: str, path: Path | str) -> None:
+    """A cheap GBNF lint so a broken file is named with its line before llama.cpp sees it."""
+    rules = set()
+    for lineno, line in enumerate(text.splitlines(), 1):
+        body = line.strip()
+        if not body or body.startswith("#"):
+            continue
+        if re.sub(r"\\.", "", body).count('"') % 2:
+            raise ValueError(f"{path}:{lineno}: unbalanced quotes")
+        if "::=" in body:
+            name = body.split("::=", 1)[0].strip()
+            if not re.fullmatch(r"[a-zA-Z][a-zA-Z0-9_-]*", name):
+                raise ValueError(f"{path}:{lineno}: bad rule name {name!r}")
+            rules.add(name)
+    if "root" not in rules:
+        raise ValueError(f"{path}:1: no 'root ::= ...' rule")
+
+
+_JSON_KEY = re.compile(r'"decision(?P<n>[12]?)"\s*:\s*\{?\s*"?(?P<a>[A-Z_]+)"?\s*\}?')
+_BARE = re.compile(r"\b(" + "|".join(ACTIONS) + r")\b")
+
+
+def parse_answer(text: str, mode: str = "one") -> tuple[str, str | None]:
+    """Read the decision(s) from an answer.
+
+    Accepts strict JSON (``{"decision": "FASTER"}``), the paper's ``"decision": {"FASTER"}``,
+    ``"decision1"/"decision2"``, and, failing those, the last bare action name in the text.
+    """
+    keyed: dict[str, str] = {}
+    for m in _JSON_KEY.finditer(text):
+        if m.group("a") in ACTIONS:
+            keyed[m.group("n") or "1"] = m.group("a")
+    if keyed:
+        best = keyed.get("1") or next(iter(keyed.values()))
+        second = keyed.get("2") if mode == "two" else None
+        return best, second
+    bare = _BARE.findall(text)
+    if not bare:
+        raise ParseError(f"no action name in answer: {text[:80]!r}")
+    if mode == "two" and len(bare) >= 2:
+        return bare[-2], bare[-1]
+    return bare[-1], None

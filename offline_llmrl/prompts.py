@@ -1,0 +1,159 @@
+"""Prompt templates from ``prompts/<variant>/`` and the scene as text.
+
+The fixed part (system prefix, traffic rules, cautions, answer format) is rendered first
+and the dynamic part (last action, scene, available actions) last, so a backend that keeps
+its KV cache reuses the whole fixed prefix from one call to the next.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from offline_llmrl.actions import ACTION_TEXT
+from offline_llmrl.decision import DecisionRequest
+from offline_llmrl.paths import data_dir
+from offline_llmrl.scene import Neighbour, Scene
+
+PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action")
+PLACEHOLDERS = {"last_action", "last_action_text"}
+_PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
+
+
+class PromptError(ValueError):
+    """A prompt file that cannot be used; the message names the file and line."""
+
+
+def variants() -> list[str]:
+    root = data_dir("prompts")
+    return sorted(p.name for p in root.iterdir() if p.is_dir() and p.name != "proxy")
+
+
+@dataclass(frozen=True)
+class PromptTemplate:
+    name: str
+    parts: dict[str, str]
+
+    @classmethod
+    def load(cls, name_or_dir: str | Path = "default") -> PromptTemplate:
+        """A named variant, or a folder; files a variant lacks come from ``default``."""
+        root = data_dir("prompts")
+        path = Path(name_or_dir)
+        if not path.is_dir():
+            if str(name_or_dir) not in variants():
+                raise PromptError(
+                    f"unknown prompt variant {str(name_or_dir)!r}; "
+                    f"choose one of {', '.join(variants())} or give a folder"
+                )
+            path = root / str(name_or_dir)
+        parts: dict[str, str] = {}
+        for part in PARTS:
+            f = path / f"{part}.txt"
+            if not f.exists():
+                f = root / "default" / f"{part}.txt"
+            text = f.read_text(encoding="utf-8")
+            _check(text, f, allowed=PLACEHOLDERS if part == "last_action" else set())
+            parts[part] = text.strip()
+        return cls(name=path.name, parts=parts)
+
+    def fixed_prefix(self, mode: str) -> str:
+        fmt = self.parts["format_two" if mode == "two" else "format_one"]
+        return "\n\n".join([self.parts["system"], self.parts["rules"], self.parts["cautions"], fmt])
+
+    def render(self, scene: Scene, last_action: str | None, mode: str = "one") -> DecisionRequest:
+        system = self.fixed_prefix(mode)
+        last = last_action or "IDLE"
+        user = "\n\n".join(
+            [
+                _fill(self.parts["last_action"],
+                      {"last_action": last, "last_action_text": ACTION_TEXT[last]}),
+                "Here is the current scenario:\n" + describe(scene),
+                available_actions_text(scene),
+            ]
+        )
+        messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
+        return DecisionRequest(messages=messages, scene=scene, mode=mode, variant=self.name,
+                               prefix_chars=len(system))
+
+
+def _check(text: str, path: Path, allowed: set[str]) -> None:
+    for lineno, line in enumerate(text.splitlines(), 1):
+        for m in _PLACEHOLDER.finditer(line):
+            if m.group(1) not in allowed:
+                known = ", ".join(sorted(allowed)) or "none in this file"
+                raise PromptError(
+                    f"{path}:{lineno}: unknown placeholder {{{{{m.group(1)}}}}} (known: {known})")
+        rest = _PLACEHOLDER.sub("", line)
+        if "{{" in rest or "}}" in rest:
+            raise PromptError(f"{path}:{lineno}: unclosed '{{{{' or stray '}}}}' placeholder")
+    if not text.strip():
+        raise PromptError(f"{path}:1: empty prompt file")
+
+
+def _fill(text: str, values: dict[str, str]) -> str:
+    return _PLACEHOLDER.sub(lambda m: values[m.group(1)], text)
+
+
+def _lane(i: int | None) -> str:
+    return "None" if i is None else f"lane_{i}"
+
+
+def _vehicle_line(lane: int, nb: Neighbour, where: str) -> str:
+    return (f"{nb.id} is driving at {nb.speed:.1f}m/s on lane_{lane}, {nb.distance:.1f} m "
+            f"{where} ego car")
+
+
+def describe(scene: Scene) -> str:
+    """The scene in the paper's sections."""
+    ego, s = scene.ego, scene.safety
+    n = len(scene.lanes)
+    left = ego.lane - 1 if ego.lane > 0 else None
+    right = ego.lane + 1 if ego.lane < n - 1 else None
+    lines = [
+        "Lane Information:",
+        f"- Current Lane: {_lane(ego.lane)}",
+        f"- Left Adjacent Lane: {_lane(left)}",
+        f"- Right Adjacent Lane: {_lane(right)}",
+        f"- Ego car is driving at {ego.speed:.1f}m/s on {_lane(ego.lane)}",
+        "",
+        "Other Vehicles in all the Lanes:",
+    ]
+    for lv in scene.lanes:
+        found = []
+        if lv.ahead:
+            found.append(_vehicle_line(lv.index, lv.ahead, "in front of"))
+        if lv.behind:
+            found.append(_vehicle_line(lv.index, lv.behind, "behind"))
+        if found:
+            lines.append(f"- lane_{lv.index}: " + "; ".join(found))
+        else:
+            lines.append(f"- lane_{lv.index}: There is no car driving on lane_{lv.index}, "
+                         "this lane is safe")
+    lines += [
+        "",
+        "Safety Assessment for Lane Changes:",
+        f"- Left Lane Change: {_safe_word(s.lane_left)}",
+        f"- Right Lane Change: {_safe_word(s.lane_right)}",
+        "",
+        "Safety Assessment in Current Lane:",
+    ]
+    lead = scene.current.ahead
+    with_ = f" with {lead.id}" if lead else " (no car ahead)"
+    lines += [
+        f"- Acceleration conflict: acceleration is {_safe_word(s.accelerate).lower()}{with_}",
+        f"- Keep speed conflict: keep lane with current speed is "
+        f"{_safe_word(s.keep_speed).lower()}{with_}",
+        f"- Deceleration conflict: deceleration is {_safe_word(s.decelerate).lower()}{with_}",
+    ]
+    return "\n".join(lines)
+
+
+def _safe_word(flag: bool | None) -> str:
+    return "No such lane" if flag is None else ("Safe" if flag else "Unsafe")
+
+
+def available_actions_text(scene: Scene) -> str:
+    lines = ["Available Actions:", "- You can ONLY use one of the following actions:"]
+    lines += [f"{a}--{ACTION_TEXT[a]};" for a in scene.available_actions]
+    return "\n".join(lines)

@@ -1,0 +1,213 @@
+"""The structured snapshot of a highway scene, and the headway safety rules.
+
+Everything here is pure: the same env state gives the same ``Scene`` and the same text.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from offline_llmrl.actions import ACTION_NAMES
+
+VEHICLE_LENGTH = 5.0  # [m], the reference code's L
+VIEW_RANGE = 200.0  # [m], neighbours farther than this are not reported
+
+
+@dataclass(frozen=True)
+class Headways:
+    """Time headways [s] of the safety rules; the paper's reference numbers by default."""
+
+    accelerate: float = 5.0
+    keep_speed: float = 5.0
+    decelerate: float = 3.0
+    lane_change: float = 3.0
+    accel_delta: float = 4.0  # [m/s] speed gained by FASTER
+    decel_delta: float = 3.0  # [m/s] speed lost by SLOWER
+
+
+DEFAULT_HEADWAYS = Headways()
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """A vehicle in some lane, relative to the ego."""
+
+    id: str
+    distance: float  # [m] longitudinal gap, centre to centre along the lane, always >= 0
+    speed: float  # [m/s]
+
+
+@dataclass(frozen=True)
+class LaneView:
+    index: int
+    ahead: Neighbour | None
+    behind: Neighbour | None
+
+
+@dataclass(frozen=True)
+class Ego:
+    lane: int
+    x: float
+    speed: float
+
+
+@dataclass(frozen=True)
+class Safety:
+    lane_left: bool | None  # None: no lane there
+    lane_right: bool | None
+    accelerate: bool
+    keep_speed: bool
+    decelerate: bool
+
+
+@dataclass(frozen=True)
+class Scene:
+    ego: Ego
+    lanes: tuple[LaneView, ...]
+    safety: Safety
+    available_actions: tuple[str, ...]
+    crashed: bool = False
+    extra: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def current(self) -> LaneView:
+        return self.lanes[self.ego.lane]
+
+    def lane(self, index: int) -> LaneView | None:
+        return self.lanes[index] if 0 <= index < len(self.lanes) else None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form printed by ``describe --json``."""
+        return {
+            "ego": asdict(self.ego),
+            "lanes": [
+                {
+                    "index": lv.index,
+                    "ahead": asdict(lv.ahead) if lv.ahead else None,
+                    "behind": asdict(lv.behind) if lv.behind else None,
+                }
+                for lv in self.lanes
+            ],
+            "safety": asdict(self.safety),
+            "available_actions": list(self.available_actions),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Scene:
+        def nb(d: dict | None) -> Neighbour | None:
+            return Neighbour(**d) if d else None
+
+        return cls(
+            ego=Ego(**data["ego"]),
+            lanes=tuple(
+                LaneView(lv["index"], nb(lv["ahead"]), nb(lv["behind"])) for lv in data["lanes"]
+            ),
+            safety=Safety(**data["safety"]),
+            available_actions=tuple(data["available_actions"]),
+        )
+
+    @classmethod
+    def from_env(cls, env: Any, headways: Headways = DEFAULT_HEADWAYS) -> Scene:
+        """Read the scene from a highway-env environment (wrapped or not)."""
+        uenv = env.unwrapped
+        road, ego = uenv.road, uenv.vehicle
+        network = road.network
+        ego_lane_index = ego.lane_index
+        side = sorted(network.all_side_lanes(ego_lane_index), key=lambda li: li[2])
+        ids = {id(v): i for i, v in enumerate(road.vehicles)}
+        lanes = []
+        for lane_index in side:
+            lane = network.get_lane(lane_index)
+            s_ego = lane.local_coordinates(ego.position)[0]
+            front, rear = road.neighbour_vehicles(ego, lane_index)
+            lanes.append(
+                LaneView(
+                    index=lane_index[2],
+                    ahead=_neighbour(front, lane, s_ego, ids),
+                    behind=_neighbour(rear, lane, s_ego, ids),
+                )
+            )
+        lanes_t = tuple(lanes)
+        ego_v = Ego(lane=ego_lane_index[2], x=float(ego.position[0]), speed=float(ego.speed))
+        available = tuple(ACTION_NAMES[a] for a in sorted(uenv.get_available_actions()))
+        return cls(
+            ego=ego_v,
+            lanes=lanes_t,
+            safety=assess(ego_v, lanes_t, headways),
+            available_actions=available,
+            crashed=bool(ego.crashed),
+        )
+
+
+def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, int]) -> Neighbour | None:
+    if vehicle is None:
+        return None
+    gap = abs(float(lane.local_coordinates(vehicle.position)[0] - s_ego))
+    if gap > VIEW_RANGE:
+        return None
+    return Neighbour(id=f"veh{ids.get(id(vehicle), -1)}", distance=round(gap, 3),
+                     speed=round(float(vehicle.speed), 3))
+
+
+def accelerate_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEFAULT_HEADWAYS
+                    ) -> bool:
+    if ahead is None:
+        return True
+    return ahead.distance - 2 * VEHICLE_LENGTH > h.accelerate * (
+        ego_speed + h.accel_delta - ahead.speed)
+
+
+def keep_speed_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEFAULT_HEADWAYS
+                    ) -> bool:
+    if ahead is None:
+        return True
+    return ahead.distance - 2 * VEHICLE_LENGTH > h.keep_speed * (ego_speed - ahead.speed)
+
+
+def decelerate_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEFAULT_HEADWAYS
+                    ) -> bool:
+    if ahead is None:
+        return True
+    return ahead.distance - VEHICLE_LENGTH > h.decelerate * (
+        ego_speed - ahead.speed - h.decel_delta)
+
+
+def lane_change_safe(ego_speed: float, target: LaneView | None,
+                     h: Headways = DEFAULT_HEADWAYS) -> bool | None:
+    """Safe against both the vehicle ahead and the one behind in the target lane."""
+    if target is None:
+        return None
+    ok = True
+    if target.ahead is not None:
+        ok &= target.ahead.distance - VEHICLE_LENGTH > h.lane_change * (
+            ego_speed - target.ahead.speed)
+    if target.behind is not None:
+        ok &= target.behind.distance - VEHICLE_LENGTH > h.lane_change * (
+            target.behind.speed - ego_speed)
+    return bool(ok)
+
+
+def assess(ego: Ego, lanes: tuple[LaneView, ...], h: Headways = DEFAULT_HEADWAYS) -> Safety:
+    by_index = {lv.index: lv for lv in lanes}
+    ahead = by_index[ego.lane].ahead if ego.lane in by_index else None
+    return Safety(
+        lane_left=lane_change_safe(ego.speed, by_index.get(ego.lane - 1), h),
+        lane_right=lane_change_safe(ego.speed, by_index.get(ego.lane + 1), h),
+        accelerate=accelerate_safe(ego.speed, ahead, h),
+        keep_speed=keep_speed_safe(ego.speed, ahead, h),
+        decelerate=decelerate_safe(ego.speed, ahead, h),
+    )
+
+
+def safe_actions(scene: Scene, safety: Safety | None = None) -> dict[str, bool]:
+    """Per-action safety among the available actions (FASTER, IDLE, SLOWER, lane changes)."""
+    s = safety or scene.safety
+    flags = {
+        "LANE_LEFT": bool(s.lane_left),
+        "IDLE": s.keep_speed,
+        "LANE_RIGHT": bool(s.lane_right),
+        "FASTER": s.accelerate,
+        "SLOWER": s.decelerate,
+    }
+    return {a: flags[a] for a in scene.available_actions}
