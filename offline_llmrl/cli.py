@@ -58,8 +58,13 @@ def _scene_env(env_id: str, seed: int, steps: int, config: dict[str, Any]):
 
 
 def _backend_options(model: Path | None, threads: int | None, n_ctx: int | None,
-                     adapter: str | None = None, base_url: str | None = None) -> dict[str, Any]:
+                     adapter: str | None = None, base_url: str | None = None,
+                     on_error: str | None = None) -> dict[str, Any]:
     opts: dict[str, Any] = {}
+    if on_error is not None:
+        if on_error not in ("fallback", "zero", "fail"):
+            raise CliError(f"unknown --on-llm-error {on_error!r}; choose one of fallback, zero, fail")
+        opts["on_error"] = on_error
     if model is not None:
         opts["model"] = str(model)
     if threads:
@@ -89,7 +94,8 @@ def describe(
     mode: str = typer.Option("one", help="one | two answers (with --prompt)"),
 ):
     """The scene as the LLM sees it."""
-    from offline_llmrl.prompts import PromptTemplate, describe as describe_text
+    from offline_llmrl.prompts import PromptTemplate
+    from offline_llmrl.prompts import describe as describe_text
 
     scene = _scene_env(env, seed, steps, _read_config(config))
     if as_json:
@@ -123,6 +129,7 @@ def ask(
     threads: int = typer.Option(None, help="CPU threads for llama"),
     n_ctx: int = typer.Option(None, help="context size for llama"),
     no_cache: bool = typer.Option(False, "--no-cache", help="bypass the decision cache"),
+    on_llm_error: str = typer.Option(None, help="openai: fallback | zero | fail after retries"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Ask a backend for its decision on one scene."""
@@ -136,7 +143,7 @@ def ask(
     template = PromptTemplate.load(prompt)
     scene = _scene_env(env, seed, steps, _read_config(config))
     b = make_backend(backend, style=template.name,
-                     **_backend_options(model, threads, n_ctx, adapter, base_url))
+                     **_backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error))
     if not no_cache and backend != "rules":
         b = CachedBackend(b, DecisionCache(cache_path()))
     d = b.decide(template.render(scene, None, _mode(mode)))
@@ -149,7 +156,8 @@ def ask(
 @app.command()
 def train(
     backend: str = typer.Option("llama", help="none | rules | llama | openai"),
-    reward: str = typer.Option("combined", help="env | absolute | next-best | combined"),
+    reward: str = typer.Option("combined", help="env | absolute | next-best | combined | proxy"),
+    objective: str = typer.Option("conservative", help="proxy reward: prompts/proxy/<objective>"),
     algo: str = typer.Option("dqn", help="dqn | ppo"),
     env: str = EnvOpt,
     timesteps: int = typer.Option(2000, help="environment steps"),
@@ -168,12 +176,14 @@ def train(
     hyperparams: Path = typer.Option(None, help="YAML of SB3 hyperparameter overrides"),
     no_cache: bool = typer.Option(False, "--no-cache", help="bypass the decision cache"),
     no_overlap: bool = typer.Option(False, "--no-overlap", help="no LLM call in a worker thread"),
+    on_llm_error: str = typer.Option(None, help="openai: fallback | zero | fail after retries"),
     checkpoint_every: int = typer.Option(5000, help="steps between checkpoints (0: none)"),
     resume: Path = typer.Option(None, help="continue this run folder for --timesteps more"),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
 ):
     """Train an agent; the run folder holds the model, config, logs and checkpoints."""
-    from offline_llmrl.train import TrainConfig, load_run, train as run_train
+    from offline_llmrl.train import TrainConfig, load_run
+    from offline_llmrl.train import train as run_train
 
     if resume is not None:
         cfg, _ = load_run(resume)
@@ -184,11 +194,13 @@ def train(
     else:
         hp = _read_config(hyperparams) if hyperparams else {}
         cfg = TrainConfig(
-            env_id=env, algo=algo, backend=backend, reward=reward, prompt=prompt,
+            env_id=env, algo=algo, backend=backend, reward=reward, objective=objective,
+            prompt=prompt,
             timesteps=timesteps, seed=seed, env_config=_read_config(config), hyperparams=hp,
             weights={"a": weight_a, "b": weight_b, "c": weight_c}
             if (weight_a, weight_b, weight_c) != (1.0, 1.0, 1.0) else {},
-            backend_options=_backend_options(model, threads, n_ctx, adapter, base_url),
+            backend_options=_backend_options(model, threads, n_ctx, adapter, base_url,
+                                             on_llm_error),
             cache=not no_cache, overlap=not no_overlap, checkpoint_every=checkpoint_every,
             progress_bar=progress,
         )
@@ -232,7 +244,8 @@ def probe(
 ):
     """How good are a backend's decisions? Agreement with the rules backend on varied states."""
     from offline_llmrl.backends import make_backend
-    from offline_llmrl.probe import probe as run_probe, sample_states
+    from offline_llmrl.probe import probe as run_probe
+    from offline_llmrl.probe import sample_states
     from offline_llmrl.prompts import PromptTemplate
 
     if states <= 0:
@@ -268,6 +281,23 @@ def models_list(folder: Path = typer.Option(None), as_json: bool = typer.Option(
         typer.echo(f"{r['path']}  {r['size_mb']} MB  sha256 {r['sha256'][:16]}…  {r['licence']}")
     if not rows and not as_json:
         typer.echo("no models; run `offline-llmrl models fetch`")
+
+
+def _register_extensions() -> None:
+    """Commands that live beside their modules (experiments, proxy judging)."""
+    import importlib
+
+    for mod in ("offline_llmrl.cli_experiments", "offline_llmrl.cli_proxy"):
+        try:
+            module = importlib.import_module(mod)
+        except ModuleNotFoundError as e:
+            if e.name != mod:
+                raise
+            continue
+        module.register(app)
+
+
+_register_extensions()
 
 
 def main() -> None:

@@ -38,7 +38,9 @@ class TrainConfig:
     env_id: str = "highway-fast-v0"  # highway-env id
     algo: str = "dqn"  # dqn | ppo
     backend: str = "rules"  # none | rules | llama | openai
-    reward: str = "combined"  # env | absolute | next-best | combined
+    reward: str = "combined"  # env | absolute | next-best | combined | proxy
+    objective: str = "conservative"  # proxy reward: prompts/proxy/<objective>/
+    proxy_weights: dict[str, float] = field(default_factory=dict)  # proxy reward: env, proxy
     prompt: str = "default"  # prompt variant name or folder
     timesteps: int = 20000  # environment steps to train for
     seed: int = 0
@@ -56,12 +58,11 @@ class TrainConfig:
             raise RunError(f"unknown algo {self.algo!r}; choose one of {', '.join(ALGOS)}")
         if self.backend not in BACKENDS:
             raise RunError(f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}")
-        if self.reward not in R.REWARDS or self.reward == "proxy":
-            choices = ", ".join(r for r in R.REWARDS if r != "proxy")
-            raise RunError(f"unknown reward {self.reward!r}; choose one of {choices}")
+        if self.reward not in R.REWARDS:
+            raise RunError(f"unknown reward {self.reward!r}; choose one of {', '.join(R.REWARDS)}")
         if self.timesteps <= 0:
             raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
-        if R.needs_llm(self.reward) and self.backend == "none":
+        if (R.needs_llm(self.reward) or self.reward == "proxy") and self.backend == "none":
             raise RunError(f"--reward {self.reward} needs an LLM: pass --backend rules or llama")
         PromptTemplate.load(self.prompt)
         make_raw_env(self.env_id, self.env_config).close()
@@ -84,6 +85,10 @@ def build_backend(cfg: TrainConfig):
 
 
 def build_env(cfg: TrainConfig, backend=None):
+    if cfg.reward == "proxy":
+        from offline_llmrl.proxy import make_proxy_env
+
+        return make_proxy_env(cfg, backend)
     weights = R.CombinedWeights(**cfg.weights) if cfg.weights else None
     return make_env(cfg.env_id, cfg.env_config, backend, cfg.reward,
                     PromptTemplate.load(cfg.prompt), weights, cfg.overlap)

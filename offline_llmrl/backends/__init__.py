@@ -6,7 +6,7 @@ from typing import Any, Protocol
 
 from offline_llmrl.decision import Decision, DecisionRequest
 
-BACKENDS = ("none", "rules", "llama", "openai")
+BACKENDS = ("none", "rules", "llama", "openai", "transformers")
 
 
 class Backend(Protocol):
@@ -36,5 +36,9 @@ def make_backend(name: str, **options: Any) -> Backend | None:
         from offline_llmrl.backends.openai_chat import OpenAIBackend
 
         return OpenAIBackend(**{k: v for k, v in options.items()
-                                if k in ("model", "base_url", "timeout_s")})
+                                if k in ("model", "base_url", "timeout_s", "on_error")})
+    if name == "transformers":
+        from offline_llmrl.backends.transformers_hf import TransformersBackend
+
+        return TransformersBackend(**{k: v for k, v in options.items() if k in ("model",)})
     raise BackendError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
