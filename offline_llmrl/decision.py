@@ -89,6 +89,25 @@ def check_grammar(text: str, path: Path | str) -> None:
         raise ValueError(f"{path}:1: no 'root ::= ...' rule")
 
 
+_ROOT = re.compile(r'^root\s*::=\s*"((?:[^"\\]|\\.)*)"\s+answer\s*$', re.M)
+_ACTION_RULE = re.compile(r"^action\s*::=.*$", re.M)
+
+
+def split_grammar(text: str, path: Path | str, allowed: tuple[str, ...] | None = None
+                  ) -> tuple[str, str]:
+    """``(prefill, grammar)``: the literal that ``root`` starts with, and a grammar whose root is
+    ``answer``, with ``action`` narrowed to ``allowed``."""
+    m = _ROOT.search(text)
+    if m is None:
+        raise ValueError(f'{path}:1: expected `root ::= "<literal prefix>" answer`')
+    prefill = json.loads(f'"{m.group(1)}"')
+    grammar = _ROOT.sub("root ::= answer", text)
+    if allowed:
+        alts = " | ".join(f'"{a}"' for a in allowed)
+        grammar = _ACTION_RULE.sub(f"action ::= {alts}", grammar)
+    return prefill, grammar
+
+
 _JSON_KEY = re.compile(r'"decision(?P<n>[12]?)"\s*:\s*\{?\s*"?(?P<a>[A-Z_]+)"?\s*\}?')
 _BARE = re.compile(r"\b(" + "|".join(ACTIONS) + r")\b")
 

@@ -107,3 +107,17 @@ def check_gguf(path: Path) -> None:
     if magic != b"GGUF":
         raise ModelError(f"model file {path} is not a GGUF file (corrupt or wrong format); "
                          f"{FETCH_HINT} to restore the bundled one")
+
+
+ADAPTER_FILE = "highway-135m.gguf"
+
+
+def default_adapter_path() -> Path | None:
+    """The LoRA adapter shipped for the bundled model, if this installation has one."""
+    from offline_llmrl.paths import data_dir
+
+    try:
+        path = data_dir("models") / "adapters" / ADAPTER_FILE
+    except FileNotFoundError:
+        return None
+    return path if path.exists() else None

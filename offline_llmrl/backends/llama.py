@@ -1,0 +1,143 @@
+"""A local GGUF model through llama-cpp-python, with the answer constrained by a grammar.
+
+Speed comes from three things: the fixed prompt prefix comes first, so llama.cpp keeps its KV
+state from one call to the next and evaluates only the scene; the answer's JSON prefix is
+pre-filled, so only the action name is generated; the grammar allows only available actions.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from offline_llmrl.backends import BackendError
+from offline_llmrl.decision import Decision, DecisionRequest, parse_answer, read_grammar, split_grammar
+from offline_llmrl.models import ModelError, check_gguf, default_adapter_path, default_model_path
+
+
+class LlamaBackend:
+    """``llama_cpp.Llama`` with native ``LlamaGrammar``; greedy, seeded, deterministic."""
+
+    name = "llama"
+
+    def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
+                 n_ctx: int = 2048, n_batch: int = 512, seed: int = 0,
+                 adapter: str | Path | None = None, reasoning_tokens: int = 0,
+                 grammar_dir: Path | None = None, verbose: bool = False) -> None:
+        try:
+            from llama_cpp import Llama
+            from llama_cpp.llama_chat_format import Jinja2ChatFormatter
+        except ImportError:
+            raise BackendError("llama-cpp-python is not installed; run `bash scripts/setup.sh` "
+                               "(builds the llama extra with portable CPU flags)") from None
+        path = Path(model) if model else default_model_path()
+        check_gguf(path)
+        lora = _resolve_adapter(adapter, path)
+        self.model_path, self.adapter_path = path, lora
+        self.reasoning_tokens = reasoning_tokens
+        self.grammar_dir = grammar_dir
+        threads = n_threads or min(2, os.cpu_count() or 1)
+        try:
+            self.llm = Llama(model_path=str(path), n_ctx=n_ctx, n_batch=n_batch, n_threads=threads,
+                             n_threads_batch=threads, seed=seed, verbose=verbose,
+                             lora_path=str(lora) if lora else None)
+        except (ValueError, RuntimeError) as e:
+            raise ModelError(f"could not load {path} ({e}); the file may be corrupt: "
+                             "run `offline-llmrl models fetch`") from None
+        meta = self.llm.metadata
+        template = meta.get("tokenizer.chat_template")
+        if not template:
+            raise ModelError(f"{path} has no chat template in its GGUF metadata; use an instruct model")
+        self._formatter = Jinja2ChatFormatter(
+            template=template,
+            eos_token=self.llm.detokenize([self.llm.token_eos()]).decode(errors="ignore"),
+            bos_token=self.llm.detokenize([self.llm.token_bos()]).decode(errors="ignore"),
+        )
+        self.model_id = f"{path.name}:{path.stat().st_size}" + (
+            f"+{lora.name}:{lora.stat().st_size}" if lora else "")
+        self._grammars: dict[tuple[str, tuple[str, ...]], tuple[str, Any]] = {}
+        self._lock = threading.Lock()
+        self.stats = {"calls": 0, "prompt_tokens": 0, "prefill_tokens": 0, "generated_tokens": 0}
+
+    def _grammar(self, mode: str, allowed: tuple[str, ...]) -> tuple[str, Any]:
+        key = (mode, allowed)
+        if key not in self._grammars:
+            from llama_cpp import LlamaGrammar
+
+            text = read_grammar(mode, self.grammar_dir)
+            prefill, gbnf = split_grammar(text, GRAMMAR_NAME[mode], allowed)
+            self._grammars[key] = (prefill, LlamaGrammar.from_string(gbnf, verbose=False))
+        return self._grammars[key]
+
+    def format_chat(self, messages: list[dict[str, str]]) -> str:
+        return self._formatter(messages=messages).prompt
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        t0 = time.perf_counter()
+        prefill, grammar = self._grammar(request.mode, request.allowed)
+        prompt = self.format_chat(request.messages)
+        with self._lock:
+            reasoning = ""
+            if self.reasoning_tokens > 0:
+                reasoning = self._complete(prompt + "Reasoning:", None, self.reasoning_tokens,
+                                           stop=["\n\n", "Final"])
+                prompt = prompt + "Reasoning:" + reasoning + "\nFinal Answer: "
+            text = self._complete(prompt + prefill, grammar, 16)
+        raw = prefill + text
+        best, second = parse_answer(raw, request.mode)
+        return Decision(best=best, second=second, raw=raw, latency_s=time.perf_counter() - t0,
+                        extra={"reasoning": reasoning} if reasoning else {})
+
+    def generate(self, messages: list[dict[str, str]], grammar_text: str | None,
+                 max_tokens: int) -> str:
+        """Free or grammar-constrained greedy text after the chat prompt (for other modes)."""
+        grammar = None
+        if grammar_text is not None:
+            from llama_cpp import LlamaGrammar
+
+            grammar = LlamaGrammar.from_string(grammar_text, verbose=False)
+        with self._lock:
+            return self._complete(self.format_chat(messages), grammar, max_tokens)
+
+    def _complete(self, prompt: str, grammar: Any, max_tokens: int,
+                  stop: list[str] | None = None) -> str:
+        tokens = self.llm.tokenize(prompt.encode(), add_bos=False, special=True)
+        reused = _common_prefix(self.llm._input_ids.tolist(), tokens)
+        self.stats["calls"] += 1
+        self.stats["prompt_tokens"] += len(tokens)
+        self.stats["prefill_tokens"] += len(tokens) - min(reused, len(tokens) - 1)
+        out = self.llm.create_completion(tokens, max_tokens=max_tokens, temperature=0.0, top_k=1,
+                                         grammar=grammar, stop=stop or [])
+        self.stats["generated_tokens"] += out["usage"]["completion_tokens"]
+        return out["choices"][0]["text"]
+
+
+GRAMMAR_NAME = {"one": "grammars/decision_one.gbnf", "two": "grammars/decision_two.gbnf"}
+
+
+def _common_prefix(a: list[int], b: list[int]) -> int:
+    n = 0
+    for x, y in zip(a, b):
+        if x != y:
+            break
+        n += 1
+    return n
+
+
+def _resolve_adapter(adapter: str | Path | None, model: Path) -> Path | None:
+    """``None``: the shipped adapter when the model is the bundled base and it exists."""
+    if adapter is not None and str(adapter) == "none":
+        return None
+    if adapter is None:
+        shipped = default_adapter_path()
+        if shipped is not None and model.resolve() == default_model_path().resolve():
+            return shipped
+        return None
+    path = Path(adapter)
+    if not path.exists():
+        raise ModelError(f"adapter file {path} not found; pass --adapter none or a LoRA GGUF")
+    check_gguf(path)
+    return path
