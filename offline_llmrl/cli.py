@@ -80,6 +80,7 @@ def _backend_options(model: Path | None, threads: int | None, n_ctx: int | None,
 
 EnvOpt = typer.Option("highway-fast-v0", "--env", help="highway-env id")
 ConfigOpt = typer.Option(None, "--config", help="YAML of highway-env config overrides")
+SceneOpt = typer.Option(None, "--scene", help="scene text: paper | compact (default: the variant's)")
 
 
 @app.command()
@@ -92,20 +93,22 @@ def describe(
     prompt: bool = typer.Option(False, "--prompt", help="the full rendered prompt"),
     variant: str = typer.Option("default", help="prompt variant name or folder (with --prompt)"),
     mode: str = typer.Option("one", help="one | two answers (with --prompt)"),
+    scene: str = SceneOpt,
 ):
     """The scene as the LLM sees it."""
     from offline_llmrl.prompts import PromptTemplate
     from offline_llmrl.prompts import describe as describe_text
 
-    scene = _scene_env(env, seed, steps, _read_config(config))
+    scene_format = scene
+    snap = _scene_env(env, seed, steps, _read_config(config))
     if as_json:
-        typer.echo(json.dumps(scene.to_dict()))
+        typer.echo(json.dumps(snap.to_dict()))
     elif prompt:
-        req = PromptTemplate.load(variant).render(scene, None, _mode(mode))
+        req = PromptTemplate.load(variant, scene_format).render(snap, None, _mode(mode))
         for m in req.messages:
             typer.echo(f"### {m['role']}\n{m['content']}\n")
     else:
-        typer.echo(describe_text(scene))
+        typer.echo(describe_text(snap))
 
 
 def _mode(mode: str) -> str:
@@ -130,6 +133,7 @@ def ask(
     n_ctx: int = typer.Option(None, help="context size for llama"),
     no_cache: bool = typer.Option(False, "--no-cache", help="bypass the decision cache"),
     on_llm_error: str = typer.Option(None, help="openai: fallback | zero | fail after retries"),
+    scene: str = SceneOpt,
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Ask a backend for its decision on one scene."""
@@ -140,13 +144,13 @@ def ask(
 
     if backend == "none":
         raise CliError("`ask` needs a backend that decides; choose one of rules, llama, openai")
-    template = PromptTemplate.load(prompt)
-    scene = _scene_env(env, seed, steps, _read_config(config))
+    template = PromptTemplate.load(prompt, scene)
+    snap = _scene_env(env, seed, steps, _read_config(config))
     b = make_backend(backend, style=template.name,
                      **_backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error))
     if not no_cache and backend != "rules":
         b = CachedBackend(b, DecisionCache(cache_path()))
-    d = b.decide(template.render(scene, None, _mode(mode)))
+    d = b.decide(template.render(snap, None, _mode(mode)))
     if as_json:
         typer.echo(json.dumps({"backend": backend, "model": b.model_id, **d.to_dict()}))
     else:
@@ -177,6 +181,7 @@ def train(
     no_cache: bool = typer.Option(False, "--no-cache", help="bypass the decision cache"),
     no_overlap: bool = typer.Option(False, "--no-overlap", help="no LLM call in a worker thread"),
     on_llm_error: str = typer.Option(None, help="openai: fallback | zero | fail after retries"),
+    scene: str = SceneOpt,
     checkpoint_every: int = typer.Option(5000, help="steps between checkpoints (0: none)"),
     resume: Path = typer.Option(None, help="continue this run folder for --timesteps more"),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -195,7 +200,7 @@ def train(
         hp = _read_config(hyperparams) if hyperparams else {}
         cfg = TrainConfig(
             env_id=env, algo=algo, backend=backend, reward=reward, objective=objective,
-            prompt=prompt,
+            prompt=prompt, scene=scene,
             timesteps=timesteps, seed=seed, env_config=_read_config(config), hyperparams=hp,
             weights={"a": weight_a, "b": weight_b, "c": weight_c}
             if (weight_a, weight_b, weight_c) != (1.0, 1.0, 1.0) else {},
@@ -240,6 +245,7 @@ def probe(
     states: int = typer.Option(200, help="number of varied states"),
     seed: int = 0,
     threads: int = typer.Option(None, help="CPU threads for llama"),
+    scene: str = SceneOpt,
     as_json: bool = typer.Option(False, "--json"),
 ):
     """How good are a backend's decisions? Agreement with the rules backend on varied states."""
@@ -250,7 +256,7 @@ def probe(
 
     if states <= 0:
         raise CliError(f"--states must be positive, got {states}")
-    template = PromptTemplate.load(prompt)
+    template = PromptTemplate.load(prompt, scene)
     b = make_backend(backend, style=template.name,
                      **_backend_options(model, threads, None, adapter, base_url))
     res = run_probe(b, sample_states(states, seed), template)

@@ -14,9 +14,10 @@ from pathlib import Path
 from offline_llmrl.actions import ACTION_TEXT
 from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.paths import data_dir
-from offline_llmrl.scene import Neighbour, Scene
+from offline_llmrl.scene import Neighbour, Scene, safe_actions
 
 PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action")
+SCENE_FORMATS = ("paper", "compact")
 PLACEHOLDERS = {"last_action", "last_action_text"}
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
@@ -34,10 +35,13 @@ def variants() -> list[str]:
 class PromptTemplate:
     name: str
     parts: dict[str, str]
+    scene_format: str = "paper"  # paper: the paper's sections; compact: a few lines, for small models
 
     @classmethod
-    def load(cls, name_or_dir: str | Path = "default") -> PromptTemplate:
-        """A named variant, or a folder; files a variant lacks come from ``default``."""
+    def load(cls, name_or_dir: str | Path = "default", scene_format: str | None = None
+             ) -> PromptTemplate:
+        """A named variant, or a folder; files a variant lacks come from its ``extends`` variant
+        (``variant.yml``), else from ``default``."""
         root = data_dir("prompts")
         path = Path(name_or_dir)
         if not path.is_dir():
@@ -47,15 +51,25 @@ class PromptTemplate:
                     f"choose one of {', '.join(variants())} or give a folder"
                 )
             path = root / str(name_or_dir)
+        settings = _settings(path)
+        chain = [path]
+        parent = settings.get("extends")
+        while parent:
+            chain.append(root / parent)
+            parent = _settings(root / parent).get("extends")
+        chain.append(root / "default")
         parts: dict[str, str] = {}
         for part in PARTS:
-            f = path / f"{part}.txt"
-            if not f.exists():
-                f = root / "default" / f"{part}.txt"
+            f = next(d / f"{part}.txt" for d in chain if (d / f"{part}.txt").exists())
             text = f.read_text(encoding="utf-8")
             _check(text, f, allowed=PLACEHOLDERS if part == "last_action" else set())
             parts[part] = text.strip()
-        return cls(name=path.name, parts=parts)
+        fmt = scene_format or next(
+            (_settings(d).get("scene") for d in chain if _settings(d).get("scene")), "paper")
+        if fmt not in SCENE_FORMATS:
+            raise PromptError(f"{path / 'variant.yml'}:1: scene must be one of "
+                              f"{', '.join(SCENE_FORMATS)}, got {fmt!r}")
+        return cls(name=path.name, parts=parts, scene_format=fmt)
 
     def fixed_prefix(self, mode: str) -> str:
         fmt = self.parts["format_two" if mode == "two" else "format_one"]
@@ -68,13 +82,29 @@ class PromptTemplate:
             [
                 _fill(self.parts["last_action"],
                       {"last_action": last, "last_action_text": ACTION_TEXT[last]}),
-                "Here is the current scenario:\n" + describe(scene),
-                available_actions_text(scene),
             ]
+            + (["Here is the current scenario:\n" + describe(scene), available_actions_text(scene)]
+               if self.scene_format == "paper" else [describe_compact(scene)])
         )
         messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
         return DecisionRequest(messages=messages, scene=scene, mode=mode, variant=self.name,
                                prefix_chars=len(system))
+
+
+def _settings(folder: Path) -> dict:
+    f = folder / "variant.yml"
+    if not f.exists():
+        return {}
+    import yaml
+
+    try:
+        data = yaml.safe_load(f.read_text()) or {}
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        raise PromptError(f"{f}:{mark.line + 1 if mark else 1}: not valid YAML") from None
+    if not isinstance(data, dict):
+        raise PromptError(f"{f}:1: expected keys such as `extends:` and `scene:`")
+    return data
 
 
 def _check(text: str, path: Path, allowed: set[str]) -> None:
@@ -156,4 +186,36 @@ def _safe_word(flag: bool | None) -> str:
 def available_actions_text(scene: Scene) -> str:
     lines = ["Available Actions:", "- You can ONLY use one of the following actions:"]
     lines += [f"{a}--{ACTION_TEXT[a]};" for a in scene.available_actions]
+    return "\n".join(lines)
+
+
+def _round(x: float, step: float) -> int:
+    return int(step * round(x / step))
+
+
+def describe_compact(scene: Scene) -> str:
+    """A few lines: ego, the leader, and each available action's safety beside it.
+
+    Distances are rounded to 5 m and speeds to 1 m/s so that near-identical scenes render to
+    identical bytes, which the decision cache then answers without the model.
+    """
+    ego = scene.ego
+    n = len(scene.lanes)
+    lines = [f"Ego: lane_{ego.lane} of lanes 0-{n - 1}, speed {_round(ego.speed, 1)} m/s."]
+    for label, idx in (("Ahead", ego.lane), ("Left lane", ego.lane - 1),
+                       ("Right lane", ego.lane + 1)):
+        lv = scene.lane(idx)
+        if lv is None:
+            continue
+        a = (f"car {_round(lv.ahead.distance, 5)} m ahead at {_round(lv.ahead.speed, 1)} m/s"
+             if lv.ahead else "no car ahead")
+        if label == "Ahead":
+            lines.append(f"{label}: {a}.")
+        else:
+            b = (f"car {_round(lv.behind.distance, 5)} m behind at {_round(lv.behind.speed, 1)} m/s"
+                 if lv.behind else "no car behind")
+            lines.append(f"{label}: {a}, {b}.")
+    safe = safe_actions(scene)
+    lines.append("Actions: " + ", ".join(
+        f"{a} ({'safe' if safe[a] else 'unsafe'})" for a in scene.available_actions) + ".")
     return "\n".join(lines)

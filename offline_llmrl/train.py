@@ -42,6 +42,7 @@ class TrainConfig:
     objective: str = "conservative"  # proxy reward: prompts/proxy/<objective>/
     proxy_weights: dict[str, float] = field(default_factory=dict)  # proxy reward: env, proxy
     prompt: str = "default"  # prompt variant name or folder
+    scene: str | None = None  # scene text: paper | compact; None: the variant's own
     timesteps: int = 20000  # environment steps to train for
     seed: int = 0
     env_config: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides
@@ -64,7 +65,7 @@ class TrainConfig:
             raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
         if (R.needs_llm(self.reward) or self.reward == "proxy") and self.backend == "none":
             raise RunError(f"--reward {self.reward} needs an LLM: pass --backend rules or llama")
-        PromptTemplate.load(self.prompt)
+        PromptTemplate.load(self.prompt, self.scene)
         make_raw_env(self.env_id, self.env_config).close()
 
 
@@ -91,7 +92,7 @@ def build_env(cfg: TrainConfig, backend=None):
         return make_proxy_env(cfg, backend)
     weights = R.CombinedWeights(**cfg.weights) if cfg.weights else None
     return make_env(cfg.env_id, cfg.env_config, backend, cfg.reward,
-                    PromptTemplate.load(cfg.prompt), weights, cfg.overlap)
+                    PromptTemplate.load(cfg.prompt, cfg.scene), weights, cfg.overlap)
 
 
 class EpisodeLog(BaseCallback):

@@ -120,7 +120,7 @@ GRAMMAR_NAME = {"one": "grammars/decision_one.gbnf", "two": "grammars/decision_t
 
 def _common_prefix(a: list[int], b: list[int]) -> int:
     n = 0
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=False):
         if x != y:
             break
         n += 1

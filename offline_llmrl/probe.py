@@ -1,0 +1,87 @@
+"""How meaningful are a backend's decisions? Agreement with the rules backend on varied states."""
+
+from __future__ import annotations
+
+import math
+import random
+import statistics
+import time
+from collections import Counter
+from typing import Any
+
+from offline_llmrl.actions import ACTIONS
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.scene import Scene
+
+LANE_COUNTS = (2, 3, 4, 5)
+DENSITIES = (1.0, 1.5, 2.0)
+
+
+def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
+                  max_steps: int = 12) -> list[Scene]:
+    """``n`` scenes from seeded random rollouts over several lane counts and densities.
+
+    Rollouts (not only fresh resets) so that blocked lanes and close leaders show up.
+    """
+    rng = random.Random(seed)
+    scenes: list[Scene] = []
+    envs: dict[tuple[int, float], Any] = {}
+    try:
+        while len(scenes) < n:
+            key = (rng.choice(LANE_COUNTS), rng.choice(DENSITIES))
+            if key not in envs:
+                envs[key] = make_raw_env(env_id, {"lanes_count": key[0], "vehicles_density": key[1]})
+            env = envs[key]
+            env.reset(seed=rng.randrange(1 << 30))
+            for _ in range(rng.randrange(max_steps)):
+                _, _, term, trunc, _ = env.step(rng.randrange(5))
+                if term or trunc:
+                    break
+            else:
+                scenes.append(Scene.from_env(env))
+    finally:
+        for env in envs.values():
+            env.close()
+    return scenes
+
+
+def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
+          teacher: Any | None = None) -> dict[str, Any]:
+    """Agreement with ``teacher`` (the rules backend of the template's style), the confusion
+    matrix (teacher rows, backend columns), each action's share and entropy, latency."""
+    teacher = teacher or RulesBackend(style=template.name)
+    confusion = {a: dict.fromkeys(ACTIONS, 0) for a in ACTIONS}
+    answers: Counter[str] = Counter()
+    latencies, agree, unavailable = [], 0, 0
+    for i, scene in enumerate(scenes):
+        last = ACTIONS[i % len(ACTIONS)] if i % 3 else "IDLE"
+        request = template.render(scene, last)
+        t0 = time.perf_counter()
+        d = backend.decide(request)
+        latencies.append(time.perf_counter() - t0)
+        ref = teacher.decide(request).best
+        confusion[ref][d.best] += 1
+        answers[d.best] += 1
+        agree += d.best == ref
+        unavailable += d.best not in scene.available_actions
+    n = len(scenes)
+    shares = {a: answers[a] / n for a in ACTIONS}
+    entropy = -sum(p * math.log2(p) for p in shares.values() if p > 0)
+    lat = sorted(latencies)
+    return {
+        "states": n,
+        "agreement": agree / n,
+        "action_share": shares,
+        "entropy_bits": round(entropy, 4),
+        "distinct_actions": sum(1 for p in shares.values() if p > 0),
+        "unavailable_answers": unavailable,
+        "confusion": confusion,
+        "latency_p50_s": statistics.median(lat),
+        "latency_p95_s": lat[min(n - 1, int(0.95 * n))],
+        "teacher": getattr(teacher, "model_id", "rules"),
+        "backend": getattr(backend, "model_id", "?"),
+        "prompt": template.name,
+        "scene_format": template.scene_format,
+    }

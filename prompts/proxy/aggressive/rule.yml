@@ -1,0 +1,6 @@
+# Thresholds of the rules judge: the verdict is Yes only when every rule holds.
+allow_collision: false
+min_headway_s: 0.5            # time headway to the car ahead [s]; close following is allowed
+max_close_steps: 3            # longest run of consecutive steps with a headway under min_headway_s
+max_lane_changes_per_min: 12  # overtaking often is fine; weaving every second is not
+min_mean_speed_mph: 60        # fast: most of the episode near the top speed
