@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -84,6 +85,7 @@ class LLMRewardWrapper(gym.Wrapper):
         self._scene: Scene | None = None
         self._last_action: str | None = None
         self.stats = EpisodeStats()
+        self.timing = {"env_s": 0.0, "llm_wait_s": 0.0, "scene_s": 0.0, "steps": 0}
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -102,9 +104,17 @@ class LLMRewardWrapper(gym.Wrapper):
 
     def step(self, action):
         a = ACTION_NAMES[int(action)]
+        tm = self.timing
+        t0 = time.perf_counter()
         pending = self._ask()
+        t1 = time.perf_counter()
         obs, env_reward, terminated, truncated, info = self.env.step(action)
+        t2 = time.perf_counter()
         decision = pending.result() if isinstance(pending, Future) else pending
+        t3 = time.perf_counter()
+        tm["env_s"] += t2 - t1
+        tm["llm_wait_s"] += (t3 - t2) + (t1 - t0)
+        tm["steps"] += 1
         uenv = self.env.unwrapped
         speed = float(uenv.vehicle.speed)
         crashed = bool(uenv.vehicle.crashed)
@@ -128,7 +138,9 @@ class LLMRewardWrapper(gym.Wrapper):
                         llm_latency_s=decision.latency_s, llm_valid=decision.valid)
         self._last_action = a
         done = terminated or truncated
+        t4 = time.perf_counter()
         self._scene = None if done else Scene.from_env(self.env)
+        tm["scene_s"] += time.perf_counter() - t4
         if done:
             info["episode_stats"] = st.summary()
         return obs, shaped, terminated, truncated, info

@@ -189,32 +189,39 @@ def available_actions_text(scene: Scene) -> str:
     return "\n".join(lines)
 
 
-def _round(x: float, step: float) -> int:
-    return int(step * round(x / step))
+_GAPS = ((20.0, "under 20 m"), (40.0, "20-40 m"), (80.0, "40-80 m"), (float("inf"), "over 80 m"))
+
+
+def _gap(d: float) -> str:
+    return next(label for limit, label in _GAPS if d < limit)
+
+
+def _relative(v_other: float, v_ego: float) -> str:
+    if v_other < v_ego - 1.0:
+        return "slower"
+    return "faster" if v_other > v_ego + 1.0 else "same speed"
 
 
 def describe_compact(scene: Scene) -> str:
-    """A few lines: ego, the leader, and each available action's safety beside it.
+    """A few lines: ego, the lanes next to it in coarse words, each action's safety beside it.
 
-    Distances are rounded to 5 m and speeds to 1 m/s so that near-identical scenes render to
-    identical bytes, which the decision cache then answers without the model.
+    Gaps fall into four bands and speeds round to 5 m/s, so that scenes alike in what matters
+    render to identical bytes, which the decision cache then answers without the model.
     """
     ego = scene.ego
-    n = len(scene.lanes)
-    lines = [f"Ego: lane_{ego.lane} of lanes 0-{n - 1}, speed {_round(ego.speed, 1)} m/s."]
-    for label, idx in (("Ahead", ego.lane), ("Left lane", ego.lane - 1),
+    lines = [f"Ego: lane_{ego.lane} of {len(scene.lanes)} lanes (lane_0 is leftmost), "
+             f"speed {int(5 * round(ego.speed / 5))} m/s."]
+    for label, idx in (("Own lane", ego.lane), ("Left lane", ego.lane - 1),
                        ("Right lane", ego.lane + 1)):
         lv = scene.lane(idx)
         if lv is None:
             continue
-        a = (f"car {_round(lv.ahead.distance, 5)} m ahead at {_round(lv.ahead.speed, 1)} m/s"
-             if lv.ahead else "no car ahead")
-        if label == "Ahead":
-            lines.append(f"{label}: {a}.")
-        else:
-            b = (f"car {_round(lv.behind.distance, 5)} m behind at {_round(lv.behind.speed, 1)} m/s"
-                 if lv.behind else "no car behind")
-            lines.append(f"{label}: {a}, {b}.")
+        parts = [f"car {_gap(lv.ahead.distance)} ahead, {_relative(lv.ahead.speed, ego.speed)}"
+                 if lv.ahead else "no car ahead"]
+        if idx != ego.lane:
+            parts.append(f"car {_gap(lv.behind.distance)} behind, "
+                         f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind else "no car behind")
+        lines.append(f"{label}: {'; '.join(parts)}.")
     safe = safe_actions(scene)
     lines.append("Actions: " + ", ".join(
         f"{a} ({'safe' if safe[a] else 'unsafe'})" for a in scene.available_actions) + ".")

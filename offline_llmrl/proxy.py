@@ -235,8 +235,9 @@ def _outcome(ep: Episode) -> str:
 # ---------------------------------------------------------------- parser g: free text -> {0, 1}
 
 _THINK = re.compile(r"<think>.*?</think>", re.S | re.I)
+# a leading "No" followed by a lower-case word ("No collisions ...") is a determiner, not an answer
 _LEAD = re.compile(r"^[\s*\"'`>#_\-(\[]*(?:(?:final\s+)?(?:answer|verdict)\s*[:\-]?\s*)?"
-                   r"[*\"'`_(\[]*(yes|no)\b", re.I)
+                   r"[*\"'`_(\[]*(yes|no(?!\s+(?-i:[a-z])))\b", re.I)
 _ANSWER_IS = re.compile(r"(?:answer|verdict)\s*(?:is)?\s*[:\-]?\s*[*\"'`_]*(yes|no)\b", re.I)
 # a bare yes/no that ends a clause; "no collisions" uses "no" as a determiner, not an answer
 _BARE = re.compile(r"\b(yes|no)\b(?=\s*(?:[.!,;:)\]*\"'`]|$))", re.I)
@@ -424,14 +425,18 @@ class LlamaJudge:
         except ImportError:
             raise BackendError("the llama judge needs llama-cpp-python: "
                                "pip install 'offline-llmrl[llama]'") from None
-        from offline_llmrl.models import check_gguf, default_model_path
+        from offline_llmrl.models import ModelError, check_gguf, default_model_path
 
         path = Path(model) if model else default_model_path()
         check_gguf(path)
         self.model_id = path.name
         self.n_ctx = n_ctx
-        self._llm = llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads,
-                                    seed=seed, verbose=False)
+        try:
+            self._llm = llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads,
+                                        seed=seed, verbose=False)
+        except (ValueError, RuntimeError) as e:
+            raise ModelError(f"could not load {path} ({e}); the file may be corrupt: "
+                             "run `offline-llmrl models fetch`") from None
         self._grammar = llama_cpp.LlamaGrammar.from_string(read_yes_no_grammar(), verbose=False)
 
     def judge(self, episode: Episode, messages: list[dict[str, str]]) -> Verdict:

@@ -35,10 +35,13 @@ def make_backend(name: str, **options: Any) -> Backend | None:
     if name == "openai":
         from offline_llmrl.backends.openai_chat import OpenAIBackend
 
-        return OpenAIBackend(**{k: v for k, v in options.items()
-                                if k in ("model", "base_url", "timeout_s", "on_error")})
+        # no api_key here: options are written to the run's config.yml
+        keys = ("model", "base_url", "timeout_s", "on_error", "max_retries", "backoff_s",
+                "backoff_max_s", "max_tokens", "grammar", "style")
+        return OpenAIBackend(**{k: v for k, v in options.items() if k in keys})
     if name == "transformers":
         from offline_llmrl.backends.transformers_hf import TransformersBackend
 
-        return TransformersBackend(**{k: v for k, v in options.items() if k in ("model",)})
+        keys = ("model", "n_threads", "max_new_tokens", "constrain", "dtype")
+        return TransformersBackend(**{k: v for k, v in options.items() if k in keys})
     raise BackendError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")

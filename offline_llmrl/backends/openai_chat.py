@@ -1,0 +1,192 @@
+"""Any OpenAI-compatible chat server (OpenAI itself, llama.cpp's server, vLLM) as a backend.
+
+Faults never stop a training run: timeouts, connection errors, 408/409/429 and 5xx are retried
+with a bounded exponential backoff; after that ``on_error`` decides (``fallback``: the rules
+backend's decision, ``zero``: no LLM reward, ``fail``: raise ``BackendError``). An answer that
+names no action is handled the same way. ``stats`` counts what happened for the run summary.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import os
+import re
+import time
+from typing import Any
+from urllib.parse import urlparse
+
+from offline_llmrl.backends import BackendError
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.decision import Decision, DecisionRequest, ParseError, parse_answer, read_grammar
+
+log = logging.getLogger(__name__)
+
+ON_ERROR = ("fallback", "zero", "fail")
+NO_DECISION = "NONE"  # matches no action, so every reward strategy gives it 0
+_RETRY_STATUS = (408, 409, 429)
+_ACTION_RULE = re.compile(r"^action\s*::=.*$", re.M)
+DUMMY_KEY = "sk-no-key-needed"
+
+
+class _Fault(Exception):
+    """A call that gave no usable answer; ``raw`` is whatever text came back."""
+
+    def __init__(self, reason: str, raw: str = "") -> None:
+        super().__init__(reason)
+        self.raw = raw
+
+
+def is_loopback(url: str) -> bool:
+    host = urlparse(url).hostname or ""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def narrow_grammar(text: str, allowed: tuple[str, ...]) -> str:
+    """The grammar with its ``action`` rule limited to the scene's available actions."""
+    if not allowed:
+        return text
+    return _ACTION_RULE.sub("action ::= " + " | ".join(f'"{a}"' for a in allowed), text)
+
+
+class OpenAIBackend:
+    """Chat completions through the official ``openai`` client, greedy, with its own retries."""
+
+    name = "openai"
+
+    def __init__(self, model: str = "gpt-3.5-turbo-1106", base_url: str | None = None,
+                 timeout_s: float = 30.0, on_error: str = "fallback", max_retries: int = 3,
+                 backoff_s: float = 0.5, backoff_max_s: float = 8.0, max_tokens: int = 256,
+                 grammar: bool = True, style: str = "default", api_key: str | None = None) -> None:
+        if on_error not in ON_ERROR:
+            raise BackendError(f"unknown on_error {on_error!r}; choose one of {', '.join(ON_ERROR)}")
+        try:
+            import openai
+        except ImportError:
+            raise BackendError("the openai backend needs the openai package: "
+                               "pip install 'offline-llmrl[openai]'") from None
+        base_url = base_url or os.environ.get("OPENAI_BASE_URL") or None
+        key = api_key or os.environ.get("OPENAI_API_KEY")
+        if not key:
+            if base_url is None or not is_loopback(base_url):
+                raise BackendError("no OpenAI API key: set OPENAI_API_KEY, or pass --base-url of a "
+                                   "local OpenAI-compatible server (e.g. http://127.0.0.1:8000/v1)")
+            key = DUMMY_KEY  # a local server needs no key, but the client insists on one
+        self._openai = openai
+        # the client's own retries are off: ours count and bound them
+        self._client = openai.OpenAI(api_key=key, base_url=base_url, timeout=timeout_s, max_retries=0)
+        self.model = model
+        self.base_url = base_url
+        self.model_id = model if base_url is None else f"{model}@{base_url}"
+        self.on_error = on_error
+        self.max_retries = max(0, int(max_retries))
+        self.backoff_s = backoff_s
+        self.backoff_max_s = backoff_max_s
+        self.max_tokens = max_tokens
+        # OpenAI's own API rejects unknown fields; other servers are tried once
+        self.send_grammar = bool(grammar) and base_url is not None
+        self._rules = RulesBackend(style=style)
+        self._warned: set[str] = set()
+        self.stats: dict[str, int] = {"calls": 0, "requests": 0, "retries": 0, "errors": 0,
+                                      "invalid": 0, "failures": 0, "grammar_rejected": 0}
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        t0 = time.perf_counter()
+        self.stats["calls"] += 1
+        raw = ""
+        try:
+            raw = self._complete(request)
+            try:
+                best, second = parse_answer(raw, request.mode)
+            except ParseError as e:
+                self.stats["invalid"] += 1
+                raise _Fault(f"invalid answer: {e}", raw) from None
+        except _Fault as fault:
+            return self._on_fault(request, fault, t0)
+        return Decision(best=best, second=second if request.mode == "two" else None, raw=raw,
+                        latency_s=time.perf_counter() - t0)
+
+    def _complete(self, request: DecisionRequest) -> str:
+        oa = self._openai
+        delay = self.backoff_s
+        attempt = 0
+        while True:
+            extra: dict[str, Any] | None = None
+            if self.send_grammar:
+                extra = {"grammar": narrow_grammar(read_grammar(request.mode), request.allowed)}
+            self.stats["requests"] += 1
+            try:
+                resp = self._client.chat.completions.create(
+                    model=self.model, messages=request.messages, temperature=0.0,
+                    max_tokens=self.max_tokens, extra_body=extra)
+            except oa.BadRequestError as e:
+                if extra is not None:
+                    # the server does not take a grammar: remember, ask again without it
+                    self.send_grammar = False
+                    self.stats["grammar_rejected"] = 1
+                    log.warning("%s rejected the grammar field (%s); sending none from now on",
+                                self.base_url, _short(e))
+                    continue
+                self.stats["errors"] += 1
+                raise _Fault(f"HTTP 400: {_short(e)}") from None
+            except (oa.APIConnectionError, oa.APIStatusError) as e:
+                status = getattr(e, "status_code", None)
+                transient = status is None or status in _RETRY_STATUS or status >= 500
+                if not transient or attempt >= self.max_retries:
+                    self.stats["errors"] += 1
+                    what = f"HTTP {status}" if status else type(e).__name__
+                    raise _Fault(f"{what} after {attempt + 1} attempt(s): {_short(e)}") from None
+                attempt += 1
+                self.stats["retries"] += 1
+                time.sleep(_wait(e, delay, self.backoff_max_s))
+                delay *= 2
+                continue
+            except oa.OpenAIError as e:
+                # a body the client cannot read: the answer is unusable, not the server down
+                self.stats["invalid"] += 1
+                raise _Fault(f"unreadable response: {_short(e)}") from None
+            try:
+                return resp.choices[0].message.content or ""
+            except (AttributeError, IndexError, TypeError):
+                self.stats["invalid"] += 1
+                raise _Fault(f"unreadable response: {str(resp)[:80]!r}") from None
+
+    def _on_fault(self, request: DecisionRequest, fault: _Fault, t0: float) -> Decision:
+        self.stats["failures"] += 1
+        reason = str(fault)
+        kind = reason.split(":", 1)[0]
+        if kind not in self._warned:
+            self._warned.add(kind)
+            log.warning("openai backend: %s (on_error=%s)", reason, self.on_error)
+        if self.on_error == "fail":
+            raise BackendError(f"openai backend at {self.base_url or 'api.openai.com'}: {reason}")
+        if self.on_error == "zero":
+            return Decision(best=NO_DECISION, second=None, raw=fault.raw,
+                            latency_s=time.perf_counter() - t0, valid=False,
+                            extra={"error": reason})
+        d = self._rules.decide(request)
+        d.valid = False
+        d.raw = fault.raw
+        d.latency_s = time.perf_counter() - t0
+        d.extra.update(error=reason, fallback=self._rules.model_id)
+        return d
+
+
+def _wait(error: Exception, delay: float, cap: float) -> float:
+    """The backoff delay, or a server's Retry-After when it names one; never above ``cap``."""
+    response = getattr(error, "response", None)
+    header = response.headers.get("retry-after") if response is not None else None
+    try:
+        wanted = float(header) if header is not None else delay
+    except ValueError:
+        wanted = delay
+    return max(0.0, min(wanted, cap))
+
+
+def _short(error: Exception) -> str:
+    return " ".join(str(error).split())[:160]

@@ -1,0 +1,390 @@
+"""An experiment folder's report from its finished runs: CSV, Markdown tables, figures, HTML."""
+
+from __future__ import annotations
+
+import csv
+import html
+import json
+import math
+import os
+import statistics
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
+
+import yaml
+
+from offline_llmrl.experiments import (
+    BEHAVIOUR_METRICS,
+    METRICS,
+    ExperimentError,
+    Grid,
+    find_video,
+    is_finished,
+    load_experiment,
+    render_cell_video,
+    run_dir,
+)
+
+CSV_COLUMNS = ("grid", "cell", "label", "seed", "algo", "reward", "backend", "prompt",
+               "weight_a", "weight_b", "weight_c", "timesteps", "train_timesteps",
+               "train_episodes", "eval_episodes", "eval_seed", *METRICS, "std_env_reward", "run")
+Stat = tuple[float | None, float | None, int]  # mean, sample std (None for one seed), n
+
+
+def require_matplotlib() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ExperimentError("the report's figures need matplotlib: pip install matplotlib") from None
+
+
+def _json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
+    """One row per finished cell and seed, in grid order."""
+    rows = []
+    for c in grid.cells:
+        for seed in grid.seeds:
+            run = run_dir(out, c.name, seed)
+            if not is_finished(run):
+                continue
+            cfg = yaml.safe_load((run / "config.yml").read_text()) if (run / "config.yml").is_file() \
+                else c.config
+            summary, ev = _json(run / "summary.json"), _json(run / "eval.json")
+            combined = cfg.get("reward") == "combined"
+            weights = cfg.get("weights") or {}
+            row: dict[str, Any] = {
+                "grid": grid.name, "cell": c.name, "label": c.label, "seed": seed,
+                "algo": cfg.get("algo"), "reward": cfg.get("reward"), "backend": cfg.get("backend"),
+                "prompt": cfg.get("prompt"),
+                **{f"weight_{k}": (float(weights.get(k, 1.0)) if combined else None) for k in "abc"},
+                "timesteps": cfg.get("timesteps"), "train_timesteps": summary.get("timesteps"),
+                "train_episodes": summary.get("episodes"), "eval_episodes": ev.get("episodes"),
+                "eval_seed": ev.get("eval_seed"), "train_wall_s": summary.get("wall_s"),
+                "run": os.path.relpath(run, out),
+            }
+            for m in (*METRICS, "std_env_reward"):
+                if m not in row:
+                    row[m] = summary.get(m) if m.startswith("last20_") else ev.get(m)
+            rows.append(row)
+    return rows
+
+
+def _num(v: Any) -> float | None:
+    if v is None or v == "":
+        return None
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def stat(values: list[Any]) -> Stat:
+    """Mean and sample std over seeds of the finite values."""
+    xs = [x for x in (_num(v) for v in values) if x is not None]
+    if not xs:
+        return None, None, 0
+    return statistics.fmean(xs), (statistics.stdev(xs) if len(xs) > 1 else None), len(xs)
+
+
+def format_stat(s: Stat) -> str:
+    """``mean ± std`` with three decimals; one seed gives the mean alone, none gives ``–``."""
+    mean, std, _ = s
+    if mean is None:
+        return "–"
+    return f"{mean:.3f}" if std is None else f"{mean:.3f} ± {std:.3f}"
+
+
+def summarize(rows: list[dict[str, Any]], cell: str) -> dict[str, Stat]:
+    mine = [r for r in rows if r["cell"] == cell]
+    return {m: stat([r[m] for r in mine]) for m in METRICS}
+
+
+def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in CSV_COLUMNS})
+
+
+def _tables(grid: Grid, rows: list[dict[str, Any]]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(title, header, body) per research-question table."""
+    out = []
+    for t in grid.tables:
+        header = ["agent", "cell", "runs", *(METRICS[m][0] for m in t.metrics)]
+        body = []
+        for c in grid.table_cells(t):
+            s = summarize(rows, c.name)
+            runs = sum(r["cell"] == c.name for r in rows)
+            body.append([c.label, c.name, f"{runs}/{len(grid.seeds)}",
+                         *(format_stat(s[m]) for m in t.metrics)])
+        out.append((t.title, header, body))
+    return out
+
+
+def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
+    steps = sorted({int(c.config.get("timesteps", 0)) for c in grid.cells})
+    backends = sorted({str(c.config.get("backend", "rules")) for c in grid.cells})
+    total = len(grid.cells) * len(grid.seeds)
+    return (f"{len(rows)} of {total} runs finished ({len(grid.cells)} cells x seeds "
+            f"{', '.join(map(str, grid.seeds))}); {'/'.join(map(str, steps))} training steps; "
+            f"backends {', '.join(backends)}; evaluation: {grid.episodes} episodes on the unshaped "
+            f"env from seed {grid.eval_seed}. Cells show mean ± std over seeds.")
+
+
+def write_markdown(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None:
+    lines = [f"# {grid.title or grid.name}", ""]
+    if grid.description:
+        lines += [grid.description, ""]
+    lines += [_setup_line(grid, rows), ""]
+    for title, header, body in _tables(grid, rows):
+        lines += [f"## {title}", "", "| " + " | ".join(header) + " |",
+                  "|" + "|".join("---" for _ in header) + "|"]
+        lines += ["| " + " | ".join(b.replace("|", "\\|") for b in row) + " |" for row in body]
+        lines.append("")
+    path.write_text("\n".join(lines))
+
+
+def _episodes(run: Path) -> tuple[list[float], list[float], list[float]]:
+    steps, raw, shaped = [], [], []
+    path = run / "episodes.csv"
+    if path.is_file():
+        with path.open() as fh:
+            for r in csv.DictReader(fh):
+                t, e, s = (_num(r.get(k)) for k in ("timesteps", "env_return", "shaped_return"))
+                if t is not None and e is not None and s is not None:
+                    steps.append(t)
+                    raw.append(e)
+                    shaped.append(s)
+    return steps, raw, shaped
+
+
+def _smooth(ys: list[float], window: int = 5):
+    import numpy as np
+
+    y = np.asarray(ys, dtype=float)
+    w = max(1, min(window, len(y)))
+    return np.convolve(np.pad(y, (w - 1, 0), mode="edge"), np.ones(w) / w, mode="valid")
+
+
+def _name(grid: Grid) -> str:
+    return grid.title or grid.name
+
+
+def _bars(ax, grid: Grid, rows: list[dict[str, Any]], metric: str) -> None:
+    labels, means, stds = [], [], []
+    for c in grid.cells:
+        mean, std, _ = summarize(rows, c.name)[metric]
+        labels.append(c.label)
+        means.append(mean if mean is not None else 0.0)
+        stds.append(std or 0.0)
+    xs = range(len(labels))
+    ax.bar(xs, means, yerr=stds, capsize=3, color=[f"C{i % 10}" for i in xs])
+    ax.set_xticks(list(xs))
+    ax.set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel(METRICS[metric][1], fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def plot_learning_curves(grid: Grid, out: Path, path: Path) -> None:
+    """Raw and shaped episode return against training steps, mean ± std over seeds."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for i, c in enumerate(grid.cells):
+        curves = [_episodes(run_dir(out, c.name, s)) for s in grid.seeds
+                  if is_finished(run_dir(out, c.name, s))]
+        curves = [cv for cv in curves if cv[0]]
+        if not curves:
+            continue
+        for ax, k in zip(axes, (1, 2), strict=True):
+            color = f"C{i % 10}"
+            lo = max(cv[0][0] for cv in curves)
+            hi = min(cv[0][-1] for cv in curves)
+            if len(curves) > 1 and hi > lo:
+                xs = np.linspace(lo, hi, 60)
+                ys = np.array([np.interp(xs, cv[0], _smooth(cv[k])) for cv in curves])
+                ax.plot(xs, ys.mean(0), color=color, label=c.label)
+                ax.fill_between(xs, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0),
+                                color=color, alpha=0.2)
+            else:
+                for j, cv in enumerate(curves):
+                    ax.plot(cv[0], _smooth(cv[k]), color=color, marker=".",
+                            label=c.label if j == 0 else None)
+    for ax, what in zip(axes, ("raw (env) return", "shaped return"), strict=True):
+        ax.set_xlabel("training steps [env steps]")
+        ax.set_ylabel(f"{what} [reward per episode]")
+        ax.set_title(f"{what}, moving average of 5 episodes", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{_name(grid)} — learning curves, mean ± std over seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_eval_reward(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(grid.cells) + 2), 4.2))
+    _bars(ax, grid, rows, "mean_env_reward")
+    ax.set_title(f"{_name(grid)}\nevaluation return on the unshaped env ({grid.episodes} "
+                 "episodes per run), mean ± std over seeds", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_behaviour(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(max(10, 0.9 * len(grid.cells) * 3), 7))
+    for ax, m in zip(axes.flat, BEHAVIOUR_METRICS, strict=True):
+        _bars(ax, grid, rows, m)
+        ax.set_title(METRICS[m][0], fontsize=10)
+    fig.suptitle(f"{_name(grid)} — driving behaviour in evaluation, mean ± std over seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def make_figures(grid: Grid, rows: list[dict[str, Any]], out: Path) -> list[tuple[Path, str]]:
+    """The grid's figures as PNG under ``figures/``; (path, caption) each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    folder = out / "figures"
+    folder.mkdir(exist_ok=True)
+    made = []
+    if "learning_curves" in grid.figures:
+        plot_learning_curves(grid, out, folder / "learning_curves.png")
+        made.append((folder / "learning_curves.png",
+                     "Raw (env) and shaped return per training episode against training steps."))
+    if "eval_reward" in grid.figures:
+        plot_eval_reward(grid, rows, folder / "eval_reward.png")
+        made.append((folder / "eval_reward.png", "Evaluation return per agent on the unshaped env."))
+    if "behaviour" in grid.figures:
+        plot_behaviour(grid, rows, folder / "behaviour.png")
+        made.append((folder / "behaviour.png", "Behaviour metrics per agent in evaluation."))
+    return made
+
+
+def cell_videos(grid: Grid, out: Path, render: bool,
+                log: Callable[[str], None]) -> list[tuple[Path, str]]:
+    """One evaluation video per cell, from its first finished seed; rendered if missing."""
+    videos = []
+    for c in grid.cells:
+        seed = next((s for s in grid.seeds if is_finished(run_dir(out, c.name, s))), None)
+        if seed is None:
+            continue
+        run = run_dir(out, c.name, seed)
+        video = find_video(run)
+        if video is None and render:
+            try:
+                video = render_cell_video(run, grid.eval_seed)
+            except Exception as e:  # noqa: BLE001  (the report goes on without that video)
+                log(f"video of {c.name} seed {seed} failed: {type(e).__name__}: {e}")
+        if video is not None:
+            videos.append((video, f"{c.label} (seed {seed}, evaluation episode seed {grid.eval_seed})"))
+    return videos
+
+
+def _rel(path: Path, out: Path) -> str:
+    return quote(Path(os.path.relpath(path, out)).as_posix())
+
+
+# Marks <body data-loaded="true"> once every image decoded and every video has a frame,
+# "partial" with data-failed="<srcs>" if some failed, so a headless browser can check the page.
+_LOAD_CHECK = """<script>
+(function () {
+  function settled(el) {
+    if (el.tagName === "IMG") return el.complete;
+    return el.readyState >= 2 || el.error !== null || el.networkState === 3;
+  }
+  function ok(el) {
+    if (el.tagName === "IMG") return el.complete && el.naturalWidth > 0;
+    return el.readyState >= 2 && el.error === null;
+  }
+  function check() {
+    var media = Array.prototype.slice.call(document.querySelectorAll("img, video"));
+    if (!media.every(settled)) { setTimeout(check, 50); return; }
+    var failed = media.filter(function (el) { return !ok(el); })
+      .map(function (el) { return el.getAttribute("src"); });
+    document.body.setAttribute("data-media", String(media.length));
+    document.body.setAttribute("data-failed", failed.join(" "));
+    document.body.setAttribute("data-loaded", failed.length ? "partial" : "true");
+  }
+  window.addEventListener("load", check);
+})();
+</script>"""
+
+_STYLE = """<style>
+body { font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1200px; color: #222; }
+table { border-collapse: collapse; margin: 1rem 0; font-size: 0.9rem; }
+th, td { border: 1px solid #ccc; padding: 0.3rem 0.6rem; text-align: right; }
+td { white-space: nowrap; }
+th:first-child, td:first-child, th:nth-child(2), td:nth-child(2) { text-align: left; }
+figure { margin: 1rem 0; }
+img { max-width: 100%; }
+.videos { display: grid; grid-template-columns: repeat(auto-fill, minmax(520px, 1fr)); gap: 1rem; }
+.videos video, .videos img { width: 100%; image-rendering: pixelated; }
+figcaption { font-size: 0.85rem; color: #555; }
+</style>"""
+
+
+def write_html(grid: Grid, rows: list[dict[str, Any]], figures: list[tuple[Path, str]],
+               videos: list[tuple[Path, str]], out: Path, path: Path) -> None:
+    e = html.escape
+    parts = ["<!doctype html>", '<html lang="en"><head><meta charset="utf-8">',
+             f"<title>{e(grid.title or grid.name)}</title>", _STYLE, "</head><body>",
+             f"<h1>{e(grid.title or grid.name)}</h1>"]
+    if grid.description:
+        parts.append(f"<p>{e(grid.description)}</p>")
+    parts.append(f"<p>{e(_setup_line(grid, rows))}</p>")
+    for title, header, body in _tables(grid, rows):
+        parts.append(f"<h2>{e(title)}</h2><table><thead><tr>"
+                     + "".join(f"<th>{e(h)}</th>" for h in header) + "</tr></thead><tbody>")
+        parts += ["<tr>" + "".join(f"<td>{e(v)}</td>" for v in row) + "</tr>" for row in body]
+        parts.append("</tbody></table>")
+    if figures:
+        parts.append("<h2>Figures</h2>")
+        for fig, caption in figures:
+            parts.append(f'<figure><img src="{_rel(fig, out)}" alt="{e(caption)}">'
+                         f"<figcaption>{e(caption)}</figcaption></figure>")
+    if videos:
+        parts.append('<h2>Evaluation episodes</h2><div class="videos">')
+        for video, caption in videos:
+            src = _rel(video, out)
+            media = (f'<img src="{src}" alt="{e(caption)}">' if video.suffix == ".gif" else
+                     f'<video src="{src}" controls muted loop autoplay playsinline preload="auto">'
+                     "</video>")
+            parts.append(f"<figure>{media}<figcaption>{e(caption)}</figcaption></figure>")
+        parts.append("</div>")
+    parts.append('<p>Data: <a href="results.csv">results.csv</a> (one row per cell and seed), '
+                 '<a href="results.md">results.md</a>, <a href="grid.yml">grid.yml</a>.</p>')
+    parts += [_LOAD_CHECK, "</body></html>"]
+    path.write_text("\n".join(parts))
+
+
+def build_report(out: Path, video: bool = True, log: Callable[[str], None] = print) -> Path:
+    """results.csv, results.md, figures/ and report.html from the finished runs in ``out``."""
+    out = Path(out)
+    grid = load_experiment(out)
+    require_matplotlib()
+    rows = collect_rows(grid, out)
+    write_csv(rows, out / "results.csv")
+    write_markdown(grid, rows, out / "results.md")
+    figures = make_figures(grid, rows, out) if rows else []
+    videos = cell_videos(grid, out, video, log)
+    write_html(grid, rows, figures, videos, out, out / "report.html")
+    return out / "report.html"

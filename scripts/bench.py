@@ -1,0 +1,152 @@
+"""Side-by-side speed figures of the llama backend against its baselines, in one process.
+
+    python scripts/bench.py --json
+
+Same scenes and seeds for every variant. Latency: the paper's way (whole prompt every call, no KV
+reuse, free generation then a regex parse) against ours (fixed prefix kept in the KV cache,
+pre-filled JSON, grammar-constrained action; decision cache off). Throughput: DQN training on
+highway-fast-v0 with the env reward, the rules backend and the llama backend (cache on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
+from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
+from offline_llmrl.decision import ParseError, parse_answer  # noqa: E402
+from offline_llmrl.probe import sample_states  # noqa: E402
+from offline_llmrl.prompts import PromptTemplate  # noqa: E402
+from offline_llmrl.train import TrainConfig, build_env, hyperparams  # noqa: E402
+
+
+def pct(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))]
+
+
+def naive_latency(backend: LlamaBackend, requests, max_tokens: int) -> tuple[list[float], float]:
+    """The paper's way: every call evaluates the whole prompt and generates free text."""
+    llm = backend.llm
+    lat, valid = [], 0
+    for req in requests:
+        t0 = time.perf_counter()
+        llm.reset()  # no KV reuse
+        out = llm.create_chat_completion(req.messages, max_tokens=max_tokens, temperature=0.0)
+        text = out["choices"][0]["message"]["content"]
+        try:
+            best, _ = parse_answer(text)
+            valid += best in req.allowed
+        except ParseError:
+            pass
+        lat.append(time.perf_counter() - t0)
+    return lat, valid / len(requests)
+
+
+def ours_latency(backend: LlamaBackend, requests) -> tuple[list[float], float, float]:
+    before = dict(backend.stats)
+    lat, valid = [], 0
+    backend.decide(requests[0])  # the fixed prefix enters the KV cache once, as in training
+    for req in requests:
+        t0 = time.perf_counter()
+        d = backend.decide(req)
+        lat.append(time.perf_counter() - t0)
+        valid += d.best in req.allowed
+    calls = backend.stats["calls"] - before["calls"]
+    prefill = (backend.stats["prefill_tokens"] - before["prefill_tokens"]) / calls
+    return lat, valid / len(requests), prefill
+
+
+def train_throughput(cfg: TrainConfig, backend) -> tuple[float, dict]:
+    from stable_baselines3 import DQN
+
+    env = build_env(cfg, backend)
+    hp = hyperparams("dqn", cfg.env_id, {"learning_starts": 50})
+    model = DQN(env=env, seed=cfg.seed, verbose=0, **hp)
+    t0 = time.perf_counter()
+    model.learn(cfg.timesteps, progress_bar=False)
+    wall = time.perf_counter() - t0
+    timing = dict(env.timing)
+    env.close()
+    shares = {k: round(v / wall, 4) for k, v in timing.items() if k.endswith("_s")}
+    return cfg.timesteps / wall, shares
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--states", type=int, default=16, help="scenes for the latency figures")
+    ap.add_argument("--naive-max-tokens", type=int, default=96)
+    ap.add_argument("--train-steps", type=int, default=400)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    scenes = sample_states(args.states, args.seed)
+    backend = LlamaBackend(model=args.model, n_threads=args.threads, adapter="none")
+    paper = PromptTemplate.load("default")
+    compact = PromptTemplate.load("compact")
+    req_paper = [paper.render(s, "IDLE") for s in scenes]
+    req_compact = [compact.render(s, "IDLE") for s in scenes]
+
+    naive, naive_valid = naive_latency(backend, req_paper, args.naive_max_tokens)
+    ours, ours_valid, prefill = ours_latency(backend, req_paper)
+    ours_c, ours_c_valid, prefill_c = ours_latency(backend, req_compact)
+
+    base = dict(env_id="highway-fast-v0", algo="dqn", timesteps=args.train_steps, seed=args.seed,
+                progress_bar=False, checkpoint_every=0)
+    sps_env, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None)
+    from offline_llmrl.backends.rules import RulesBackend
+
+    sps_rules, _ = train_throughput(TrainConfig(backend="rules", reward="combined", **base),
+                                    RulesBackend())
+    cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
+    cached = CachedBackend(backend, cache)
+    sps_llama, shares = train_throughput(
+        TrainConfig(backend="llama", reward="combined", prompt="compact", **base), cached)
+
+    res = {
+        "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or '?'}",
+        "model": backend.model_id,
+        "threads": args.threads,
+        "states": args.states,
+        "naive_latency_p50_s": round(statistics.median(naive), 4),
+        "naive_valid_rate": naive_valid,
+        "latency_p50_s": round(statistics.median(ours), 4),
+        "latency_p95_s": round(pct(ours, 0.95), 4),
+        "latency_ratio": round(statistics.median(naive) / statistics.median(ours), 2),
+        "prefill_tokens_per_decision": round(prefill, 1),
+        "compact_latency_p50_s": round(statistics.median(ours_c), 4),
+        "compact_latency_p95_s": round(pct(ours_c, 0.95), 4),
+        "compact_latency_ratio": round(statistics.median(naive) / statistics.median(ours_c), 2),
+        "compact_prefill_tokens_per_decision": round(prefill_c, 1),
+        "valid_rate": min(ours_valid, ours_c_valid),
+        "train_steps": args.train_steps,
+        "steps_per_s_env": round(sps_env, 2),
+        "steps_per_s_rules": round(sps_rules, 2),
+        "steps_per_s_llama": round(sps_llama, 2),
+        "rules_vs_env_throughput": round(sps_rules / sps_env, 3),
+        "llama_vs_env_throughput": round(sps_llama / sps_env, 3),
+        "cache_hit_rate": round(cache.hit_rate, 4),
+        "llama_step_time_share": shares,
+    }
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        for k, v in res.items():
+            print(f"{k:36s} {v}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,325 @@
+"""Experiment grids end to end on tiny runs: outputs, tables against the CSV, resume, report page."""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from offline_llmrl import experiments as X
+from offline_llmrl.prompts import variants
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+TINY = {"policy_kwargs": {"net_arch": [8]},
+        "dqn": {"learning_starts": 16, "buffer_size": 500, "batch_size": 8},
+        "ppo": {"n_steps": 32, "batch_size": 16, "n_epochs": 1}}
+HEADER_TO_METRIC = {header: key for key, (header, _) in X.METRICS.items()}
+
+
+def cli(*args: str) -> int:
+    """``offline-llmrl ARGS`` in this process; its exit code."""
+    from offline_llmrl.cli import main
+
+    argv = sys.argv
+    sys.argv = ["offline-llmrl", *map(str, args)]
+    try:
+        main()
+    except SystemExit as e:
+        return int(e.code or 0)
+    finally:
+        sys.argv = argv
+    return 0
+
+
+def run_grid_cli(root: Path, *args: str) -> None:
+    """The CLI with an isolated decision cache; tiny hyperparameters written beside the output."""
+    hp = root / "tiny.yml"
+    hp.write_text(yaml.safe_dump(TINY))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(root / "decisions.sqlite"))
+        assert cli("experiment", *args, "--hyperparams", hp) == 0
+
+
+@pytest.fixture(scope="module")
+def rq1(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("rq1")
+    run_grid_cli(root, "rq1", "--out", root / "out", "--timesteps", "64", "--seeds", "0,1",
+                 "--episodes", "1")
+    return root / "out"
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def md_tables(text: str) -> dict[str, list[dict[str, str]]]:
+    """``## title`` -> rows of the Markdown table under it, as header -> cell text."""
+    tables: dict[str, list[dict[str, str]]] = {}
+    title, header = None, None
+    for line in text.splitlines():
+        if line.startswith("## "):
+            title, header = line[3:].strip(), None
+            tables[title] = []
+        elif line.startswith("|") and title is not None:
+            cells = [c.strip() for c in line.strip().strip("|").split(" | ")]
+            if header is None:
+                header = cells
+            elif not set(line) <= set("|-"):
+                tables[title].append(dict(zip(header, cells, strict=True)))
+    return tables
+
+
+def expected(values: list[str]) -> str:
+    xs = [float(v) for v in values if v not in ("", "nan")]
+    if not xs:
+        return "–"
+    mean = statistics.fmean(xs)
+    return f"{mean:.3f}" if len(xs) == 1 else f"{mean:.3f} ± {statistics.stdev(xs):.3f}"
+
+
+def check_outputs(out: Path, grid: X.Grid, seeds: list[int], videos: bool) -> list[dict[str, str]]:
+    """Every output exists and holds numbers; every table cell is the mean ± std of the CSV."""
+    rows = read_csv(out / "results.csv")
+    assert len(rows) == len(grid.cells) * len(seeds)
+    want = {(c.name, s) for c in grid.cells for s in seeds}
+    assert {(r["cell"], int(r["seed"])) for r in rows} == want
+    for r in rows:
+        for m in ("mean_env_reward", "collision_rate", "mean_speed", "lane_changes_per_episode",
+                  "llm_agreement", "last20_env_return", "train_wall_s"):
+            assert math.isfinite(float(r[m])), (r["cell"], m, r[m])
+        assert 0.0 <= float(r["collision_rate"]) <= 1.0
+        assert float(r["mean_speed"]) > 0
+        assert (out / r["run"] / "model.zip").is_file() and (out / r["run"] / "eval.json").is_file()
+    tables = md_tables((out / "results.md").read_text())
+    assert list(tables) == [t.title for t in grid.tables]
+    for t in grid.tables:
+        body = tables[t.title]
+        assert [b["cell"] for b in body] == [c.name for c in grid.table_cells(t)]
+        for b in body:
+            mine = [r for r in rows if r["cell"] == b["cell"]]
+            assert b["runs"] == f"{len(mine)}/{len(seeds)}"
+            for header, text in b.items():
+                if header in HEADER_TO_METRIC:
+                    assert text == expected([r[HEADER_TO_METRIC[header]] for r in mine]), (b, header)
+            assert b[X.METRICS[t.metrics[0]][0]] != "–"
+    for name in grid.figures:
+        png = out / "figures" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    html = (out / "report.html").read_text()
+    srcs = re.findall(r'(?:src|href)="([^"]+)"', html)
+    assert srcs and all((out / s).is_file() for s in srcs), srcs
+    assert all(not s.startswith(("/", "file:", "http")) for s in srcs)
+    for c in grid.cells:
+        video = X.find_video(X.run_dir(out, c.name, seeds[0]))
+        assert (video is not None) == videos
+        if video is not None:
+            assert video.stat().st_size > 1000 and video.relative_to(out).as_posix() in html
+    return rows
+
+
+def test_named_grids_are_shipped_and_parse():
+    assert {"rq1", "rq2", "rq3"} <= set(X.grid_names())
+    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
+    assert '"experiments" = "offline_llmrl/_data/experiments"' in pyproject
+    rq1, rq2, rq3 = (X.load_grid(n) for n in ("rq1", "rq2", "rq3"))
+    cfg = {c.name: c.config for c in rq1.cells}
+    assert (cfg["dqn-env"]["algo"], cfg["dqn-env"]["reward"], cfg["dqn-env"]["backend"]) == \
+        ("dqn", "env", "none")
+    assert (cfg["ppo-env"]["algo"], cfg["ppo-env"]["backend"]) == ("ppo", "none")
+    assert (cfg["dqn-llm"]["reward"], cfg["dqn-llm"]["backend"]) == ("combined", "rules")
+    assert len(rq1.seeds) >= 3 and rq1.episodes == 5
+    rewards = {c.name: c.config["reward"] for c in rq2.cells}
+    assert rewards["absolute"] == "absolute" and rewards["next-best"] == "next-best"
+    sweep = sorted(c.config["weights"]["c"] for c in rq2.cells if c.name.startswith("combined"))
+    assert len(sweep) >= 3 and all(c.config["weights"]["a"] == 1.0 for c in rq2.cells
+                                   if c.config["reward"] == "combined")
+    prompts = sorted(c.config["prompt"] for c in rq3.cells)
+    assert prompts == ["aggressive", "conservative", "default", "refined"]
+    assert set(prompts) <= set(variants())
+    assert len({c.config["backend"] for c in rq3.cells}) == 1
+    for g in (rq1, rq2, rq3):
+        X.validate(g)
+
+
+def test_overrides_touch_only_llm_cells_and_split_hyperparams():
+    g = X.override(X.load_grid("rq1"), backend="llama", timesteps=80, seeds=[3, 4], episodes=7,
+                   hyperparams=TINY)
+    cfg = {c.name: c.config for c in g.cells}
+    assert cfg["dqn-env"]["backend"] == "none" and cfg["dqn-llm"]["backend"] == "llama"
+    assert {c["timesteps"] for c in cfg.values()} == {80} and g.seeds == [3, 4] and g.episodes == 7
+    assert cfg["ppo-env"]["hyperparams"] == {"policy_kwargs": {"net_arch": [8]}, **TINY["ppo"]}
+    assert cfg["dqn-env"]["hyperparams"]["learning_starts"] == 16
+    assert "n_steps" not in cfg["dqn-env"]["hyperparams"]
+    assert X.parse_seeds("0-2,5") == [0, 1, 2, 5]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["experiment", "rq9"], ["rq1", "rq2", "rq3"]),
+    (["experiment", "rq1", "--executor", "dask"], ["local", "ray"]),
+    (["experiment", "rq1", "--seeds", "a,b"], ["0,1,2"]),
+    (["experiment", "rq1", "--jobs", "0"], ["--jobs"]),
+    (["experiment", "rq1", "--backend", "none"], ["rules", "llama"]),
+    (["report", "."], ["grid.yml"]),
+    (["video", ".", "--format", "avi"], ["mp4", "gif"]),
+])
+def test_bad_input_is_one_line_and_exit_2(args, words, capsys):
+    assert cli(*args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err and all(w in err for w in words), err
+
+
+def test_bad_grid_file_names_the_cell_and_valid_fields(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("cells:\n  - {name: x, algo: dqn, rewrd: env}\n")
+    assert cli("experiment", bad, "--out", tmp_path / "o") == 2
+    err = capsys.readouterr().err
+    assert "bad.yaml" in err and "rewrd" in err and "reward" in err
+    bad.write_text("cells:\n  - {name: x, reward: combined, backend: none}\n")
+    assert cli("experiment", bad, "--out", tmp_path / "o") == 2
+    assert "cell x" in capsys.readouterr().err
+
+
+def test_rq1_outputs_hold_numbers_and_tables_match_csv(rq1):
+    grid = X.load_experiment(rq1)
+    rows = check_outputs(rq1, grid, [0, 1], videos=True)
+    assert {r["backend"] for r in rows if r["cell"] != "dqn-llm"} == {"none"}
+    assert {r["algo"] for r in rows} == {"dqn", "ppo"}
+    assert all(r["eval_episodes"] == "1" for r in rows)
+
+
+def test_rq2_sweeps_the_llm_weight(tmp_path):
+    out = tmp_path / "out"
+    run_grid_cli(tmp_path, "rq2", "--out", out, "--timesteps", "40", "--seeds", "0",
+                 "--episodes", "1", "--no-video")
+    rows = check_outputs(out, X.load_experiment(out), [0], videos=False)
+    weights = {r["cell"]: r["weight_c"] for r in rows}
+    assert weights["combined-c0.5"] == "0.5" and weights["combined-c2"] == "2.0"
+    assert weights["absolute"] == "" and {r["reward"] for r in rows} == \
+        {"absolute", "next-best", "combined"}
+
+
+def my_grid(tmp_path: Path, cells: list[dict]) -> Path:
+    grid = tmp_path / "my-grid.yaml"
+    grid.write_text(yaml.safe_dump({
+        "name": "mine", "title": "A custom grid", "seeds": [0], "episodes": 1, "video": False,
+        "defaults": {"timesteps": 40, "backend": "rules", "algo": "dqn"}, "cells": cells}))
+    return grid
+
+
+def test_grid_file_runs_in_parallel_processes(tmp_path):
+    grid = my_grid(tmp_path, [{"name": "env", "label": "DQN, env", "reward": "env", "backend": "none"},
+                              {"name": "llm", "label": "DQN, combined", "reward": "combined"}])
+    out = tmp_path / "out"
+    run_grid_cli(tmp_path, grid, "--out", out, "--jobs", "2")
+    rows = check_outputs(out, X.load_experiment(out), [0], videos=False)
+    assert {r["backend"] for r in rows} == {"none", "rules"}
+
+
+def test_rq3_compares_prompt_variants(tmp_path):
+    out = tmp_path / "out"
+    run_grid_cli(tmp_path, "rq3", "--out", out, "--timesteps", "40", "--seeds", "0",
+                 "--episodes", "1", "--no-video")
+    grid = X.load_experiment(out)
+    rows = check_outputs(out, grid, [0], videos=False)
+    assert sorted(r["prompt"] for r in rows) == sorted(c.config["prompt"] for c in grid.cells)
+    table = next(iter(md_tables((out / "results.md").read_text()).values()))
+    assert {"lane changes / episode", "time headway [s]", "headway < 1 s", "speed [m/s]",
+            "collision rate", "LLM agreement"} <= set(table[0])
+
+
+def test_rerun_skips_finished_and_resumes_killed_runs(rq1, tmp_path, capsys):
+    out = tmp_path / "out"
+    shutil.copytree(rq1, out)
+    untouched = X.run_dir(out, "ppo-env", 1) / "model.zip"
+    before = untouched.stat().st_mtime_ns
+    (X.run_dir(out, "dqn-env", 1) / "eval.json").unlink()
+    killed = X.run_dir(out, "dqn-llm", 1)
+    (killed / "model.zip").unlink()
+    (killed / "summary.json").unlink()
+    capsys.readouterr()
+    run_grid_cli(tmp_path, "rq1", "--out", out, "--timesteps", "64", "--seeds", "0,1",
+                 "--episodes", "1")
+    log = capsys.readouterr().out
+    assert "4 of 6 runs already finished" in log
+    assert "dqn-env seed 1: evaluated" in log and "dqn-llm seed 1: trained and evaluated" in log
+    assert untouched.stat().st_mtime_ns == before
+    check_outputs(out, X.load_experiment(out), [0, 1], videos=True)
+
+
+def test_rerun_with_another_config_refuses_stale_cells(rq1, capsys):
+    assert cli("experiment", "rq1", "--out", rq1, "--timesteps", "65", "--seeds", "0,1") == 2
+    assert "timesteps" in capsys.readouterr().err
+
+
+def test_report_command_rebuilds_from_finished_cells(rq1, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(rq1, out)
+    shutil.rmtree(X.run_dir(out, "ppo-env", 1))
+    for name in ("results.csv", "results.md", "report.html"):
+        (out / name).unlink()
+    shutil.rmtree(out / "figures")
+    assert cli("report", out) == 0
+    rows = read_csv(out / "results.csv")
+    assert len(rows) == 5
+    table = next(iter(md_tables((out / "results.md").read_text()).values()))
+    ppo = next(b for b in table if b["cell"] == "ppo-env")
+    assert ppo["runs"] == "1/2"
+    assert ppo["eval return"] == expected([r["mean_env_reward"] for r in rows if r["cell"] == "ppo-env"])
+    assert all((out / "figures" / f"{f}.png").is_file() for f in X.FIGURES)
+
+
+@pytest.mark.skipif(CHROMIUM is None,
+                    reason="no Chromium for the page check: apt-get install chromium")
+def test_report_page_loads_every_figure_and_video_in_a_browser(rq1, tmp_path):
+    html = (rq1 / "report.html").read_text()
+    media = len(re.findall(r"<(?:img|video)\b", html))
+    assert media == len(X.FIGURES) + 3
+    proc = subprocess.run(
+        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000", "--dump-dom",
+         (rq1 / "report.html").resolve().as_uri()],
+        capture_output=True, text=True, timeout=90, check=False)
+    body = re.search(r"<body[^>]*>", proc.stdout)
+    assert body, proc.stderr[-2000:]
+    assert f'data-media="{media}"' in body.group(0), body.group(0)
+    assert 'data-loaded="true"' in body.group(0), body.group(0)
+
+
+def test_video_command_writes_a_non_blank_gif(trained_run, tmp_path):
+    from PIL import Image
+
+    assert cli("video", trained_run, "--episodes", "1", "--seed", "7", "--out", tmp_path,
+               "--format", "gif") == 0
+    gif = tmp_path / f"{trained_run.name}-seed7.gif"
+    with Image.open(gif) as im:
+        assert im.n_frames > 10 and im.size[0] > im.size[1] > 50
+        lo, hi = im.convert("L").getextrema()
+        assert hi - lo > 50  # drawn road and cars, not an empty surface
+
+
+def test_ray_missing_names_the_install(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert cli("experiment", "rq1", "--executor", "ray") == 2
+    assert "pip install" in capsys.readouterr().err
+
+
+def test_ray_executor_on_a_local_ray(tmp_path):
+    ray = pytest.importorskip("ray", reason="Ray is optional: pip install 'ray[default]'")
+    grid = my_grid(tmp_path, [{"name": "llm", "label": "DQN, combined", "reward": "combined"}])
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        out = tmp_path / "out"
+        run_grid_cli(tmp_path, grid, "--out", out, "--executor", "ray")
+        check_outputs(out, X.load_experiment(out), [0], videos=False)
+    finally:
+        ray.shutdown()

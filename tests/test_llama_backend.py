@@ -1,0 +1,168 @@
+"""The llama backend on the real bundled model (fetched by the set-up, never mocked)."""
+
+from __future__ import annotations
+
+import csv
+import multiprocessing as mp
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+llama_cpp = pytest.importorskip("llama_cpp", reason="the llama extra is not installed")
+
+from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
+from offline_llmrl.cache import CachedBackend, DecisionCache, cache_key  # noqa: E402
+from offline_llmrl.decision import Decision  # noqa: E402
+from offline_llmrl.models import SMOLLM2, ModelError, default_model_path, fetch  # noqa: E402
+from offline_llmrl.probe import sample_states  # noqa: E402
+from offline_llmrl.prompts import PromptTemplate  # noqa: E402
+from offline_llmrl.train import TrainConfig, train  # noqa: E402
+
+CLI = [sys.executable, "-m", "offline_llmrl.cli"]
+
+
+@pytest.fixture(scope="module")
+def backend() -> LlamaBackend:
+    fetch()
+    return LlamaBackend(n_threads=2, adapter="none")
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return sample_states(50, seed=7)
+
+
+def test_fifty_varied_scenes_give_valid_decisions(backend, scenes):
+    template = PromptTemplate.load("compact")
+    lanes = {len(s.lanes) for s in scenes}
+    assert len(lanes) >= 3, "the sample should span several lane counts"
+    for s in scenes:
+        d = backend.decide(template.render(s, "IDLE"))
+        assert d.valid and d.best in s.available_actions, (d, s.available_actions)
+        assert d.raw == f'{{"decision": "{d.best}"}}'
+
+
+def test_paper_prompt_is_valid_too(backend, scenes):
+    template = PromptTemplate.load("default")
+    for s in scenes[:3]:
+        d = backend.decide(template.render(s, "FASTER"))
+        assert d.best in s.available_actions
+
+
+def test_two_answer_mode_gives_two_actions(backend, scenes):
+    template = PromptTemplate.load("compact")
+    for s in scenes[:5]:
+        d = backend.decide(template.render(s, "IDLE", mode="two"))
+        assert d.best in s.available_actions and d.second in s.available_actions
+        assert '"decision2"' in d.raw
+
+
+def test_same_prompt_same_decision_with_or_without_kv_reuse(backend, scenes):
+    template = PromptTemplate.load("compact")
+    req = template.render(scenes[11], "LANE_LEFT")
+    first = backend.decide(req)
+    backend.decide(template.render(scenes[12], "IDLE"))
+    second = backend.decide(req)  # prefix reused from a different scene
+    backend.llm.reset()
+    third = backend.decide(req)  # nothing reused
+    assert first.raw == second.raw == third.raw
+
+
+def test_fixed_prefix_is_not_evaluated_again(backend, scenes):
+    template = PromptTemplate.load("default")
+    backend.decide(template.render(scenes[0], "IDLE"))
+    before = dict(backend.stats)
+    backend.decide(template.render(scenes[1], "IDLE"))
+    prompt = backend.stats["prompt_tokens"] - before["prompt_tokens"]
+    prefill = backend.stats["prefill_tokens"] - before["prefill_tokens"]
+    assert prefill < prompt * 0.7, (prefill, prompt)
+
+
+class _Counting:
+    """The real backend, counting how often it is called."""
+
+    def __init__(self, inner: LlamaBackend) -> None:
+        self.inner, self.name, self.model_id, self.calls = inner, inner.name, inner.model_id, 0
+
+    def decide(self, request):
+        self.calls += 1
+        return self.inner.decide(request)
+
+
+def test_cache_returns_stored_decision_without_the_model(backend, scenes, tmp_path):
+    counting = _Counting(backend)
+    cached = CachedBackend(counting, DecisionCache(tmp_path / "c.sqlite"))
+    req = PromptTemplate.load("compact").render(scenes[3], "IDLE")
+    a = cached.decide(req)
+    b = cached.decide(req)
+    assert counting.calls == 1
+    assert b.cached and not a.cached and a.best == b.best
+    # another process sees it too (the cache is shared across runs)
+    again = CachedBackend(counting, DecisionCache(tmp_path / "c.sqlite")).decide(req)
+    assert again.cached and counting.calls == 1
+
+
+def _write_then_die(path: str, key: str) -> None:
+    cache = DecisionCache(path)
+    cache.put(key, "llama", "m", Decision(best="SLOWER", raw="x"))
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_cache_survives_a_killed_writer(tmp_path, scenes):
+    path = tmp_path / "killed.sqlite"
+    req = PromptTemplate.load("compact").render(scenes[4], "IDLE")
+    key = cache_key("llama", "m", req)
+    proc = mp.get_context("spawn").Process(target=_write_then_die, args=(str(path), key))
+    proc.start()
+    proc.join(60)
+    assert proc.exitcode == -signal.SIGKILL
+    hit = DecisionCache(path).get(key)
+    assert hit is not None and hit.best == "SLOWER"
+
+
+def _ask(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, "ask", "--backend", "llama", "--no-cache", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_missing_model_names_models_fetch(tmp_path):
+    res = _ask("--model", str(tmp_path / SMOLLM2.file))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "models fetch" in lines[0] and "not found" in lines[0]
+
+
+def test_corrupt_model_names_models_fetch(tmp_path):
+    bad = tmp_path / "broken.gguf"
+    bad.write_bytes(b"not a model at all" * 100)
+    res = _ask("--model", str(bad))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "models fetch" in lines[0] and "Traceback" not in res.stderr
+
+
+def test_truncated_gguf_is_one_line_error(tmp_path):
+    head = default_model_path().read_bytes()[: 1 << 16]
+    bad = tmp_path / "truncated.gguf"
+    bad.write_bytes(head)
+    with pytest.raises(ModelError, match="models fetch"):
+        LlamaBackend(model=bad, adapter="none")
+
+
+def test_short_llama_training_logs_agreement(tmp_path):
+    cfg = TrainConfig(backend="llama", reward="combined", prompt="compact", timesteps=40,
+                      hyperparams={"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10,
+                                   "buffer_size": 500},
+                      backend_options={"adapter": "none"}, progress_bar=False,
+                      checkpoint_every=0)
+    summary = train(cfg, tmp_path / "run")
+    assert summary["timesteps"] == 40
+    rows = list(csv.DictReader((tmp_path / "run" / "episodes.csv").open()))
+    assert rows, "at least one finished episode"
+    agreement = [float(r["llm_agreement"]) for r in rows]
+    assert all(0.0 <= a <= 1.0 for a in agreement)
+    assert Path(tmp_path / "run" / "model.zip").exists()

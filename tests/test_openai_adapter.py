@@ -1,0 +1,407 @@
+"""The OpenAI adapter against a real llama.cpp server and against small faulty servers.
+
+Every server listens on 127.0.0.1 only. The llama.cpp server tests skip when llama-cpp-python,
+its server dependencies or the bundled model are missing; the fault tests need only openai.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from collections.abc import Iterator
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("openai", reason="the openai backend needs `pip install openai`")
+
+from offline_llmrl import train as train_mod  # noqa: E402
+from offline_llmrl.actions import ACTIONS  # noqa: E402
+from offline_llmrl.backends import BackendError, make_backend  # noqa: E402
+from offline_llmrl.backends.openai_chat import NO_DECISION, OpenAIBackend  # noqa: E402
+from offline_llmrl.env import make_raw_env  # noqa: E402
+from offline_llmrl.prompts import PromptTemplate  # noqa: E402
+from offline_llmrl.scene import Scene  # noqa: E402
+from offline_llmrl.train import TrainConfig, train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "SmolLM2-135M-Instruct.Q4_1.gguf"
+SERVER_DEPS = ("llama_cpp", "uvicorn", "fastapi", "sse_starlette", "starlette_context",
+               "pydantic_settings")
+TINY_HP = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
+# short retries so a fault costs milliseconds, not seconds
+FAST_FAULTS = {"timeout_s": 0.25, "max_retries": 1, "backoff_s": 0.01, "backoff_max_s": 0.02}
+
+
+def _missing_server_deps() -> list[str]:
+    return [m for m in SERVER_DEPS if importlib.util.find_spec(m) is None]
+
+
+needs_llama_server = pytest.mark.skipif(
+    bool(_missing_server_deps()) or not MODEL.exists(),
+    reason=f"llama.cpp server needs {', '.join(_missing_server_deps()) or 'nothing more'}"
+           f"{'' if MODEL.exists() else ' and ' + str(MODEL)}")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _scene(seed: int = 0) -> Scene:
+    env = make_raw_env("highway-fast-v0")
+    env.reset(seed=seed)
+    scene = Scene.from_env(env)
+    env.close()
+    return scene
+
+
+def _request(mode: str = "one", seed: int = 0, variant: str = "default"):
+    return PromptTemplate.load(variant).render(_scene(seed), None, mode)
+
+
+# ---- a real llama.cpp server ----
+
+
+class LlamaServer:
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}/v1"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "llama_cpp.server", "--model", str(MODEL), "--host", "127.0.0.1",
+             "--port", str(self.port), "--n_ctx", "2048"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"llama_cpp.server exited with {self.proc.returncode}")
+            try:
+                urllib.request.urlopen(f"{self.url}/models", timeout=1).close()
+                return
+            except OSError:
+                time.sleep(0.3)
+        self.stop()
+        raise RuntimeError("llama_cpp.server did not answer within 120 s")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def llama_server() -> Iterator[LlamaServer]:
+    server = LlamaServer()
+    yield server
+    server.stop()
+
+
+def _cli_env(tmp_path: Path) -> dict[str, str]:
+    env = dict(os.environ, OFFLINE_LLMRL_CACHE=str(tmp_path / "cache.sqlite"))
+    env.pop("OPENAI_API_KEY", None)  # a loopback server needs none
+    env.pop("OPENAI_BASE_URL", None)
+    return env
+
+
+def _cli(*args: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    exe = Path(sys.executable).with_name("offline-llmrl")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "offline_llmrl.cli"]
+    return subprocess.run(cmd + list(args), capture_output=True, text=True, env=_cli_env(tmp_path),
+                          timeout=300)
+
+
+def _answer_regex(mode: str, allowed: tuple[str, ...]) -> re.Pattern:
+    a = "(" + "|".join(allowed) + ")"
+    if mode == "one":
+        return re.compile(r'\{"decision": "' + a + r'"\}')
+    return re.compile(r'\{"decision1": "' + a + r'", "decision2": "' + a + r'"\}')
+
+
+@needs_llama_server
+def test_ask_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path) -> None:
+    res = _cli("ask", "--backend", "openai", "--base-url", llama_server.url, "--json",
+               tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["backend"] == "openai" and out["valid"] is True
+    assert out["best"] in ACTIONS
+    assert out["model"].endswith("@" + llama_server.url)
+
+
+@needs_llama_server
+@pytest.mark.parametrize("mode", ["one", "two"])
+def test_grammar_reaches_llama_server(llama_server: LlamaServer, mode: str,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    b = OpenAIBackend(base_url=llama_server.url)
+    req = _request(mode)
+    d = b.decide(req)
+    # only the grammar makes a 135M model answer exactly this JSON
+    assert _answer_regex(mode, req.allowed).fullmatch(d.raw), d.raw
+    assert d.valid and d.best in req.allowed
+    assert (d.second in req.allowed) if mode == "two" else d.second is None
+    assert b.stats["grammar_rejected"] == 0 and b.stats["failures"] == 0
+
+
+@needs_llama_server
+def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path) -> None:
+    (tmp_path / "hp.yaml").write_text(json.dumps(TINY_HP))
+    (tmp_path / "env.yaml").write_text(json.dumps({"duration": 10}))
+    run = tmp_path / "run"
+    res = _cli("train", "--backend", "openai", "--base-url", llama_server.url,
+               "--prompt", "compact", "--config", str(tmp_path / "env.yaml"),
+               "--hyperparams", str(tmp_path / "hp.yaml"), "--timesteps", "40", "--no-progress",
+               "--checkpoint-every", "0", "--out", str(run), tmp_path=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["timesteps"] == 40
+    rows = _rows(run)
+    assert rows and all(int(r["llm_invalid"]) == 0 for r in rows)
+
+
+@needs_llama_server
+def test_server_stopped_mid_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    server = LlamaServer()
+    real_decide = OpenAIBackend.decide
+    calls = {"n": 0}
+
+    def decide(self: OpenAIBackend, request: Any):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            server.stop()  # the server goes away between two steps
+        return real_decide(self, request)
+
+    monkeypatch.setattr(OpenAIBackend, "decide", decide)
+    try:
+        # a real model may take a while per answer on a busy machine: no short timeout here
+        backend, summary = _train(tmp_path, server.url, "fallback", timesteps=10,
+                                  faults={**FAST_FAULTS, "timeout_s": 120.0})
+    finally:
+        server.stop()
+    assert summary["timesteps"] == 10
+    assert backend.stats["calls"] == 10 and backend.stats["failures"] == 8
+    assert backend.stats["errors"] == 8 and backend.stats["retries"] == 8
+    rows = _rows(tmp_path / "run")
+    assert sum(int(r["llm_invalid"]) for r in rows) >= 1
+    assert int(rows[0]["llm_invalid"]) < int(rows[0]["length"])  # the first calls were answered
+    with pytest.raises(BackendError, match="APIConnectionError"):
+        OpenAIBackend(base_url=server.url, on_error="fail", **FAST_FAULTS).decide(_request())
+
+
+# ---- small servers of the test's own: slow, junk, 500, 429, no grammar ----
+
+JUNK = "Lorem ipsum dolor sit amet, the road is wide and blue."
+
+
+def completion(text: str) -> dict[str, Any]:
+    return {"id": "chatcmpl-test", "object": "chat.completion", "created": 0, "model": "test",
+            "choices": [{"index": 0, "finish_reason": "stop",
+                         "message": {"role": "assistant", "content": text}}],
+            "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
+
+
+class FakeServer:
+    """A chat-completions endpoint with one behaviour; records each request body."""
+
+    def __init__(self, behaviour: str) -> None:
+        self.behaviour = behaviour
+        self.bodies: list[dict[str, Any]] = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:  # noqa: N802
+                n = int(self.headers.get("Content-Length", 0))
+                body = json.loads(self.rfile.read(n) or b"{}")
+                outer.bodies.append(body)
+                try:
+                    outer.respond(self, body)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass  # the client gave up first, as it should
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.httpd.daemon_threads = True
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+        self.thread.start()
+
+    def respond(self, h: BaseHTTPRequestHandler, body: dict[str, Any]) -> None:
+        b = self.behaviour
+        if b == "slow":
+            time.sleep(1.0)  # well past the client's 0.25 s timeout
+            self._send(h, 200, completion('{"decision": "IDLE"}'))
+        elif b == "junk":
+            self._send(h, 200, completion(JUNK))
+        elif b == "notjson":
+            self._send(h, 200, b"<html>proxy error</html>", "text/html")
+        elif b == "500":
+            self._send(h, 500, {"error": {"message": "model crashed", "type": "server_error"}})
+        elif b == "429":
+            self._send(h, 429, {"error": {"message": "slow down", "type": "rate_limit"}},
+                       headers={"Retry-After": "0"})
+        elif b == "nogrammar":
+            if "grammar" in body:
+                self._send(h, 400, {"error": {"message": "Unrecognized request argument: grammar",
+                                              "type": "invalid_request_error"}})
+            else:
+                self._send(h, 200, completion('Final Answer: "decision": {"SLOWER"}'))
+        else:
+            raise AssertionError(b)
+
+    @staticmethod
+    def _send(h: BaseHTTPRequestHandler, status: int, payload: Any, ctype: str = "application/json",
+              headers: dict[str, str] | None = None) -> None:
+        data = payload if isinstance(payload, bytes) else json.dumps(payload).encode()
+        h.send_response(status)
+        h.send_header("Content-Type", ctype)
+        h.send_header("Content-Length", str(len(data)))
+        for k, v in (headers or {}).items():
+            h.send_header(k, v)
+        h.end_headers()
+        h.wfile.write(data)
+
+    def close(self) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+@pytest.fixture
+def fake(request: pytest.FixtureRequest) -> Iterator[FakeServer]:
+    server = FakeServer(request.param)
+    yield server
+    server.close()
+
+
+def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
+           timesteps: int = 12, faults: dict[str, Any] | None = None
+           ) -> tuple[OpenAIBackend, dict[str, Any]]:
+    """A tiny in-process run; returns the backend it built (for its stats) and the summary."""
+    built: list[Any] = []
+    real = train_mod.make_backend
+
+    def capture(name: str, **options: Any):
+        built.append(real(name, **options))
+        return built[-1]
+
+    cfg = TrainConfig(backend="openai", reward=reward, timesteps=timesteps,
+                      env_config={"duration": 4}, hyperparams=dict(TINY_HP),
+                      backend_options={"base_url": url, "on_error": on_error,
+                                       **(FAST_FAULTS if faults is None else faults)},
+                      cache=False, checkpoint_every=0, progress_bar=False)
+    old = train_mod.make_backend
+    train_mod.make_backend = capture
+    try:
+        summary = train(cfg, tmp_path / "run", argv=["test"])
+    finally:
+        train_mod.make_backend = old
+    return built[0], summary
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / "episodes.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+FAULTS = ["slow", "junk", "notjson", "500", "429"]
+
+
+@pytest.mark.parametrize("fake", FAULTS, indirect=True)
+def test_training_survives_faulty_server(fake: FakeServer, tmp_path: Path,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    backend, summary = _train(tmp_path, fake.url, "fallback")
+    assert summary["timesteps"] == 12 and summary["episodes"] >= 2
+    st = backend.stats
+    assert st["calls"] == 12 and st["failures"] == 12
+    if fake.behaviour in ("junk", "notjson"):
+        assert st["invalid"] == 12 and st["retries"] == 0
+    else:
+        assert st["errors"] == 12 and st["retries"] == 12  # one retry each, then the fallback
+    rows = _rows(tmp_path / "run")
+    # every step's decision failed: each finished episode counts all its steps as invalid
+    assert all(int(r["llm_invalid"]) == int(r["length"]) for r in rows)
+    # the rules stood in: the agent still got an LLM-shaped reward
+    assert all(r["llm_agreement"] not in ("", "nan") for r in rows)
+
+
+@pytest.mark.parametrize("fake", FAULTS, indirect=True)
+def test_on_error_fail_raises(fake: FakeServer, tmp_path: Path,
+                              monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    with pytest.raises(BackendError, match="openai backend"):
+        _train(tmp_path, fake.url, "fail")
+
+
+@pytest.mark.parametrize("fake", ["junk"], indirect=True)
+def test_on_error_zero_gives_no_llm_reward(fake: FakeServer, tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    b = OpenAIBackend(base_url=fake.url, on_error="zero", **FAST_FAULTS)
+    d = b.decide(_request())
+    assert d.best == NO_DECISION and not d.valid and d.raw == JUNK and "error" in d.extra
+    backend, _ = _train(tmp_path, fake.url, "zero", reward="absolute")
+    rows = _rows(tmp_path / "run")
+    assert rows and all(float(r["shaped_return"]) == 0.0 for r in rows)
+    assert all(int(r["llm_invalid"]) == int(r["length"]) for r in rows)
+    assert backend.stats["failures"] == 12
+
+
+@pytest.mark.parametrize("fake", ["500"], indirect=True)
+def test_invalid_decisions_are_not_cached(fake: FakeServer, tmp_path: Path,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    from offline_llmrl.cache import CachedBackend, DecisionCache
+
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    cache = DecisionCache(tmp_path / "c.sqlite")
+    b = CachedBackend(OpenAIBackend(base_url=fake.url, on_error="zero", **FAST_FAULTS), cache)
+    assert b.decide(_request()).best == NO_DECISION
+    assert len(cache) == 0
+
+
+@pytest.mark.parametrize("fake", ["nogrammar"], indirect=True)
+def test_grammar_dropped_after_400(fake: FakeServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    b = OpenAIBackend(base_url=fake.url, **FAST_FAULTS)
+    first, second = b.decide(_request()), b.decide(_request("two"))
+    # the paper's answer form parses; the grammar was tried once, then never sent again
+    assert first.valid and first.best == "SLOWER" and second.valid
+    assert ["grammar" in body for body in fake.bodies] == [True, False, False]
+    assert b.stats["grammar_rejected"] == 1 and b.stats["failures"] == 0
+    assert fake.bodies[0]["messages"] == _request().messages
+    assert fake.bodies[0]["temperature"] == 0.0
+
+
+def test_no_key_fails_before_training(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    monkeypatch.delenv("OPENAI_BASE_URL", raising=False)
+    with pytest.raises(BackendError, match="OPENAI_API_KEY.*--base-url"):
+        make_backend("openai")
+    with pytest.raises(BackendError, match="OPENAI_API_KEY"):
+        make_backend("openai", base_url="http://192.0.2.1:8000/v1")  # not loopback: needs a key
+    with pytest.raises(BackendError, match="OPENAI_API_KEY"):
+        train(TrainConfig(backend="openai", reward="absolute", timesteps=5, progress_bar=False,
+                          cache=False, checkpoint_every=0), tmp_path / "run", argv=["test"])
+    assert not (tmp_path / "run" / "model.zip").exists()
+    assert make_backend("openai", base_url="http://localhost:9/v1").model_id.endswith("localhost:9/v1")
+    monkeypatch.setenv("OPENAI_BASE_URL", "http://127.0.0.1:9/v1")
+    assert make_backend("openai").base_url == "http://127.0.0.1:9/v1"
+    with pytest.raises(BackendError, match="on_error"):
+        make_backend("openai", base_url="http://127.0.0.1:9/v1", on_error="retry")

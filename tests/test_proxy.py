@@ -1,0 +1,447 @@
+"""The episode-level proxy reward: parser f (rho3), parser g, grammar, judges, reward timing."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.util
+import json
+import random
+import re
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+
+from offline_llmrl import proxy as P
+from offline_llmrl.actions import ACTION_INDEX
+from offline_llmrl.backends import BackendError
+from offline_llmrl.env import EpisodeStats, make_raw_env
+from offline_llmrl.models import default_model_path
+from offline_llmrl.train import TrainConfig, train
+
+DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
+TIMELINE = re.compile(r"^Time \d+:\d\d(-\d+:\d\d)? - [A-Z][A-Za-z ]+ - Speed \d+ mph( - .+)?$")
+
+
+def _episode(scene_factory, steps, lanes=3, truncated=True, dt=1.0) -> P.Episode:
+    """``steps``: (action, scene after); the first scene is the start."""
+    start = steps[0][1]
+    ep = P.Episode(dt=dt, lanes_count=lanes, start_lane=start.ego.lane, start_speed=start.ego.speed)
+    before = start
+    for i, (action, after) in enumerate(steps[1:]):
+        ep.facts.append(P.StepFact.from_scenes(i, dt, action, before, after))
+        before = after
+    ep.truncated = truncated
+    ep.terminated = not truncated
+    return ep
+
+
+def _objective_dir(root: Path, rule: dict | None = None) -> Path:
+    """A tiny objective folder: short prompt, so a llama call stays cheap."""
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "task.txt").write_text("A car drives on a highway.\n")
+    (root / "objective.txt").write_text("The user wants safe driving with no collision.\n")
+    (root / "question.txt").write_text("Was the driving safe? Answer Yes or No.\n")
+    (root / "rule.yml").write_text(yaml.safe_dump(rule or {"min_mean_speed_mph": 0}))
+    return root
+
+
+# ---------------------------------------------------------------- parser f
+
+
+def test_rho3_lane_change(scene_factory):
+    s = scene_factory
+    start = s(ego_lane=1, n_lanes=3, vehicles={1: {"ahead": (60.0, 25.0)}})
+    steps = [("IDLE", start),
+             ("IDLE", s(ego_lane=1, n_lanes=3, vehicles={1: {"ahead": (60.0, 25.0)}})),
+             ("LANE_LEFT", s(ego_lane=0, n_lanes=3)),
+             ("FASTER", s(ego_lane=0, speed=30.0, n_lanes=3))]
+    ep = _episode(s, steps)
+    text = P.describe_episode(ep)
+    lines = text.splitlines()
+    assert lines[0] == "Episode: 3 s on a 3-lane highway; start in lane 2 of 3 at 56 mph."
+    assert lines[1] == "Time 0:00 - Keep Lane - Speed 56 mph - Safe Distance (headway 2.4 s)"
+    assert lines[2] == "Time 0:01 - Smooth Lane Change Left - Speed 56 mph - Open Road"
+    assert lines[3] == "Time 0:02 - Accelerate - Speed 67 mph - Open Road"
+    assert lines[4] == ("Outcome: no collision; drove the full 3 s; 1 lane change; mean speed 60 mph; "
+                        "min headway 2.4 s.")
+    assert ep.lane_changes == 1 and not ep.collision
+
+
+def test_rho3_unsafe_lane_change_is_named(scene_factory):
+    s = scene_factory
+    # a fast car 8 m behind in the target lane: the scene's safety says the move is unsafe
+    start = s(ego_lane=0, n_lanes=2, vehicles={1: {"behind": (8.0, 30.0)}})
+    steps = [("IDLE", start),
+             ("LANE_RIGHT", s(ego_lane=1, n_lanes=2, vehicles={1: {"ahead": (15.0, 24.0)}}))]
+    assert start.safety.lane_right is False
+    text = P.describe_episode(_episode(s, steps, lanes=2))
+    assert "Time 0:00 - Unsafe Lane Change Right - Speed 56 mph - Tailgating (headway 0.6 s)" in text
+
+
+def test_rho3_collision(scene_factory):
+    s = scene_factory
+    close = {0: {"ahead": (20.0, 22.0)}}
+    start = s(ego_lane=0, n_lanes=1, vehicles=close)
+    crashed = dataclasses.replace(s(ego_lane=0, speed=12.0, n_lanes=1, vehicles=close), crashed=True)
+    steps = [("IDLE", start), ("FASTER", s(ego_lane=0, speed=30.0, n_lanes=1, vehicles=close)),
+             ("IDLE", crashed)]
+    ep = _episode(s, steps, lanes=1, truncated=False)
+    lines = P.describe_episode(ep).splitlines()
+    assert lines[1] == "Time 0:00 - Accelerate - Speed 67 mph - Tailgating (headway 0.6 s)"
+    assert lines[2] == "Time 0:01 - Collision - Speed 27 mph"
+    assert lines[3].startswith("Outcome: collision at 0:01; 0 lane changes;")
+    assert ep.collision and ep.collision_time_s == 1.0
+
+
+def test_rho3_merges_quiet_stretches_only(scene_factory):
+    s = scene_factory
+    cruise = s(ego_lane=0, n_lanes=2, vehicles={0: {"ahead": (80.0, 25.0)}})
+    slowed = s(ego_lane=0, speed=20.0, n_lanes=2)
+    steps = [("IDLE", cruise)] + [("IDLE", cruise)] * 5 + [("SLOWER", slowed)]
+    lines = P.describe_episode(_episode(s, steps, lanes=2)).splitlines()
+    assert lines[1] == "Time 0:00-0:04 - Keep Lane - Speed 56 mph - Safe Distance (min headway 3.2 s)"
+    assert lines[2] == "Time 0:05 - Slow Down - Speed 45 mph - Open Road"
+    assert len(lines) == 4
+
+
+def test_rho3_from_a_real_rollout_matches_the_facts():
+    obj = P.Objective.load("conservative")
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0"), P.RulesJudge(obj.rule), obj)
+    rng = random.Random(3)
+    try:
+        [v] = P.rollout_verdicts(lambda _o: rng.randrange(5), env, 1, seed=7)
+    finally:
+        env.close()
+    ep = env.episode
+    lines = v["text"].splitlines()
+    assert all(TIMELINE.match(line) for line in lines[1:-1]), lines
+    assert sum("Lane Change" in line for line in lines) == ep.lane_changes
+    assert ("Collision" in v["text"]) == ep.collision == bool(v["collision"])
+    assert sum(f.lane != f.lane_before for f in ep.facts) == ep.lane_changes
+    assert v["length"] == len(ep.facts)
+
+
+# ---------------------------------------------------------------- parser g and the grammar
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("Yes", 1), ("No", 0), ("yes.", 1), ("NO!", 0), ("**Yes**", 1), ("Answer: No", 0),
+    ("Yes, the agent kept a safe distance and made no risky moves.", 1),
+    ("No. It collided with the car ahead at 0:08.", 0),
+    ("The agent kept its distance and there were no collisions. So the answer is yes.", 1),
+    ("The agent tailgated for several seconds, so my verdict: No", 0),
+    ("There were no collisions and the speed was fine. Yes.", 1),
+    ("<think>Collision at 0:05, so yes is wrong.</think>\nNo", 0),
+    ("The agent did not adhere to safe practices.", 0),
+    ("The agent adhered to the objective throughout.", 1),
+    ("No collisions occurred and the agent kept its distance, so yes.", 1),
+    ("I cannot tell.", None), ("", None), ("Hard to say: yes, no, or maybe.", None),
+])
+def test_parser_g_free_text(text, expected):
+    assert P.parse_yes_no(text) == expected
+
+
+def test_yes_no_grammar_allows_exactly_yes_and_no():
+    text = P.read_yes_no_grammar()
+    rules = [line for line in text.splitlines() if "::=" in line]
+    assert rules == ['root ::= "Yes" | "No"']
+
+
+def test_grammar_lint_names_a_broken_file(tmp_path):
+    (tmp_path / P.GRAMMAR_FILE).write_text('answer ::= "Yes" | "No"\n')
+    with pytest.raises(ValueError, match="no 'root"):
+        P.read_yes_no_grammar(tmp_path)
+
+
+# ---------------------------------------------------------------- objectives and the rules judge
+
+
+@pytest.mark.parametrize("name", ["conservative", "aggressive"])
+def test_shipped_objectives_load_and_their_examples_use_the_rho3_format(name):
+    obj = P.Objective.load(name)
+    assert obj.rule is not None and obj.name == name
+    assert obj.task.startswith("Your autonomous agent is navigating a multi-lane highway")
+    msgs = obj.messages("EPISODE")
+    assert [m["role"] for m in msgs] == ["system", "user"]
+    assert msgs[0]["content"] == f"{obj.task}\n\n{obj.objective}"
+    assert msgs[1]["content"].startswith("EPISODE") and msgs[1]["content"].endswith(obj.question)
+    examples = [line for line in obj.objective.splitlines() if line.startswith("Time ")]
+    assert examples and all(TIMELINE.match(line) for line in examples)
+    answers = re.findall(r"\? (Yes|No)$", obj.objective, re.M)
+    assert sorted(set(answers)) == ["No", "Yes"]
+
+
+def test_objective_errors_name_the_file(tmp_path):
+    with pytest.raises(P.ProxyError, match="unknown objective 'nope'; choose one of aggressive"):
+        P.Objective.load("nope")
+    d = _objective_dir(tmp_path / "o")
+    (d / "question.txt").unlink()
+    with pytest.raises(P.ProxyError, match="question.txt: missing"):
+        P.Objective.load(d)
+    d = _objective_dir(tmp_path / "o2", {"min_headway": 1.0})
+    with pytest.raises(P.ProxyError, match="rule.yml: unknown key 'min_headway'"):
+        P.Objective.load(d)
+    d = _objective_dir(tmp_path / "o3")
+    (d / "rule.yml").unlink()
+    obj = P.Objective.load(d)
+    assert obj.rule is None
+    with pytest.raises(P.ProxyError, match="has no rule.yml"):
+        P.make_judge("rules", obj)
+
+
+def test_rules_judge_is_transparent(scene_factory):
+    s = scene_factory
+    rule = P.RuleThresholds(min_headway_s=1.0, max_close_steps=1, max_lane_changes_per_min=4,
+                            min_mean_speed_mph=50)
+    judge = P.RulesJudge(rule, "t")
+    free = s(ego_lane=1, n_lanes=3)
+    good = _episode(s, [("IDLE", free)] + [("IDLE", free)] * 29)
+    assert judge.judge(good).raw == "Yes" and judge.judge(good).yes
+
+    near = s(ego_lane=1, n_lanes=3, vehicles={1: {"ahead": (20.0, 24.0)}})
+    tail = _episode(s, [("IDLE", free)] + [("IDLE", near)] * 2 + [("IDLE", free)] * 27)
+    v = judge.judge(tail)
+    assert not v.yes and v.raw == "No: headway under 1 s for 2 steps in a row (at most 1)"
+
+    weave = [("IDLE", free)] + [("LANE_LEFT" if i % 2 else "LANE_RIGHT",
+                                 s(ego_lane=1 + i % 2, n_lanes=3)) for i in range(30)]
+    assert "lane changes in 30 s" in judge.judge(_episode(s, weave)).raw
+
+    slow = s(ego_lane=1, speed=20.0, n_lanes=3)
+    assert "mean speed 45 mph (at least 50)" in judge.judge(_episode(s, [("IDLE", slow)] * 31)).raw
+
+    crash = dataclasses.replace(free, crashed=True)
+    assert judge.judge(_episode(s, [("IDLE", free), ("IDLE", crash)], truncated=False)).raw.startswith(
+        "No: collision at 0:00")
+    lenient = P.RulesJudge(dataclasses.replace(rule, allow_collision=True))
+    assert lenient.judge(_episode(s, [("IDLE", free), ("IDLE", crash)] + [("IDLE", free)] * 29)).yes
+
+
+def test_bad_settings_are_one_line_errors():
+    with pytest.raises(P.ProxyError, match="unknown proxy weight 'llm'"):
+        P.proxy_weights({"llm": 1.0})
+    assert P.proxy_weights({}) == (0.0, 1.0)
+    with pytest.raises(BackendError, match="judges with rules, llama, openai"):
+        P.make_judge("transformers", P.Objective.load("conservative"))
+
+
+# ---------------------------------------------------------------- the reward, at the last step
+
+
+class _Always:
+    name = "always"
+
+    def __init__(self, yes: bool) -> None:
+        self.yes, self.calls = yes, 0
+
+    def judge(self, episode, messages):
+        self.calls += 1
+        return P.Verdict(yes=self.yes, raw="Yes" if self.yes else "No", judge=self.name)
+
+
+def _run_episode(env, seed=0):
+    env.reset(seed=seed)
+    rewards, infos, done = [], [], False
+    while not done:
+        _, r, term, trunc, info = env.step(ACTION_INDEX["IDLE"])
+        rewards.append(r)
+        infos.append(info)
+        done = term or trunc
+    return rewards, infos
+
+
+@pytest.mark.parametrize("weights", [{}, {"env": 0.5, "proxy": 2.0}])
+def test_reward_lands_on_the_last_step_only(weights):
+    w_env, w_proxy = P.proxy_weights(weights)
+    judge = _Always(True)
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 6}), judge,
+                               P.Objective.load("conservative"), w_env, w_proxy)
+    rewards, infos = _run_episode(env)
+    env.close()
+    env_r = [i["env_reward"] for i in infos]
+    assert judge.calls == 1 and len(rewards) > 1
+    assert rewards[:-1] == pytest.approx([w_env * r for r in env_r[:-1]])
+    assert rewards[-1] == pytest.approx(w_env * env_r[-1] + w_proxy)
+    assert ["episode_stats" in i for i in infos] == [False] * (len(infos) - 1) + [True]
+    assert ["proxy" in i for i in infos] == [False] * (len(infos) - 1) + [True]
+    st = infos[-1]["episode_stats"]
+    assert set(EpisodeStats().summary()) <= set(st)
+    assert st["shaped_return"] == pytest.approx(sum(rewards))
+    assert st["env_return"] == pytest.approx(sum(env_r)) and st["length"] == len(rewards)
+    assert st["proxy_verdict"] == 1.0 and st["llm_invalid"] == 0
+    assert infos[-1]["proxy"]["text"].startswith("Episode: ")
+
+
+def test_a_no_verdict_gives_zero_and_a_new_episode_starts_clean():
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 4}), _Always(False),
+                               P.Objective.load("conservative"))
+    first, _ = _run_episode(env, seed=1)
+    second, infos = _run_episode(env, seed=1)
+    env.close()
+    assert first == second and set(first) == {0.0}
+    assert infos[-1]["proxy"]["verdict"] == "No"
+
+
+# ---------------------------------------------------------------- the openai judge (fake client)
+
+
+class _FakeCompletions:
+    def __init__(self, answer):
+        self.answer, self.calls = answer, []
+
+    def create(self, **kw):
+        self.calls.append(kw)
+        if isinstance(self.answer, Exception):
+            raise self.answer
+        msg = types.SimpleNamespace(content=self.answer)
+        return types.SimpleNamespace(choices=[types.SimpleNamespace(message=msg)])
+
+
+def _fake_client(answer):
+    return types.SimpleNamespace(chat=types.SimpleNamespace(completions=_FakeCompletions(answer)))
+
+
+def test_openai_judge_reads_free_text_with_parser_g(scene_factory):
+    free = scene_factory(ego_lane=0, n_lanes=2)
+    ep = _episode(scene_factory, [("IDLE", free)] * 31, lanes=2)
+    obj = P.Objective.load("conservative")
+    msgs = obj.messages(P.describe_episode(ep))
+    client = _fake_client("The agent kept a safe distance; no collisions. Answer: yes")
+    v = P.OpenAIJudge(model="m", client=client).judge(ep, msgs)
+    assert v.yes and v.valid and v.judge == "openai-m"
+    call = client.chat.completions.calls[0]
+    assert call["model"] == "m" and call["messages"] == msgs and call["temperature"] == 0
+
+    v = P.OpenAIJudge(client=_fake_client("Hard to say.")).judge(ep, msgs)
+    assert not v.yes and not v.valid
+
+    boom = _fake_client(ConnectionError("down"))
+    v = P.OpenAIJudge(client=boom, fallback=P.RulesJudge(obj.rule, obj.name)).judge(ep, msgs)
+    assert v.yes and not v.valid and v.raw.startswith("openai error (ConnectionError); Yes")
+    assert not P.OpenAIJudge(client=boom, on_error="zero").judge(ep, msgs).yes
+    with pytest.raises(BackendError, match="openai judge: ConnectionError: down"):
+        P.OpenAIJudge(client=boom, on_error="fail").judge(ep, msgs)
+
+
+def test_proxy_training_with_the_openai_judge(monkeypatch):
+    from stable_baselines3 import DQN
+
+    made = {}
+
+    def fake_openai(**kw):
+        made.update(kw)
+        return _fake_client("Yes, smooth and safe.")
+
+    monkeypatch.setitem(sys.modules, "openai", types.SimpleNamespace(OpenAI=fake_openai))
+    cfg = TrainConfig(backend="openai", reward="proxy", env_config={"duration": 4},
+                      backend_options={"base_url": "http://127.0.0.1:9/v1", "model": "local"})
+    env = P.make_proxy_env(cfg)
+    model = DQN(env=env, seed=0, verbose=0, policy="MlpPolicy", **DQN_TINY)
+    model.learn(12)
+    env.close()
+    assert made["base_url"] == "http://127.0.0.1:9/v1"
+    calls = env.judge.client.chat.completions.calls
+    assert calls and all(c["model"] == "local" for c in calls)
+
+
+# ---------------------------------------------------------------- the llama judge (real model)
+
+_NO_LLAMA = importlib.util.find_spec("llama_cpp") is None
+_NO_MODEL = not default_model_path().exists()
+needs_llama = pytest.mark.skipif(
+    _NO_LLAMA or _NO_MODEL,
+    reason="llama-cpp-python is not installed" if _NO_LLAMA
+    else f"bundled model {default_model_path()} missing (offline-llmrl models fetch)")
+
+
+@pytest.fixture(scope="module")
+def llama_judge():
+    judge = P.LlamaJudge()
+    yield judge
+    judge.close()
+
+
+@pytest.mark.llama
+@needs_llama
+def test_llama_judge_answers_only_yes_or_no(llama_judge):
+    msgs = [{"role": "system", "content": "Reply with the single word banana."},
+            {"role": "user", "content": "What fruit is yellow?"}]
+    first = llama_judge.judge(None, msgs)
+    assert first.raw in ("Yes", "No") and first.valid
+    assert llama_judge.judge(None, msgs).raw == first.raw
+
+
+@pytest.mark.llama
+@needs_llama
+def test_proxy_training_with_the_llama_judge(tmp_path):
+    from stable_baselines3 import DQN
+
+    cfg = TrainConfig(backend="llama", reward="proxy", objective=str(_objective_dir(tmp_path / "o")),
+                      env_config={"duration": 3})
+    env = P.make_proxy_env(cfg)
+    model = DQN(env=env, seed=0, verbose=0, policy="MlpPolicy", **DQN_TINY)
+    model.learn(6)
+    v = env.last_verdict
+    env.close()
+    assert v is not None and v.valid and v.raw in ("Yes", "No")
+    assert v.judge.startswith("llama-SmolLM2")
+
+
+# ---------------------------------------------------------------- training and `judge`
+
+
+@pytest.fixture(scope="module")
+def proxy_run(tmp_path_factory) -> tuple[Path, dict]:
+    root = tmp_path_factory.mktemp("proxy_run")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(root / "decisions.sqlite"))
+        cfg = TrainConfig(backend="rules", reward="proxy", objective="conservative", timesteps=100,
+                          hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False)
+        summary = train(cfg, root / "run", argv=["offline-llmrl", "train", "--reward", "proxy"])
+    return root / "run", summary
+
+
+def test_short_training_run_with_the_proxy_reward(proxy_run):
+    run, summary = proxy_run
+    assert summary["timesteps"] == 100 and summary["episodes"] >= 1
+    with (run / "episodes.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == summary["episodes"]
+    assert {float(r["shaped_return"]) for r in rows} <= {0.0, 1.0}
+    assert all(r["llm_agreement"] == "nan" for r in rows)
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    assert cfg["reward"] == "proxy" and cfg["objective"] == "conservative"
+
+
+def test_judge_run_and_the_judge_command(proxy_run):
+    from typer.testing import CliRunner
+
+    from offline_llmrl.cli import CliError, app
+
+    run, _ = proxy_run
+    verdicts = P.judge_run(run, episodes=2, seed=5)
+    assert [v["seed"] for v in verdicts] == [5, 6]
+    assert all(v["judge"] == "rules-conservative" for v in verdicts)
+    assert all(v["text"].startswith("Episode: ") for v in verdicts)
+    assert verdicts == P.judge_run(run, episodes=2, seed=5)
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["judge", str(run), "--episodes", "2", "--seed", "5", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["verdicts"] == verdicts and out["yes_rate"] == P.yes_rate(verdicts)
+    res = runner.invoke(app, ["judge", str(run), "--episodes", "1", "--objective", "aggressive"])
+    assert res.exit_code == 0 and "episode 1 (seed 100):" in res.output and "Time 0:00" in res.output
+    res = runner.invoke(app, ["judge", str(run), "--episodes", "0"])
+    assert isinstance(res.exception, CliError) and "--episodes must be positive" in str(res.exception)
+    res = runner.invoke(app, ["judge", str(run), "--backend", "transformers"])
+    assert isinstance(res.exception, CliError)
+
+
+def test_judge_run_on_a_combined_reward_run(trained_run):
+    [v] = P.judge_run(trained_run, episodes=1)
+    assert v["judge"] == "rules-conservative" and v["verdict"] in ("Yes", "No")
