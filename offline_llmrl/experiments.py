@@ -20,11 +20,14 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 from fnmatch import fnmatchcase
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from offline_llmrl.paths import data_dir
+
+if TYPE_CHECKING:
+    from offline_llmrl.train import TrainConfig
 
 GRID_SUFFIXES = (".yml", ".yaml")
 EXECUTORS = ("local", "ray")
@@ -106,15 +109,14 @@ class Grid:
         d["tables"] = [Table(**t) for t in d["tables"]]
         return cls(**d)
 
-    def cell(self, name: str) -> Cell:
-        for c in self.cells:
-            if c.name == name:
-                return c
-        raise KeyError(name)
-
     def table_cells(self, table: Table) -> list[Cell]:
-        """The grid's cells a table names (shell-style patterns allowed), in grid order."""
-        return [c for c in self.cells if any(fnmatchcase(c.name, p) for p in table.cells)]
+        """The grid's cells a table names, in grid order."""
+        return match_cells(self.cells, table.cells)
+
+
+def match_cells(cells: list[Cell], patterns: list[str]) -> list[Cell]:
+    """Cells whose name matches one of the shell-style patterns (``combined-c*``)."""
+    return [c for c in cells if any(fnmatchcase(c.name, p) for p in patterns)]
 
 
 def grid_names() -> list[str]:
@@ -125,7 +127,7 @@ def grid_names() -> list[str]:
 
 def grid_file(name_or_path: str | Path) -> Path:
     path = Path(name_or_path)
-    if path.suffix in GRID_SUFFIXES or path.exists():
+    if path.suffix in GRID_SUFFIXES or path.is_file():
         if not path.is_file():
             raise ExperimentError(f"grid file {path} not found; named grids: {', '.join(grid_names())}")
         return path
@@ -241,8 +243,7 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
                                   f"choose from {', '.join(METRICS)}")
         table = Table(title=str(t.get("title", f"table {j + 1}")),
                       cells=[str(c) for c in (t.get("cells") or ["*"])], metrics=metrics)
-        grid_stub = Grid("", "", "", [], 0, 0, cells, [])
-        if not grid_stub.table_cells(table):
+        if not match_cells(cells, table.cells):
             raise ExperimentError(f"{source}: tables[{j}]: no cell matches {table.cells}; "
                                   f"cells: {', '.join(names)}")
         tables.append(table)
@@ -313,7 +314,7 @@ def run_dir(out: Path, cell: str, seed: int) -> Path:
     return Path(out) / "cells" / run_name(cell, seed)
 
 
-def train_config(cell: Cell, seed: int):
+def train_config(cell: Cell, seed: int) -> TrainConfig:
     """The cell's ``TrainConfig`` for one seed (no progress bar in grids)."""
     from offline_llmrl.train import TrainConfig
 
@@ -350,7 +351,7 @@ def _comparable(cfg: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in cfg.items() if k not in ("progress_bar",)}
 
 
-def run_status(run: Path, cfg: Any, episodes: int, eval_seed: int) -> str:
+def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int) -> str:
     """``done`` (skip), ``eval`` (trained, evaluate again) or ``train`` (from scratch)."""
     run = Path(run)
     if (run / "model.zip").is_file() and (run / "config.yml").is_file():
@@ -392,7 +393,7 @@ def find_video(run: Path) -> Path | None:
     return None
 
 
-def _cfg(task: dict[str, Any]):
+def _cfg(task: dict[str, Any]) -> TrainConfig:
     from offline_llmrl.train import TrainConfig
 
     return TrainConfig(**task["config"])

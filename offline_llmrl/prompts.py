@@ -16,7 +16,8 @@ from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.paths import data_dir
 from offline_llmrl.scene import Neighbour, Scene, safe_actions
 
-PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action")
+PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action", "examples")
+OPTIONAL_PARTS = {"examples"}  # worked examples in the cached prefix; most variants have none
 SCENE_FORMATS = ("paper", "compact")
 PLACEHOLDERS = {"last_action", "last_action_text"}
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
@@ -60,7 +61,10 @@ class PromptTemplate:
         chain.append(root / "default")
         parts: dict[str, str] = {}
         for part in PARTS:
-            f = next(d / f"{part}.txt" for d in chain if (d / f"{part}.txt").exists())
+            f = next((d / f"{part}.txt" for d in chain if (d / f"{part}.txt").exists()), None)
+            if f is None and part in OPTIONAL_PARTS:
+                parts[part] = ""
+                continue
             text = f.read_text(encoding="utf-8")
             _check(text, f, allowed=PLACEHOLDERS if part == "last_action" else set())
             parts[part] = text.strip()
@@ -73,7 +77,9 @@ class PromptTemplate:
 
     def fixed_prefix(self, mode: str) -> str:
         fmt = self.parts["format_two" if mode == "two" else "format_one"]
-        return "\n\n".join([self.parts["system"], self.parts["rules"], self.parts["cautions"], fmt])
+        fixed = [self.parts["system"], self.parts["rules"], self.parts["cautions"], fmt,
+                 self.parts["examples"]]
+        return "\n\n".join(p for p in fixed if p)
 
     def render(self, scene: Scene, last_action: str | None, mode: str = "one") -> DecisionRequest:
         system = self.fixed_prefix(mode)

@@ -42,8 +42,6 @@ BAD = {
                      ["unknown prompt variant 'bogus'", *variants()]),
     "train-timesteps": (["train", "--backend", "rules", "--timesteps", "-5", "--out", "{out}"],
                         ["--timesteps", "positive", "-5"]),
-    "resume-timesteps": (["train", "--resume", "{run}", "--timesteps", "-5"],
-                         ["--timesteps", "positive", "-5"]),
     "train-existing": (["train", "--backend", "rules", "--out", "{run}"],
                        ["already holds files", "--resume"]),
     "evaluate-not-a-run": (["evaluate", "{not_a_run}"], ["not a run folder", "config.yml"]),

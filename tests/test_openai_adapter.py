@@ -68,7 +68,7 @@ def _scene(seed: int = 0) -> Scene:
     return scene
 
 
-def _request(mode: str = "one", seed: int = 0, variant: str = "default"):
+def _request(mode: str = "one", seed: int = 0, variant: str = "compact"):
     return PromptTemplate.load(variant).render(_scene(seed), None, mode)
 
 
@@ -135,8 +135,9 @@ def _answer_regex(mode: str, allowed: tuple[str, ...]) -> re.Pattern:
 
 @needs_llama_server
 def test_ask_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path) -> None:
+    # the compact prompt: a small model's cost is its prompt tokens
     res = _cli("ask", "--backend", "openai", "--base-url", llama_server.url, "--json",
-               tmp_path=tmp_path)
+               "--prompt", "compact", tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["backend"] == "openai" and out["valid"] is True

@@ -6,13 +6,14 @@ import itertools
 
 import pytest
 
+from offline_llmrl import prompts
 from offline_llmrl.actions import ACTION_TEXT
 from offline_llmrl.paths import data_dir
 from offline_llmrl.prompts import (
     PARTS,
+    SCENE_FORMATS,
     PromptError,
     PromptTemplate,
-    SCENE_FORMATS,
     available_actions_text,
     describe,
     describe_compact,
@@ -35,7 +36,8 @@ def test_every_variant_loads(name):
     t = PromptTemplate.load(name)
     assert t.name == name
     assert set(t.parts) == set(PARTS)
-    assert all(t.parts[p] for p in PARTS)
+    optional = getattr(prompts, "OPTIONAL_PARTS", set())
+    assert all(t.parts[p] for p in PARTS if p not in optional)
     assert t.scene_format in SCENE_FORMATS
 
 
@@ -72,7 +74,7 @@ def test_fixed_prefix_then_scene(two_scenes, name, mode):
     reqs = [t.render(two_scenes[0], None, mode), t.render(two_scenes[1], "LANE_LEFT", mode)]
     systems = [r.messages[0] for r in reqs]
     assert systems[0] == systems[1] == {"role": "system", "content": t.fixed_prefix(mode)}
-    for req, scene in zip(reqs, two_scenes):
+    for req, scene in zip(reqs, two_scenes, strict=True):
         assert [m["role"] for m in req.messages] == ["system", "user"]
         assert req.prefix_chars == len(req.messages[0]["content"])
         assert (req.mode, req.variant, req.scene) == (mode, name, scene)

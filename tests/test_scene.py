@@ -15,7 +15,6 @@ from offline_llmrl.scene import (
     Safety,
     Scene,
     accelerate_safe,
-    assess,
     decelerate_safe,
     keep_speed_safe,
     lane_change_safe,

@@ -250,9 +250,44 @@ def test_evaluate_policy_against_a_manual_rollout():
 
 
 def test_evaluate_policy_counts_lane_changes_and_agreement():
+    """One real lane change per episode counts once; following the rules agrees fully."""
     env = make_raw_env("highway-fast-v0", {"duration": 6})
-    left = evaluate_policy(lambda obs: ACTION_INDEX["LANE_LEFT"], env, 1, 3)
-    assert left["lane_changes_per_episode"] == left["mean_episode_length"]
+
+    def change_once(obs):
+        scene = Scene.from_env(env)
+        if env.unwrapped.steps == 0:
+            side = "LANE_LEFT" if "LANE_LEFT" in scene.available_actions else "LANE_RIGHT"
+            return ACTION_INDEX[side]
+        return ACTION_INDEX["IDLE"]
+
+    assert evaluate_policy(change_once, env, 2, 3)["lane_changes_per_episode"] == 1.0
     follow = evaluate_policy(lambda obs: ACTION_INDEX[rank(Scene.from_env(env))[0]], env, 1, 3)
     assert follow["llm_agreement"] == 1.0
     env.close()
+
+
+@pytest.mark.xfail(strict=True, reason="evaluate_policy counts every LANE_LEFT/LANE_RIGHT action "
+                   "as a lane change, also one that is not available (a no-op at the road edge)")
+def test_evaluate_policy_ignores_impossible_lane_changes():
+    """On a one-lane road the ego cannot change lane, however often it asks to."""
+    env = make_raw_env("highway-fast-v0", {"lanes_count": 1, "duration": 5})
+    res = evaluate_policy(lambda obs: ACTION_INDEX["LANE_LEFT"], env, 1, 0)
+    assert env.unwrapped.vehicle.lane_index[2] == 0
+    env.close()
+    assert res["lane_changes_per_episode"] == 0.0
+
+
+@pytest.mark.xfail(strict=True, reason="LLMRewardWrapper.step counts every LANE_LEFT/LANE_RIGHT "
+                   "action in EpisodeStats.lane_changes, also one that is not available")
+def test_episode_log_ignores_impossible_lane_changes():
+    """The ``lane_changes`` column of episodes.csv, on a one-lane road."""
+    cfg = tiny_config(env_config={"lanes_count": 1, "duration": 5})
+    env = build_env(cfg, build_backend(cfg))
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(ACTION_INDEX["LANE_LEFT"])
+        done = term or trunc
+    assert env.unwrapped.vehicle.lane_index[2] == 0
+    env.close()
+    assert info["episode_stats"]["lane_changes"] == 0

@@ -87,7 +87,9 @@ class TransformersBackend:
         self.constrain = "outlines" if self._outlines is not None else "scores"
         self._answers: dict[tuple[str, tuple[str, ...]], _Answer] = {}
         self._lock = threading.Lock()
-        self.stats: dict[str, int] = {"calls": 0, "invalid": 0, "prompt_tokens": 0}
+        self._prefix: tuple[str, Any, Any] | None = None
+        self.stats: dict[str, int] = {"calls": 0, "invalid": 0, "prompt_tokens": 0,
+                                      "cached_tokens": 0}
 
     def decide(self, request: DecisionRequest) -> Decision:
         t0 = time.perf_counter()
@@ -98,10 +100,11 @@ class TransformersBackend:
         with self._lock:
             self.stats["calls"] += 1
             self.stats["prompt_tokens"] += int(ids.shape[1])
+            past = self._prefix_cache(ids, prompt, request)
             if self.constrain == "outlines":
-                text, scores = self._generate(ids, answer), None
+                text, scores = self._generate(ids, answer, past), None
             else:
-                text, scores = self._score(ids, answer)
+                text, scores = self._score(ids, answer, past)
         raw = answer.prefill + text
         try:
             best, second = parse_answer(raw, request.mode)
@@ -130,7 +133,30 @@ class TransformersBackend:
             self._answers[key] = _Answer(prefill, regex, rules, processor)
         return self._answers[key]
 
-    def _generate(self, ids: Any, answer: _Answer) -> str:
+    def _prefix_cache(self, ids: Any, prompt: str, request: DecisionRequest) -> dict[str, Any]:
+        """A copy of the KV cache of the prompt's fixed part (the system message), as kwargs.
+
+        The fixed part is the same from one step to the next, so only the scene is computed.
+        """
+        system = request.messages[0]["content"] if request.messages else ""
+        end = prompt.find(system) + len(system) if system else -1
+        if end <= 0:
+            return {}
+        key = prompt[:end]
+        if self._prefix is None or self._prefix[0] != key:
+            head = self.tokenizer(key, return_tensors="pt", add_special_tokens=False)["input_ids"]
+            n = int(head.shape[1]) - 1  # the last token may merge with what follows
+            with self._torch.no_grad():
+                out = self.model(input_ids=head[:, :n], use_cache=True)
+            self._prefix = (key, head[0, :n], getattr(out, "cache", None) or out.past_key_values)
+        _, head_ids, cache = self._prefix
+        n = len(head_ids)
+        if n >= ids.shape[1] or not bool((ids[0, :n] == head_ids).all()):
+            return {}
+        self.stats["cached_tokens"] += n
+        return {self._cache_arg: copy.deepcopy(cache)}
+
+    def _generate(self, ids: Any, answer: _Answer, past: dict[str, Any]) -> str:
         from transformers import LogitsProcessorList
 
         answer.processor.reset()
@@ -140,16 +166,17 @@ class TransformersBackend:
                 input_ids=ids, attention_mask=self._torch.ones_like(ids),
                 logits_processor=LogitsProcessorList([answer.processor]),
                 max_new_tokens=self.max_new_tokens, do_sample=False, eos_token_id=eos,
-                pad_token_id=eos)
+                pad_token_id=eos, **past)
         return self.tokenizer.decode(out[0, ids.shape[1]:], skip_special_tokens=True)
 
-    def _score(self, ids: Any, answer: _Answer) -> tuple[str, dict[str, float]]:
+    def _score(self, ids: Any, answer: _Answer, past: dict[str, Any]) -> tuple[str, dict[str, float]]:
         """Sum of token log-probabilities of each allowed answer after one pass over the prompt."""
         torch = self._torch
         if answer.candidates is None:
             answer.candidates = expand(answer.rules["root"], answer.rules)
+        done = past[self._cache_arg].get_seq_length() if past else 0
         with torch.no_grad():
-            first = self.model(input_ids=ids, use_cache=True)
+            first = self.model(input_ids=ids[:, done:], use_cache=True, **past)
             cache = getattr(first, "cache", None) or first.past_key_values
             head = torch.log_softmax(first.logits[0, -1].float(), -1)
             best_text, best_lp = "", float("-inf")
@@ -159,8 +186,8 @@ class TransformersBackend:
                 lp = float(head[toks[0]])
                 if len(toks) > 1:
                     # a copy: the prompt's cache is reused by every candidate
-                    past = {self._cache_arg: copy.deepcopy(cache)}
-                    step = self.model(input_ids=torch.tensor([toks[:-1]]), use_cache=True, **past)
+                    more = {self._cache_arg: copy.deepcopy(cache)}
+                    step = self.model(input_ids=torch.tensor([toks[:-1]]), use_cache=True, **more)
                     logp = torch.log_softmax(step.logits[0].float(), -1)
                     lp += float(sum(logp[i, t] for i, t in enumerate(toks[1:])))
                 action = re.match(r"[A-Z_]+", cand)

@@ -3,4 +3,4 @@ allow_collision: false
 min_headway_s: 1.0            # time headway to the car ahead [s]
 max_close_steps: 2            # longest run of consecutive steps with a headway under min_headway_s
 max_lane_changes_per_min: 4   # lane changes per minute of the episode
-min_mean_speed_mph: 50        # efficient: no crawling along at the slowest speed
+min_mean_speed_mph: 46        # efficient: not the whole episode at the slowest target speed (45 mph)
