@@ -59,8 +59,15 @@ def _scene_env(env_id: str, seed: int, steps: int, config: dict[str, Any]):
 
 def _backend_options(model: Path | None, threads: int | None, n_ctx: int | None,
                      adapter: str | None = None, base_url: str | None = None,
-                     on_error: str | None = None) -> dict[str, Any]:
+                     on_error: str | None = None, n_batch: int | None = None,
+                     reasoning_tokens: int = 0) -> dict[str, Any]:
     opts: dict[str, Any] = {}
+    if n_batch:
+        opts["n_batch"] = n_batch
+    if reasoning_tokens:
+        if reasoning_tokens < 0:
+            raise CliError(f"--reasoning-tokens must be >= 0, got {reasoning_tokens}")
+        opts["reasoning_tokens"] = reasoning_tokens
     if on_error is not None:
         if on_error not in ("fallback", "zero", "fail"):
             raise CliError(f"unknown --on-llm-error {on_error!r}; choose one of fallback, zero, fail")
@@ -80,6 +87,9 @@ def _backend_options(model: Path | None, threads: int | None, n_ctx: int | None,
 
 EnvOpt = typer.Option("highway-fast-v0", "--env", help="highway-env id")
 ConfigOpt = typer.Option(None, "--config", help="YAML of highway-env config overrides")
+NBatchOpt = typer.Option(None, "--n-batch", help="llama: prompt tokens evaluated per batch")
+ReasonOpt = typer.Option(0, "--reasoning-tokens",
+                         help="llama: free reasoning of at most N tokens before the answer (0: off)")
 SceneOpt = typer.Option(None, "--scene", help="scene text: paper | compact (default: the variant's)")
 
 
@@ -134,6 +144,8 @@ def ask(
     no_cache: bool = typer.Option(False, "--no-cache", help="bypass the decision cache"),
     on_llm_error: str = typer.Option(None, help="openai: fallback | zero | fail after retries"),
     scene: str = SceneOpt,
+    n_batch: int = NBatchOpt,
+    reasoning_tokens: int = ReasonOpt,
     as_json: bool = typer.Option(False, "--json"),
 ):
     """Ask a backend for its decision on one scene."""
@@ -147,7 +159,8 @@ def ask(
     template = PromptTemplate.load(prompt, scene)
     snap = _scene_env(env, seed, steps, _read_config(config))
     b = make_backend(backend, style=template.name,
-                     **_backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error))
+                     **_backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
+                                        n_batch, reasoning_tokens))
     if not no_cache and backend != "rules":
         b = CachedBackend(b, DecisionCache(cache_path()))
     d = b.decide(template.render(snap, None, _mode(mode)))
@@ -182,6 +195,8 @@ def train(
     no_overlap: bool = typer.Option(False, "--no-overlap", help="no LLM call in a worker thread"),
     on_llm_error: str = typer.Option(None, help="openai: fallback | zero | fail after retries"),
     scene: str = SceneOpt,
+    n_batch: int = NBatchOpt,
+    reasoning_tokens: int = ReasonOpt,
     checkpoint_every: int = typer.Option(5000, help="steps between checkpoints (0: none)"),
     resume: Path = typer.Option(None, help="continue this run folder for --timesteps more"),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -205,7 +220,7 @@ def train(
             weights={"a": weight_a, "b": weight_b, "c": weight_c}
             if (weight_a, weight_b, weight_c) != (1.0, 1.0, 1.0) else {},
             backend_options=_backend_options(model, threads, n_ctx, adapter, base_url,
-                                             on_llm_error),
+                                             on_llm_error, n_batch, reasoning_tokens),
             cache=not no_cache, overlap=not no_overlap, checkpoint_every=checkpoint_every,
             progress_bar=progress,
         )

@@ -57,6 +57,8 @@ class Decision:
             "latency_s": round(self.latency_s, 6),
             "cached": self.cached,
             "valid": self.valid,
+            **({"reasoning": self.extra["reasoning"]} if self.extra.get("reasoning") else {}),
+            **({"error": self.extra["error"]} if self.extra.get("error") else {}),
         }
 
 

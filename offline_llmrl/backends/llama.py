@@ -57,7 +57,8 @@ class LlamaBackend:
             bos_token=self.llm.detokenize([self.llm.token_bos()]).decode(errors="ignore"),
         )
         self.model_id = f"{path.name}:{path.stat().st_size}" + (
-            f"+{lora.name}:{lora.stat().st_size}" if lora else "")
+            f"+{lora.name}:{lora.stat().st_size}" if lora else "") + (
+            f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
         self._grammars: dict[tuple[str, tuple[str, ...]], tuple[str, Any]] = {}
         self._lock = threading.Lock()
         self.stats = {"calls": 0, "prompt_tokens": 0, "prefill_tokens": 0, "generated_tokens": 0}

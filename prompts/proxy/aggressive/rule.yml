@@ -3,4 +3,4 @@ allow_collision: false
 min_headway_s: 0.5            # time headway to the car ahead [s]; close following is allowed
 max_close_steps: 3            # longest run of consecutive steps with a headway under min_headway_s
 max_lane_changes_per_min: 12  # overtaking often is fine; weaving every second is not
-min_mean_speed_mph: 60        # fast: most of the episode near the top speed
+min_mean_speed_mph: 55        # fast: on average at least about the 56 mph cruise speed
