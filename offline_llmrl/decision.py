@@ -80,7 +80,8 @@ def check_grammar(text: str, path: Path | str) -> None:
         body = line.strip()
         if not body or body.startswith("#"):
             continue
-        if re.sub(r"\\.", "", body).count('"') % 2:
+        unescaped = re.sub(r"\[(?:[^\]\\]|\\.)*\]", "", re.sub(r"\\.", "", body))
+        if unescaped.count('"') % 2:
             raise ValueError(f"{path}:{lineno}: unbalanced quotes")
         if "::=" in body:
             name = body.split("::=", 1)[0].strip()

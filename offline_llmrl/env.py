@@ -104,6 +104,9 @@ class LLMRewardWrapper(gym.Wrapper):
 
     def step(self, action):
         a = ACTION_NAMES[int(action)]
+        # a lane change at the road's edge does nothing: count only available ones
+        changes_lane = a in ("LANE_LEFT", "LANE_RIGHT") and (
+            self._scene is None or a in self._scene.available_actions)
         tm = self.timing
         t0 = time.perf_counter()
         pending = self._ask()
@@ -125,7 +128,7 @@ class LLMRewardWrapper(gym.Wrapper):
         st.length += 1
         st.speed_sum += speed
         st.collision |= crashed
-        st.lane_changes += a in ("LANE_LEFT", "LANE_RIGHT")
+        st.lane_changes += changes_lane
         st.actions.append(a)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = shaped
@@ -165,13 +168,17 @@ class LLMRewardWrapper(gym.Wrapper):
 
 def make_env(env_id: str, config: dict[str, Any] | None = None, backend: Any = None,
              reward: str = "env", prompt: PromptTemplate | None = None,
-             weights: R.CombinedWeights | None = None, overlap: bool = True,
+             weights: R.CombinedWeights | dict[str, float] | None = None, overlap: bool = True,
              monitor: bool = True) -> gym.Env:
-    """The training env: highway-env, a ``Monitor`` of the raw reward, then the shaping."""
+    """The training env: highway-env, a ``Monitor`` of the raw reward, then the shaping.
+
+    ``weights``: the combined reward's weights, or a dict of some of them (a, b, c, v_min, v_max).
+    """
     env = make_raw_env(env_id, config)
     if monitor:
         env = Monitor(env)
-    if weights is None:
+    if not isinstance(weights, R.CombinedWeights):
+        # the speed range defaults to the env's own reward_speed_range
         lo, hi = env.unwrapped.config.get("reward_speed_range", [20, 30])
-        weights = R.CombinedWeights(v_min=float(lo), v_max=float(hi))
+        weights = R.CombinedWeights(**{"v_min": float(lo), "v_max": float(hi), **(weights or {})})
     return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap)

@@ -37,7 +37,8 @@ def evaluate_policy(policy, env, episodes: int, seed: int) -> dict[str, Any]:
             action = policy(obs)
             name = ACTION_NAMES[action]
             agree += name == rank(scene)[0]
-            lane_changes += name in ("LANE_LEFT", "LANE_RIGHT")
+            # a lane change at the road's edge does nothing: count only available ones
+            lane_changes += name in ("LANE_LEFT", "LANE_RIGHT") and name in scene.available_actions
             lead = scene.current.ahead
             if lead is not None and scene.ego.speed > 0.1:
                 headways.append(lead.distance / scene.ego.speed)

@@ -67,7 +67,7 @@ class Scene:
     lanes: tuple[LaneView, ...]
     safety: Safety
     available_actions: tuple[str, ...]
-    crashed: bool = False
+    crashed: bool = field(default=False, compare=False)  # not part of the JSON form
     extra: dict[str, Any] = field(default_factory=dict, compare=False)
 
     @property

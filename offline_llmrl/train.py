@@ -90,9 +90,8 @@ def build_env(cfg: TrainConfig, backend=None):
         from offline_llmrl.proxy import make_proxy_env
 
         return make_proxy_env(cfg, backend)
-    weights = R.CombinedWeights(**cfg.weights) if cfg.weights else None
     return make_env(cfg.env_id, cfg.env_config, backend, cfg.reward,
-                    PromptTemplate.load(cfg.prompt, cfg.scene), weights, cfg.overlap)
+                    PromptTemplate.load(cfg.prompt, cfg.scene), cfg.weights or None, cfg.overlap)
 
 
 class EpisodeLog(BaseCallback):

@@ -131,7 +131,5 @@ def test_custom_grammar_folder(tmp_path):
     assert read_grammar("one", tmp_path) == GOOD
 
 
-@pytest.mark.xfail(strict=True, reason="check_grammar counts a quote inside a character class "
-                   "([^\"]) as a string delimiter and rejects a valid GBNF grammar")
 def test_quote_in_character_class_is_valid():
     check_grammar('root ::= "\\"" [^"]* "\\""\n', "string.gbnf")

@@ -125,8 +125,6 @@ def test_to_dict_schema_and_round_trip(stepped_env):
         assert back == scene
 
 
-@pytest.mark.xfail(strict=True, reason="Scene.to_dict drops `crashed` but Scene.__eq__ compares "
-                   "it, so a crashed scene does not survive the JSON round trip")
 def test_round_trip_of_crashed_scene():
     """highway-fast-v0, 2 lanes, seed 0: the ego has crashed after 3 IDLE steps."""
     env = make_raw_env("highway-fast-v0", {"lanes_count": 2})

@@ -217,7 +217,7 @@ def test_evaluate_needs_a_run(tmp_path):
 
 
 def _manual(env, action: int, episodes: int, seed: int):
-    """The IDLE-policy metrics computed by hand on the raw env."""
+    """A constant-action policy's returns, lengths, crashes and headways, by hand."""
     returns, lengths, crashes, headways = [], [], 0, []
     for ep in range(episodes):
         env.reset(seed=seed + ep)
@@ -266,8 +266,6 @@ def test_evaluate_policy_counts_lane_changes_and_agreement():
     env.close()
 
 
-@pytest.mark.xfail(strict=True, reason="evaluate_policy counts every LANE_LEFT/LANE_RIGHT action "
-                   "as a lane change, also one that is not available (a no-op at the road edge)")
 def test_evaluate_policy_ignores_impossible_lane_changes():
     """On a one-lane road the ego cannot change lane, however often it asks to."""
     env = make_raw_env("highway-fast-v0", {"lanes_count": 1, "duration": 5})
@@ -277,8 +275,6 @@ def test_evaluate_policy_ignores_impossible_lane_changes():
     assert res["lane_changes_per_episode"] == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="LLMRewardWrapper.step counts every LANE_LEFT/LANE_RIGHT "
-                   "action in EpisodeStats.lane_changes, also one that is not available")
 def test_episode_log_ignores_impossible_lane_changes():
     """The ``lane_changes`` column of episodes.csv, on a one-lane road."""
     cfg = tiny_config(env_config={"lanes_count": 1, "duration": 5})

@@ -87,7 +87,7 @@ class TransformersBackend:
         self.constrain = "outlines" if self._outlines is not None else "scores"
         self._answers: dict[tuple[str, tuple[str, ...]], _Answer] = {}
         self._lock = threading.Lock()
-        self._prefix: tuple[str, Any, Any] | None = None
+        self._prefixes: dict[str, tuple[Any, Any]] = {}
         self.stats: dict[str, int] = {"calls": 0, "invalid": 0, "prompt_tokens": 0,
                                       "cached_tokens": 0}
 
@@ -143,13 +143,15 @@ class TransformersBackend:
         if end <= 0:
             return {}
         key = prompt[:end]
-        if self._prefix is None or self._prefix[0] != key:
+        if key not in self._prefixes:
             head = self.tokenizer(key, return_tensors="pt", add_special_tokens=False)["input_ids"]
             n = int(head.shape[1]) - 1  # the last token may merge with what follows
             with self._torch.no_grad():
                 out = self.model(input_ids=head[:, :n], use_cache=True)
-            self._prefix = (key, head[0, :n], getattr(out, "cache", None) or out.past_key_values)
-        _, head_ids, cache = self._prefix
+            if len(self._prefixes) >= 4:  # one per mode and prompt variant in use
+                self._prefixes.pop(next(iter(self._prefixes)))
+            self._prefixes[key] = (head[0, :n], getattr(out, "cache", None) or out.past_key_values)
+        head_ids, cache = self._prefixes[key]
         n = len(head_ids)
         if n >= ids.shape[1] or not bool((ids[0, :n] == head_ids).all()):
             return {}
