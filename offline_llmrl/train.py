@@ -52,6 +52,7 @@ class TrainConfig:
     cache: bool = True  # the SQLite decision cache
     overlap: bool = True  # LLM call in a worker thread while the env steps
     checkpoint_every: int = 5000  # steps between checkpoints (0: none)
+    torch_threads: int = 1  # the MLPs are tiny: one thread leaves the other cores to env and LLM
     progress_bar: bool = True
 
     def validate(self) -> None:
@@ -142,6 +143,10 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         raise RunError(f"{out} already holds files; pick a new --out or pass --resume {out}")
     cfg.validate()
     out.mkdir(parents=True, exist_ok=True)
+    if cfg.torch_threads > 0:
+        import torch
+
+        torch.set_num_threads(cfg.torch_threads)
     backend = build_backend(cfg)
     env = build_env(cfg, backend)
     algo = ALGOS[cfg.algo]

@@ -67,9 +67,11 @@ def ours_latency(backend: LlamaBackend, requests) -> tuple[list[float], float, f
     return lat, valid / len(requests), prefill
 
 
-def train_throughput(cfg: TrainConfig, backend) -> tuple[float, dict]:
+def train_throughput(cfg: TrainConfig, backend, torch_threads: int = 1) -> tuple[float, dict]:
+    import torch
     from stable_baselines3 import DQN
 
+    torch.set_num_threads(torch_threads)
     env = build_env(cfg, backend)
     hp = hyperparams("dqn", cfg.env_id, {"learning_starts": 50})
     model = DQN(env=env, seed=cfg.seed, verbose=0, **hp)
@@ -107,6 +109,7 @@ def main() -> None:
     base = dict(env_id="highway-fast-v0", algo="dqn", timesteps=args.train_steps, seed=args.seed,
                 progress_bar=False, checkpoint_every=0)
     sps_env, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None)
+    sps_env_t2, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None, 2)
     from offline_llmrl.backends.rules import RulesBackend
 
     sps_rules, _ = train_throughput(TrainConfig(backend="rules", reward="combined", **base),
@@ -134,6 +137,7 @@ def main() -> None:
         "valid_rate": min(ours_valid, ours_c_valid),
         "train_steps": args.train_steps,
         "steps_per_s_env": round(sps_env, 2),
+        "steps_per_s_env_torch_2_threads": round(sps_env_t2, 2),
         "steps_per_s_rules": round(sps_rules, 2),
         "steps_per_s_llama": round(sps_llama, 2),
         "rules_vs_env_throughput": round(sps_rules / sps_env, 3),
