@@ -175,6 +175,8 @@ def train(
     backend: str = typer.Option("llama", help="none | rules | llama | openai"),
     reward: str = typer.Option("combined", help="env | absolute | next-best | combined | proxy"),
     objective: str = typer.Option("conservative", help="proxy reward: prompts/proxy/<objective>"),
+    proxy_weight: float = typer.Option(1.0, help="proxy reward: weight of the episode verdict"),
+    env_weight: float = typer.Option(0.0, help="proxy reward: weight of the env reward per step"),
     algo: str = typer.Option("dqn", help="dqn | ppo"),
     env: str = EnvOpt,
     timesteps: int = typer.Option(2000, help="environment steps"),
@@ -215,6 +217,8 @@ def train(
         hp = _read_config(hyperparams) if hyperparams else {}
         cfg = TrainConfig(
             env_id=env, algo=algo, backend=backend, reward=reward, objective=objective,
+            proxy_weights={"env": env_weight, "proxy": proxy_weight}
+            if (env_weight, proxy_weight) != (0.0, 1.0) else {},
             prompt=prompt, scene=scene,
             timesteps=timesteps, seed=seed, env_config=_read_config(config), hyperparams=hp,
             weights={"a": weight_a, "b": weight_b, "c": weight_c}

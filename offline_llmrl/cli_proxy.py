@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
             return
         for v in verdicts:
             typer.echo(f"episode {v['episode']} (seed {v['seed']}): {v['verdict']}"
-                       f"{'' if v['valid'] else ' (unreadable answer, counted as No)'}"
+                       f"{'' if v['valid'] else ' (no valid answer from the judge)'}"
                        f"  [{v['judge']}]  {v['raw'] if v['raw'] not in ('Yes', 'No') else ''}"
                        .rstrip())
             typer.echo("  " + v["text"].replace("\n", "\n  ") + "\n")

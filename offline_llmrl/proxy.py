@@ -44,7 +44,6 @@ class ProxyError(PromptError):
     """An objective folder or proxy setting that cannot be used; one line naming the file."""
 
 
-# ---------------------------------------------------------------- what happened, step by step
 
 
 def time_headway(scene: Scene) -> float | None:
@@ -136,7 +135,6 @@ class Episode:
         return best
 
 
-# ---------------------------------------------------------------- parser f: episode -> rho3
 
 
 def _clock(t: float) -> str:
@@ -232,7 +230,6 @@ def _outcome(ep: Episode) -> str:
     return head + "; " + "; ".join(tail) + "."
 
 
-# ---------------------------------------------------------------- parser g: free text -> {0, 1}
 
 _THINK = re.compile(r"<think>.*?</think>", re.S | re.I)
 # a leading "No" followed by a lower-case word ("No collisions ...") is a determiner, not an answer
@@ -249,11 +246,12 @@ _AFFIRMED = re.compile(r"\b(?:adhered|did\s+adhere|does\s+adhere)\b", re.I)
 def parse_yes_no(text: str) -> int | None:
     """Parser g: 1 for Yes, 0 for No, None when the answer says neither (or both)."""
     text = _THINK.sub("", text or "").strip()
-    for pattern in (_LEAD, _ANSWER_IS):
-        found = pattern.findall(text) if pattern is _ANSWER_IS else (
-            [m.group(1)] if (m := pattern.match(text)) else [])
-        if found:
-            return int(found[-1].lower() == "yes")
+    lead = _LEAD.match(text)
+    if lead:
+        return int(lead.group(1).lower() == "yes")
+    said = _ANSWER_IS.findall(text)
+    if said:
+        return int(said[-1].lower() == "yes")
     words = {w.lower() for w in _BARE.findall(text)}
     if len(words) == 1:
         return int(words == {"yes"})
@@ -265,7 +263,6 @@ def parse_yes_no(text: str) -> int | None:
     return None
 
 
-# ---------------------------------------------------------------- objectives: rho1, rho2, rho4
 
 
 @dataclass(frozen=True)
@@ -354,7 +351,6 @@ def read_yes_no_grammar(folder: Path | None = None) -> str:
     return text
 
 
-# ---------------------------------------------------------------- judges
 
 
 @dataclass(frozen=True)
@@ -522,7 +518,6 @@ def make_judge(kind: str, objective: Objective, options: dict[str, Any] | None =
     raise BackendError(f"--reward proxy judges with {', '.join(JUDGES)}; got backend {kind!r}")
 
 
-# ---------------------------------------------------------------- the recorder and the reward
 
 
 def proxy_weights(weights: dict[str, float] | None) -> tuple[float, float]:
@@ -624,7 +619,6 @@ def make_proxy_env(cfg: Any, backend: Any = None) -> gym.Env:
     return ProxyRewardWrapper(env, judge, objective, w_env, w_proxy)
 
 
-# ---------------------------------------------------------------- verdicts on rollouts
 
 
 def rollout_verdicts(policy: Callable[[Any], int], env: ProxyRewardWrapper, episodes: int,

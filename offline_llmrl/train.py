@@ -65,7 +65,12 @@ class TrainConfig:
         if self.timesteps <= 0:
             raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
         if (R.needs_llm(self.reward) or self.reward == "proxy") and self.backend == "none":
-            raise RunError(f"--reward {self.reward} needs an LLM: pass --backend rules or llama")
+            raise RunError(f"--reward {self.reward} needs an LLM: pass --backend rules, llama or openai")
+        if self.reward == "proxy":
+            from offline_llmrl.proxy import Objective, proxy_weights
+
+            Objective.load(self.objective)
+            proxy_weights(self.proxy_weights)
         PromptTemplate.load(self.prompt, self.scene)
         make_raw_env(self.env_id, self.env_config).close()
 
@@ -147,7 +152,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         import torch
 
         torch.set_num_threads(cfg.torch_threads)
-    backend = build_backend(cfg)
+    # the proxy reward builds its own episode judge; no per-step backend
+    backend = None if cfg.reward == "proxy" else build_backend(cfg)
     env = build_env(cfg, backend)
     algo = ALGOS[cfg.algo]
     if resume:

@@ -49,7 +49,6 @@ def _objective_dir(root: Path, rule: dict | None = None) -> Path:
     return root
 
 
-# ---------------------------------------------------------------- parser f
 
 
 def test_rho3_lane_change(scene_factory):
@@ -125,7 +124,6 @@ def test_rho3_from_a_real_rollout_matches_the_facts():
     assert v["length"] == len(ep.facts)
 
 
-# ---------------------------------------------------------------- parser g and the grammar
 
 
 @pytest.mark.parametrize("text, expected", [
@@ -157,7 +155,6 @@ def test_grammar_lint_names_a_broken_file(tmp_path):
         P.read_yes_no_grammar(tmp_path)
 
 
-# ---------------------------------------------------------------- objectives and the rules judge
 
 
 @pytest.mark.parametrize("name", ["conservative", "aggressive"])
@@ -229,7 +226,6 @@ def test_bad_settings_are_one_line_errors():
         P.make_judge("transformers", P.Objective.load("conservative"))
 
 
-# ---------------------------------------------------------------- the reward, at the last step
 
 
 class _Always:
@@ -286,7 +282,6 @@ def test_a_no_verdict_gives_zero_and_a_new_episode_starts_clean():
     assert infos[-1]["proxy"]["verdict"] == "No"
 
 
-# ---------------------------------------------------------------- the openai judge (fake client)
 
 
 class _FakeCompletions:
@@ -348,7 +343,6 @@ def test_proxy_training_with_the_openai_judge(monkeypatch):
     assert calls and all(c["model"] == "local" for c in calls)
 
 
-# ---------------------------------------------------------------- the llama judge (real model)
 
 _NO_LLAMA = importlib.util.find_spec("llama_cpp") is None
 _NO_MODEL = not default_model_path().exists()
@@ -391,7 +385,6 @@ def test_proxy_training_with_the_llama_judge(tmp_path):
     assert v.judge.startswith("llama-SmolLM2")
 
 
-# ---------------------------------------------------------------- training and `judge`
 
 
 @pytest.fixture(scope="module")

@@ -135,8 +135,8 @@ def _llama_decider():
     try:
         from offline_llmrl.backends.llama import LlamaBackend
 
-        # no LoRA adapter: the same weights as the GGUF that transformers loads
-        return "LlamaBackend", LlamaBackend(model=MODEL, adapter="none").decide
+        # no LoRA adapter: the same weights as transformers loads; one thread: cores are shared
+        return "LlamaBackend", LlamaBackend(model=MODEL, adapter="none", n_threads=1).decide
     except ImportError:
         pass
     from llama_cpp import Llama, LlamaGrammar
@@ -144,7 +144,7 @@ def _llama_decider():
     from offline_llmrl.backends.openai_chat import narrow_grammar
     from offline_llmrl.decision import Decision, parse_answer
 
-    llm = Llama(model_path=str(MODEL), n_ctx=2048, n_threads=2, seed=0, verbose=False)
+    llm = Llama(model_path=str(MODEL), n_ctx=2048, n_threads=1, seed=0, verbose=False)
 
     def decide(req: DecisionRequest) -> Decision:
         grammar = LlamaGrammar.from_string(narrow_grammar(read_grammar(req.mode), req.allowed),
