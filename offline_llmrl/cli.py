@@ -312,7 +312,8 @@ def _register_extensions() -> None:
     """Commands that live beside their modules (experiments, proxy judging)."""
     import importlib
 
-    for mod in ("offline_llmrl.cli_experiments", "offline_llmrl.cli_proxy"):
+    for mod in ("offline_llmrl.cli_experiments", "offline_llmrl.cli_proxy",
+                "offline_llmrl.cli_finetune"):
         try:
             module = importlib.import_module(mod)
         except ModuleNotFoundError as e:

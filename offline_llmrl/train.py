@@ -192,7 +192,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     return summary
 
 
-def _csv_summary(path: Path) -> dict[str, float]:
+def _csv_summary(path: Path) -> dict[str, float | None]:
     if not path.exists():
         return {}
     with path.open() as fh:
@@ -201,9 +201,9 @@ def _csv_summary(path: Path) -> dict[str, float]:
         return {}
     last = rows[-20:]
 
-    def mean(key: str) -> float:
+    def mean(key: str) -> float | None:
         vals = [float(r[key]) for r in last if r[key] not in ("", "nan")]
-        return round(sum(vals) / len(vals), 4) if vals else float("nan")
+        return round(sum(vals) / len(vals), 4) if vals else None
 
     return {"last20_env_return": mean("env_return"), "last20_shaped_return": mean("shaped_return"),
             "last20_llm_agreement": mean("llm_agreement"), "last20_collision": mean("collision")}

@@ -40,8 +40,9 @@ MODEL = ROOT / "models" / "SmolLM2-135M-Instruct.Q4_1.gguf"
 SERVER_DEPS = ("llama_cpp", "uvicorn", "fastapi", "sse_starlette", "starlette_context",
                "pydantic_settings")
 TINY_HP = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
-# short retries so a fault costs milliseconds, not seconds
-FAST_FAULTS = {"timeout_s": 0.25, "max_retries": 1, "backoff_s": 0.01, "backoff_max_s": 0.02}
+# one short retry so a fault costs milliseconds; a timeout that a busy machine still meets
+FAST_FAULTS = {"timeout_s": 5.0, "max_retries": 1, "backoff_s": 0.01, "backoff_max_s": 0.02}
+SLOW_S, SLOW_TIMEOUT_S = 2.0, 0.2  # the slow server always answers past the client's timeout
 
 
 def _missing_server_deps() -> list[str]:
@@ -163,7 +164,9 @@ def test_grammar_reaches_llama_server(llama_server: LlamaServer, mode: str,
 @needs_llama_server
 def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path) -> None:
     (tmp_path / "hp.yaml").write_text(json.dumps(TINY_HP))
-    (tmp_path / "env.yaml").write_text(json.dumps({"duration": 10}))
+    # an empty two-lane road: scenes repeat, so the decision cache answers most of the 40 steps
+    (tmp_path / "env.yaml").write_text(
+        json.dumps({"duration": 10, "lanes_count": 2, "vehicles_count": 0}))
     run = tmp_path / "run"
     res = _cli("train", "--backend", "openai", "--base-url", llama_server.url,
                "--prompt", "compact", "--config", str(tmp_path / "env.yaml"),
@@ -174,6 +177,7 @@ def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Pat
     assert summary["timesteps"] == 40
     rows = _rows(run)
     assert rows and all(int(r["llm_invalid"]) == 0 for r in rows)
+    assert (tmp_path / "cache.sqlite").exists()
 
 
 @needs_llama_server
@@ -241,13 +245,14 @@ class FakeServer:
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.httpd.daemon_threads = True
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        self.faults = dict(FAST_FAULTS, timeout_s=SLOW_TIMEOUT_S if behaviour == "slow" else 5.0)
         self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
         self.thread.start()
 
     def respond(self, h: BaseHTTPRequestHandler, body: dict[str, Any]) -> None:
         b = self.behaviour
         if b == "slow":
-            time.sleep(1.0)  # well past the client's 0.25 s timeout
+            time.sleep(SLOW_S)
             self._send(h, 200, completion('{"decision": "IDLE"}'))
         elif b == "junk":
             self._send(h, 200, completion(JUNK))
@@ -302,10 +307,10 @@ def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
         built.append(real(name, **options))
         return built[-1]
 
-    cfg = TrainConfig(backend="openai", reward=reward, timesteps=timesteps,
+    faults = FAST_FAULTS if faults is None else faults
+    cfg = TrainConfig(backend="openai", reward=reward, timesteps=timesteps, prompt="compact",
                       env_config={"duration": 4}, hyperparams=dict(TINY_HP),
-                      backend_options={"base_url": url, "on_error": on_error,
-                                       **(FAST_FAULTS if faults is None else faults)},
+                      backend_options={"base_url": url, "on_error": on_error, **faults},
                       cache=False, checkpoint_every=0, progress_bar=False)
     old = train_mod.make_backend
     train_mod.make_backend = capture
@@ -328,7 +333,7 @@ FAULTS = ["slow", "junk", "notjson", "500", "429"]
 def test_training_survives_faulty_server(fake: FakeServer, tmp_path: Path,
                                          monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
-    backend, summary = _train(tmp_path, fake.url, "fallback")
+    backend, summary = _train(tmp_path, fake.url, "fallback", faults=fake.faults)
     assert summary["timesteps"] == 12 and summary["episodes"] >= 2
     st = backend.stats
     assert st["calls"] == 12 and st["failures"] == 12
@@ -348,7 +353,7 @@ def test_on_error_fail_raises(fake: FakeServer, tmp_path: Path,
                               monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     with pytest.raises(BackendError, match="openai backend"):
-        _train(tmp_path, fake.url, "fail")
+        _train(tmp_path, fake.url, "fail", faults=fake.faults)
 
 
 @pytest.mark.parametrize("fake", ["junk"], indirect=True)

@@ -7,6 +7,7 @@ import copy
 import importlib.util
 import os
 import random
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ needs_model = pytest.mark.skipif(
     reason=f"needs {', '.join(MISSING + ([] if MODEL.exists() else [str(MODEL)]))}")
 N_SCENES = 10
 MODES = ("one", "two")
+PROMPT = "compact"  # the small-model prompt: its scene costs a third of the paper's tokens
 
 
 def varied_requests(n: int = N_SCENES, seed: int = 0) -> list[tuple[Scene, str | None]]:
@@ -60,7 +62,7 @@ def varied_requests(n: int = N_SCENES, seed: int = 0) -> list[tuple[Scene, str |
 
 @pytest.fixture(scope="module")
 def requests() -> dict[str, list[DecisionRequest]]:
-    template = PromptTemplate.load()
+    template = PromptTemplate.load(PROMPT)
     scenes = varied_requests()
     return {mode: [template.render(s, last, mode) for s, last in scenes] for mode in MODES}
 
@@ -171,8 +173,10 @@ def test_agreement_with_llama(hf_decisions: dict[str, list[Any]],
             total += 1
             same_best += ll.best == h.best
             same_pair += (ll.best, ll.second) == (h.best, h.second)
+    spread = Counter(d.best for ds in hf_decisions.values() for d in ds)
     record_property("agreement_best", same_best / total)
     record_property("agreement_exact", same_pair / total)
     with capsys.disabled():
         print(f"\ntransformers vs {which}: best action agrees on {same_best}/{total}, "
-              f"whole answer on {same_pair}/{total} ({N_SCENES} scenes x {len(MODES)} modes)")
+              f"whole answer on {same_pair}/{total} ({N_SCENES} scenes x {len(MODES)} modes; "
+              f"transformers' best answers: {dict(spread)})")
