@@ -129,7 +129,7 @@ def _mode(mode: str) -> str:
 
 @app.command()
 def ask(
-    backend: str = typer.Option("rules", help="rules | llama | openai"),
+    backend: str = typer.Option("rules", help="rules | llama | openai | transformers"),
     env: str = EnvOpt,
     seed: int = 0,
     steps: int = 0,
@@ -172,7 +172,7 @@ def ask(
 
 @app.command()
 def train(
-    backend: str = typer.Option("llama", help="none | rules | llama | openai"),
+    backend: str = typer.Option("llama", help="none | rules | llama | openai | transformers"),
     reward: str = typer.Option("combined", help="env | absolute | next-best | combined | proxy"),
     objective: str = typer.Option("conservative", help="proxy reward: prompts/proxy/<objective>"),
     proxy_weight: float = typer.Option(1.0, help="proxy reward: weight of the episode verdict"),
@@ -256,7 +256,7 @@ def evaluate(
 
 @app.command()
 def probe(
-    backend: str = typer.Option("llama", help="rules | llama | openai"),
+    backend: str = typer.Option("llama", help="rules | llama | openai | transformers"),
     model: Path = typer.Option(None, help="GGUF file (llama) or model name (openai)"),
     adapter: str = typer.Option(None, help="LoRA adapter GGUF for llama, or 'none'"),
     base_url: str = typer.Option(None, help="OpenAI-compatible server URL"),

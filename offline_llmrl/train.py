@@ -188,6 +188,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         "interrupted": interrupted,
     }
     summary.update(_csv_summary(out / "episodes.csv"))
+    stats = getattr(getattr(backend, "backend", backend), "stats", None) or {}  # under the cache
+    summary.update({f"llm_{k}": v for k, v in stats.items()})
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

@@ -2,7 +2,8 @@
 # The test command: set-up, the browser the report test needs, then the whole suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+OFFLINE_LLMRL_EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,openai,server,transformers,video,ray} \
+  bash scripts/setup.sh
 if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \
     || echo "chromium could not be installed; the report browser test will be skipped"

@@ -49,10 +49,14 @@ def _missing_server_deps() -> list[str]:
     return [m for m in SERVER_DEPS if importlib.util.find_spec(m) is None]
 
 
-needs_llama_server = pytest.mark.skipif(
+_skip_no_server = pytest.mark.skipif(
     bool(_missing_server_deps()) or not MODEL.exists(),
-    reason=f"llama.cpp server needs {', '.join(_missing_server_deps()) or 'nothing more'}"
-           f"{'' if MODEL.exists() else ' and ' + str(MODEL)}")
+    reason="the llama.cpp server needs "
+           + ", ".join(_missing_server_deps() + ([] if MODEL.exists() else [str(MODEL)])))
+
+
+def needs_llama_server(test: Any) -> Any:
+    return pytest.mark.llama(_skip_no_server(test))
 
 
 def free_port() -> int:

@@ -161,6 +161,7 @@ def _llama_decider():
 
 
 @needs_model
+@pytest.mark.llama
 @pytest.mark.skipif(importlib.util.find_spec("llama_cpp") is None, reason="needs llama-cpp-python")
 def test_agreement_with_llama(hf_decisions: dict[str, list[Any]],
                               requests: dict[str, list[DecisionRequest]],

@@ -92,6 +92,7 @@ class OpenAIBackend:
         self.send_grammar = bool(grammar) and base_url is not None
         self._rules = RulesBackend(style=style)
         self._warned: set[str] = set()
+        self._grammars: dict[tuple[str, tuple[str, ...]], str] = {}
         self.stats: dict[str, int] = {"calls": 0, "requests": 0, "retries": 0, "errors": 0,
                                       "invalid": 0, "failures": 0, "grammar_rejected": 0}
 
@@ -118,7 +119,7 @@ class OpenAIBackend:
         while True:
             extra: dict[str, Any] | None = None
             if self.send_grammar:
-                extra = {"grammar": narrow_grammar(read_grammar(request.mode), request.allowed)}
+                extra = {"grammar": self._grammar(request.mode, request.allowed)}
             self.stats["requests"] += 1
             try:
                 resp = self._client.chat.completions.create(
@@ -155,6 +156,12 @@ class OpenAIBackend:
             except (AttributeError, IndexError, TypeError):
                 self.stats["invalid"] += 1
                 raise _Fault(f"unreadable response: {str(resp)[:80]!r}") from None
+
+    def _grammar(self, mode: str, allowed: tuple[str, ...]) -> str:
+        key = (mode, allowed)
+        if key not in self._grammars:
+            self._grammars[key] = narrow_grammar(read_grammar(mode), allowed)
+        return self._grammars[key]
 
     def _on_fault(self, request: DecisionRequest, fault: _Fault, t0: float) -> Decision:
         self.stats["failures"] += 1

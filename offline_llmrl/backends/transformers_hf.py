@@ -59,7 +59,7 @@ class TransformersBackend:
         transformers.utils.logging.disable_progress_bar()
         load: dict[str, Any] = {"local_files_only": True}
         if path.is_file():
-            if importlib_missing("gguf"):
+            if _missing("gguf"):
                 raise BackendError("loading a GGUF file in transformers needs gguf: pip install gguf")
             where, load["gguf_file"] = str(path.parent), path.name
         else:
@@ -210,7 +210,7 @@ class _Answer:
     candidates: list[str] | None = None
 
 
-def importlib_missing(module: str) -> bool:
+def _missing(module: str) -> bool:
     import importlib.util
 
     return importlib.util.find_spec(module) is None
