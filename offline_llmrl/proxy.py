@@ -415,42 +415,30 @@ class LlamaJudge:
     name = "llama"
 
     def __init__(self, model: str | Path | None = None, n_threads: int = 2, n_ctx: int = 2048,
-                 seed: int = 0) -> None:
-        try:
-            import llama_cpp
-        except ImportError:
-            raise BackendError("the llama judge needs llama-cpp-python: "
-                               "pip install 'offline-llmrl[llama]'") from None
-        from offline_llmrl.models import ModelError, check_gguf, default_model_path
+                 seed: int = 0, adapter: str | Path | None = "none") -> None:
+        from offline_llmrl.backends.llama import LlamaBackend
 
-        path = Path(model) if model else default_model_path()
-        check_gguf(path)
-        self.model_id = path.name
+        # the shipped adapter was taught driving decisions, not verdicts: off unless asked for
+        self._backend = LlamaBackend(model=model, n_threads=n_threads, n_ctx=n_ctx, seed=seed,
+                                     adapter=adapter)
+        self.model_id = self._backend.model_id
         self.n_ctx = n_ctx
-        try:
-            self._llm = llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads,
-                                        seed=seed, verbose=False)
-        except (ValueError, RuntimeError) as e:
-            raise ModelError(f"could not load {path} ({e}); the file may be corrupt: "
-                             "run `offline-llmrl models fetch`") from None
-        self._grammar = llama_cpp.LlamaGrammar.from_string(read_yes_no_grammar(), verbose=False)
+        self._grammar = read_yes_no_grammar()
 
     def judge(self, episode: Episode, messages: list[dict[str, str]]) -> Verdict:
         t0 = time.perf_counter()
         try:
-            out = self._llm.create_chat_completion(messages=messages, grammar=self._grammar,
-                                                   temperature=0, max_tokens=4)
+            text = self._backend.generate(messages, self._grammar, 4).strip()
         except ValueError as e:
             # llama.cpp says "Requested tokens exceed context window"; name the fix instead
             raise BackendError(f"llama judge: {str(e).splitlines()[0]}; the episode text is too "
                                f"long for n_ctx={self.n_ctx}, pass a larger --n-ctx") from None
-        text = (out["choices"][0]["message"].get("content") or "").strip()
         g = parse_yes_no(text)
         return Verdict(yes=g == 1, raw=text, valid=g is not None,
                        latency_s=time.perf_counter() - t0, judge=f"llama-{self.model_id}")
 
     def close(self) -> None:
-        self._llm.close()
+        self._backend.llm.close()
 
 
 class OpenAIJudge:
@@ -510,7 +498,8 @@ def make_judge(kind: str, objective: Objective, options: dict[str, Any] | None =
         return rules
     if kind == "llama":
         return LlamaJudge(model=opts.get("model"), n_threads=int(opts.get("n_threads") or 2),
-                          n_ctx=int(opts.get("n_ctx") or 2048), seed=int(opts.get("seed", 0)))
+                          n_ctx=int(opts.get("n_ctx") or 2048), seed=int(opts.get("seed", 0)),
+                          adapter=opts.get("adapter") or "none")
     if kind == "openai":
         return OpenAIJudge(model=opts.get("model"), base_url=opts.get("base_url"),
                            timeout_s=float(opts.get("timeout_s", 60.0)),

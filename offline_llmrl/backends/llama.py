@@ -60,6 +60,7 @@ class LlamaBackend:
             f"+{lora.name}:{lora.stat().st_size}" if lora else "") + (
             f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
         self._grammars: dict[tuple[str, tuple[str, ...]], tuple[str, Any]] = {}
+        self._text_grammars: dict[str, Any] = {}
         self._lock = threading.Lock()
         self.stats = {"calls": 0, "prompt_tokens": 0, "prefill_tokens": 0, "generated_tokens": 0}
 
@@ -99,7 +100,10 @@ class LlamaBackend:
         if grammar_text is not None:
             from llama_cpp import LlamaGrammar
 
-            grammar = LlamaGrammar.from_string(grammar_text, verbose=False)
+            if grammar_text not in self._text_grammars:
+                self._text_grammars[grammar_text] = LlamaGrammar.from_string(grammar_text,
+                                                                             verbose=False)
+            grammar = self._text_grammars[grammar_text]
         with self._lock:
             return self._complete(self.format_chat(messages), grammar, max_tokens)
 
