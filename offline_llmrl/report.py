@@ -238,8 +238,8 @@ def plot_eval_reward(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None
 
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(grid.cells) + 2), 4.2))
     _bars(ax, grid, rows, "mean_env_reward")
-    ax.set_title(f"{_name(grid)}\nevaluation return on the unshaped env ({grid.episodes} "
-                 "episodes per run), mean ± std over seeds", fontsize=10)
+    ax.set_title(f"{_name(grid)}\nevaluation return on the unshaped env\n({grid.episodes} "
+                 "episodes per run, mean ± std over seeds)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
