@@ -158,7 +158,7 @@ def ask(
         raise CliError("`ask` needs a backend that decides; choose one of rules, llama, openai")
     template = PromptTemplate.load(prompt, scene)
     snap = _scene_env(env, seed, steps, _read_config(config))
-    b = make_backend(backend, style=template.name,
+    b = make_backend(backend, style=template.style,
                      **_backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
                                         n_batch, reasoning_tokens))
     if not no_cache and backend != "rules":
@@ -276,7 +276,7 @@ def probe(
     if states <= 0:
         raise CliError(f"--states must be positive, got {states}")
     template = PromptTemplate.load(prompt, scene)
-    b = make_backend(backend, style=template.name,
+    b = make_backend(backend, style=template.style,
                      **_backend_options(model, threads, None, adapter, base_url))
     res = run_probe(b, sample_states(states, seed), template)
     if as_json:

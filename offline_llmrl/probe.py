@@ -51,7 +51,7 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
           teacher: Any | None = None) -> dict[str, Any]:
     """Agreement with ``teacher`` (the rules backend of the template's style), the confusion
     matrix (teacher rows, backend columns), each action's share and entropy, latency."""
-    teacher = teacher or RulesBackend(style=template.name)
+    teacher = teacher or RulesBackend(style=template.style)
     confusion = {a: dict.fromkeys(ACTIONS, 0) for a in ACTIONS}
     answers: Counter[str] = Counter()
     latencies, agree, unavailable = [], 0, 0

@@ -37,6 +37,7 @@ class PromptTemplate:
     name: str
     parts: dict[str, str]
     scene_format: str = "paper"  # paper: the paper's sections; compact: a few lines, for small models
+    style: str = "default"  # the driving style it asks for: the rules teacher's profile
 
     @classmethod
     def load(cls, name_or_dir: str | Path = "default", scene_format: str | None = None
@@ -73,7 +74,9 @@ class PromptTemplate:
         if fmt not in SCENE_FORMATS:
             raise PromptError(f"{path / 'variant.yml'}:1: scene must be one of "
                               f"{', '.join(SCENE_FORMATS)}, got {fmt!r}")
-        return cls(name=path.name, parts=parts, scene_format=fmt)
+        style = next((_settings(d).get("style") for d in chain[:-1] if _settings(d).get("style")),
+                     path.name)
+        return cls(name=path.name, parts=parts, scene_format=fmt, style=str(style))
 
     def fixed_prefix(self, mode: str) -> str:
         fmt = self.parts["format_two" if mode == "two" else "format_one"]

@@ -84,7 +84,7 @@ def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None)
 
 
 def build_backend(cfg: TrainConfig):
-    style = Path(cfg.prompt).name
+    style = PromptTemplate.load(cfg.prompt, cfg.scene).style
     backend = make_backend(cfg.backend, style=style, **cfg.backend_options)
     if backend is not None and cfg.cache and cfg.backend != "rules":
         backend = CachedBackend(backend, DecisionCache(cache_path()))

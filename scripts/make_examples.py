@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=12345, help="apart from the probe's seeds")
     args = ap.parse_args()
     template = PromptTemplate.load(args.variant)
-    teacher = RulesBackend(style=template.name)
+    teacher = RulesBackend(style=template.style)
     wanted: dict[str, list[str]] = {}
     for scene in sample_states(600, args.seed):
         best = teacher.decide(template.render(scene, "IDLE")).best

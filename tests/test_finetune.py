@@ -30,8 +30,8 @@ from offline_llmrl.models import default_adapter_path, default_model_path  # noq
 from offline_llmrl.probe import probe, sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 
-# measured on sample_states(30, HOLDOUT_SEED); the floors sit a little below
-SHIPPED_FLOOR = {"student-default": 0.0, "student-conservative": 0.0, "student-aggressive": 0.0}
+# measured 0.80, 0.73, 0.67 on sample_states(30, HOLDOUT_SEED); the floors sit a little below
+SHIPPED_FLOOR = {"student-default": 0.65, "student-conservative": 0.6, "student-aggressive": 0.55}
 
 
 def test_student_variants_map_to_rules_styles():
