@@ -88,6 +88,7 @@ class CachedBackend:
         self.cache = cache
         self.name = backend.name
         self.model_id = backend.model_id
+        self.overlaps = getattr(backend, "overlaps", False)
 
     def decide(self, request: DecisionRequest) -> Decision:
         key = cache_key(self.name, self.model_id, request)

@@ -121,6 +121,20 @@ def describe(
         typer.echo(describe_text(snap))
 
 
+def _default_prompt(prompt: str | None, backend: str, model: Path | None,
+                    adapter: str | None) -> str:
+    """The shipped adapter learned the ``student-*`` prompts: use them where it is applied."""
+    if prompt is not None:
+        return prompt
+    if backend == "llama" and adapter != "none":
+        from offline_llmrl.models import default_adapter_path, default_model_path
+
+        bundled = model is None or Path(model).resolve() == default_model_path().resolve()
+        if (adapter is not None or bundled) and default_adapter_path() is not None:
+            return "student-default"
+    return "default"
+
+
 def _mode(mode: str) -> str:
     if mode not in ("one", "two"):
         raise CliError(f"unknown --mode {mode!r}; choose one of one, two")
@@ -134,7 +148,8 @@ def ask(
     seed: int = 0,
     steps: int = 0,
     config: Path = ConfigOpt,
-    prompt: str = typer.Option("default", help="prompt variant name or folder"),
+    prompt: str = typer.Option(None, help="prompt variant name or folder (default: `default`; "
+                               "`student-default` for the bundled model with its adapter)"),
     mode: str = typer.Option("one", help="one | two answers"),
     model: Path = typer.Option(None, help="GGUF file (llama) or model name (openai)"),
     adapter: str = typer.Option(None, help="LoRA adapter GGUF for llama, or 'none'"),
@@ -156,7 +171,7 @@ def ask(
 
     if backend == "none":
         raise CliError("`ask` needs a backend that decides; choose one of rules, llama, openai")
-    template = PromptTemplate.load(prompt, scene)
+    template = PromptTemplate.load(_default_prompt(prompt, backend, model, adapter), scene)
     snap = _scene_env(env, seed, steps, _read_config(config))
     b = make_backend(backend, style=template.style,
                      **_backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
@@ -183,7 +198,8 @@ def train(
     seed: int = 0,
     out: Path = typer.Option(None, help="run folder (default runs/<env>__<algo>__<reward>__<seed>)"),
     config: Path = ConfigOpt,
-    prompt: str = typer.Option("default", help="prompt variant name or folder"),
+    prompt: str = typer.Option(None, help="prompt variant name or folder (default: `default`; "
+                               "`student-default` for the bundled model with its adapter)"),
     model: Path = typer.Option(None, help="GGUF file (llama) or model name (openai)"),
     adapter: str = typer.Option(None, help="LoRA adapter GGUF for llama, or 'none'"),
     base_url: str = typer.Option(None, help="OpenAI-compatible server URL"),
@@ -219,7 +235,7 @@ def train(
             env_id=env, algo=algo, backend=backend, reward=reward, objective=objective,
             proxy_weights={"env": env_weight, "proxy": proxy_weight}
             if (env_weight, proxy_weight) != (0.0, 1.0) else {},
-            prompt=prompt, scene=scene,
+            prompt=_default_prompt(prompt, backend, model, adapter), scene=scene,
             timesteps=timesteps, seed=seed, env_config=_read_config(config), hyperparams=hp,
             weights={"a": weight_a, "b": weight_b, "c": weight_c}
             if (weight_a, weight_b, weight_c) != (1.0, 1.0, 1.0) else {},
@@ -260,7 +276,8 @@ def probe(
     model: Path = typer.Option(None, help="GGUF file (llama) or model name (openai)"),
     adapter: str = typer.Option(None, help="LoRA adapter GGUF for llama, or 'none'"),
     base_url: str = typer.Option(None, help="OpenAI-compatible server URL"),
-    prompt: str = typer.Option("default", help="prompt variant name or folder"),
+    prompt: str = typer.Option(None, help="prompt variant name or folder (default: `default`; "
+                               "`student-default` for the bundled model with its adapter)"),
     states: int = typer.Option(200, help="number of varied states"),
     seed: int = 0,
     threads: int = typer.Option(None, help="CPU threads for llama"),
@@ -275,7 +292,7 @@ def probe(
 
     if states <= 0:
         raise CliError(f"--states must be positive, got {states}")
-    template = PromptTemplate.load(prompt, scene)
+    template = PromptTemplate.load(_default_prompt(prompt, backend, model, adapter), scene)
     b = make_backend(backend, style=template.style,
                      **_backend_options(model, threads, None, adapter, base_url))
     res = run_probe(b, sample_states(states, seed), template)

@@ -81,7 +81,10 @@ class LLMRewardWrapper(gym.Wrapper):
         self.prompt = prompt or PromptTemplate.load("default")
         self.weights = weights
         self.mode = "two" if R.needs_two_answers(reward) else "one"
-        self._pool = ThreadPoolExecutor(1) if (overlap and self.backend is not None) else None
+        # a worker thread pays only for backends that release the GIL while they wait (a model
+        # or a server); for the rules backend the thread hand-off costs more than it hides
+        pays = getattr(self.backend, "overlaps", False)
+        self._pool = ThreadPoolExecutor(1) if (overlap and pays) else None
         self._scene: Scene | None = None
         self._last_action: str | None = None
         self.stats = EpisodeStats()

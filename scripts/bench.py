@@ -114,10 +114,16 @@ def main() -> None:
 
     sps_rules, _ = train_throughput(TrainConfig(backend="rules", reward="combined", **base),
                                     RulesBackend())
+    # the shipped configuration: bundled base + adapter, on the prompt the adapter learned
+    student = PromptTemplate.load("student-default")
+    req_student = [student.render(s, "IDLE") for s in scenes]
+    base_s, _, prefill_s = ours_latency(backend, req_student)
+    tuned = LlamaBackend(model=args.model, n_threads=args.threads)
+    tuned_s, tuned_valid, _ = ours_latency(tuned, req_student)
     cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
-    cached = CachedBackend(backend, cache)
+    cached = CachedBackend(tuned, cache)
     sps_llama, shares = train_throughput(
-        TrainConfig(backend="llama", reward="combined", prompt="compact", **base), cached)
+        TrainConfig(backend="llama", reward="combined", prompt="student-default", **base), cached)
 
     res = {
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or '?'}",
@@ -134,7 +140,12 @@ def main() -> None:
         "compact_latency_p95_s": round(pct(ours_c, 0.95), 4),
         "compact_latency_ratio": round(statistics.median(naive) / statistics.median(ours_c), 2),
         "compact_prefill_tokens_per_decision": round(prefill_c, 1),
-        "valid_rate": min(ours_valid, ours_c_valid),
+        "student_latency_p50_s": round(statistics.median(base_s), 4),
+        "student_prefill_tokens_per_decision": round(prefill_s, 1),
+        "adapter_latency_p50_s": round(statistics.median(tuned_s), 4),
+        "adapter_vs_base_latency": round(statistics.median(tuned_s) / statistics.median(base_s), 3),
+        "adapter_model": tuned.model_id,
+        "valid_rate": min(ours_valid, ours_c_valid, tuned_valid),
         "train_steps": args.train_steps,
         "steps_per_s_env": round(sps_env, 2),
         "steps_per_s_env_torch_2_threads": round(sps_env_t2, 2),

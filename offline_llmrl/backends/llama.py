@@ -22,6 +22,7 @@ class LlamaBackend:
     """``llama_cpp.Llama`` with native ``LlamaGrammar``; greedy, seeded, deterministic."""
 
     name = "llama"
+    overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
                  n_ctx: int = 2048, n_batch: int = 512, seed: int = 0,

@@ -58,6 +58,7 @@ class OpenAIBackend:
     """Chat completions through the official ``openai`` client, greedy, with its own retries."""
 
     name = "openai"
+    overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str = "gpt-3.5-turbo-1106", base_url: str | None = None,
                  timeout_s: float = 30.0, on_error: str = "fallback", max_retries: int = 3,

@@ -33,6 +33,7 @@ class TransformersBackend:
     """Greedy, deterministic decisions from a transformers causal LM."""
 
     name = "transformers"
+    overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
                  max_new_tokens: int = 24, constrain: str = "auto", dtype: str | None = None,
