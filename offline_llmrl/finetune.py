@@ -12,6 +12,7 @@ import math
 import random
 import time
 from collections import Counter
+from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,8 +22,7 @@ import numpy as np
 from offline_llmrl.actions import ACTION_INDEX, ACTIONS
 from offline_llmrl.backends.rules import STYLES, RulesBackend
 from offline_llmrl.decision import read_grammar, split_grammar
-from offline_llmrl.env import make_raw_env
-from offline_llmrl.probe import DENSITIES, LANE_COUNTS, sample_states
+from offline_llmrl.probe import sample_states, varied_episodes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.scene import Scene
 
@@ -65,19 +65,15 @@ def rules_rollout_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
     A rules policy keeps up with traffic, so blocked lanes and close leaders show up more often
     than under random actions; epsilon-random steps keep the states varied.
     """
+    from offline_llmrl.backends.rules import rank
+
     rng = random.Random(seed)
     scenes: list[Scene] = []
-    envs: dict[tuple[int, float], Any] = {}
-    try:
-        while len(scenes) < n:
-            key = (rng.choice(LANE_COUNTS), rng.choice(DENSITIES))
-            if key not in envs:
-                envs[key] = make_raw_env(env_id, {"lanes_count": key[0], "vehicles_density": key[1]})
-            env = envs[key]
-            env.reset(seed=rng.randrange(1 << 30))
+    with closing(varied_episodes(rng, env_id)) as episodes:
+        for env in episodes:
+            if len(scenes) >= n:
+                break
             headways = STYLES[rng.choice(("default", "conservative", "aggressive"))]
-            from offline_llmrl.backends.rules import rank
-
             for _ in range(max_steps):
                 scene = Scene.from_env(env)
                 scenes.append(scene)
@@ -88,9 +84,6 @@ def rules_rollout_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
                 _, _, term, trunc, _ = env.step(action)
                 if term or trunc:
                     break
-    finally:
-        for env in envs.values():
-            env.close()
     return scenes
 
 

@@ -7,6 +7,8 @@ import random
 import statistics
 import time
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import closing
 from typing import Any
 
 from offline_llmrl.actions import ACTIONS
@@ -19,6 +21,23 @@ LANE_COUNTS = (2, 3, 4, 5)
 DENSITIES = (1.0, 1.5, 2.0)
 
 
+def varied_episodes(rng: random.Random, env_id: str = "highway-fast-v0") -> Iterator[Any]:
+    """Freshly reset envs, one per episode, over several lane counts and densities; the envs
+    close when the generator does."""
+    envs: dict[tuple[int, float], Any] = {}
+    try:
+        while True:
+            key = (rng.choice(LANE_COUNTS), rng.choice(DENSITIES))
+            if key not in envs:
+                envs[key] = make_raw_env(env_id, {"lanes_count": key[0], "vehicles_density": key[1]})
+            env = envs[key]
+            env.reset(seed=rng.randrange(1 << 30))
+            yield env
+    finally:
+        for env in envs.values():
+            env.close()
+
+
 def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
                   max_steps: int = 12) -> list[Scene]:
     """``n`` scenes from seeded random rollouts over several lane counts and densities.
@@ -27,23 +46,16 @@ def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
     """
     rng = random.Random(seed)
     scenes: list[Scene] = []
-    envs: dict[tuple[int, float], Any] = {}
-    try:
-        while len(scenes) < n:
-            key = (rng.choice(LANE_COUNTS), rng.choice(DENSITIES))
-            if key not in envs:
-                envs[key] = make_raw_env(env_id, {"lanes_count": key[0], "vehicles_density": key[1]})
-            env = envs[key]
-            env.reset(seed=rng.randrange(1 << 30))
+    with closing(varied_episodes(rng, env_id)) as episodes:
+        for env in episodes:
+            if len(scenes) >= n:
+                break
             for _ in range(rng.randrange(max_steps)):
                 _, _, term, trunc, _ = env.step(rng.randrange(5))
                 if term or trunc:
                     break
             else:
                 scenes.append(Scene.from_env(env))
-    finally:
-        for env in envs.values():
-            env.close()
     return scenes
 
 
