@@ -26,8 +26,8 @@ from offline_llmrl.probe import sample_states, varied_episodes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.scene import Scene
 
-# Student prompt variant -> the rules style that teaches it; the variant's style sentence is the
-# only part of the prompt that differs between styles, so the student has to read it.
+# The student prompt variants the adapter is trained on, with the style their variant.yml names;
+# the style sentence is the only part of the prompt that differs, so the student has to read it.
 STUDENT_VARIANTS: dict[str, str] = {
     "student-default": "default",
     "student-conservative": "conservative",
@@ -53,8 +53,8 @@ def variant_for(style: str) -> str:
 
 
 def teacher_style(variant: str) -> str:
-    """The rules style of a student variant (a paper variant maps to itself where it can)."""
-    style = STUDENT_VARIANTS.get(variant, variant)
+    """The rules style a prompt variant asks for (its ``variant.yml`` ``style:``, else its name)."""
+    style = PromptTemplate.load(variant).style
     return style if style in STYLES else "default"
 
 
