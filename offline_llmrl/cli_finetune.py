@@ -1,4 +1,4 @@
-"""The ``finetune`` command: a LoRA adapter for the bundled model, taught by the rules backend."""
+"""The ``finetune`` command: a LoRA adapter for the bundled model, taught by any backend."""
 
 from __future__ import annotations
 
@@ -13,7 +13,16 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def finetune(
-        teacher: str = typer.Option("rules", help="teacher backend (only 'rules')"),
+        teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules) | "
+                                                  "llama | openai | transformers"),
+        teacher_model: str = typer.Option(None, help="the teacher's GGUF file (llama), "
+                                                     "checkpoint (transformers) or model name "
+                                                     "(openai)"),
+        teacher_base_url: str = typer.Option(None, help="OpenAI-compatible server of an openai "
+                                                        "teacher (default: OPENAI_BASE_URL)"),
+        teacher_prompt: str = typer.Option(None, help="what a model teacher reads: paper (the "
+                                                      "style's paper-length prompt, default) or "
+                                                      "student (the student's compact prompt)"),
         styles: str = typer.Option("default,conservative,aggressive",
                                    help="comma-separated rules styles; each trains student-<style>"),
         states: int = typer.Option(300, help="varied states to sample (train plus held out)"),
@@ -34,13 +43,15 @@ def register(app: typer.Typer) -> None:
         report: Path = typer.Option(None, help="write the report as JSON here"),
         as_json: bool = typer.Option(False, "--json"),
     ):
-        """LoRA-tune the local model on the rules teacher's answers; export a llama.cpp adapter."""
-        from offline_llmrl.finetune import FinetuneError, TrainSettings
+        """LoRA-tune the local model on a teacher's answers; export a llama.cpp adapter."""
+        from offline_llmrl.finetune import TEACHERS, FinetuneError, TrainSettings
         from offline_llmrl.finetune import finetune as run
         from offline_llmrl.models import check_gguf, default_model_path
 
-        if teacher != "rules":
-            raise typer.BadParameter("only the rules teacher is supported", param_hint="--teacher")
+        if teacher not in TEACHERS:
+            raise typer.BadParameter(f"choose one of {', '.join(TEACHERS)}", param_hint="--teacher")
+        options = {k: v for k, v in (("model", teacher_model), ("base_url", teacher_base_url))
+                   if v is not None}
         if states < 2:
             raise typer.BadParameter("need at least 2 states", param_hint="--states")
         base = model or default_model_path()
@@ -50,7 +61,8 @@ def register(app: typer.Typer) -> None:
         try:
             res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
                       seed=seed, holdout=holdout, settings=settings, verify=verify,
-                      eval_states=eval_states, report_path=report, log=typer.echo)
+                      eval_states=eval_states, report_path=report, log=typer.echo,
+                      teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options)
         except FinetuneError as e:
             raise typer.BadParameter(str(e)) from None
         if as_json:

@@ -28,6 +28,7 @@ class DecisionRequest:
     mode: str = "one"  # "one": best only; "two": best and second best
     variant: str = "default"
     prefix_chars: int = 0  # length of the fixed part at the start of the system message
+    last_action: str = "IDLE"  # what the prompt says the agent did last (another prompt can re-render)
 
     @property
     def allowed(self) -> tuple[str, ...]:

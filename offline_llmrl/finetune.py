@@ -114,19 +114,68 @@ def prefill_for(allowed: tuple[str, ...]) -> str:
     return split_grammar(read_grammar("one"), "grammars/decision_one.gbnf", allowed)[0]
 
 
+TEACHERS = ("rules", "llama", "openai", "transformers")
+TEACHER_PROMPTS = ("student", "paper")
+
+
+class Reprompted:
+    """A teacher that reads its own prompt variant of the student's scene and last action."""
+
+    def __init__(self, backend: Any, template: PromptTemplate) -> None:
+        self.backend, self.template = backend, template
+        self.name = getattr(backend, "name", "teacher")
+        self.model_id = f"{getattr(backend, 'model_id', self.name)}@{template.name}"
+
+    def decide(self, request: Any) -> Any:
+        return self.backend.decide(
+            self.template.render(request.scene, request.last_action, request.mode))
+
+
+def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | None = None,
+                  options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Each student variant's teacher.
+
+    ``rules``: the rules backend of the variant's style, on the student prompt. Any other
+    backend (one instance, its answers cached like a training run's) reads ``prompt``:
+    ``paper`` (default), the paper-length variant of the same style (``default``,
+    ``conservative``, ``aggressive``), which a capable model reads best; or ``student``, the
+    student's own compact prompt.
+    """
+    if teacher not in TEACHERS:
+        raise FinetuneError(f"unknown teacher {teacher!r}; choose from {', '.join(TEACHERS)}")
+    if teacher == "rules":
+        return {v: RulesBackend(style=teacher_style(v)) for v in variants}
+    prompt = prompt or "paper"
+    if prompt not in TEACHER_PROMPTS:
+        raise FinetuneError(f"unknown teacher prompt {prompt!r}; choose from "
+                            f"{', '.join(TEACHER_PROMPTS)}")
+    from offline_llmrl.backends import make_backend
+    from offline_llmrl.cache import CachedBackend, DecisionCache
+    from offline_llmrl.paths import cache_path
+
+    backend = CachedBackend(make_backend(teacher, **(options or {})), DecisionCache(cache_path()))
+    if prompt == "student":
+        return dict.fromkeys(variants, backend)
+    return {v: Reprompted(backend, PromptTemplate.load(teacher_style(v))) for v in variants}
+
+
 def build_examples(scenes: list[Scene], variants: list[str], format_chat: Any,
-                   seed: int = 0) -> list[Example]:
-    """One example per state and variant, the teacher's best action as the target."""
+                   seed: int = 0, teachers: dict[str, Any] | None = None) -> list[Example]:
+    """One example per state and variant, the teacher's best action as the target; answers the
+    teacher marks invalid (a failed or unreadable call) are left out."""
     rng = random.Random(seed)
     templates = {v: PromptTemplate.load(v) for v in variants}
-    teachers = {v: RulesBackend(style=teacher_style(v)) for v in variants}
+    teachers = teachers or make_teachers(variants)
     out, seen = [], set()
     for scene in scenes:
         # the last action varies as in a rollout; IDLE is the start-of-episode value
         last = rng.choice(ACTIONS + ("IDLE",))
         for v in variants:
             request = templates[v].render(scene, last)
-            best = teachers[v].decide(request).best
+            decision = teachers[v].decide(request)
+            best = decision.best
+            if not decision.valid or best not in request.allowed:
+                continue
             context = format_chat(request.messages) + prefill_for(request.allowed)
             # the compact scene is coarse, so many states render alike; a repeat costs a step
             if (context, best) in seen:
@@ -364,7 +413,7 @@ def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, sce
 
 
 def evaluate(scenes: list[Scene], variants: list[str], model: Path, adapter: Path | str,
-             threads: int = 2) -> dict[str, Any]:
+             threads: int = 2, teachers: dict[str, Any] | None = None) -> dict[str, Any]:
     """Per-style agreement with its teacher, and whether the style text changes the answers."""
     from offline_llmrl.backends.llama import LlamaBackend
     from offline_llmrl.probe import probe
@@ -372,9 +421,10 @@ def evaluate(scenes: list[Scene], variants: list[str], model: Path, adapter: Pat
     backend = _Memo(LlamaBackend(model, n_threads=threads, adapter=adapter))
     res: dict[str, Any] = {"backend": backend.model_id, "styles": {}}
     answers: dict[str, list[str]] = {}
+    teachers = teachers or make_teachers(variants)
     for v in variants:
         template = PromptTemplate.load(v)
-        r = probe(backend, scenes, template, teacher=RulesBackend(style=teacher_style(v)))
+        r = probe(backend, scenes, template, teacher=teachers[v])
         res["styles"][v] = {k: r[k] for k in ("agreement", "action_share", "entropy_bits",
                                               "unavailable_answers", "latency_p50_s",
                                               "latency_p95_s", "teacher")}
@@ -382,14 +432,14 @@ def evaluate(scenes: list[Scene], variants: list[str], model: Path, adapter: Pat
                       for i, s in enumerate(scenes)]
     cons, aggr = "student-conservative", "student-aggressive"
     if cons in variants and aggr in variants:
-        tc, ta = RulesBackend("conservative"), RulesBackend("aggressive")
-        tmpl = PromptTemplate.load(cons)
-        split = [i for i, s in enumerate(scenes)
-                 if tc.decide(tmpl.render(s, None)).best != ta.decide(tmpl.render(s, None)).best]
+        tc, ta = teachers[cons], teachers[aggr]
+        tmc, tma = PromptTemplate.load(cons), PromptTemplate.load(aggr)
+        last = [ACTIONS[i % 5] if i % 3 else "IDLE" for i in range(len(scenes))]
+        want_c = [tc.decide(tmc.render(s, last[i])).best for i, s in enumerate(scenes)]
+        want_a = [ta.decide(tma.render(s, last[i])).best for i, s in enumerate(scenes)]
+        split = [i for i in range(len(scenes)) if want_c[i] != want_a[i]]
         differ = sum(answers[cons][i] != answers[aggr][i] for i in split)
-        both = sum(answers[cons][i] == tc.decide(tmpl.render(s, None)).best
-                   and answers[aggr][i] == ta.decide(tmpl.render(s, None)).best
-                   for i, s in ((i, scenes[i]) for i in split))
+        both = sum(answers[cons][i] == want_c[i] and answers[aggr][i] == want_a[i] for i in split)
         same = [i for i in range(len(scenes)) if i not in set(split)]
         res["style_split"] = {
             "states_where_teachers_disagree": len(split),
@@ -417,12 +467,15 @@ class _Memo:
 def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int = 0,
              holdout: float = 0.1, settings: TrainSettings | None = None, verify: int = 4,
              eval_states: int | None = None, progress: bool = True, report_path: Path | None = None,
-             log: Any = print) -> dict[str, Any]:
-    """Sample, render, train, export to ``out`` (``.gguf`` added) and measure; returns a report."""
+             log: Any = print, teacher: str = "rules", teacher_prompt: str | None = None,
+             teacher_options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
+    measure against the same teacher; returns a report."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     settings = settings or TrainSettings(seed=seed)
     variants = [variant_for(s) for s in styles]
+    teachers = make_teachers(variants, teacher, teacher_prompt, teacher_options)
     out = Path(out)
     gguf_out = out if out.suffix == ".gguf" else out.with_name(out.name + ".gguf")
     t0 = time.perf_counter()
@@ -430,7 +483,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
     train_scenes, held = split_states(scenes, holdout, seed)
     log(f"states: {len(train_scenes)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
     renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
-    examples = build_examples(train_scenes, variants, renderer.format_chat, seed)
+    examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers)
+    if not examples:
+        raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
     del renderer
     targets = Counter((ex.variant, ex.action) for ex in examples)
     hf_model, tok = load_hf(model)
@@ -439,7 +494,8 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         f"({result.seconds_per_step:.2f} s/step)")
     export_adapter(peft_model, model, gguf_out, settings.alpha)
     report: dict[str, Any] = {
-        "teacher": "rules", "styles": {v: teacher_style(v) for v in variants},
+        "teacher": {v: t.model_id for v, t in teachers.items()},
+        "styles": {v: teacher_style(v) for v in variants},
         "states": states, "train_states": len(train_scenes), "held_out_states": len(held),
         "examples": len(examples), "targets": {f"{v}:{a}": c for (v, a), c in sorted(targets.items())},
         "settings": asdict(settings), "train": {k: v for k, v in asdict(result).items()
@@ -453,8 +509,10 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         log(f"verify: {report['verify']}")
     if eval_states != 0 and held:
         probe_scenes = held[:eval_states] if eval_states else held
-        report["eval"] = evaluate(probe_scenes, variants, model, gguf_out, settings.threads)
-        report["eval_base"] = evaluate(probe_scenes, variants, model, "none", settings.threads)
+        report["eval"] = evaluate(probe_scenes, variants, model, gguf_out, settings.threads,
+                                  teachers)
+        report["eval_base"] = evaluate(probe_scenes, variants, model, "none", settings.threads,
+                                       teachers)
     if report_path:
         Path(report_path).parent.mkdir(parents=True, exist_ok=True)
         Path(report_path).write_text(json.dumps(report, indent=1))

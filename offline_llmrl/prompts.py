@@ -14,7 +14,16 @@ from pathlib import Path
 from offline_llmrl.actions import ACTION_TEXT
 from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.paths import data_dir
-from offline_llmrl.scene import Neighbour, Scene, safe_actions
+from offline_llmrl.scene import (
+    DEFAULT_HEADWAYS,
+    STYLE_HEADWAYS,
+    Headways,
+    Neighbour,
+    Scene,
+    assess,
+    room,
+    safe_actions,
+)
 
 PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action", "examples")
 OPTIONAL_PARTS = {"examples"}  # worked examples in the cached prefix; most variants have none
@@ -78,6 +87,11 @@ class PromptTemplate:
                      path.name)
         return cls(name=path.name, parts=parts, scene_format=fmt, style=str(style))
 
+    @property
+    def headways(self) -> Headways:
+        """The style's headways: the compact scene marks each action's safety with them."""
+        return STYLE_HEADWAYS.get(self.style, DEFAULT_HEADWAYS)
+
     def fixed_prefix(self, mode: str) -> str:
         fmt = self.parts["format_two" if mode == "two" else "format_one"]
         fixed = [self.parts["system"], self.parts["rules"], self.parts["cautions"], fmt,
@@ -93,11 +107,11 @@ class PromptTemplate:
                       {"last_action": last, "last_action_text": ACTION_TEXT[last]}),
             ]
             + (["Here is the current scenario:\n" + describe(scene), available_actions_text(scene)]
-               if self.scene_format == "paper" else [describe_compact(scene)])
+               if self.scene_format == "paper" else [describe_compact(scene, self.headways)])
         )
         messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
         return DecisionRequest(messages=messages, scene=scene, mode=mode, variant=self.name,
-                               prefix_chars=len(system))
+                               prefix_chars=len(system), last_action=last)
 
 
 def _settings(folder: Path) -> dict:
@@ -211,11 +225,15 @@ def _relative(v_other: float, v_ego: float) -> str:
     return "faster" if v_other > v_ego + 1.0 else "same speed"
 
 
-def describe_compact(scene: Scene) -> str:
+def describe_compact(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> str:
     """A few lines: ego, the lanes next to it in coarse words, each action's safety beside it.
 
     Gaps fall into four bands and speeds round to 5 m/s, so that scenes alike in what matters
-    render to identical bytes, which the decision cache then answers without the model.
+    render to identical bytes, which the decision cache then answers without the model. Safety
+    is judged with the prompt style's ``headways`` (a conservative prompt marks more actions
+    unsafe), and a lane change whose lane has more free road ahead than the ego's is marked
+    "more room" ("most room" for the freer of two): with the marks, the text carries everything
+    the rules decide on.
     """
     ego = scene.ego
     lines = [f"Ego: lane_{ego.lane} of {len(scene.lanes)} lanes (lane_0 is leftmost), "
@@ -231,7 +249,18 @@ def describe_compact(scene: Scene) -> str:
             parts.append(f"car {_gap(lv.behind.distance)} behind, "
                          f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind else "no car behind")
         lines.append(f"{label}: {'; '.join(parts)}.")
-    safe = safe_actions(scene)
-    lines.append("Actions: " + ", ".join(
-        f"{a} ({'safe' if safe[a] else 'unsafe'})" for a in scene.available_actions) + ".")
+    safety = scene.safety if headways == DEFAULT_HEADWAYS else assess(ego, scene.lanes, headways)
+    safe = safe_actions(scene, safety)
+    here = room(scene, ego.lane)
+    freer = {a: room(scene, ego.lane + (-1 if a == "LANE_LEFT" else 1))
+             for a in ("LANE_LEFT", "LANE_RIGHT") if a in safe}
+    freer = {a: r for a, r in freer.items() if r > here}
+    marks = []
+    for a in scene.available_actions:
+        mark = "safe" if safe[a] else "unsafe"
+        if a in freer:
+            mark += ", most room" if len(freer) == 2 and freer[a] > min(freer.values()) else (
+                ", more room")
+        marks.append(f"{a} ({mark})")
+    lines.append("Actions: " + ", ".join(marks) + ".")
     return "\n".join(lines)

@@ -28,6 +28,15 @@ class Headways:
 
 DEFAULT_HEADWAYS = Headways()
 
+# Style profiles: the headways [s] a driving style applies; the prompt's style text names the
+# same intent, the rules backend decides with them and the compact scene marks safety with them.
+STYLE_HEADWAYS: dict[str, Headways] = {
+    "default": DEFAULT_HEADWAYS,
+    "refined": DEFAULT_HEADWAYS,
+    "conservative": Headways(accelerate=7.0, keep_speed=6.0, decelerate=4.0, lane_change=4.5),
+    "aggressive": Headways(accelerate=3.0, keep_speed=3.5, decelerate=2.0, lane_change=2.0),
+}
+
 
 @dataclass(frozen=True)
 class Neighbour:
@@ -198,6 +207,14 @@ def assess(ego: Ego, lanes: tuple[LaneView, ...], h: Headways = DEFAULT_HEADWAYS
         keep_speed=keep_speed_safe(ego.speed, ahead, h),
         decelerate=decelerate_safe(ego.speed, ahead, h),
     )
+
+
+def room(scene: Scene, lane: int) -> float:
+    """Free road ahead in a lane [m]; a lane with nobody ahead has all the view range."""
+    lv = scene.lane(lane)
+    if lv is None:
+        return -1.0
+    return lv.ahead.distance if lv.ahead else 1e6
 
 
 def safe_actions(scene: Scene, safety: Safety | None = None) -> dict[str, bool]:

@@ -93,6 +93,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--model", default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--latency-only", action="store_true", help="skip the training throughput")
     args = ap.parse_args()
 
     scenes = sample_states(args.states, args.seed)
@@ -106,24 +107,45 @@ def main() -> None:
     ours, ours_valid, prefill = ours_latency(backend, req_paper)
     ours_c, ours_c_valid, prefill_c = ours_latency(backend, req_compact)
 
-    base = dict(env_id="highway-fast-v0", algo="dqn", timesteps=args.train_steps, seed=args.seed,
-                progress_bar=False, checkpoint_every=0)
-    sps_env, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None)
-    sps_env_t2, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None, 2)
-    from offline_llmrl.backends.rules import RulesBackend
-
-    sps_rules, _ = train_throughput(TrainConfig(backend="rules", reward="combined", **base),
-                                    RulesBackend())
-    # the shipped configuration: bundled base + adapter, on the prompt the adapter learned
+    # the shipped configuration: bundled base + adapter, on the prompt the adapter learned;
+    # merged into the base when `models fetch` built the merged file, else applied at load
     student = PromptTemplate.load("student-default")
     req_student = [student.render(s, "IDLE") for s in scenes]
     base_s, _, prefill_s = ours_latency(backend, req_student)
     tuned = LlamaBackend(model=args.model, n_threads=args.threads)
     tuned_s, tuned_valid, _ = ours_latency(tuned, req_student)
-    cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
-    cached = CachedBackend(tuned, cache)
-    sps_llama, shares = train_throughput(
-        TrainConfig(backend="llama", reward="combined", prompt="student-default", **base), cached)
+    runtime_s = None
+    if tuned.merged_path is not None:
+        at_load = LlamaBackend(model=args.model, n_threads=args.threads, merged=False)
+        runtime_s, _, _ = ours_latency(at_load, req_student)
+        del at_load
+
+    train: dict = {}
+    if not args.latency_only:
+        base = dict(env_id="highway-fast-v0", algo="dqn", timesteps=args.train_steps,
+                    seed=args.seed, progress_bar=False, checkpoint_every=0)
+        sps_env, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None)
+        sps_env_t2, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None, 2)
+        from offline_llmrl.backends.rules import RulesBackend
+
+        sps_rules, _ = train_throughput(TrainConfig(backend="rules", reward="combined", **base),
+                                        RulesBackend())
+        cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
+        cached = CachedBackend(tuned, cache)
+        sps_llama, shares = train_throughput(
+            TrainConfig(backend="llama", reward="combined", prompt="student-default", **base),
+            cached)
+        train = {
+            "train_steps": args.train_steps,
+            "steps_per_s_env": round(sps_env, 2),
+            "steps_per_s_env_torch_2_threads": round(sps_env_t2, 2),
+            "steps_per_s_rules": round(sps_rules, 2),
+            "steps_per_s_llama": round(sps_llama, 2),
+            "rules_vs_env_throughput": round(sps_rules / sps_env, 3),
+            "llama_vs_env_throughput": round(sps_llama / sps_env, 3),
+            "cache_hit_rate": round(cache.hit_rate, 4),
+            "llama_step_time_share": shares,
+        }
 
     res = {
         "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or '?'}",
@@ -145,17 +167,14 @@ def main() -> None:
         "adapter_latency_p50_s": round(statistics.median(tuned_s), 4),
         "adapter_vs_base_latency": round(statistics.median(tuned_s) / statistics.median(base_s), 3),
         "adapter_model": tuned.model_id,
+        "adapter_merged": tuned.merged_path is not None,
         "valid_rate": min(ours_valid, ours_c_valid, tuned_valid),
-        "train_steps": args.train_steps,
-        "steps_per_s_env": round(sps_env, 2),
-        "steps_per_s_env_torch_2_threads": round(sps_env_t2, 2),
-        "steps_per_s_rules": round(sps_rules, 2),
-        "steps_per_s_llama": round(sps_llama, 2),
-        "rules_vs_env_throughput": round(sps_rules / sps_env, 3),
-        "llama_vs_env_throughput": round(sps_llama / sps_env, 3),
-        "cache_hit_rate": round(cache.hit_rate, 4),
-        "llama_step_time_share": shares,
     }
+    if runtime_s is not None:
+        res["adapter_at_load_latency_p50_s"] = round(statistics.median(runtime_s), 4)
+        res["adapter_at_load_vs_base_latency"] = round(
+            statistics.median(runtime_s) / statistics.median(base_s), 3)
+    res.update(train)
     if args.json:
         print(json.dumps(res, indent=2))
     else:

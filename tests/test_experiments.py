@@ -146,7 +146,11 @@ def test_named_grids_are_shipped_and_parse():
     assert prompts == ["aggressive", "conservative", "default", "refined"]
     assert set(prompts) <= set(variants())
     assert len({c.config["backend"] for c in rq3.cells}) == 1
-    for g in (rq1, rq2, rq3):
+    local = X.load_grid("rq3-local")
+    assert sorted(c.config["prompt"] for c in local.cells) == [
+        "student-aggressive", "student-conservative", "student-default"]
+    assert {c.config["backend"] for c in local.cells} == {"llama"}
+    for g in (rq1, rq2, rq3, local):
         X.validate(g)
 
 

@@ -14,12 +14,14 @@ from offline_llmrl.backends.rules import RulesBackend  # noqa: E402
 from offline_llmrl.finetune import (  # noqa: E402
     HOLDOUT_SEED,
     STUDENT_VARIANTS,
+    FinetuneError,
     TrainSettings,
     build_examples,
     collect_states,
     export_adapter,
     last_logits_llama,
     load_hf,
+    make_teachers,
     prefill_for,
     split_states,
     teacher_style,
@@ -86,3 +88,52 @@ def test_shipped_adapter_agrees_with_its_teachers():
                     teacher=RulesBackend(style=teacher_style(variant)))
         assert res["agreement"] >= floor, (variant, res["agreement"])
         assert res["unavailable_answers"] == 0
+
+
+def test_a_model_teacher_labels_the_examples_with_its_own_answers():
+    model = default_model_path()
+    if not model.exists():
+        pytest.skip("bundled model not fetched")
+    scenes = collect_states(4, seed=5)
+    variants = ["student-conservative", "student-aggressive"]
+    teachers = make_teachers(variants, "llama", "student", {"model": str(model), "adapter": "none"})
+    plain = LlamaBackend(model, adapter="none")
+    asked: dict[str, str] = {}
+
+    class Recorded:  # the real teacher, with each answer written down
+        def __init__(self, inner):
+            self.inner = inner
+
+        def decide(self, request):
+            d = self.inner.decide(request)
+            asked[plain.format_chat(request.messages) + prefill_for(request.allowed)] = d.best
+            return d
+
+    examples = build_examples(scenes, variants, plain.format_chat, seed=5,
+                              teachers={v: Recorded(t) for v, t in teachers.items()})
+    assert examples and len(asked) >= len(examples)
+    assert all(asked[ex.context] == ex.action for ex in examples)
+    first = PromptTemplate.load(variants[0]).render(scenes[0], "IDLE")
+    assert teachers[variants[0]].decide(first).best == plain.decide(first).best
+
+
+def test_a_model_teacher_reads_the_paper_prompt_of_its_style():
+    model = default_model_path()
+    if not model.exists():
+        pytest.skip("bundled model not fetched")
+    scene = collect_states(2, seed=6)[1]
+    teachers = make_teachers(["student-conservative"], "llama", None,
+                             {"model": str(model), "adapter": "none"})
+    teacher = teachers["student-conservative"]
+    assert teacher.model_id.endswith("@conservative")
+    plain = LlamaBackend(model, adapter="none")
+    student_request = PromptTemplate.load("student-conservative").render(scene, "SLOWER")
+    paper_request = PromptTemplate.load("conservative").render(scene, "SLOWER")
+    assert teacher.decide(student_request).best == plain.decide(paper_request).best
+
+
+def test_unknown_teacher_names_the_choices():
+    with pytest.raises(FinetuneError, match="rules, llama, openai, transformers"):
+        make_teachers(["student-default"], "gpt-9")
+    with pytest.raises(FinetuneError, match="student, paper"):
+        make_teachers(["student-default"], "llama", "long")

@@ -57,7 +57,7 @@ def test_variants_differ():
 
 
 def _scene_text(t: PromptTemplate, scene) -> str:
-    return describe(scene) if t.scene_format == "paper" else describe_compact(scene)
+    return describe(scene) if t.scene_format == "paper" else describe_compact(scene, t.headways)
 
 
 @pytest.fixture

@@ -27,7 +27,8 @@ class LlamaBackend:
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
                  n_ctx: int = 2048, n_batch: int = 512, seed: int = 0,
                  adapter: str | Path | None = None, reasoning_tokens: int = 0,
-                 grammar_dir: Path | None = None, verbose: bool = False) -> None:
+                 grammar_dir: Path | None = None, verbose: bool = False,
+                 merged: bool = True) -> None:
         try:
             from llama_cpp import Llama
             from llama_cpp.llama_chat_format import Jinja2ChatFormatter
@@ -38,15 +39,19 @@ class LlamaBackend:
         check_gguf(path)
         lora = _resolve_adapter(adapter, path)
         self.model_path, self.adapter_path = path, lora
+        # `models merge` (run by `models fetch` for the shipped adapter) folds the adapter into
+        # the base once; llama.cpp then runs no adapter matmuls
+        self.merged_path = _find_merged(path, lora) if lora and merged else None
+        load, lora_arg = (self.merged_path, None) if self.merged_path else (path, lora)
         self.reasoning_tokens = reasoning_tokens
         self.grammar_dir = grammar_dir
         threads = n_threads or min(2, os.cpu_count() or 1)
         try:
-            self.llm = Llama(model_path=str(path), n_ctx=n_ctx, n_batch=n_batch, n_threads=threads,
+            self.llm = Llama(model_path=str(load), n_ctx=n_ctx, n_batch=n_batch, n_threads=threads,
                              n_threads_batch=threads, seed=seed, verbose=verbose,
-                             lora_path=str(lora) if lora else None)
+                             lora_path=str(lora_arg) if lora_arg else None)
         except (ValueError, RuntimeError) as e:
-            raise ModelError(f"could not load {path} ({e}); the file may be corrupt: "
+            raise ModelError(f"could not load {load} ({e}); the file may be corrupt: "
                              "run `offline-llmrl models fetch`") from None
         meta = self.llm.metadata
         template = meta.get("tokenizer.chat_template")
@@ -59,6 +64,7 @@ class LlamaBackend:
         )
         self.model_id = f"{path.name}:{path.stat().st_size}" + (
             f"+{lora.name}:{lora.stat().st_size}" if lora else "") + (
+            "+merged" if self.merged_path else "") + (
             f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
         self._grammars: dict[tuple[str, tuple[str, ...]], tuple[str, Any]] = {}
         self._text_grammars: dict[str, Any] = {}
@@ -131,6 +137,12 @@ def _common_prefix(a: list[int], b: list[int]) -> int:
             break
         n += 1
     return n
+
+
+def _find_merged(model: Path, adapter: Path) -> Path | None:
+    from offline_llmrl.merge import find_merged
+
+    return find_merged(model, adapter)
 
 
 def _resolve_adapter(adapter: str | Path | None, model: Path) -> Path | None:

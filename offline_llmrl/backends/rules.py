@@ -5,15 +5,18 @@ from __future__ import annotations
 import time
 
 from offline_llmrl.decision import Decision, DecisionRequest
-from offline_llmrl.scene import DEFAULT_HEADWAYS, Headways, Scene, assess, safe_actions
+from offline_llmrl.scene import (
+    DEFAULT_HEADWAYS,
+    STYLE_HEADWAYS,
+    Headways,
+    Scene,
+    assess,
+    room,
+    safe_actions,
+)
 
-# Style profiles: headways [s] the rules apply; the prompt's style text names the same intent.
-STYLES: dict[str, Headways] = {
-    "default": DEFAULT_HEADWAYS,
-    "refined": DEFAULT_HEADWAYS,
-    "conservative": Headways(accelerate=7.0, keep_speed=6.0, decelerate=4.0, lane_change=4.5),
-    "aggressive": Headways(accelerate=3.0, keep_speed=3.5, decelerate=2.0, lane_change=2.0),
-}
+# Style profiles (headways); the compact scene marks safety with the same ones.
+STYLES: dict[str, Headways] = STYLE_HEADWAYS
 
 
 def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
@@ -30,11 +33,11 @@ def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
     blocked = not safety.accelerate
     lane_changes = sorted(
         (a for a in ("LANE_LEFT", "LANE_RIGHT") if safe.get(a)),
-        key=lambda a: -_room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)),
+        key=lambda a: -room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)),
     )
-    room_here = _room(scene, scene.ego.lane)
+    room_here = room(scene, scene.ego.lane)
     better_lanes = [a for a in lane_changes
-                    if _room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)) > room_here]
+                    if room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)) > room_here]
     if not safe.get("IDLE", False):
         preferred = better_lanes + ["SLOWER"] + lane_changes + ["IDLE", "FASTER"]
     elif not blocked:
@@ -48,13 +51,6 @@ def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
     # safe first, keeping the preference order within each group
     return [a for a in order if safe.get(a)] + [a for a in order if not safe.get(a)]
 
-
-def _room(scene: Scene, lane: int) -> float:
-    """Free road ahead in a lane [m]; a lane with nobody ahead has all the view range."""
-    lv = scene.lane(lane)
-    if lv is None:
-        return -1.0
-    return lv.ahead.distance if lv.ahead else 1e6
 
 
 class RulesBackend:
