@@ -427,7 +427,10 @@ def evaluate(scenes: list[Scene], variants: list[str], model: Path, adapter: Pat
         r = probe(backend, scenes, template, teacher=teachers[v])
         res["styles"][v] = {k: r[k] for k in ("agreement", "action_share", "entropy_bits",
                                               "unavailable_answers", "latency_p50_s",
-                                              "latency_p95_s", "teacher")}
+                                              "latency_p95_s", "teacher", "confusion")}
+        used = {a for a, row in r["confusion"].items() if sum(row.values())}
+        res["styles"][v]["teacher_actions_unused"] = sorted(a for a in used
+                                                            if not r["action_share"][a])
         answers[v] = [backend.decide(template.render(s, ACTIONS[i % 5] if i % 3 else "IDLE")).best
                       for i, s in enumerate(scenes)]
     cons, aggr = "student-conservative", "student-aggressive"

@@ -10,7 +10,6 @@ pytest.importorskip("llama_cpp", reason="the llama extra is not installed")
 pytest.importorskip("peft", reason="peft is not installed")
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
-from offline_llmrl.backends.rules import RulesBackend  # noqa: E402
 from offline_llmrl.finetune import (  # noqa: E402
     HOLDOUT_SEED,
     STUDENT_VARIANTS,
@@ -18,6 +17,7 @@ from offline_llmrl.finetune import (  # noqa: E402
     TrainSettings,
     build_examples,
     collect_states,
+    evaluate,
     export_adapter,
     last_logits_llama,
     load_hf,
@@ -29,11 +29,14 @@ from offline_llmrl.finetune import (  # noqa: E402
     variant_for,
 )
 from offline_llmrl.models import default_adapter_path, default_model_path  # noqa: E402
-from offline_llmrl.probe import probe, sample_states  # noqa: E402
+from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 
-# measured 0.80, 0.73, 0.67 on sample_states(30, HOLDOUT_SEED); the floors sit a little below
-SHIPPED_FLOOR = {"student-default": 0.65, "student-conservative": 0.6, "student-aggressive": 0.55}
+# measured 0.87, 0.93, 0.93 on sample_states(30, HOLDOUT_SEED); the floors sit a little below
+SHIPPED_FLOOR = {"student-default": 0.8, "student-conservative": 0.85, "student-aggressive": 0.85}
+# where the conservative and aggressive teachers disagree (9 of those 30 states), the student's
+# answers under the two prompts differ on 8 of 9
+STYLE_SPLIT_FLOOR = 0.75
 
 
 def test_student_variants_map_to_rules_styles():
@@ -76,18 +79,21 @@ def test_tiny_finetune_exports_an_adapter_llama_applies(tmp_path):
     assert tuned.decide(request).best in scenes[0].available_actions
 
 
-def test_shipped_adapter_agrees_with_its_teachers():
+def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
     adapter = default_adapter_path()
     if adapter is None or not default_model_path().exists():
         pytest.skip("no shipped adapter or bundled model")
-    backend = LlamaBackend(default_model_path())
-    assert backend.adapter_path == adapter
+    assert LlamaBackend(default_model_path()).adapter_path == adapter
     scenes = sample_states(30, seed=HOLDOUT_SEED)
+    res = evaluate(scenes, list(SHIPPED_FLOOR), default_model_path(), adapter)
     for variant, floor in SHIPPED_FLOOR.items():
-        res = probe(backend, scenes, PromptTemplate.load(variant),
-                    teacher=RulesBackend(style=teacher_style(variant)))
-        assert res["agreement"] >= floor, (variant, res["agreement"])
-        assert res["unavailable_answers"] == 0
+        r = res["styles"][variant]
+        assert r["agreement"] >= floor, (variant, r["agreement"])
+        assert r["unavailable_answers"] == 0 and r["teacher_actions_unused"] == []
+    split = res["style_split"]
+    assert split["states_where_teachers_disagree"] >= 5
+    assert split["student_answers_differ"] >= STYLE_SPLIT_FLOOR, split
+    assert split["student_answers_differ_where_teachers_agree"] <= 0.2, split
 
 
 def test_a_model_teacher_labels_the_examples_with_its_own_answers():
