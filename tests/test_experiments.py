@@ -150,7 +150,11 @@ def test_named_grids_are_shipped_and_parse():
     assert sorted(c.config["prompt"] for c in local.cells) == [
         "student-aggressive", "student-conservative", "student-default"]
     assert {c.config["backend"] for c in local.cells} == {"llama"}
-    for g in (rq1, rq2, rq3, local):
+    versus = X.load_grid("local-vs-rules")
+    assert {c.name: c.config["backend"] for c in versus.cells} == {
+        "dqn-llama": "llama", "dqn-rules": "rules"}
+    assert {c.config["prompt"] for c in versus.cells} == {"student-default"}
+    for g in (rq1, rq2, rq3, local, versus):
         X.validate(g)
 
 
