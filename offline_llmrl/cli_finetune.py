@@ -41,6 +41,8 @@ def register(app: typer.Typer) -> None:
         verify: int = typer.Option(4, help="held-out states to compare llama.cpp with PEFT on"),
         eval_states: int = typer.Option(None, help="held-out states to probe (default: all)"),
         report: Path = typer.Option(None, help="write the report as JSON here"),
+        hf_out: Path = typer.Option(None, help="also write the base with the adapter folded in "
+                                               "as a Hugging Face folder (transformers backend)"),
         as_json: bool = typer.Option(False, "--json"),
     ):
         """LoRA-tune the local model on a teacher's answers; export a llama.cpp adapter."""
@@ -62,7 +64,8 @@ def register(app: typer.Typer) -> None:
             res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
                       seed=seed, holdout=holdout, settings=settings, verify=verify,
                       eval_states=eval_states, report_path=report, log=typer.echo,
-                      teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options)
+                      teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
+                      hf_out=hf_out)
         except FinetuneError as e:
             raise typer.BadParameter(str(e)) from None
         if as_json:

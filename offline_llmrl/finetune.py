@@ -352,6 +352,25 @@ def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
     return out
 
 
+def export_hf(peft_model: Any, tok: Any, out_dir: Path, dtype: str = "bfloat16") -> Path:
+    """The LoRA folded into the fp32 base, saved as a Hugging Face folder (safetensors and
+    tokenizer) that ``--backend transformers --model DIR`` loads. Folds the adapter in place:
+    call it after everything that needs the PEFT model."""
+    import torch
+
+    out_dir = Path(out_dir)
+    merged = peft_model.merge_and_unload()
+    merged = merged.to(getattr(torch, dtype))
+    # loaded from GGUF, the weights are already dequantized: drop the marker that blocks saving
+    merged.hf_quantizer = None
+    merged.is_quantized = False
+    if hasattr(merged.config, "quantization_config"):
+        del merged.config.quantization_config
+    merged.save_pretrained(str(out_dir), safe_serialization=True)
+    tok.save_pretrained(str(out_dir))
+    return out_dir
+
+
 def action_scores(peft_model: Any, tok: Any, ex: Example, allowed: tuple[str, ...]
                   ) -> dict[str, float]:
     """Log-probability the PEFT model gives each allowed answer after the context."""
@@ -471,7 +490,8 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
              holdout: float = 0.1, settings: TrainSettings | None = None, verify: int = 4,
              eval_states: int | None = None, progress: bool = True, report_path: Path | None = None,
              log: Any = print, teacher: str = "rules", teacher_prompt: str | None = None,
-             teacher_options: dict[str, Any] | None = None) -> dict[str, Any]:
+             teacher_options: dict[str, Any] | None = None,
+             hf_out: Path | None = None) -> dict[str, Any]:
     """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
     measure against the same teacher; returns a report."""
     from offline_llmrl.backends.llama import LlamaBackend
@@ -516,6 +536,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
                                   teachers)
         report["eval_base"] = evaluate(probe_scenes, variants, model, "none", settings.threads,
                                        teachers)
+    if hf_out:
+        report["hf_folder"] = str(export_hf(peft_model, tok, Path(hf_out)))
+        log(f"merged Hugging Face folder: {report['hf_folder']}")
     if report_path:
         Path(report_path).parent.mkdir(parents=True, exist_ok=True)
         Path(report_path).write_text(json.dumps(report, indent=1))

@@ -19,6 +19,8 @@ from offline_llmrl.finetune import (  # noqa: E402
     collect_states,
     evaluate,
     export_adapter,
+    export_hf,
+    last_logits_hf,
     last_logits_llama,
     load_hf,
     make_teachers,
@@ -77,6 +79,15 @@ def test_tiny_finetune_exports_an_adapter_llama_applies(tmp_path):
     assert moved > 1e-2
     request = PromptTemplate.load(variants[0]).render(scenes[0], "IDLE")
     assert tuned.decide(request).best in scenes[0].available_actions
+    # the same weights, folded, as a folder the transformers backend loads
+    want = last_logits_hf(peft_model, tok, ctx)
+    folder = export_hf(peft_model, tok, tmp_path / "hf", dtype="float32")
+    from offline_llmrl.backends.transformers_hf import TransformersBackend
+
+    hf_backend = TransformersBackend(folder, constrain="scores")
+    got = last_logits_hf(hf_backend.model, hf_backend.tokenizer, ctx)
+    assert np.abs(got - want).max() < 1e-2
+    assert hf_backend.decide(request).best in scenes[0].available_actions
 
 
 def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
