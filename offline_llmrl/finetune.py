@@ -336,7 +336,8 @@ def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
         tensors += [(base + ".lora_a", a.astype(np_dtype)), (base + ".lora_b", b.astype(np_dtype))]
     if not tensors:
         raise FinetuneError("the model has no LoRA layers to export")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    from offline_llmrl.merge import write_gguf
+
     part = out.with_suffix(".part")
     writer = gguf.GGUFWriter(str(part), "llama")
     writer.add_type(gguf.GGUFType.ADAPTER)
@@ -344,12 +345,7 @@ def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
     writer.add_float32(gguf.Keys.Adapter.LORA_ALPHA, float(alpha))
     for tname, arr in tensors:
         writer.add_tensor(tname, np.ascontiguousarray(arr))
-    writer.write_header_to_file()
-    writer.write_kv_data_to_file()
-    writer.write_tensors_to_file()
-    writer.close()
-    part.replace(out)
-    return out
+    return write_gguf(writer, part, out)
 
 
 def export_hf(peft_model: Any, tok: Any, out_dir: Path, dtype: str = "bfloat16") -> Path:
@@ -437,53 +433,36 @@ def evaluate(scenes: list[Scene], variants: list[str], model: Path, adapter: Pat
     from offline_llmrl.backends.llama import LlamaBackend
     from offline_llmrl.probe import probe
 
-    backend = _Memo(LlamaBackend(model, n_threads=threads, adapter=adapter))
+    backend = LlamaBackend(model, n_threads=threads, adapter=adapter)
     res: dict[str, Any] = {"backend": backend.model_id, "styles": {}}
-    answers: dict[str, list[str]] = {}
+    # each state's (student answer, teacher answer) per variant, from the probe itself
+    pairs: dict[str, list[tuple[str, str]]] = {}
     teachers = teachers or make_teachers(variants)
     for v in variants:
-        template = PromptTemplate.load(v)
-        r = probe(backend, scenes, template, teacher=teachers[v])
+        pairs[v] = []
+        r = probe(backend, scenes, PromptTemplate.load(v), teacher=teachers[v], record=pairs[v])
         res["styles"][v] = {k: r[k] for k in ("agreement", "action_share", "entropy_bits",
                                               "unavailable_answers", "latency_p50_s",
                                               "latency_p95_s", "teacher", "confusion")}
         used = {a for a, row in r["confusion"].items() if sum(row.values())}
         res["styles"][v]["teacher_actions_unused"] = sorted(a for a in used
                                                             if not r["action_share"][a])
-        answers[v] = [backend.decide(template.render(s, ACTIONS[i % 5] if i % 3 else "IDLE")).best
-                      for i, s in enumerate(scenes)]
     cons, aggr = "student-conservative", "student-aggressive"
     if cons in variants and aggr in variants:
-        tc, ta = teachers[cons], teachers[aggr]
-        tmc, tma = PromptTemplate.load(cons), PromptTemplate.load(aggr)
-        last = [ACTIONS[i % 5] if i % 3 else "IDLE" for i in range(len(scenes))]
-        want_c = [tc.decide(tmc.render(s, last[i])).best for i, s in enumerate(scenes)]
-        want_a = [ta.decide(tma.render(s, last[i])).best for i, s in enumerate(scenes)]
-        split = [i for i in range(len(scenes)) if want_c[i] != want_a[i]]
-        differ = sum(answers[cons][i] != answers[aggr][i] for i in split)
-        both = sum(answers[cons][i] == want_c[i] and answers[aggr][i] == want_a[i] for i in split)
-        same = [i for i in range(len(scenes)) if i not in set(split)]
+        split = [i for i, (c, a) in enumerate(zip(pairs[cons], pairs[aggr], strict=True))
+                 if c[1] != a[1]]
+        differ = sum(pairs[cons][i][0] != pairs[aggr][i][0] for i in split)
+        both = sum(pairs[cons][i][0] == pairs[cons][i][1] and pairs[aggr][i][0] == pairs[aggr][i][1]
+                   for i in split)
+        same = sorted(set(range(len(scenes))) - set(split))
         res["style_split"] = {
             "states_where_teachers_disagree": len(split),
             "student_answers_differ": differ / max(1, len(split)),
             "student_matches_both_teachers": both / max(1, len(split)),
             "student_answers_differ_where_teachers_agree":
-                sum(answers[cons][i] != answers[aggr][i] for i in same) / max(1, len(same)),
+                sum(pairs[cons][i][0] != pairs[aggr][i][0] for i in same) / max(1, len(same)),
         }
     return res
-
-
-class _Memo:
-    """Answers by rendered prompt, so the second pass over the probe's requests costs nothing."""
-
-    def __init__(self, backend: Any) -> None:
-        self.backend, self.model_id, self._seen = backend, backend.model_id, {}
-
-    def decide(self, request: Any) -> Any:
-        key = json.dumps(request.messages) + repr(request.allowed)
-        if key not in self._seen:
-            self._seen[key] = self.backend.decide(request)
-        return self._seen[key]
 
 
 def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int = 0,

@@ -96,6 +96,12 @@ def merge_lora(base: Path, adapter: Path, out: Path | None = None, qtype: str = 
     if missing:
         part.unlink(missing_ok=True)
         raise ModelError(f"{adapter} adapts {missing[0]}, which {base.name} does not have")
+    return write_gguf(writer, part, out)
+
+
+def write_gguf(writer, part: Path, out: Path) -> Path:  # noqa: ANN001
+    """Write what ``writer`` (a ``gguf.GGUFWriter`` opened on ``part``) holds, then move it to
+    ``out``: a reader never sees a half-written file."""
     out.parent.mkdir(parents=True, exist_ok=True)
     writer.write_header_to_file()
     writer.write_kv_data_to_file()

@@ -60,9 +60,11 @@ def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
 
 
 def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
-          teacher: Any | None = None) -> dict[str, Any]:
+          teacher: Any | None = None, record: list[tuple[str, str]] | None = None
+          ) -> dict[str, Any]:
     """Agreement with ``teacher`` (the rules backend of the template's style), the confusion
-    matrix (teacher rows, backend columns), each action's share and entropy, latency."""
+    matrix (teacher rows, backend columns), each action's share and entropy, latency.
+    ``record``, when given, gets each state's ``(answer, teacher's answer)`` in order."""
     teacher = teacher or RulesBackend(style=template.style)
     confusion = {a: dict.fromkeys(ACTIONS, 0) for a in ACTIONS}
     answers: Counter[str] = Counter()
@@ -74,6 +76,8 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
         d = backend.decide(request)
         latencies.append(time.perf_counter() - t0)
         ref = teacher.decide(request).best
+        if record is not None:
+            record.append((d.best, ref))
         confusion[ref][d.best] += 1
         answers[d.best] += 1
         agree += d.best == ref

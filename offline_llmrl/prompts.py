@@ -20,9 +20,10 @@ from offline_llmrl.scene import (
     Headways,
     Neighbour,
     Scene,
-    assess,
     room,
     safe_actions,
+    safety_with,
+    target_room,
 )
 
 PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action", "examples")
@@ -249,11 +250,9 @@ def describe_compact(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> str
             parts.append(f"car {_gap(lv.behind.distance)} behind, "
                          f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind else "no car behind")
         lines.append(f"{label}: {'; '.join(parts)}.")
-    safety = scene.safety if headways == DEFAULT_HEADWAYS else assess(ego, scene.lanes, headways)
-    safe = safe_actions(scene, safety)
+    safe = safe_actions(scene, safety_with(scene, headways))
     here = room(scene, ego.lane)
-    freer = {a: room(scene, ego.lane + (-1 if a == "LANE_LEFT" else 1))
-             for a in ("LANE_LEFT", "LANE_RIGHT") if a in safe}
+    freer = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in safe}
     freer = {a: r for a, r in freer.items() if r > here}
     marks = []
     for a in scene.available_actions:

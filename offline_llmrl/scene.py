@@ -217,6 +217,16 @@ def room(scene: Scene, lane: int) -> float:
     return lv.ahead.distance if lv.ahead else 1e6
 
 
+def target_room(scene: Scene, lane_change: str) -> float:
+    """``room`` of the lane that ``LANE_LEFT`` or ``LANE_RIGHT`` leads to."""
+    return room(scene, scene.ego.lane + (-1 if lane_change == "LANE_LEFT" else 1))
+
+
+def safety_with(scene: Scene, headways: Headways) -> Safety:
+    """The scene's safety assessment under ``headways`` (the stored one for the default)."""
+    return scene.safety if headways == DEFAULT_HEADWAYS else assess(scene.ego, scene.lanes, headways)
+
+
 def safe_actions(scene: Scene, safety: Safety | None = None) -> dict[str, bool]:
     """Per-action safety among the available actions (FASTER, IDLE, SLOWER, lane changes)."""
     s = safety or scene.safety

@@ -15,6 +15,7 @@ from typing import Any
 
 from offline_llmrl.backends import BackendError
 from offline_llmrl.decision import Decision, DecisionRequest, parse_answer, read_grammar, split_grammar
+from offline_llmrl.merge import find_merged
 from offline_llmrl.models import ModelError, check_gguf, default_adapter_path, default_model_path
 
 
@@ -41,7 +42,7 @@ class LlamaBackend:
         self.model_path, self.adapter_path = path, lora
         # `models merge` (run by `models fetch` for the shipped adapter) folds the adapter into
         # the base once; llama.cpp then runs no adapter matmuls
-        self.merged_path = _find_merged(path, lora) if lora and merged else None
+        self.merged_path = find_merged(path, lora) if lora and merged else None
         load, lora_arg = (self.merged_path, None) if self.merged_path else (path, lora)
         self.reasoning_tokens = reasoning_tokens
         self.grammar_dir = grammar_dir
@@ -137,12 +138,6 @@ def _common_prefix(a: list[int], b: list[int]) -> int:
             break
         n += 1
     return n
-
-
-def _find_merged(model: Path, adapter: Path) -> Path | None:
-    from offline_llmrl.merge import find_merged
-
-    return find_merged(model, adapter)
 
 
 def _resolve_adapter(adapter: str | Path | None, model: Path) -> Path | None:

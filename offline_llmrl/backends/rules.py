@@ -10,9 +10,10 @@ from offline_llmrl.scene import (
     STYLE_HEADWAYS,
     Headways,
     Scene,
-    assess,
     room,
     safe_actions,
+    safety_with,
+    target_room,
 )
 
 # Style profiles (headways); the compact scene marks safety with the same ones.
@@ -26,18 +27,16 @@ def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
     lane is blocked (accelerating is unsafe) and the target lane is safe and freer; SLOWER when
     keeping speed is unsafe. Safe actions always rank above unsafe ones.
     """
-    safety = scene.safety if headways == DEFAULT_HEADWAYS else assess(
-        scene.ego, scene.lanes, headways)
+    safety = safety_with(scene, headways)
     safe = safe_actions(scene, safety)
     avail = list(scene.available_actions)
     blocked = not safety.accelerate
     lane_changes = sorted(
         (a for a in ("LANE_LEFT", "LANE_RIGHT") if safe.get(a)),
-        key=lambda a: -room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)),
+        key=lambda a: -target_room(scene, a),
     )
     room_here = room(scene, scene.ego.lane)
-    better_lanes = [a for a in lane_changes
-                    if room(scene, scene.ego.lane + (-1 if a == "LANE_LEFT" else 1)) > room_here]
+    better_lanes = [a for a in lane_changes if target_room(scene, a) > room_here]
     if not safe.get("IDLE", False):
         preferred = better_lanes + ["SLOWER"] + lane_changes + ["IDLE", "FASTER"]
     elif not blocked:
@@ -50,7 +49,6 @@ def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
             order.append(a)
     # safe first, keeping the preference order within each group
     return [a for a in order if safe.get(a)] + [a for a in order if not safe.get(a)]
-
 
 
 class RulesBackend:
