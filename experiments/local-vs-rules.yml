@@ -15,19 +15,19 @@ defaults:
   env_id: highway-fast-v0
   timesteps: 1500
   algo: dqn
-  reward: combined
-  prompt: student-default
+  reward: {name: combined}
+  llm: {prompt: student-default}
   checkpoint_every: 0
 hyperparams: {}
 cells:
   - name: dqn-llama
     label: DQN, combined, llama (bundled + adapter)
-    backend: llama
+    llm: {backend: llama}
   - name: dqn-rules
     label: DQN, combined, rules
-    backend: rules
+    llm: {backend: rules}
 tables:
   - title: "The bundled model's reward against its rules teacher's"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
-              mean_time_headway, share_headway_under_1s, llm_agreement]
+              mean_time_headway, share_headway_under_1s, rules_agreement]
 figures: [learning_curves, eval_reward, behaviour]

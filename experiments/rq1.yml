@@ -11,26 +11,26 @@ eval_seed: 100
 defaults:
   env_id: highway-fast-v0
   timesteps: 1000
-  backend: rules     # --backend replaces it in the cells that use an LLM
+  llm: {backend: rules}  # --backend replaces it in the cells that use an LLM
   checkpoint_every: 0
 hyperparams: {}      # SB3 overrides; keys dqn: / ppo: apply to one algo only
 cells:
   - name: dqn-env
     label: DQN, env reward
     algo: dqn
-    reward: env
-    backend: none
+    reward: {name: env}
+    llm: {backend: none}
   - name: ppo-env
     label: PPO, env reward
     algo: ppo
-    reward: env
-    backend: none
+    reward: {name: env}
+    llm: {backend: none}
   - name: dqn-llm
     label: DQN, combined LLM reward
     algo: dqn
-    reward: combined
+    reward: {name: combined}
 tables:
   - title: "RQ1: does LLM reward help?"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
-              mean_time_headway, llm_agreement, last20_env_return, last20_shaped_return]
+              mean_time_headway, rules_agreement, last20_env_return, last20_shaped_return]
 figures: [learning_curves, eval_reward, behaviour]

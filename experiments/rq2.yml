@@ -12,30 +12,29 @@ eval_seed: 100
 defaults:
   env_id: highway-fast-v0
   timesteps: 1000
-  backend: rules
+  llm: {backend: rules}
   algo: dqn
   checkpoint_every: 0
 hyperparams: {}
 cells:
   - name: absolute
     label: absolute
-    reward: absolute
+    reward: {name: absolute}
   - name: next-best
     label: next-best
-    reward: next-best
+    reward: {name: next-best}
   - name: combined-c{c}
     label: combined, c={c}
-    reward: combined
-    weights: {a: 1.0, b: 1.0, c: 1.0}
+    reward: {name: combined, weights: {a: 1.0, b: 1.0, c: 1.0}}
     sweep:
-      weights.c: [0.5, 1.0, 2.0]
+      reward.weights.c: [0.5, 1.0, 2.0]
 tables:
   - title: "RQ2a: absolute vs next-best vs combined"
     cells: [absolute, next-best, combined-c1]
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
-              llm_agreement, last20_shaped_return]
+              rules_agreement, last20_shaped_return]
   - title: "RQ2b: combined reward, LLM weight c against env weights a = b = 1"
     cells: ["combined-c*"]
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
-              llm_agreement, last20_shaped_return]
+              rules_agreement, last20_shaped_return]
 figures: [learning_curves, eval_reward, behaviour]

@@ -15,18 +15,18 @@ eval_seed: 100
 defaults:
   env_id: highway-fast-v0
   timesteps: 1500
-  backend: llama
+  llm: {backend: llama}
   algo: dqn
-  reward: combined
+  reward: {name: combined}
   checkpoint_every: 0
 hyperparams: {}
 cells:
   - name: "{prompt}"
     label: "prompt {prompt}"
     sweep:
-      prompt: [student-default, student-conservative, student-aggressive]
+      llm.prompt: [student-default, student-conservative, student-aggressive]
 tables:
   - title: "RQ3 on the bundled model: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,
-              collision_rate, llm_agreement, mean_env_reward]
+              collision_rate, rules_agreement, mean_env_reward]
 figures: [learning_curves, eval_reward, behaviour]

@@ -12,18 +12,18 @@ eval_seed: 100
 defaults:
   env_id: highway-fast-v0
   timesteps: 1000
-  backend: rules
+  llm: {backend: rules}
   algo: dqn
-  reward: combined
+  reward: {name: combined}
   checkpoint_every: 0
 hyperparams: {}
 cells:
   - name: "{prompt}"
     label: "prompt {prompt}"
     sweep:
-      prompt: [default, conservative, aggressive, refined]
+      llm.prompt: [default, conservative, aggressive, refined]
 tables:
   - title: "RQ3: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,
-              collision_rate, llm_agreement, mean_env_reward]
+              collision_rate, rules_agreement, mean_env_reward]
 figures: [learning_curves, eval_reward, behaviour]

@@ -7,6 +7,7 @@ many runs (processes) share one file.
 from __future__ import annotations
 
 import hashlib
+import json
 import sqlite3
 import threading
 from pathlib import Path
@@ -28,8 +29,19 @@ CREATE TABLE IF NOT EXISTS decisions (
 
 
 def cache_key(backend: str, model: str, request: DecisionRequest) -> str:
+    return _key(backend, model, request.prompt_bytes())
+
+
+def completion_key(backend: str, model: str, messages: list[dict[str, str]], grammar: str | None,
+                   max_tokens: int) -> str:
+    """A ``complete`` call's row: a leading tag keeps it apart from every decision's key."""
+    body = json.dumps(["complete", messages, grammar, max_tokens], ensure_ascii=False).encode()
+    return _key(backend, model, body)
+
+
+def _key(backend: str, model: str, body: bytes) -> str:
     h = hashlib.sha256()
-    for part in (backend.encode(), b"\0", model.encode(), b"\0", request.prompt_bytes()):
+    for part in (backend.encode(), b"\0", model.encode(), b"\0", body):
         h.update(part)
     return h.hexdigest()
 
@@ -99,3 +111,13 @@ class CachedBackend:
         if d.valid:
             self.cache.put(key, self.name, self.model_id, d)
         return d
+
+    def complete(self, messages: list[dict[str, str]], grammar: str | None, max_tokens: int) -> str:
+        """A stored text comes back as it was; greedy decoding makes it the same answer."""
+        key = completion_key(self.name, self.model_id, messages, grammar, max_tokens)
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit.raw
+        text = self.backend.complete(messages, grammar, max_tokens)
+        self.cache.put(key, self.name, self.model_id, Decision(best="", raw=text))
+        return text

@@ -97,6 +97,13 @@ _ROOT = re.compile(r'^root\s*::=\s*"((?:[^"\\]|\\.)*)"\s+answer\s*$', re.M)
 _ACTION_RULE = re.compile(r"^action\s*::=.*$", re.M)
 
 
+def narrow_grammar(text: str, allowed: tuple[str, ...] | None) -> str:
+    """The grammar with its ``action`` rule limited to the scene's available actions."""
+    if not allowed:
+        return text
+    return _ACTION_RULE.sub("action ::= " + " | ".join(f'"{a}"' for a in allowed), text)
+
+
 def split_grammar(text: str, path: Path | str, allowed: tuple[str, ...] | None = None
                   ) -> tuple[str, str]:
     """``(prefill, grammar)``: the literal that ``root`` starts with, and a grammar whose root is
@@ -105,11 +112,13 @@ def split_grammar(text: str, path: Path | str, allowed: tuple[str, ...] | None =
     if m is None:
         raise ValueError(f'{path}:1: expected `root ::= "<literal prefix>" answer`')
     prefill = json.loads(f'"{m.group(1)}"')
-    grammar = _ROOT.sub("root ::= answer", text)
-    if allowed:
-        alts = " | ".join(f'"{a}"' for a in allowed)
-        grammar = _ACTION_RULE.sub(f"action ::= {alts}", grammar)
-    return prefill, grammar
+    return prefill, narrow_grammar(_ROOT.sub("root ::= answer", text), allowed)
+
+
+def answer_grammar(mode: str, allowed: tuple[str, ...] | None = None,
+                   folder: Path | None = None) -> tuple[str, str]:
+    """``(prefill, grammar)`` of the ``mode`` grammar file, narrowed to ``allowed``."""
+    return split_grammar(read_grammar(mode, folder), grammar_path(mode, folder), allowed)
 
 
 _JSON_KEY = re.compile(r'"decision(?P<n>[12]?)"\s*:\s*\{?\s*"?(?P<a>[A-Z_]+)"?\s*\}?')

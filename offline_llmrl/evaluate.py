@@ -1,52 +1,70 @@
-"""Evaluation on the unshaped env with fixed seeds, and the behaviour metrics."""
+"""Evaluation on the unshaped env with fixed seeds, the behaviour metrics, and judging a run."""
 
 from __future__ import annotations
 
+import math
 import statistics
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
 from offline_llmrl.actions import ACTION_NAMES
 from offline_llmrl.backends.rules import rank
-from offline_llmrl.env import make_raw_env
-from offline_llmrl.scene import Scene
-from offline_llmrl.train import ALGOS, load_run
+from offline_llmrl.env import episode_steps, make_raw_env
+from offline_llmrl.rewards.judges import JUDGES, make_judge
+from offline_llmrl.rewards.objectives import Objective
+from offline_llmrl.rewards.proxy import ProxyRewardWrapper
+from offline_llmrl.runs import Policy, RunFolder
+from offline_llmrl.scene import (
+    DEFAULT_HEADWAYS,
+    STYLE_HEADWAYS,
+    Headways,
+    Scene,
+    is_lane_change,
+    time_headway,
+)
 
 
 def evaluate(run: Path, episodes: int = 5, seed: int = 100,
              env_config: dict[str, Any] | None = None) -> dict[str, Any]:
-    cfg, model_file = load_run(run)
-    model = ALGOS[cfg.algo].load(model_file, device="cpu")
+    folder = RunFolder(run).require()
+    cfg = folder.load_config()
     env = make_raw_env(cfg.env_id, {**cfg.env_config, **(env_config or {})})
     try:
-        return evaluate_policy(lambda obs: int(model.predict(obs, deterministic=True)[0]),
-                               env, episodes, seed)
+        return evaluate_policy(folder.policy(cfg), env, episodes, seed,
+                               STYLE_HEADWAYS.get(cfg.template.style, DEFAULT_HEADWAYS))
     finally:
         env.close()
 
 
-def evaluate_policy(policy, env, episodes: int, seed: int) -> dict[str, Any]:
-    """Run ``policy(obs) -> action`` for ``episodes`` seeded episodes and measure behaviour."""
-    returns, lengths, speeds, headways = [], [], [], []
+def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
+                    headways: Headways = DEFAULT_HEADWAYS) -> dict[str, Any]:
+    """Run ``policy(obs) -> action`` for ``episodes`` seeded episodes and measure behaviour.
+
+    ``rules_agreement``: the share of steps on which the agent did what the rules driver with
+    ``headways`` (the run's prompt style) ranks first.
+    """
+    returns, lengths, speeds, headway_s = [], [], [], []
     collisions = lane_changes = agree = steps = 0
+    scenes: list[Scene] = []
+
+    def act(obs: Any) -> int:
+        scenes.append(Scene.from_env(env))
+        return policy(obs)
+
     for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        total, done, n = 0.0, False, 0
-        while not done:
-            scene = Scene.from_env(env)
-            action = policy(obs)
-            name = ACTION_NAMES[action]
-            agree += name == rank(scene)[0]
-            # a lane change at the road's edge does nothing: count only available ones
-            lane_changes += name in ("LANE_LEFT", "LANE_RIGHT") and name in scene.available_actions
-            lead = scene.current.ahead
-            if lead is not None and scene.ego.speed > 0.1:
-                headways.append(lead.distance / scene.ego.speed)
-            obs, r, term, trunc, info = env.step(action)
-            total += float(r)
+        total, n = 0.0, 0
+        for action, r, _, _, _ in episode_steps(env, act, seed + ep):
+            scene, name = scenes[-1], ACTION_NAMES[action]
+            agree += name == rank(scene, headways)[0]
+            lane_changes += is_lane_change(name, scene)
+            h = time_headway(scene)
+            if h is not None:
+                headway_s.append(h)
+            total += r
             speeds.append(float(env.unwrapped.vehicle.speed))
             n += 1
-            done = term or trunc
         collisions += bool(env.unwrapped.vehicle.crashed)
         returns.append(total)
         lengths.append(n)
@@ -58,9 +76,49 @@ def evaluate_policy(policy, env, episodes: int, seed: int) -> dict[str, Any]:
         "collision_rate": collisions / episodes,
         "mean_speed": statistics.fmean(speeds),
         "lane_changes_per_episode": lane_changes / episodes,
-        "mean_time_headway": statistics.fmean(headways) if headways else None,
-        "share_headway_under_1s": (sum(h < 1.0 for h in headways) / len(headways)
-                                   if headways else 0.0),
+        "mean_time_headway": statistics.fmean(headway_s) if headway_s else None,
+        "share_headway_under_1s": (sum(h < 1.0 for h in headway_s) / len(headway_s)
+                                   if headway_s else 0.0),
         "mean_episode_length": statistics.fmean(lengths),
-        "llm_agreement": agree / steps if steps else 0.0,
+        "rules_agreement": agree / steps if steps else 0.0,
     }
+
+
+def rollout_verdicts(policy: Policy, env: ProxyRewardWrapper, episodes: int,
+                     seed: int = 100) -> list[dict[str, Any]]:
+    """Run ``policy(obs) -> action`` for seeded episodes; one verdict (with rho3) each."""
+    out = []
+    for i in range(episodes):
+        *_, info = list(episode_steps(env, policy, seed + i))[-1]
+        st, pv = info["episode_stats"], info["proxy"]
+        out.append({"episode": i + 1, "seed": seed + i, "verdict": pv["verdict"],
+                    "reward": pv["reward"], "valid": pv["valid"], "judge": pv["judge"],
+                    "raw": pv["raw"], "env_return": round(st["env_return"], 4),
+                    "length": st["length"], "collision": st["collision"], "text": pv["text"]})
+    return out
+
+
+def judge_run(run_dir: str | Path, episodes: int = 5, seed: int = 100, backend: str | None = None,
+              objective: str | None = None,
+              backend_options: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The judge's verdict on episodes of a trained run's model, each with its rho3 text.
+
+    The judge is the run's backend (``rules`` when it had none that judges) and objective,
+    unless given.
+    """
+    folder = RunFolder(Path(run_dir)).require()
+    cfg = folder.load_config()
+    kind = backend or (cfg.llm.backend if cfg.llm.backend in JUDGES else "rules")
+    obj = Objective.load(objective or cfg.reward.objective)
+    opts = ({**cfg.llm.options, **(backend_options or {})} if kind == cfg.llm.backend
+            else dict(backend_options or {}))
+    judge = make_judge(kind, obj, opts, cache=cfg.llm.cache)
+    env = ProxyRewardWrapper(make_raw_env(cfg.env_id, cfg.env_config), judge, obj)
+    try:
+        return rollout_verdicts(folder.policy(cfg), env, episodes, seed)
+    finally:
+        env.close()
+
+
+def yes_rate(verdicts: list[dict[str, Any]]) -> float:
+    return sum(v["reward"] for v in verdicts) / len(verdicts) if verdicts else math.nan

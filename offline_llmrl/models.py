@@ -11,6 +11,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import models_dir
 
 
@@ -37,7 +38,7 @@ SMOLLM2 = BundledModel(
 FETCH_HINT = "run `offline-llmrl models fetch`"
 
 
-class ModelError(RuntimeError):
+class ModelError(OfflineLLMRLError):
     pass
 
 

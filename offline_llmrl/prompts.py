@@ -13,6 +13,7 @@ from pathlib import Path
 
 from offline_llmrl.actions import ACTION_TEXT
 from offline_llmrl.decision import DecisionRequest
+from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import data_dir
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -33,7 +34,7 @@ PLACEHOLDERS = {"last_action", "last_action_text"}
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
 
-class PromptError(ValueError):
+class PromptError(OfflineLLMRLError):
     """A prompt file that cannot be used; the message names the file and line."""
 
 

@@ -238,3 +238,26 @@ def safe_actions(scene: Scene, safety: Safety | None = None) -> dict[str, bool]:
         "SLOWER": s.decelerate,
     }
     return {a: flags[a] for a in scene.available_actions}
+
+
+LANE_CHANGES = ("LANE_LEFT", "LANE_RIGHT")
+MIN_HEADWAY_SPEED = 0.1  # [m/s]: below it a time headway says nothing (a stopped car)
+
+
+def is_lane_change(action: str, scene: Scene) -> bool:
+    """A lane change the road allows; at the road's edge LANE_LEFT/RIGHT does nothing.
+
+    The one rule behind every ``lane_changes`` figure: training, evaluation and proxy runs.
+    """
+    return action in LANE_CHANGES and action in scene.available_actions
+
+
+def time_headway(scene: Scene) -> float | None:
+    """Seconds to the car ahead in the ego's lane at the ego's speed.
+
+    None: nobody ahead, or the ego (almost) stopped.
+    """
+    lead = scene.current.ahead
+    if lead is None or scene.ego.speed <= MIN_HEADWAY_SPEED:
+        return None
+    return lead.distance / scene.ego.speed

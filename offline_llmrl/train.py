@@ -7,72 +7,25 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import yaml
-from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
-from offline_llmrl import rewards as R
-from offline_llmrl.backends import BACKENDS, make_backend
+from offline_llmrl.backends import Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache
-from offline_llmrl.env import make_env, make_raw_env
+from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.paths import cache_path, data_dir
-from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards.judges import make_judge
+from offline_llmrl.rewards.objectives import Objective
+from offline_llmrl.rewards.proxy import make_proxy_env
+from offline_llmrl.rewards.shaping import make_shaped_env
+from offline_llmrl.runs import ALGOS, RunFolder
 
-ALGOS = {"dqn": DQN, "ppo": PPO}
 CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
               "llm_invalid", "lane_changes", "mean_speed", "collision", "wall_s")
-
-
-class RunError(ValueError):
-    """A run that cannot start; nothing has been written."""
-
-
-@dataclass
-class TrainConfig:
-    """Everything that defines a run; written to the run folder as ``config.yml``."""
-
-    env_id: str = "highway-fast-v0"  # highway-env id
-    algo: str = "dqn"  # dqn | ppo
-    backend: str = "rules"  # none | rules | llama | openai
-    reward: str = "combined"  # env | absolute | next-best | combined | proxy
-    objective: str = "conservative"  # proxy reward: prompts/proxy/<objective>/
-    proxy_weights: dict[str, float] = field(default_factory=dict)  # proxy reward: env, proxy
-    prompt: str = "default"  # prompt variant name or folder
-    scene: str | None = None  # scene text: paper | compact; None: the variant's own
-    timesteps: int = 20000  # environment steps to train for
-    seed: int = 0
-    env_config: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides
-    hyperparams: dict[str, Any] = field(default_factory=dict)  # overrides of configs/<algo>.yml
-    weights: dict[str, float] = field(default_factory=dict)  # a, b, c of the combined reward
-    backend_options: dict[str, Any] = field(default_factory=dict)  # model path, threads, ...
-    cache: bool = True  # the SQLite decision cache
-    overlap: bool = True  # LLM call in a worker thread while the env steps
-    checkpoint_every: int = 5000  # steps between checkpoints (0: none)
-    torch_threads: int = 1  # the MLPs are tiny: one thread leaves the other cores to env and LLM
-    progress_bar: bool = True
-
-    def validate(self) -> None:
-        if self.algo not in ALGOS:
-            raise RunError(f"unknown algo {self.algo!r}; choose one of {', '.join(ALGOS)}")
-        if self.backend not in BACKENDS:
-            raise RunError(f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}")
-        if self.reward not in R.REWARDS:
-            raise RunError(f"unknown reward {self.reward!r}; choose one of {', '.join(R.REWARDS)}")
-        if self.timesteps <= 0:
-            raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
-        if (R.needs_llm(self.reward) or self.reward == "proxy") and self.backend == "none":
-            raise RunError(f"--reward {self.reward} needs an LLM: pass --backend rules, llama or openai")
-        if self.reward == "proxy":
-            from offline_llmrl.proxy import Objective, proxy_weights
-
-            Objective.load(self.objective)
-            proxy_weights(self.proxy_weights)
-        PromptTemplate.load(self.prompt, self.scene)
-        make_raw_env(self.env_id, self.env_config).close()
 
 
 def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -83,21 +36,23 @@ def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None)
     return hp
 
 
-def build_backend(cfg: TrainConfig):
-    style = PromptTemplate.load(cfg.prompt, cfg.scene).style
-    backend = make_backend(cfg.backend, style=style, **cfg.backend_options)
-    if backend is not None and cfg.cache and cfg.backend != "rules":
+def build_backend(cfg: TrainConfig) -> Backend | None:
+    """The per-step decision backend of a run (under the decision cache where it pays)."""
+    llm = cfg.llm
+    backend = make_backend(llm.backend, style=cfg.template.style, **llm.options)
+    if backend is not None and llm.cache and llm.backend != "rules":
         backend = CachedBackend(backend, DecisionCache(cache_path()))
     return backend
 
 
-def build_env(cfg: TrainConfig, backend=None):
-    if cfg.reward == "proxy":
-        from offline_llmrl.proxy import make_proxy_env
-
-        return make_proxy_env(cfg, backend)
-    return make_env(cfg.env_id, cfg.env_config, backend, cfg.reward,
-                    PromptTemplate.load(cfg.prompt, cfg.scene), cfg.weights or None, cfg.overlap)
+def build_env(cfg: TrainConfig, backend: Backend | None = None) -> gym.Env:
+    """The training env of ``cfg``'s reward: per step with ``backend``, or per episode with a judge."""
+    if cfg.reward.spec.per == "episode":
+        objective = Objective.load(cfg.reward.objective)
+        judge = make_judge(cfg.llm.backend, objective, cfg.llm.options, cache=cfg.llm.cache)
+        return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective, cfg.reward.proxy_weights)
+    return make_shaped_env(cfg.env_id, cfg.env_config, backend, cfg.reward.name, cfg.template,
+                           cfg.reward.weights or None, cfg.llm.overlap)
 
 
 class EpisodeLog(BaseCallback):
@@ -140,33 +95,34 @@ class EpisodeLog(BaseCallback):
 def train(cfg: TrainConfig, out: Path, resume: bool = False,
           argv: list[str] | None = None) -> dict[str, Any]:
     """Train (or continue) a run in ``out``; Ctrl-C saves what it has."""
-    out = Path(out)
+    run = RunFolder(Path(out))
     if resume:
-        if not (out / "config.yml").exists() or not (out / "model.zip").exists():
-            raise RunError(f"{out} is not a run folder (no config.yml and model.zip) to resume")
-    elif out.exists() and any(out.iterdir()):
-        raise RunError(f"{out} already holds files; pick a new --out or pass --resume {out}")
+        if not run.is_run():
+            raise RunError(f"{run.path} is not a run folder (no config.yml and model.zip) to resume")
+    elif run.path.exists() and any(run.path.iterdir()):
+        raise RunError(f"{run.path} already holds files; pick a new --out or pass --resume {run.path}")
     cfg.validate()
-    out.mkdir(parents=True, exist_ok=True)
     if cfg.torch_threads > 0:
         import torch
 
         torch.set_num_threads(cfg.torch_threads)
     # the proxy reward builds its own episode judge; no per-step backend
-    backend = None if cfg.reward == "proxy" else build_backend(cfg)
+    backend = None if cfg.reward.spec.per == "episode" else build_backend(cfg)
     env = build_env(cfg, backend)
+    run.path.mkdir(parents=True, exist_ok=True)
     algo = ALGOS[cfg.algo]
     if resume:
-        model = algo.load(out / "model.zip", env=env, tensorboard_log=str(out / "tb"))
+        model = algo.load(run.model_file, env=env, tensorboard_log=str(run.tb))
     else:
-        (out / "config.yml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
-        model = algo(env=env, seed=cfg.seed, tensorboard_log=str(out / "tb"), verbose=0,
+        run.config_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        model = algo(env=env, seed=cfg.seed, tensorboard_log=str(run.tb), verbose=0,
                      **hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams))
-    with (out / "command.txt").open("a") as fh:
+    with run.command_file.open("a") as fh:
         fh.write(" ".join(argv or sys.argv) + "\n")
-    callbacks: list[BaseCallback] = [EpisodeLog(out / "episodes.csv")]
+    log = EpisodeLog(run.episodes_file)
+    callbacks: list[BaseCallback] = [log]
     if cfg.checkpoint_every > 0:
-        callbacks.append(CheckpointCallback(cfg.checkpoint_every, str(out / "checkpoints"),
+        callbacks.append(CheckpointCallback(cfg.checkpoint_every, str(run.checkpoints),
                                             name_prefix="model"))
     interrupted = False
     t0 = time.perf_counter()
@@ -177,44 +133,17 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        model.save(out / "model.zip")
+        model.save(run.model_file)
         env.close()
-    wall = time.perf_counter() - t0
     summary = {
-        "run": str(out),
+        "run": str(run.path),
         "timesteps": int(model.num_timesteps),
-        "episodes": callbacks[0].episodes,
-        "wall_s": round(wall, 2),
+        "episodes": log.episodes,
+        "wall_s": round(time.perf_counter() - t0, 2),
         "interrupted": interrupted,
     }
-    summary.update(_csv_summary(out / "episodes.csv"))
+    summary.update(run.episodes_summary())
     stats = getattr(getattr(backend, "backend", backend), "stats", None) or {}  # under the cache
     summary.update({f"llm_{k}": v for k, v in stats.items()})
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    run.summary_file.write_text(json.dumps(summary, indent=2))
     return summary
-
-
-def _csv_summary(path: Path) -> dict[str, float | None]:
-    if not path.exists():
-        return {}
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return {}
-    last = rows[-20:]
-
-    def mean(key: str) -> float | None:
-        vals = [float(r[key]) for r in last if r[key] not in ("", "nan")]
-        return round(sum(vals) / len(vals), 4) if vals else None
-
-    return {"last20_env_return": mean("env_return"), "last20_shaped_return": mean("shaped_return"),
-            "last20_llm_agreement": mean("llm_agreement"), "last20_collision": mean("collision")}
-
-
-def load_run(run: Path) -> tuple[TrainConfig, Path]:
-    run = Path(run)
-    cfg_file, model_file = run / "config.yml", run / "model.zip"
-    if not cfg_file.exists() or not model_file.exists():
-        raise RunError(f"{run} is not a run folder (needs config.yml and model.zip); "
-                       "make one with `offline-llmrl train --out DIR`")
-    return TrainConfig(**yaml.safe_load(cfg_file.read_text())), model_file

@@ -10,13 +10,18 @@ from typing import Any
 
 import numpy as np
 
+from offline_llmrl.config import TrainConfig
+from offline_llmrl.env import episode_steps, make_raw_env
+from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.runs import Policy, RunFolder
+
 # Before pygame opens a display: no window and no X server needed.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 FORMATS = ("auto", "mp4", "gif")
 
 
-class VideoError(ValueError):
+class VideoError(OfflineLLMRLError):
     """A video that cannot be made; the message names the fix."""
 
 
@@ -53,27 +58,30 @@ def _frame(env: Any) -> np.ndarray:
     return np.asarray(img, dtype=np.uint8)
 
 
-def episode_frames(policy: Any, env_id: str, env_config: dict[str, Any] | None,
+def episode_frames(policy: Policy, env_id: str, env_config: dict[str, Any] | None,
                    seed: int) -> tuple[list[np.ndarray], int, dict[str, Any]]:
     """Frames of one seeded episode of ``policy(obs) -> action``, with fps and a summary."""
-    from offline_llmrl.env import make_raw_env
-
     env = make_raw_env(env_id, {**(env_config or {}), "offscreen_rendering": True},
                        render_mode="rgb_array")
     frames: list[np.ndarray] = []
+    started = False
+
+    def act(obs: Any) -> int:
+        nonlocal started
+        if not started:  # the frame after reset
+            frames.append(_frame(env))
+            started = True
+        return policy(obs)
+
     try:
         uenv = env.unwrapped
         uenv.set_record_video_wrapper(_FrameCollector(env, frames))
         fps = int(uenv.metadata.get("render_fps") or 10)
-        obs, _ = env.reset(seed=seed)
-        frames.append(_frame(env))
-        total, steps, done = 0.0, 0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs))
+        total, steps = 0.0, 0
+        for _, r, *_ in episode_steps(env, act, seed):
             frames.append(_frame(env))
-            total += float(r)
+            total += r
             steps += 1
-            done = term or trunc
         crashed = bool(uenv.vehicle.crashed)
     finally:
         env.close()
@@ -128,22 +136,21 @@ def write_video(frames: list[np.ndarray], stem: Path, fps: int, fmt: str = "auto
     return write_gif(frames, stem.with_suffix(".gif"), fps)
 
 
+def record_episode(run: RunFolder, seed: int, stem: Path, fmt: str = "auto",
+                   cfg: TrainConfig | None = None) -> Path:
+    """One seeded evaluation episode of a run folder's agent as a video at ``stem`` + suffix."""
+    cfg = cfg or run.load_config()
+    frames, fps, _ = episode_frames(run.policy(cfg), cfg.env_id, cfg.env_config, seed)
+    return write_video(frames, stem, fps, fmt)
+
+
 def record_run(run: Path, out_dir: Path, episodes: int = 1, seed: int = 100,
                fmt: str = "auto", name: str | None = None) -> list[Path]:
     """Evaluation episodes of a run folder's agent (seeds ``seed``, ``seed+1``, ...) as videos."""
-    from offline_llmrl.train import ALGOS, load_run
-
     if episodes <= 0:
         raise VideoError(f"--episodes must be positive, got {episodes}")
-    cfg, model_file = load_run(run)
-    model = ALGOS[cfg.algo].load(model_file, device="cpu")
-
-    def policy(obs: Any) -> int:
-        return int(model.predict(obs, deterministic=True)[0])
-
-    base = name or Path(run).resolve().name
-    paths = []
-    for ep in range(episodes):
-        frames, fps, _ = episode_frames(policy, cfg.env_id, cfg.env_config, seed + ep)
-        paths.append(write_video(frames, Path(out_dir) / f"{base}-seed{seed + ep}", fps, fmt))
-    return paths
+    folder = RunFolder(Path(run)).require()
+    cfg = folder.load_config()
+    base = name or folder.path.resolve().name
+    return [record_episode(folder, seed + ep, Path(out_dir) / f"{base}-seed{seed + ep}", fmt, cfg)
+            for ep in range(episodes)]

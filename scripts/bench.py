@@ -24,10 +24,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
 from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
+from offline_llmrl.config import TrainConfig  # noqa: E402
 from offline_llmrl.decision import ParseError, parse_answer  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
-from offline_llmrl.train import TrainConfig, build_env, hyperparams  # noqa: E402
+from offline_llmrl.train import build_env, hyperparams  # noqa: E402
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -124,17 +125,19 @@ def main() -> None:
     if not args.latency_only:
         base = dict(env_id="highway-fast-v0", algo="dqn", timesteps=args.train_steps,
                     seed=args.seed, progress_bar=False, checkpoint_every=0)
-        sps_env, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None)
-        sps_env_t2, _ = train_throughput(TrainConfig(backend="none", reward="env", **base), None, 2)
+
+        def config(**kw: str) -> TrainConfig:
+            return TrainConfig.from_dict({**base, **kw})
+
+        sps_env, _ = train_throughput(config(backend="none", reward="env"), None)
+        sps_env_t2, _ = train_throughput(config(backend="none", reward="env"), None, 2)
         from offline_llmrl.backends.rules import RulesBackend
 
-        sps_rules, _ = train_throughput(TrainConfig(backend="rules", reward="combined", **base),
-                                        RulesBackend())
+        sps_rules, _ = train_throughput(config(backend="rules", reward="combined"), RulesBackend())
         cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
         cached = CachedBackend(tuned, cache)
         sps_llama, shares = train_throughput(
-            TrainConfig(backend="llama", reward="combined", prompt="student-default", **base),
-            cached)
+            config(backend="llama", reward="combined", prompt="student-default"), cached)
         train = {
             "train_steps": args.train_steps,
             "steps_per_s_env": round(sps_env, 2),

@@ -20,16 +20,13 @@ from typing import Any
 
 import torch
 
+from offline_llmrl.config import TrainConfig
 from offline_llmrl.env import make_raw_env
-from offline_llmrl.proxy import (
-    Objective,
-    ProxyRewardWrapper,
-    RulesJudge,
-    judge_run,
-    rollout_verdicts,
-    yes_rate,
-)
-from offline_llmrl.train import TrainConfig, train
+from offline_llmrl.evaluate import judge_run, rollout_verdicts, yes_rate
+from offline_llmrl.rewards.judges import RulesJudge
+from offline_llmrl.rewards.objectives import Objective
+from offline_llmrl.rewards.proxy import ProxyRewardWrapper
+from offline_llmrl.train import train
 
 REASONS = ("collision", "headway", "lane changes", "mean speed")
 
@@ -84,9 +81,10 @@ def main() -> None:
         for name, reward, backend in (("dqn_env_reward", "env", "none"),
                                       ("dqn_proxy_reward", "proxy", "rules")):
             t0 = time.perf_counter()
-            cfg = TrainConfig(env_id=args.env, algo="dqn", backend=backend, reward=reward,
-                              objective=args.objective, timesteps=args.timesteps, seed=args.seed,
-                              checkpoint_every=0, progress_bar=False)
+            cfg = TrainConfig.from_dict({
+                "env_id": args.env, "algo": "dqn", "timesteps": args.timesteps, "seed": args.seed,
+                "checkpoint_every": 0, "progress_bar": False,
+                "reward": {"name": reward, "objective": args.objective}, "llm": {"backend": backend}})
             run = root / name
             summary = train(cfg, run, argv=["scripts/proxy_verdicts.py"])
             train_s = time.perf_counter() - t0

@@ -103,8 +103,8 @@ def trained_run(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("shared_run")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OFFLINE_LLMRL_CACHE", str(root / "decisions.sqlite"))
-        cfg = TrainConfig(algo="dqn", backend="rules", reward="combined", timesteps=64,
-                          hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False)
+        cfg = TrainConfig.from_dict(dict(algo="dqn", backend="rules", reward="combined", timesteps=64,
+                          hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False))
         train(cfg, root / "run", argv=["offline-llmrl", "train", "--algo", "dqn"])
     return root / "run"
 

@@ -26,7 +26,7 @@ ENVS = ["highway-fast-v0", "highway-v0"]
 OK = {
     "describe-json": ["describe", "--json", *AT],
     "describe-text": ["describe", *AT],
-    "describe-prompt": ["describe", "--prompt", *AT],
+    "describe-prompt": ["describe", "--prompt", "default", *AT],
     "ask-json": ["ask", "--backend", "rules", "--json", "--mode", "two", *AT],
 }
 # name: (arguments, what the one error line must name)
@@ -45,6 +45,9 @@ BAD = {
     "train-existing": (["train", "--backend", "rules", "--out", "{run}"],
                        ["already holds files", "--resume"]),
     "evaluate-not-a-run": (["evaluate", "{not_a_run}"], ["not a run folder", "config.yml"]),
+    "train-option": (["train", "--backend", "openai", "--base-url", "http://127.0.0.1:9/v1",
+                      "--threads", "2", "--out", "{out}"],
+                     ["the openai backend takes no option 'n_threads'", "model, base_url"]),
 }
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from offline_llmrl import experiments as X
+from offline_llmrl.experiments import grid as X
 from offline_llmrl.prompts import variants
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -94,7 +94,7 @@ def check_outputs(out: Path, grid: X.Grid, seeds: list[int], videos: bool) -> li
     assert {(r["cell"], int(r["seed"])) for r in rows} == want
     for r in rows:
         for m in ("mean_env_reward", "collision_rate", "mean_speed", "lane_changes_per_episode",
-                  "llm_agreement", "last20_env_return", "train_wall_s"):
+                  "rules_agreement", "last20_env_return", "train_wall_s"):
             assert math.isfinite(float(r[m])), (r["cell"], m, r[m])
         assert 0.0 <= float(r["collision_rate"]) <= 1.0
         assert float(r["mean_speed"]) > 0

@@ -10,26 +10,21 @@ pytest.importorskip("llama_cpp", reason="the llama extra is not installed")
 pytest.importorskip("peft", reason="peft is not installed")
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
-from offline_llmrl.finetune import (  # noqa: E402
+from offline_llmrl.finetune.check import evaluate, last_logits_hf, last_logits_llama  # noqa: E402
+from offline_llmrl.finetune.data import (  # noqa: E402
     HOLDOUT_SEED,
     STUDENT_VARIANTS,
     FinetuneError,
-    TrainSettings,
     build_examples,
     collect_states,
-    evaluate,
-    export_adapter,
-    export_hf,
-    last_logits_hf,
-    last_logits_llama,
-    load_hf,
     make_teachers,
     prefill_for,
     split_states,
     teacher_style,
-    train_lora,
     variant_for,
 )
+from offline_llmrl.finetune.export import export_adapter, export_hf  # noqa: E402
+from offline_llmrl.finetune.lora import TrainSettings, load_hf, train_lora  # noqa: E402
 from offline_llmrl.models import default_adapter_path, default_model_path  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402

@@ -154,11 +154,11 @@ def test_truncated_gguf_is_one_line_error(tmp_path):
 
 
 def test_short_llama_training_logs_agreement(tmp_path):
-    cfg = TrainConfig(backend="llama", reward="combined", prompt="compact", timesteps=40,
+    cfg = TrainConfig.from_dict(dict(backend="llama", reward="combined", prompt="compact", timesteps=40,
                       hyperparams={"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10,
                                    "buffer_size": 500},
                       backend_options={"adapter": "none"}, progress_bar=False,
-                      checkpoint_every=0)
+                      checkpoint_every=0))
     summary = train(cfg, tmp_path / "run")
     assert summary["timesteps"] == 40
     rows = list(csv.DictReader((tmp_path / "run" / "episodes.csv").open()))

@@ -10,7 +10,8 @@ pytest.importorskip("llama_cpp", reason="the llama extra is not installed")
 gguf = pytest.importorskip("gguf", reason="gguf is not installed")
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
-from offline_llmrl.finetune import HOLDOUT_SEED, last_logits_llama, prefill_for  # noqa: E402
+from offline_llmrl.finetune.check import last_logits_llama  # noqa: E402
+from offline_llmrl.finetune.data import HOLDOUT_SEED, prefill_for  # noqa: E402
 from offline_llmrl.merge import MERGED_KEY, merge_lora, merged_path  # noqa: E402
 from offline_llmrl.models import (  # noqa: E402
     ModelError,

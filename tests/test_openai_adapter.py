@@ -267,6 +267,8 @@ class FakeServer:
         elif b == "429":
             self._send(h, 429, {"error": {"message": "slow down", "type": "rate_limit"}},
                        headers={"Retry-After": "0"})
+        elif b.startswith("say:"):
+            self._send(h, 200, completion(b[len("say:"):]))
         elif b == "nogrammar":
             if "grammar" in body:
                 self._send(h, 400, {"error": {"message": "Unrecognized request argument: grammar",
@@ -312,10 +314,11 @@ def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
         return built[-1]
 
     faults = FAST_FAULTS if faults is None else faults
-    cfg = TrainConfig(backend="openai", reward=reward, timesteps=timesteps, prompt="compact",
-                      env_config={"duration": 4}, hyperparams=dict(TINY_HP),
-                      backend_options={"base_url": url, "on_error": on_error, **faults},
-                      cache=False, checkpoint_every=0, progress_bar=False)
+    cfg = TrainConfig.from_dict(dict(
+        backend="openai", reward=reward, timesteps=timesteps, prompt="compact",
+        env_config={"duration": 4}, hyperparams=dict(TINY_HP),
+        backend_options={"base_url": url, "on_error": on_error, **faults},
+        cache=False, checkpoint_every=0, progress_bar=False))
     old = train_mod.make_backend
     train_mod.make_backend = capture
     try:
@@ -407,11 +410,76 @@ def test_no_key_fails_before_training(monkeypatch: pytest.MonkeyPatch, tmp_path:
     with pytest.raises(BackendError, match="OPENAI_API_KEY"):
         make_backend("openai", base_url="http://192.0.2.1:8000/v1")  # not loopback: needs a key
     with pytest.raises(BackendError, match="OPENAI_API_KEY"):
-        train(TrainConfig(backend="openai", reward="absolute", timesteps=5, progress_bar=False,
-                          cache=False, checkpoint_every=0), tmp_path / "run", argv=["test"])
+        train(TrainConfig.from_dict(dict(backend="openai", reward="absolute", timesteps=5,
+                                         progress_bar=False, cache=False, checkpoint_every=0)),
+              tmp_path / "run", argv=["test"])
     assert not (tmp_path / "run" / "model.zip").exists()
     assert make_backend("openai", base_url="http://localhost:9/v1").model_id.endswith("localhost:9/v1")
     monkeypatch.setenv("OPENAI_BASE_URL", "http://127.0.0.1:9/v1")
     assert make_backend("openai").base_url == "http://127.0.0.1:9/v1"
     with pytest.raises(BackendError, match="on_error"):
         make_backend("openai", base_url="http://127.0.0.1:9/v1", on_error="retry")
+
+
+def _judge_messages() -> tuple[Any, list[dict[str, str]]]:
+    from offline_llmrl.rewards.episode import Episode
+    from offline_llmrl.rewards.episode_text import describe_episode
+    from offline_llmrl.rewards.objectives import Objective
+
+    obj = Objective.load("conservative")
+    ep = Episode(dt=1.0, lanes_count=3, start_lane=1, start_speed=25.0)
+    return ep, obj.messages(describe_episode(ep))
+
+
+@pytest.mark.parametrize(("fake", "yes", "valid"), [
+    ("say:The agent kept a safe distance; no collisions. Answer: yes", True, True),
+    ("say:Hard to say.", False, False)], indirect=["fake"])
+def test_llm_judge_over_a_server_reads_free_text_with_parser_g(fake: FakeServer, yes: bool,
+                                                              valid: bool) -> None:
+    from offline_llmrl.rewards.judges import LLMJudge
+    from offline_llmrl.rewards.objectives import read_yes_no_grammar
+
+    ep, msgs = _judge_messages()
+    judge = LLMJudge(make_backend("openai", model="m", base_url=fake.url, **fake.faults))
+    v = judge.judge(ep, msgs)
+    assert (v.yes, v.valid, v.judge) == (yes, valid, f"openai-m@{fake.url}")
+    body = fake.bodies[-1]
+    assert body["model"] == "m" and body["messages"] == msgs and body["temperature"] == 0
+    assert body["grammar"] == read_yes_no_grammar()  # a loopback server gets the grammar
+
+
+@pytest.mark.parametrize("fake", ["500"], indirect=True)
+def test_llm_judge_follows_the_backends_error_policy(fake: FakeServer) -> None:
+    from offline_llmrl.rewards.judges import LLMJudge, RulesJudge
+    from offline_llmrl.rewards.objectives import Objective
+
+    ep, msgs = _judge_messages()
+    rules = RulesJudge(Objective.load("conservative").rule, "conservative")
+
+    def judge(on_error: str) -> LLMJudge:
+        b = make_backend("openai", base_url=fake.url, on_error=on_error, **fake.faults)
+        return LLMJudge(b, fallback=rules)
+
+    v = judge("fallback").judge(ep, msgs)
+    assert v.yes == rules.judge(ep).yes and not v.valid and v.judge == "rules-conservative"
+    assert "HTTP 500 after 2 attempt(s)" in v.raw
+    zero = judge("zero").judge(ep, msgs)
+    assert not zero.yes and not zero.valid
+    with pytest.raises(BackendError, match="openai backend at .*HTTP 500"):
+        judge("fail").judge(ep, msgs)
+    assert sum(b["messages"] == msgs for b in fake.bodies) == 6  # two attempts per call
+
+
+@pytest.mark.parametrize("fake", ["say:Yes, smooth and safe."], indirect=True)
+def test_proxy_training_with_a_server_judge(fake: FakeServer, tmp_path: Path) -> None:
+    cfg = TrainConfig.from_dict({
+        "timesteps": 12, "env_config": {"duration": 4}, "hyperparams": dict(TINY_HP),
+        "checkpoint_every": 0, "progress_bar": False,
+        "reward": {"name": "proxy"},
+        "llm": {"backend": "openai", "cache": False,
+                "options": {"base_url": fake.url, "model": "local", **fake.faults}}})
+    summary = train(cfg, tmp_path / "run", argv=["test"])
+    rows = _rows(tmp_path / "run")
+    assert summary["episodes"] == len(rows) >= 1
+    assert {float(r["shaped_return"]) for r in rows} == {1.0}
+    assert fake.bodies and all(b["model"] == "local" for b in fake.bodies)

@@ -8,31 +8,35 @@ import importlib.util
 import json
 import random
 import re
-import sys
-import types
 from pathlib import Path
 
 import pytest
 import yaml
 
-from offline_llmrl import proxy as P
+from offline_llmrl import evaluate as EV
 from offline_llmrl.actions import ACTION_INDEX
 from offline_llmrl.backends import BackendError
-from offline_llmrl.env import EpisodeStats, make_raw_env
+from offline_llmrl.config import TrainConfig
+from offline_llmrl.env import make_raw_env
 from offline_llmrl.models import default_model_path
-from offline_llmrl.train import TrainConfig, train
+from offline_llmrl.rewards import episode as E
+from offline_llmrl.rewards import episode_text as T
+from offline_llmrl.rewards import judges as J
+from offline_llmrl.rewards import objectives as O
+from offline_llmrl.rewards import proxy as P
+from offline_llmrl.train import build_env, train
 
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
 TIMELINE = re.compile(r"^Time \d+:\d\d(-\d+:\d\d)? - [A-Z][A-Za-z ]+ - Speed \d+ mph( - .+)?$")
 
 
-def _episode(scene_factory, steps, lanes=3, truncated=True, dt=1.0) -> P.Episode:
+def _episode(scene_factory, steps, lanes=3, truncated=True, dt=1.0) -> E.Episode:
     """``steps``: (action, scene after); the first scene is the start."""
     start = steps[0][1]
-    ep = P.Episode(dt=dt, lanes_count=lanes, start_lane=start.ego.lane, start_speed=start.ego.speed)
+    ep = E.Episode(dt=dt, lanes_count=lanes, start_lane=start.ego.lane, start_speed=start.ego.speed)
     before = start
     for i, (action, after) in enumerate(steps[1:]):
-        ep.facts.append(P.StepFact.from_scenes(i, dt, action, before, after))
+        ep.facts.append(E.StepFact.from_scenes(i, dt, action, before, after))
         before = after
     ep.truncated = truncated
     ep.terminated = not truncated
@@ -59,7 +63,7 @@ def test_rho3_lane_change(scene_factory):
              ("LANE_LEFT", s(ego_lane=0, n_lanes=3)),
              ("FASTER", s(ego_lane=0, speed=30.0, n_lanes=3))]
     ep = _episode(s, steps)
-    text = P.describe_episode(ep)
+    text = T.describe_episode(ep)
     lines = text.splitlines()
     assert lines[0] == "Episode: 3 s on a 3-lane highway; start in lane 2 of 3 at 56 mph."
     assert lines[1] == "Time 0:00 - Keep Lane - Speed 56 mph - Safe Distance (headway 2.4 s)"
@@ -77,7 +81,7 @@ def test_rho3_unsafe_lane_change_is_named(scene_factory):
     steps = [("IDLE", start),
              ("LANE_RIGHT", s(ego_lane=1, n_lanes=2, vehicles={1: {"ahead": (15.0, 24.0)}}))]
     assert start.safety.lane_right is False
-    text = P.describe_episode(_episode(s, steps, lanes=2))
+    text = T.describe_episode(_episode(s, steps, lanes=2))
     assert "Time 0:00 - Unsafe Lane Change Right - Speed 56 mph - Tailgating (headway 0.6 s)" in text
 
 
@@ -89,7 +93,7 @@ def test_rho3_collision(scene_factory):
     steps = [("IDLE", start), ("FASTER", s(ego_lane=0, speed=30.0, n_lanes=1, vehicles=close)),
              ("IDLE", crashed)]
     ep = _episode(s, steps, lanes=1, truncated=False)
-    lines = P.describe_episode(ep).splitlines()
+    lines = T.describe_episode(ep).splitlines()
     assert lines[1] == "Time 0:00 - Accelerate - Speed 67 mph - Tailgating (headway 0.6 s)"
     assert lines[2] == "Time 0:01 - Collision - Speed 27 mph"
     assert lines[3].startswith("Outcome: collision at 0:01; 0 lane changes;")
@@ -101,18 +105,18 @@ def test_rho3_merges_quiet_stretches_only(scene_factory):
     cruise = s(ego_lane=0, n_lanes=2, vehicles={0: {"ahead": (80.0, 25.0)}})
     slowed = s(ego_lane=0, speed=20.0, n_lanes=2)
     steps = [("IDLE", cruise)] + [("IDLE", cruise)] * 5 + [("SLOWER", slowed)]
-    lines = P.describe_episode(_episode(s, steps, lanes=2)).splitlines()
+    lines = T.describe_episode(_episode(s, steps, lanes=2)).splitlines()
     assert lines[1] == "Time 0:00-0:04 - Keep Lane - Speed 56 mph - Safe Distance (min headway 3.2 s)"
     assert lines[2] == "Time 0:05 - Slow Down - Speed 45 mph - Open Road"
     assert len(lines) == 4
 
 
 def test_rho3_from_a_real_rollout_matches_the_facts():
-    obj = P.Objective.load("conservative")
-    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0"), P.RulesJudge(obj.rule), obj)
+    obj = O.Objective.load("conservative")
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0"), J.RulesJudge(obj.rule), obj)
     rng = random.Random(3)
     try:
-        [v] = P.rollout_verdicts(lambda _o: rng.randrange(5), env, 1, seed=7)
+        [v] = EV.rollout_verdicts(lambda _o: rng.randrange(5), env, 1, seed=7)
     finally:
         env.close()
     ep = env.episode
@@ -140,26 +144,26 @@ def test_rho3_from_a_real_rollout_matches_the_facts():
     ("I cannot tell.", None), ("", None), ("Hard to say: yes, no, or maybe.", None),
 ])
 def test_parser_g_free_text(text, expected):
-    assert P.parse_yes_no(text) == expected
+    assert J.parse_yes_no(text) == expected
 
 
 def test_yes_no_grammar_allows_exactly_yes_and_no():
-    text = P.read_yes_no_grammar()
+    text = O.read_yes_no_grammar()
     rules = [line for line in text.splitlines() if "::=" in line]
     assert rules == ['root ::= "Yes" | "No"']
 
 
 def test_grammar_lint_names_a_broken_file(tmp_path):
-    (tmp_path / P.GRAMMAR_FILE).write_text('answer ::= "Yes" | "No"\n')
+    (tmp_path / O.GRAMMAR_FILE).write_text('answer ::= "Yes" | "No"\n')
     with pytest.raises(ValueError, match="no 'root"):
-        P.read_yes_no_grammar(tmp_path)
+        O.read_yes_no_grammar(tmp_path)
 
 
 
 
 @pytest.mark.parametrize("name", ["conservative", "aggressive"])
 def test_shipped_objectives_load_and_their_examples_use_the_rho3_format(name):
-    obj = P.Objective.load(name)
+    obj = O.Objective.load(name)
     assert obj.rule is not None and obj.name == name
     assert obj.task.startswith("Your autonomous agent is navigating a multi-lane highway")
     msgs = obj.messages("EPISODE")
@@ -173,28 +177,28 @@ def test_shipped_objectives_load_and_their_examples_use_the_rho3_format(name):
 
 
 def test_objective_errors_name_the_file(tmp_path):
-    with pytest.raises(P.ProxyError, match="unknown objective 'nope'; choose one of aggressive"):
-        P.Objective.load("nope")
+    with pytest.raises(O.ProxyError, match="unknown objective 'nope'; choose one of aggressive"):
+        O.Objective.load("nope")
     d = _objective_dir(tmp_path / "o")
     (d / "question.txt").unlink()
-    with pytest.raises(P.ProxyError, match="question.txt: missing"):
-        P.Objective.load(d)
+    with pytest.raises(O.ProxyError, match="question.txt: missing"):
+        O.Objective.load(d)
     d = _objective_dir(tmp_path / "o2", {"min_headway": 1.0})
-    with pytest.raises(P.ProxyError, match="rule.yml: unknown key 'min_headway'"):
-        P.Objective.load(d)
+    with pytest.raises(O.ProxyError, match="rule.yml: unknown key 'min_headway'"):
+        O.Objective.load(d)
     d = _objective_dir(tmp_path / "o3")
     (d / "rule.yml").unlink()
-    obj = P.Objective.load(d)
+    obj = O.Objective.load(d)
     assert obj.rule is None
-    with pytest.raises(P.ProxyError, match="has no rule.yml"):
-        P.make_judge("rules", obj)
+    with pytest.raises(O.ProxyError, match="has no rule.yml"):
+        J.make_judge("rules", obj)
 
 
 def test_rules_judge_is_transparent(scene_factory):
     s = scene_factory
-    rule = P.RuleThresholds(min_headway_s=1.0, max_close_steps=1, max_lane_changes_per_min=4,
+    rule = O.RuleThresholds(min_headway_s=1.0, max_close_steps=1, max_lane_changes_per_min=4,
                             min_mean_speed_mph=50)
-    judge = P.RulesJudge(rule, "t")
+    judge = J.RulesJudge(rule, "t")
     free = s(ego_lane=1, n_lanes=3)
     good = _episode(s, [("IDLE", free)] + [("IDLE", free)] * 29)
     assert judge.judge(good).raw == "Yes" and judge.judge(good).yes
@@ -214,16 +218,17 @@ def test_rules_judge_is_transparent(scene_factory):
     crash = dataclasses.replace(free, crashed=True)
     assert judge.judge(_episode(s, [("IDLE", free), ("IDLE", crash)], truncated=False)).raw.startswith(
         "No: collision at 0:00")
-    lenient = P.RulesJudge(dataclasses.replace(rule, allow_collision=True))
+    lenient = J.RulesJudge(dataclasses.replace(rule, allow_collision=True))
     assert lenient.judge(_episode(s, [("IDLE", free), ("IDLE", crash)] + [("IDLE", free)] * 29)).yes
 
 
 def test_bad_settings_are_one_line_errors():
-    with pytest.raises(P.ProxyError, match="unknown proxy weight 'llm'"):
+    with pytest.raises(O.ProxyError, match="unknown proxy weight 'llm'"):
         P.proxy_weights({"llm": 1.0})
     assert P.proxy_weights({}) == (0.0, 1.0)
-    with pytest.raises(BackendError, match="judges with rules, llama, openai"):
-        P.make_judge("transformers", P.Objective.load("conservative"))
+    with pytest.raises(BackendError, match="judges with rules, llama, openai, transformers; got "
+                                           "backend 'none'"):
+        J.make_judge("none", O.Objective.load("conservative"))
 
 
 
@@ -236,7 +241,7 @@ class _Always:
 
     def judge(self, episode, messages):
         self.calls += 1
-        return P.Verdict(yes=self.yes, raw="Yes" if self.yes else "No", judge=self.name)
+        return J.Verdict(yes=self.yes, raw="Yes" if self.yes else "No", judge=self.name)
 
 
 def _run_episode(env, seed=0):
@@ -255,7 +260,7 @@ def test_reward_lands_on_the_last_step_only(weights):
     w_env, w_proxy = P.proxy_weights(weights)
     judge = _Always(True)
     env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 6}), judge,
-                               P.Objective.load("conservative"), w_env, w_proxy)
+                               O.Objective.load("conservative"), w_env, w_proxy)
     rewards, infos = _run_episode(env)
     env.close()
     env_r = [i["env_reward"] for i in infos]
@@ -265,83 +270,64 @@ def test_reward_lands_on_the_last_step_only(weights):
     assert ["episode_stats" in i for i in infos] == [False] * (len(infos) - 1) + [True]
     assert ["proxy" in i for i in infos] == [False] * (len(infos) - 1) + [True]
     st = infos[-1]["episode_stats"]
-    assert set(EpisodeStats().summary()) <= set(st)
+    assert set(E.EpisodeStats().summary()) <= set(st)
     assert st["shaped_return"] == pytest.approx(sum(rewards))
     assert st["env_return"] == pytest.approx(sum(env_r)) and st["length"] == len(rewards)
     assert st["proxy_verdict"] == 1.0 and st["llm_invalid"] == 0
     assert infos[-1]["proxy"]["text"].startswith("Episode: ")
 
 
-def test_a_no_verdict_gives_zero_and_a_new_episode_starts_clean():
-    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 4}), _Always(False),
-                               P.Objective.load("conservative"))
-    first, _ = _run_episode(env, seed=1)
-    second, infos = _run_episode(env, seed=1)
+class _Recorder(_Always):
+    """Says No and keeps what it was shown: each episode's facts and text."""
+
+    def __init__(self) -> None:
+        super().__init__(False)
+        self.seen: list[tuple[int, str]] = []
+
+    def judge(self, episode, messages):
+        self.seen.append((len(episode.facts), messages[1]["content"]))
+        return super().judge(episode, messages)
+
+
+def test_a_no_verdict_leaves_the_env_term_and_a_new_episode_starts_clean():
+    """Episode A, then B, then A again: the third verdict reads exactly what the first did."""
+    judge = _Recorder()
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 4}), judge,
+                               O.Objective.load("conservative"), w_env=0.5)
+    runs = [_run_episode(env, seed=s) for s in (1, 2, 1)]
     env.close()
-    assert first == second and set(first) == {0.0}
-    assert infos[-1]["proxy"]["verdict"] == "No"
+    for rewards, infos in runs:
+        env_r = [i["env_reward"] for i in infos]
+        assert rewards == pytest.approx([0.5 * r for r in env_r]) and sum(env_r) > 0
+        assert infos[-1]["proxy"]["verdict"] == "No"
+        assert infos[-1]["episode_stats"]["length"] == len(rewards)
+    assert [n for n, _ in judge.seen] == [len(r) for r, _ in runs]
+    assert judge.seen[2] == judge.seen[0] and judge.seen[1] != judge.seen[0]
 
 
+def test_the_lane_change_column_counts_only_changes_the_road_allows():
+    """The proxy run's ``lane_changes`` means what it means in every other run."""
+    obj = O.Objective.load("conservative")
+    one_lane = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"lanes_count": 1, "duration": 4}),
+                                    _Always(True), obj)
+    one_lane.reset(seed=0)
+    info: dict = {}
+    while "episode_stats" not in info:
+        *_, info = one_lane.step(ACTION_INDEX["LANE_LEFT"])
+    one_lane.close()
+    assert info["episode_stats"]["lane_changes"] == 0
 
-
-class _FakeCompletions:
-    def __init__(self, answer):
-        self.answer, self.calls = answer, []
-
-    def create(self, **kw):
-        self.calls.append(kw)
-        if isinstance(self.answer, Exception):
-            raise self.answer
-        msg = types.SimpleNamespace(content=self.answer)
-        return types.SimpleNamespace(choices=[types.SimpleNamespace(message=msg)])
-
-
-def _fake_client(answer):
-    return types.SimpleNamespace(chat=types.SimpleNamespace(completions=_FakeCompletions(answer)))
-
-
-def test_openai_judge_reads_free_text_with_parser_g(scene_factory):
-    free = scene_factory(ego_lane=0, n_lanes=2)
-    ep = _episode(scene_factory, [("IDLE", free)] * 31, lanes=2)
-    obj = P.Objective.load("conservative")
-    msgs = obj.messages(P.describe_episode(ep))
-    client = _fake_client("The agent kept a safe distance; no collisions. Answer: yes")
-    v = P.OpenAIJudge(model="m", client=client).judge(ep, msgs)
-    assert v.yes and v.valid and v.judge == "openai-m"
-    call = client.chat.completions.calls[0]
-    assert call["model"] == "m" and call["messages"] == msgs and call["temperature"] == 0
-
-    v = P.OpenAIJudge(client=_fake_client("Hard to say.")).judge(ep, msgs)
-    assert not v.yes and not v.valid
-
-    boom = _fake_client(ConnectionError("down"))
-    v = P.OpenAIJudge(client=boom, fallback=P.RulesJudge(obj.rule, obj.name)).judge(ep, msgs)
-    assert v.yes and not v.valid and v.raw.startswith("openai error (ConnectionError); Yes")
-    assert not P.OpenAIJudge(client=boom, on_error="zero").judge(ep, msgs).yes
-    with pytest.raises(BackendError, match="openai judge: ConnectionError: down"):
-        P.OpenAIJudge(client=boom, on_error="fail").judge(ep, msgs)
-
-
-def test_proxy_training_with_the_openai_judge(monkeypatch):
-    from stable_baselines3 import DQN
-
-    made = {}
-
-    def fake_openai(**kw):
-        made.update(kw)
-        return _fake_client("Yes, smooth and safe.")
-
-    monkeypatch.setitem(sys.modules, "openai", types.SimpleNamespace(OpenAI=fake_openai))
-    cfg = TrainConfig(backend="openai", reward="proxy", env_config={"duration": 4},
-                      backend_options={"base_url": "http://127.0.0.1:9/v1", "model": "local"})
-    env = P.make_proxy_env(cfg)
-    model = DQN(env=env, seed=0, verbose=0, policy="MlpPolicy", **DQN_TINY)
-    model.learn(12)
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"lanes_count": 3, "duration": 4}),
+                               _Always(True), obj)
+    env.reset(seed=0)
+    side = next(a for a in ("LANE_LEFT", "LANE_RIGHT")
+                if a in env._scene.available_actions)
+    actions = iter([side] + ["IDLE"] * 10)
+    info = {}
+    while "episode_stats" not in info:
+        *_, info = env.step(ACTION_INDEX[next(actions)])
     env.close()
-    assert made["base_url"] == "http://127.0.0.1:9/v1"
-    calls = env.judge.client.chat.completions.calls
-    assert calls and all(c["model"] == "local" for c in calls)
-
+    assert info["episode_stats"]["lane_changes"] == 1
 
 
 _NO_LLAMA = importlib.util.find_spec("llama_cpp") is None
@@ -354,7 +340,7 @@ needs_llama = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def llama_judge():
-    judge = P.LlamaJudge()
+    judge = J.make_judge("llama", O.Objective.load("conservative"), cache=False)
     yield judge
     judge.close()
 
@@ -374,9 +360,10 @@ def test_llama_judge_answers_only_yes_or_no(llama_judge):
 def test_proxy_training_with_the_llama_judge(tmp_path):
     from stable_baselines3 import DQN
 
-    cfg = TrainConfig(backend="llama", reward="proxy", objective=str(_objective_dir(tmp_path / "o")),
-                      env_config={"duration": 3})
-    env = P.make_proxy_env(cfg)
+    cfg = TrainConfig.from_dict(dict(backend="llama", reward="proxy",
+                                     objective=str(_objective_dir(tmp_path / "o")),
+                                     env_config={"duration": 3}))
+    env = build_env(cfg)
     model = DQN(env=env, seed=0, verbose=0, policy="MlpPolicy", **DQN_TINY)
     model.learn(6)
     v = env.last_verdict
@@ -392,8 +379,9 @@ def proxy_run(tmp_path_factory) -> tuple[Path, dict]:
     root = tmp_path_factory.mktemp("proxy_run")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OFFLINE_LLMRL_CACHE", str(root / "decisions.sqlite"))
-        cfg = TrainConfig(backend="rules", reward="proxy", objective="conservative", timesteps=100,
-                          hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False)
+        cfg = TrainConfig.from_dict(dict(backend="rules", reward="proxy", objective="conservative",
+                                         timesteps=100, hyperparams=DQN_TINY, checkpoint_every=0,
+                                         progress_bar=False))
         summary = train(cfg, root / "run", argv=["offline-llmrl", "train", "--reward", "proxy"])
     return root / "run", summary
 
@@ -407,34 +395,43 @@ def test_short_training_run_with_the_proxy_reward(proxy_run):
     assert {float(r["shaped_return"]) for r in rows} <= {0.0, 1.0}
     assert all(r["llm_agreement"] == "nan" for r in rows)
     cfg = yaml.safe_load((run / "config.yml").read_text())
-    assert cfg["reward"] == "proxy" and cfg["objective"] == "conservative"
+    assert cfg["reward"]["name"] == "proxy" and cfg["reward"]["objective"] == "conservative"
 
 
 def test_judge_run_and_the_judge_command(proxy_run):
     from typer.testing import CliRunner
 
-    from offline_llmrl.cli import CliError, app
+    from offline_llmrl.cli.app import app
+    from offline_llmrl.cli.options import CliError
 
     run, _ = proxy_run
-    verdicts = P.judge_run(run, episodes=2, seed=5)
+    verdicts = EV.judge_run(run, episodes=2, seed=5)
     assert [v["seed"] for v in verdicts] == [5, 6]
     assert all(v["judge"] == "rules-conservative" for v in verdicts)
     assert all(v["text"].startswith("Episode: ") for v in verdicts)
-    assert verdicts == P.judge_run(run, episodes=2, seed=5)
+    assert verdicts == EV.judge_run(run, episodes=2, seed=5)
 
     runner = CliRunner()
     res = runner.invoke(app, ["judge", str(run), "--episodes", "2", "--seed", "5", "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
-    assert out["verdicts"] == verdicts and out["yes_rate"] == P.yes_rate(verdicts)
+    assert out["verdicts"] == verdicts and out["yes_rate"] == EV.yes_rate(verdicts)
     res = runner.invoke(app, ["judge", str(run), "--episodes", "1", "--objective", "aggressive"])
     assert res.exit_code == 0 and "episode 1 (seed 100):" in res.output and "Time 0:00" in res.output
     res = runner.invoke(app, ["judge", str(run), "--episodes", "0"])
     assert isinstance(res.exception, CliError) and "--episodes must be positive" in str(res.exception)
-    res = runner.invoke(app, ["judge", str(run), "--backend", "transformers"])
-    assert isinstance(res.exception, CliError)
+    res = runner.invoke(app, ["judge", str(run), "--backend", "none"])
+    assert isinstance(res.exception, CliError) and "choose one of rules, llama" in str(res.exception)
 
 
 def test_judge_run_on_a_combined_reward_run(trained_run):
-    [v] = P.judge_run(trained_run, episodes=1)
-    assert v["judge"] == "rules-conservative" and v["verdict"] in ("Yes", "No")
+    """The run's own rules judge reads the episodes that evaluation plays on the same seeds."""
+    verdicts = EV.judge_run(trained_run, episodes=3)
+    assert [v["judge"] for v in verdicts] == ["rules-conservative"] * 3
+    for v in verdicts:
+        assert (v["verdict"] == "Yes") == (v["raw"] == "Yes")
+        if v["collision"]:
+            assert v["verdict"] == "No" and "collision at" in v["raw"]
+    ev = EV.evaluate(trained_run, episodes=3, seed=100)
+    assert sum(v["collision"] for v in verdicts) / 3 == ev["collision_rate"]
+    assert sum(v["length"] for v in verdicts) / 3 == ev["mean_episode_length"]

@@ -6,10 +6,12 @@ import math
 
 import pytest
 
-from offline_llmrl import rewards as R
 from offline_llmrl.backends.rules import RulesBackend, rank
 from offline_llmrl.decision import Decision
-from offline_llmrl.env import EnvError, make_env, make_raw_env
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.rewards import REWARDS, RewardError, reward_spec
+from offline_llmrl.rewards import step as R
+from offline_llmrl.rewards.shaping import make_shaped_env as make_env
 from offline_llmrl.scene import Scene
 
 D = Decision(best="FASTER", second="IDLE")
@@ -59,13 +61,19 @@ def test_combined_is_monotone_and_bounded():
     assert R.combined(28, False, 0.0) > R.combined(22, False, 0.0)
 
 
-@pytest.mark.parametrize(("reward", "llm", "two"), [
-    ("env", False, False), ("absolute", True, False), ("next-best", True, True),
-    ("combined", True, False), ("proxy", False, False)])
-def test_reward_needs(reward, llm, two):
-    assert reward in R.REWARDS
-    assert R.needs_llm(reward) is llm
-    assert R.needs_two_answers(reward) is two
+@pytest.mark.parametrize(("reward", "llm", "answers", "per"), [
+    ("env", False, 0, "step"), ("absolute", True, 1, "step"), ("next-best", True, 2, "step"),
+    ("combined", True, 1, "step"), ("proxy", True, 0, "episode")])
+def test_reward_registry(reward, llm, answers, per):
+    spec = reward_spec(reward)
+    assert spec is REWARDS[reward] and spec.name == reward
+    assert (spec.needs_llm, spec.answers, spec.per) == (llm, answers, per)
+    assert spec.mode == ("two" if answers == 2 else "one")
+
+
+def test_unknown_reward_lists_the_registry():
+    with pytest.raises(RewardError, match="unknown reward 'bogus'; choose one of " + ", ".join(REWARDS)):
+        reward_spec("bogus")
 
 
 ACTIONS = [3, 1, 0, 2, 4, 1, 3, 3, 0, 1, 2, 4]
@@ -136,5 +144,12 @@ def test_wrapper_weights_follow_the_env_speed_range():
     ("next-best", None, "needs an LLM backend"),
 ])
 def test_wrapper_rejects(reward, backend, match):
-    with pytest.raises(EnvError, match=match):
+    with pytest.raises(RewardError, match=match):
         make_env("highway-fast-v0", {}, backend, reward)
+
+
+def test_wrapper_rejects_the_episode_reward_and_unknown_weights():
+    with pytest.raises(RewardError, match="per episode"):
+        make_env("highway-fast-v0", {}, RulesBackend(), "proxy")
+    with pytest.raises(RewardError, match="unknown combined-reward weight.*use a, b, c"):
+        make_env("highway-fast-v0", {}, RulesBackend(), "combined", weights={"d": 1.0})

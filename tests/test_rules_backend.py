@@ -124,3 +124,18 @@ def test_make_backend():
     with pytest.raises(BackendError) as e:
         make_backend("bogus")
     assert all(name in str(e.value) for name in BACKENDS)
+
+
+@pytest.mark.parametrize(("name", "options", "message"), [
+    ("rules", {"n_threads": 2}, "the rules backend takes no option 'n_threads' (it takes: no options)"),
+    ("llama", {"base_url": "http://127.0.0.1:9/v1"},
+     "the llama backend takes no option 'base_url' (it takes: model, n_threads, n_ctx"),
+    ("openai", {"n_ctx": 512}, "the openai backend takes no option 'n_ctx' (it takes: model, base_url"),
+    ("transformers", {"adapter": "x.gguf"}, "the transformers backend takes no option 'adapter'"),
+    ("none", {"model": "m"}, "--backend none takes no backend options"),
+])
+def test_an_option_the_backend_does_not_take_is_an_error(name, options, message):
+    """Nothing is dropped on the way: an option meant for another backend names the valid ones."""
+    with pytest.raises(BackendError) as e:
+        make_backend(name, **options)
+    assert str(e.value).startswith(message)

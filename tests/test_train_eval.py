@@ -12,10 +12,12 @@ import yaml
 
 from offline_llmrl.actions import ACTION_INDEX
 from offline_llmrl.backends.rules import rank
-from offline_llmrl.env import make_raw_env
+from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.env import EnvError, make_raw_env
 from offline_llmrl.evaluate import evaluate, evaluate_policy
-from offline_llmrl.scene import Scene
-from offline_llmrl.train import ALGOS, RunError, TrainConfig, build_backend, build_env, load_run, train
+from offline_llmrl.runs import ALGOS, load_run
+from offline_llmrl.scene import STYLE_HEADWAYS, Scene
+from offline_llmrl.train import build_backend, build_env, train
 
 TINY = {
     "dqn": {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500},
@@ -25,15 +27,16 @@ HEADER = ["episode", "timesteps", "env_return", "shaped_return", "length", "llm_
           "llm_invalid", "lane_changes", "mean_speed", "collision", "wall_s"]
 METRICS = {"episodes", "mean_env_reward", "std_env_reward", "collision_rate", "mean_speed",
            "lane_changes_per_episode", "mean_time_headway", "mean_episode_length",
-           "llm_agreement"}
+           "rules_agreement"}
 RUNS = [(algo, backend, reward) for algo in ("dqn", "ppo")
         for backend, reward in (("none", "env"), ("rules", "combined"), ("rules", "next-best"))]
 STEPS = 64
 
 
 def tiny_config(algo="dqn", backend="rules", reward="combined", **kw) -> TrainConfig:
-    return TrainConfig(algo=algo, backend=backend, reward=reward, timesteps=kw.pop("timesteps", STEPS),
-                       hyperparams=TINY[algo], checkpoint_every=0, progress_bar=False, **kw)
+    return TrainConfig.from_dict(dict(
+        algo=algo, backend=backend, reward=reward, timesteps=kw.pop("timesteps", STEPS),
+        hyperparams=TINY.get(algo, {}), checkpoint_every=0, progress_bar=False, **kw))
 
 
 def read_rows(path):
@@ -66,7 +69,7 @@ def test_run_folder(run):
     assert (out / "tb").is_dir() and any((out / "tb").rglob("events.out.tfevents*"))
     assert not (out / "checkpoints").exists()
     assert (out / "command.txt").read_text() == f"offline-llmrl train --algo {cfg.algo}\n"
-    assert yaml.safe_load((out / "config.yml").read_text())["reward"] == cfg.reward
+    assert yaml.safe_load((out / "config.yml").read_text())["reward"]["name"] == cfg.reward.name
     loaded, model_file = load_run(out)
     assert loaded == cfg
     model = ALGOS[cfg.algo].load(model_file, device="cpu")
@@ -88,12 +91,12 @@ def test_episode_log(run):
         assert r["collision"] in ("0", "1")
         env_ret, shaped = float(r["env_return"]), float(r["shaped_return"])
         agreement = float(r["llm_agreement"])
-        if cfg.reward == "env":
+        if cfg.reward.name == "env":
             assert shaped == env_ret
             assert math.isnan(agreement)
             continue
         assert 0.0 <= agreement <= 1.0
-        if cfg.reward == "combined":
+        if cfg.reward.name == "combined":
             assert 0.0 < shaped < length
         else:
             assert 0.0 <= shaped <= length and (2 * shaped).is_integer()
@@ -171,20 +174,18 @@ def test_refuses_non_empty_folder(trained_run, snapshot):
     assert snapshot(trained_run) == before
 
 
-@pytest.mark.parametrize(("kw", "match"), [
-    ({"algo": "bogus"}, "choose one of dqn, ppo"),
-    ({"backend": "bogus"}, "choose one of none, rules"),
-    ({"reward": "bogus"}, "choose one of env, absolute, next-best, combined"),
-    ({"timesteps": -3}, "positive"),
-    ({"backend": "none", "reward": "combined"}, "needs an LLM"),
-    ({"env_id": "bogus-v0"}, "unknown env"),
+@pytest.mark.parametrize(("kw", "error", "match"), [
+    ({"algo": "bogus"}, RunError, "choose one of dqn, ppo"),
+    ({"backend": "bogus"}, RunError, "choose one of none, rules"),
+    ({"reward": "bogus"}, RunError, "choose one of env, absolute, next-best, combined"),
+    ({"timesteps": -3}, RunError, "positive"),
+    ({"backend": "none", "reward": "combined"}, RunError, "needs an LLM"),
+    ({"env_id": "bogus-v0"}, EnvError, "unknown env"),
 ])
-def test_bad_config_writes_nothing(tmp_path, kw, match):
-    cfg = tiny_config()
-    for k, v in kw.items():
-        setattr(cfg, k, v)
+def test_bad_config_writes_nothing(tmp_path, kw, error, match):
+    cfg = tiny_config(**kw)
     out = tmp_path / "new"
-    with pytest.raises(Exception, match=match):
+    with pytest.raises(error, match=match):
         train(cfg, out)
     assert not out.exists()
 
@@ -206,7 +207,7 @@ def test_evaluate_metrics_and_determinism(trained_run):
     assert first["episodes"] == 2
     assert 0.0 <= first["collision_rate"] <= 1.0
     assert 1.0 <= first["mean_episode_length"] <= 10.0
-    assert 0.0 <= first["llm_agreement"] <= 1.0
+    assert 0.0 <= first["rules_agreement"] <= 1.0
     assert first["std_env_reward"] >= 0.0
     assert first["mean_speed"] > 0.0
 
@@ -262,7 +263,7 @@ def test_evaluate_policy_counts_lane_changes_and_agreement():
 
     assert evaluate_policy(change_once, env, 2, 3)["lane_changes_per_episode"] == 1.0
     follow = evaluate_policy(lambda obs: ACTION_INDEX[rank(Scene.from_env(env))[0]], env, 1, 3)
-    assert follow["llm_agreement"] == 1.0
+    assert follow["rules_agreement"] == 1.0
     env.close()
 
 
@@ -287,3 +288,14 @@ def test_episode_log_ignores_impossible_lane_changes():
     assert env.unwrapped.vehicle.lane_index[2] == 0
     env.close()
     assert info["episode_stats"]["lane_changes"] == 0
+
+
+def test_agreement_is_with_the_rules_driver_of_the_runs_style():
+    """``rules_agreement`` scores against the style's headways, not the default driver's."""
+    env = make_raw_env("highway-fast-v0", {"duration": 8})
+    cautious = STYLE_HEADWAYS["conservative"]
+    follow = lambda obs: ACTION_INDEX[rank(Scene.from_env(env), cautious)[0]]  # noqa: E731
+    assert evaluate_policy(follow, env, 2, 5, cautious)["rules_agreement"] == 1.0
+    default = evaluate_policy(follow, env, 2, 5)["rules_agreement"]
+    env.close()
+    assert default < 1.0

@@ -1,47 +1,49 @@
-"""Backends: one file each behind one small protocol; ``make_backend`` maps names to classes."""
+"""Backends: one file each behind one small protocol (``base.py``); this registry maps names to classes.
+
+Adding a backend: write its class (``name``, ``options``, ``decide``, ``complete``) in a file of
+its own and add it to ``REGISTRY``.
+"""
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+import inspect
+from typing import Any
 
-from offline_llmrl.decision import Decision, DecisionRequest
+from offline_llmrl.backends.base import Backend, BackendError, CompletionError, check_options
+from offline_llmrl.backends.llama import LlamaBackend
+from offline_llmrl.backends.openai_chat import OpenAIBackend
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.backends.transformers_hf import TransformersBackend
 
-BACKENDS = ("none", "rules", "llama", "openai", "transformers")
+NONE = "none"  # no backend: the env reward only
+REGISTRY: dict[str, type] = {c.name: c for c in (RulesBackend, LlamaBackend, OpenAIBackend,
+                                                 TransformersBackend)}
+BACKENDS = (NONE, *REGISTRY)
+LLM_BACKENDS = tuple(n for n in REGISTRY if n != "rules")  # the ones that run a language model
+
+__all__ = ["BACKENDS", "LLM_BACKENDS", "NONE", "REGISTRY", "Backend", "BackendError",
+           "CompletionError", "backend_class", "make_backend"]
 
 
-class Backend(Protocol):
-    name: str
-    model_id: str
-
-    def decide(self, request: DecisionRequest) -> Decision: ...
-
-
-class BackendError(RuntimeError):
-    """A backend that cannot run; the message names the fix."""
+def backend_class(name: str) -> type:
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise BackendError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}") from None
 
 
-def make_backend(name: str, **options: Any) -> Backend | None:
-    """``none`` gives ``None`` (env reward only); other names build their backend."""
-    if name == "none":
+def make_backend(name: str, style: str = "default", **options: Any) -> Backend | None:
+    """``none`` gives ``None`` (env reward only); other names build their backend.
+
+    ``style`` is the prompt's driving style (the rules a backend falls back on); ``options``
+    are the run's backend options, checked against the class's own list.
+    """
+    if name == NONE:
+        if options:
+            raise BackendError(f"--backend none takes no backend options, got {sorted(options)[0]!r}")
         return None
-    if name == "rules":
-        from offline_llmrl.backends.rules import RulesBackend
-
-        return RulesBackend(style=options.get("style", "default"))
-    if name == "llama":
-        from offline_llmrl.backends.llama import LlamaBackend
-
-        return LlamaBackend(**{k: v for k, v in options.items() if k != "style"})
-    if name == "openai":
-        from offline_llmrl.backends.openai_chat import OpenAIBackend
-
-        # no api_key here: options are written to the run's config.yml
-        keys = ("model", "base_url", "timeout_s", "on_error", "max_retries", "backoff_s",
-                "backoff_max_s", "max_tokens", "grammar", "style")
-        return OpenAIBackend(**{k: v for k, v in options.items() if k in keys})
-    if name == "transformers":
-        from offline_llmrl.backends.transformers_hf import TransformersBackend
-
-        keys = ("model", "n_threads", "max_new_tokens", "constrain", "dtype")
-        return TransformersBackend(**{k: v for k, v in options.items() if k in keys})
-    raise BackendError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    cls = backend_class(name)
+    check_options(name, cls.options, options)
+    if "style" in inspect.signature(cls).parameters:
+        options["style"] = style
+    return cls(**options)

@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from offline_llmrl.backends import BackendError
-from offline_llmrl.decision import Decision, DecisionRequest, parse_answer, read_grammar, split_grammar
+from offline_llmrl.backends.base import BackendError, CompletionError
+from offline_llmrl.decision import Decision, DecisionRequest, answer_grammar, parse_answer
 from offline_llmrl.merge import find_merged
 from offline_llmrl.models import ModelError, check_gguf, default_adapter_path, default_model_path
 
@@ -23,6 +23,8 @@ class LlamaBackend:
     """``llama_cpp.Llama`` with native ``LlamaGrammar``; greedy, seeded, deterministic."""
 
     name = "llama"
+    options = ("model", "n_threads", "n_ctx", "n_batch", "seed", "adapter", "reasoning_tokens",
+               "merged")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
@@ -77,8 +79,7 @@ class LlamaBackend:
         if key not in self._grammars:
             from llama_cpp import LlamaGrammar
 
-            text = read_grammar(mode, self.grammar_dir)
-            prefill, gbnf = split_grammar(text, GRAMMAR_NAME[mode], allowed)
+            prefill, gbnf = answer_grammar(mode, allowed, self.grammar_dir)
             self._grammars[key] = (prefill, LlamaGrammar.from_string(gbnf, verbose=False))
         return self._grammars[key]
 
@@ -101,19 +102,23 @@ class LlamaBackend:
         return Decision(best=best, second=second, raw=raw, latency_s=time.perf_counter() - t0,
                         extra={"reasoning": reasoning} if reasoning else {})
 
-    def generate(self, messages: list[dict[str, str]], grammar_text: str | None,
+    def complete(self, messages: list[dict[str, str]], grammar: str | None,
                  max_tokens: int) -> str:
-        """Free or grammar-constrained greedy text after the chat prompt (for other modes)."""
-        grammar = None
-        if grammar_text is not None:
+        """Free or grammar-constrained greedy text after the chat prompt (the judge's verdict)."""
+        compiled = None
+        if grammar is not None:
             from llama_cpp import LlamaGrammar
 
-            if grammar_text not in self._text_grammars:
-                self._text_grammars[grammar_text] = LlamaGrammar.from_string(grammar_text,
-                                                                             verbose=False)
-            grammar = self._text_grammars[grammar_text]
-        with self._lock:
-            return self._complete(self.format_chat(messages), grammar, max_tokens)
+            if grammar not in self._text_grammars:
+                self._text_grammars[grammar] = LlamaGrammar.from_string(grammar, verbose=False)
+            compiled = self._text_grammars[grammar]
+        try:
+            with self._lock:
+                return self._complete(self.format_chat(messages), compiled, max_tokens)
+        except ValueError as e:
+            # llama.cpp says "Requested tokens exceed context window"; name the fix instead
+            raise CompletionError(f"llama: {str(e).splitlines()[0]}; the prompt is too long for "
+                                  f"n_ctx={self.llm.n_ctx()}, pass a larger --n-ctx") from None
 
     def _complete(self, prompt: str, grammar: Any, max_tokens: int,
                   stop: list[str] | None = None) -> str:
@@ -126,9 +131,6 @@ class LlamaBackend:
                                          grammar=grammar, stop=stop or [])
         self.stats["generated_tokens"] += out["usage"]["completion_tokens"]
         return out["choices"][0]["text"]
-
-
-GRAMMAR_NAME = {"one": "grammars/decision_one.gbnf", "two": "grammars/decision_two.gbnf"}
 
 
 def _common_prefix(a: list[int], b: list[int]) -> int:

@@ -11,21 +11,25 @@ from __future__ import annotations
 import ipaddress
 import logging
 import os
-import re
 import time
 from typing import Any
 from urllib.parse import urlparse
 
-from offline_llmrl.backends import BackendError
+from offline_llmrl.backends.base import BackendError, CompletionError, check_on_error
 from offline_llmrl.backends.rules import RulesBackend
-from offline_llmrl.decision import Decision, DecisionRequest, ParseError, parse_answer, read_grammar
+from offline_llmrl.decision import (
+    Decision,
+    DecisionRequest,
+    ParseError,
+    narrow_grammar,
+    parse_answer,
+    read_grammar,
+)
 
 log = logging.getLogger(__name__)
 
-ON_ERROR = ("fallback", "zero", "fail")
 NO_DECISION = "NONE"  # matches no action, so every reward strategy gives it 0
 _RETRY_STATUS = (408, 409, 429)
-_ACTION_RULE = re.compile(r"^action\s*::=.*$", re.M)
 DUMMY_KEY = "sk-no-key-needed"
 
 
@@ -47,25 +51,20 @@ def is_loopback(url: str) -> bool:
         return False
 
 
-def narrow_grammar(text: str, allowed: tuple[str, ...]) -> str:
-    """The grammar with its ``action`` rule limited to the scene's available actions."""
-    if not allowed:
-        return text
-    return _ACTION_RULE.sub("action ::= " + " | ".join(f'"{a}"' for a in allowed), text)
-
-
 class OpenAIBackend:
     """Chat completions through the official ``openai`` client, greedy, with its own retries."""
 
     name = "openai"
+    # no api_key: options are written to the run's config.yml
+    options = ("model", "base_url", "timeout_s", "on_error", "max_retries", "backoff_s",
+               "backoff_max_s", "max_tokens", "grammar")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str = "gpt-3.5-turbo-1106", base_url: str | None = None,
                  timeout_s: float = 30.0, on_error: str = "fallback", max_retries: int = 3,
                  backoff_s: float = 0.5, backoff_max_s: float = 8.0, max_tokens: int = 256,
                  grammar: bool = True, style: str = "default", api_key: str | None = None) -> None:
-        if on_error not in ON_ERROR:
-            raise BackendError(f"unknown on_error {on_error!r}; choose one of {', '.join(ON_ERROR)}")
+        check_on_error(on_error)
         try:
             import openai
         except ImportError:
@@ -102,7 +101,8 @@ class OpenAIBackend:
         self.stats["calls"] += 1
         raw = ""
         try:
-            raw = self._complete(request)
+            raw = self._chat(request.messages, self._grammar(request.mode, request.allowed),
+                             self.max_tokens)
             try:
                 best, second = parse_answer(raw, request.mode)
             except ParseError as e:
@@ -113,19 +113,30 @@ class OpenAIBackend:
         return Decision(best=best, second=second if request.mode == "two" else None, raw=raw,
                         latency_s=time.perf_counter() - t0)
 
-    def _complete(self, request: DecisionRequest) -> str:
+    def complete(self, messages: list[dict[str, str]], grammar: str | None,
+                 max_tokens: int) -> str:
+        """Greedy text for a chat (the grammar is sent where the server takes one), retried."""
+        self.stats["calls"] += 1
+        try:
+            return self._chat(messages, grammar, max_tokens)
+        except _Fault as fault:
+            self.stats["failures"] += 1
+            raise CompletionError(f"openai backend at {self.base_url or 'api.openai.com'}: "
+                                  f"{fault}") from None
+
+    def _chat(self, messages: list[dict[str, str]], grammar: str | None, max_tokens: int) -> str:
         oa = self._openai
         delay = self.backoff_s
         attempt = 0
         while True:
             extra: dict[str, Any] | None = None
-            if self.send_grammar:
-                extra = {"grammar": self._grammar(request.mode, request.allowed)}
+            if self.send_grammar and grammar is not None:
+                extra = {"grammar": grammar}
             self.stats["requests"] += 1
             try:
                 resp = self._client.chat.completions.create(
-                    model=self.model, messages=request.messages, temperature=0.0,
-                    max_tokens=self.max_tokens, extra_body=extra)
+                    model=self.model, messages=messages, temperature=0.0,
+                    max_tokens=max_tokens, extra_body=extra)
             except oa.BadRequestError as e:
                 if extra is not None:
                     # the server does not take a grammar: remember, ask again without it

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from offline_llmrl.backends.base import BackendError
 from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -55,6 +56,7 @@ class RulesBackend:
     """Reads the same request as every backend; needs no model."""
 
     name = "rules"
+    options: tuple[str, ...] = ()
 
     def __init__(self, style: str = "default") -> None:
         if style not in STYLES:
@@ -73,3 +75,7 @@ class RulesBackend:
             raw=f'{{"decision": "{order[0]}"}}',
             latency_s=time.perf_counter() - t0,
         )
+
+    def complete(self, messages: list[dict[str, str]], grammar: str | None, max_tokens: int) -> str:
+        raise BackendError("the rules backend writes no text; judge episodes with the rules judge "
+                           "(--backend rules) or a model backend (llama, openai, transformers)")

@@ -21,10 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from offline_llmrl.backends import BackendError
-from offline_llmrl.decision import Decision, DecisionRequest, ParseError, parse_answer, read_grammar
-from offline_llmrl.decision import grammar_path as _grammar_path
-from offline_llmrl.decision import split_grammar as _split_grammar
+from offline_llmrl.backends.base import BackendError
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.decision import Decision, DecisionRequest, ParseError, answer_grammar, parse_answer
 
 CONSTRAIN = ("auto", "outlines", "scores")
 
@@ -33,11 +32,12 @@ class TransformersBackend:
     """Greedy, deterministic decisions from a transformers causal LM."""
 
     name = "transformers"
+    options = ("model", "n_threads", "max_new_tokens", "constrain", "dtype")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
                  max_new_tokens: int = 24, constrain: str = "auto", dtype: str | None = None,
-                 grammar_dir: Path | None = None) -> None:
+                 grammar_dir: Path | None = None, style: str = "default") -> None:
         if constrain not in CONSTRAIN:
             raise BackendError(f"unknown constrain {constrain!r}; choose one of {', '.join(CONSTRAIN)}")
         # before the first import of huggingface_hub: it reads these once
@@ -86,7 +86,8 @@ class TransformersBackend:
         if constrain == "outlines" and self._outlines is None:
             raise BackendError("constrain='outlines' needs outlines: pip install outlines")
         self.constrain = "outlines" if self._outlines is not None else "scores"
-        self._answers: dict[tuple[str, tuple[str, ...]], _Answer] = {}
+        self._rules = RulesBackend(style=style)
+        self._answers: dict[tuple[str, str], _Answer] = {}
         self._lock = threading.Lock()
         self._prefixes: dict[str, tuple[Any, Any]] = {}
         self.stats: dict[str, int] = {"calls": 0, "invalid": 0, "prompt_tokens": 0,
@@ -94,38 +95,44 @@ class TransformersBackend:
 
     def decide(self, request: DecisionRequest) -> Decision:
         t0 = time.perf_counter()
-        answer = self._answer(request.mode, request.allowed)
-        prompt = self.tokenizer.apply_chat_template(request.messages, tokenize=False,
-                                                    add_generation_prompt=True) + answer.prefill
-        ids = self.tokenizer(prompt, return_tensors="pt", add_special_tokens=False)["input_ids"]
-        with self._lock:
-            self.stats["calls"] += 1
-            self.stats["prompt_tokens"] += int(ids.shape[1])
-            past = self._prefix_cache(ids, prompt, request)
-            if self.constrain == "outlines":
-                text, scores = self._generate(ids, answer, past), None
-            else:
-                text, scores = self._score(ids, answer, past)
+        answer = self._answer(*answer_grammar(request.mode, request.allowed, self.grammar_dir))
+        text, scores = self._run(request.messages, answer, self.max_new_tokens)
         raw = answer.prefill + text
         try:
             best, second = parse_answer(raw, request.mode)
         except ParseError as e:
             # cannot happen with a working constraint; counted, and the rules decide instead
             self.stats["invalid"] += 1
-            from offline_llmrl.backends.rules import RulesBackend
-
-            d = RulesBackend().decide(request)
+            d = self._rules.decide(request)
             d.valid, d.raw, d.extra["error"] = False, raw, str(e)
             return d
         return Decision(best=best, second=second if request.mode == "two" else None, raw=raw,
                         scores=scores, latency_s=time.perf_counter() - t0,
                         extra={"constrain": self.constrain})
 
-    def _answer(self, mode: str, allowed: tuple[str, ...]) -> _Answer:
-        key = (mode, allowed)
+    def complete(self, messages: list[dict[str, str]], grammar: str | None,
+                 max_tokens: int) -> str:
+        """Greedy text after the chat, constrained to ``grammar`` (the judge's Yes/No)."""
+        if grammar is None:
+            raise BackendError("the transformers backend completes only under a grammar")
+        return self._run(messages, self._answer("", grammar), max_tokens)[0]
+
+    def _run(self, messages: list[dict[str, str]], answer: _Answer, max_new_tokens: int
+             ) -> tuple[str, dict[str, float] | None]:
+        prompt = self.tokenizer.apply_chat_template(messages, tokenize=False,
+                                                    add_generation_prompt=True) + answer.prefill
+        ids = self.tokenizer(prompt, return_tensors="pt", add_special_tokens=False)["input_ids"]
+        with self._lock:
+            self.stats["calls"] += 1
+            self.stats["prompt_tokens"] += int(ids.shape[1])
+            past = self._prefix_cache(ids, prompt, messages)
+            if self.constrain == "outlines":
+                return self._generate(ids, answer, past, max_new_tokens), None
+            return self._score(ids, answer, past)
+
+    def _answer(self, prefill: str, gbnf: str) -> _Answer:
+        key = (prefill, gbnf)
         if key not in self._answers:
-            text = read_grammar(mode, self.grammar_dir)
-            prefill, gbnf = _split_grammar(text, _grammar_path(mode, self.grammar_dir), allowed)
             rules = parse_gbnf(gbnf)
             regex = to_regex(rules["root"], rules)
             processor = None
@@ -134,12 +141,13 @@ class TransformersBackend:
             self._answers[key] = _Answer(prefill, regex, rules, processor)
         return self._answers[key]
 
-    def _prefix_cache(self, ids: Any, prompt: str, request: DecisionRequest) -> dict[str, Any]:
+    def _prefix_cache(self, ids: Any, prompt: str, messages: list[dict[str, str]]
+                      ) -> dict[str, Any]:
         """A copy of the KV cache of the prompt's fixed part (the system message), as kwargs.
 
         The fixed part is the same from one step to the next, so only the scene is computed.
         """
-        system = request.messages[0]["content"] if request.messages else ""
+        system = messages[0]["content"] if messages else ""
         end = prompt.find(system) + len(system) if system else -1
         if end <= 0:
             return {}
@@ -159,7 +167,7 @@ class TransformersBackend:
         self.stats["cached_tokens"] += n
         return {self._cache_arg: copy.deepcopy(cache)}
 
-    def _generate(self, ids: Any, answer: _Answer, past: dict[str, Any]) -> str:
+    def _generate(self, ids: Any, answer: _Answer, past: dict[str, Any], max_new_tokens: int) -> str:
         from transformers import LogitsProcessorList
 
         answer.processor.reset()
@@ -168,7 +176,7 @@ class TransformersBackend:
             out = self.model.generate(
                 input_ids=ids, attention_mask=self._torch.ones_like(ids),
                 logits_processor=LogitsProcessorList([answer.processor]),
-                max_new_tokens=self.max_new_tokens, do_sample=False, eos_token_id=eos,
+                max_new_tokens=max_new_tokens, do_sample=False, eos_token_id=eos,
                 pad_token_id=eos, **past)
         return self.tokenizer.decode(out[0, ids.shape[1]:], skip_special_tokens=True)
 

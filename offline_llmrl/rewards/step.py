@@ -1,13 +1,12 @@
-"""Reward strategies: how a decision (and the env) become the agent's reward."""
+"""Per-step rewards: how a decision (and the env) become the agent's reward for one step."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from offline_llmrl.decision import Decision
-
-REWARDS = ("env", "absolute", "next-best", "combined", "proxy")
 
 
 def absolute(action: str, d: Decision) -> float:
@@ -46,9 +45,17 @@ def combined(speed: float, collision: bool, llm_reward: float,
     return sigmoid(w.a * v - w.b * float(collision) + w.c * llm_reward)
 
 
-def needs_two_answers(reward: str) -> bool:
-    return reward == "next-best"
+# the LLM term of each per-step reward; ``combined`` mixes its term with speed and collision
+LLM_TERMS: dict[str, Callable[[str, Decision], float]] = {
+    "absolute": absolute, "next-best": next_best, "combined": absolute}
 
 
-def needs_llm(reward: str) -> bool:
-    return reward in ("absolute", "next-best", "combined")
+def step_reward(reward: str, action: str, d: Decision | None, env_reward: float, speed: float,
+                crashed: bool, weights: CombinedWeights = CombinedWeights()
+                ) -> tuple[float, float | None]:
+    """``(shaped, llm_reward)`` of one step; the env reward where there is no decision."""
+    term = LLM_TERMS.get(reward)
+    if term is None or d is None:
+        return env_reward, None
+    llm = term(action, d)
+    return (combined(speed, crashed, llm, weights) if reward == "combined" else llm), llm

@@ -1,4 +1,4 @@
-"""``experiment``, ``report`` and ``video``: the experiment commands of the ``offline-llmrl`` CLI."""
+"""``experiment``, ``report`` and ``video``: grids of runs, their report, and agent videos."""
 
 from __future__ import annotations
 
@@ -7,13 +7,11 @@ from pathlib import Path
 
 import typer
 
-
-def _cli_error(e: Exception):
-    from offline_llmrl.cli import CliError
-
-    return CliError(str(e).splitlines()[0])
+from offline_llmrl.cli.app import app
+from offline_llmrl.cli.options import CliError, backend_options, positive, read_yaml
 
 
+@app.command()
 def experiment(
     grid: str = typer.Argument(..., help="a named grid (rq1, rq2, rq3) or a grid .yml/.yaml file"),
     out: Path = typer.Option(None, help="experiment folder (default results/<grid>)"),
@@ -31,27 +29,24 @@ def experiment(
                                help="one evaluation video per agent (default: the grid's `video:`)"),
 ):
     """Run a grid of cells x seeds (skipping finished runs) and write its report."""
-    from offline_llmrl import experiments as X
-    from offline_llmrl.cli import CliError, _backend_options, _read_config
+    from offline_llmrl.experiments.grid import load_grid, override, parse_seeds
+    from offline_llmrl.experiments.runner import EXECUTORS, run_grid
 
-    if executor not in X.EXECUTORS:
-        raise CliError(f"unknown --executor {executor!r}; choose one of {', '.join(X.EXECUTORS)}")
+    if executor not in EXECUTORS:
+        raise CliError(f"unknown --executor {executor!r}; choose one of {', '.join(EXECUTORS)}")
     if jobs < 1:
         raise CliError(f"--jobs must be at least 1, got {jobs}")
     if backend == "none":
         raise CliError("--backend none leaves the LLM cells without an LLM; "
                        "choose one of rules, llama, openai, transformers")
-    try:
-        g = X.load_grid(grid)
-        g = X.override(g, backend=backend, timesteps=timesteps,
-                       seeds=X.parse_seeds(seeds) if seeds is not None else None,
-                       episodes=episodes,
-                       hyperparams=_read_config(hyperparams) if hyperparams else None,
-                       backend_options=_backend_options(model, threads, None), video=video)
-        result = X.run_grid(g, out or Path("results") / g.name, jobs=jobs, executor=executor,
-                            address=address, log=typer.echo, argv=sys.argv)
-    except X.ExperimentError as e:
-        raise _cli_error(e) from None
+    g = load_grid(grid)
+    g = override(g, backend=backend, timesteps=timesteps,
+                 seeds=parse_seeds(seeds) if seeds is not None else None,
+                 episodes=episodes,
+                 hyperparams=read_yaml(hyperparams, "SB3 settings") if hyperparams else None,
+                 backend_options=backend_options(model, threads), video=video)
+    result = run_grid(g, out or Path("results") / g.name, jobs=jobs, executor=executor,
+                      address=address, log=typer.echo, argv=sys.argv)
     typer.echo(f"report: {result.report}")
     if result.failures:
         typer.echo(f"error: {len(result.failures)} of {result.tasks} runs failed; first: "
@@ -59,21 +54,18 @@ def experiment(
         raise typer.Exit(1)
 
 
+@app.command()
 def report(
     out: Path = typer.Argument(..., help="an experiment folder made by `experiment`"),
     video: bool = typer.Option(True, "--video/--no-video", help="render videos that are missing"),
 ):
     """Rebuild results.csv, results.md, figures and report.html from the finished cells."""
-    from offline_llmrl.experiments import ExperimentError
-    from offline_llmrl.report import build_report
+    from offline_llmrl.experiments.report import build_report
 
-    try:
-        path = build_report(out, video=video, log=typer.echo)
-    except ExperimentError as e:
-        raise _cli_error(e) from None
-    typer.echo(f"report: {path}")
+    typer.echo(f"report: {build_report(out, video=video, log=typer.echo)}")
 
 
+@app.command()
 def video(
     run: Path = typer.Argument(..., help="a run folder made by `train` or `experiment`"),
     episodes: int = typer.Option(1, help="evaluation episodes to record"),
@@ -82,23 +74,10 @@ def video(
     fmt: str = typer.Option("auto", "--format", help="auto (mp4 if ffmpeg, else gif) | mp4 | gif"),
 ):
     """Record evaluation episodes of a trained agent as videos (offscreen rendering)."""
-    from offline_llmrl.cli import CliError
-    from offline_llmrl.video import FORMATS, VideoError, record_run
+    from offline_llmrl.video import FORMATS, record_run
 
     if fmt not in FORMATS:
         raise CliError(f"unknown --format {fmt!r}; choose one of {', '.join(FORMATS)}")
-    if episodes <= 0:
-        raise CliError(f"--episodes must be positive, got {episodes}")
-    try:
-        paths = record_run(run, out, episodes, seed, fmt)
-    except VideoError as e:
-        raise _cli_error(e) from None
-    for p in paths:
+    positive(episodes, "--episodes")
+    for p in record_run(run, out, episodes, seed, fmt):
         typer.echo(str(p))
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``experiment``, ``report`` and ``video`` to the CLI."""
-    app.command()(experiment)
-    app.command()(report)
-    app.command()(video)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import html
-import json
 import math
 import os
 import statistics
@@ -13,19 +12,20 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-import yaml
-
-from offline_llmrl.experiments import (
+from offline_llmrl.config import TrainConfig
+from offline_llmrl.experiments.grid import (
     BEHAVIOUR_METRICS,
+    METRIC_ALIASES,
     METRICS,
+    VIDEO_STEM,
     ExperimentError,
     Grid,
     find_video,
-    is_finished,
     load_experiment,
-    render_cell_video,
     run_dir,
 )
+from offline_llmrl.runs import RunFolder
+from offline_llmrl.video import record_episode
 
 CSV_COLUMNS = ("grid", "cell", "label", "seed", "algo", "reward", "backend", "prompt",
                "weight_a", "weight_b", "weight_c", "timesteps", "train_timesteps",
@@ -40,11 +40,8 @@ def require_matplotlib() -> None:
         raise ExperimentError("the report's figures need matplotlib: pip install matplotlib") from None
 
 
-def _json(path: Path) -> dict[str, Any]:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
+# evaluation metrics renamed since: old eval.json files still fill the new columns
+_OLD_NAMES = {new: old for old, new in METRIC_ALIASES.items()}
 
 
 def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
@@ -52,27 +49,28 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
     rows = []
     for c in grid.cells:
         for seed in grid.seeds:
-            run = run_dir(out, c.name, seed)
-            if not is_finished(run):
+            folder = RunFolder(run_dir(out, c.name, seed))
+            if not folder.is_finished():
                 continue
-            cfg = yaml.safe_load((run / "config.yml").read_text()) if (run / "config.yml").is_file() \
-                else c.config
-            summary, ev = _json(run / "summary.json"), _json(run / "eval.json")
-            combined = cfg.get("reward") == "combined"
-            weights = cfg.get("weights") or {}
+            cfg = (folder.load_config() if folder.config_file.is_file()
+                   else TrainConfig.from_dict(c.config, where=f"cell {c.name}"))
+            summary, ev = folder.summary() or {}, folder.evaluation() or {}
+            combined = cfg.reward.name == "combined"
+            weights = cfg.reward.weights
             row: dict[str, Any] = {
                 "grid": grid.name, "cell": c.name, "label": c.label, "seed": seed,
-                "algo": cfg.get("algo"), "reward": cfg.get("reward"), "backend": cfg.get("backend"),
-                "prompt": cfg.get("prompt"),
+                "algo": cfg.algo, "reward": cfg.reward.name, "backend": cfg.llm.backend,
+                "prompt": cfg.llm.prompt,
                 **{f"weight_{k}": (float(weights.get(k, 1.0)) if combined else None) for k in "abc"},
-                "timesteps": cfg.get("timesteps"), "train_timesteps": summary.get("timesteps"),
+                "timesteps": cfg.timesteps, "train_timesteps": summary.get("timesteps"),
                 "train_episodes": summary.get("episodes"), "eval_episodes": ev.get("episodes"),
                 "eval_seed": ev.get("eval_seed"), "train_wall_s": summary.get("wall_s"),
-                "run": os.path.relpath(run, out),
+                "run": os.path.relpath(folder.path, out),
             }
             for m in (*METRICS, "std_env_reward"):
                 if m not in row:
-                    row[m] = summary.get(m) if m.startswith("last20_") else ev.get(m)
+                    row[m] = (summary.get(m) if m.startswith("last20_")
+                              else ev.get(m, ev.get(_OLD_NAMES.get(m, m))))
             rows.append(row)
     return rows
 
@@ -203,7 +201,7 @@ def plot_learning_curves(grid: Grid, out: Path, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for i, c in enumerate(grid.cells):
         curves = [_episodes(run_dir(out, c.name, s)) for s in grid.seeds
-                  if is_finished(run_dir(out, c.name, s))]
+                  if RunFolder(run_dir(out, c.name, s)).is_finished()]
         curves = [cv for cv in curves if cv[0]]
         if not curves:
             continue
@@ -279,12 +277,19 @@ def make_figures(grid: Grid, rows: list[dict[str, Any]], out: Path) -> list[tupl
     return made
 
 
+def render_cell_video(run: Path, seed: int) -> Path:
+    """The first evaluation episode of a run as ``eval_video.mp4`` (``.gif`` without ffmpeg)."""
+    folder = RunFolder(Path(run)).require()
+    return record_episode(folder, seed, folder.path / VIDEO_STEM)
+
+
 def cell_videos(grid: Grid, out: Path, render: bool,
                 log: Callable[[str], None]) -> list[tuple[Path, str]]:
     """One evaluation video per cell, from its first finished seed; rendered if missing."""
     videos = []
     for c in grid.cells:
-        seed = next((s for s in grid.seeds if is_finished(run_dir(out, c.name, s))), None)
+        seed = next((s for s in grid.seeds if RunFolder(run_dir(out, c.name, s)).is_finished()),
+                    None)
         if seed is None:
             continue
         run = run_dir(out, c.name, seed)

@@ -1,0 +1,25 @@
+"""The ``offline-llmrl`` command line: parses, builds configs, calls the modules below it.
+
+``app.py`` holds the Typer app; each command module adds its commands to it; ``options.py``
+holds what they share. ``main`` prints any ``OfflineLLMRLError`` as one line and exits 2.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from offline_llmrl.cli.app import app
+from offline_llmrl.errors import OfflineLLMRLError
+
+# each module adds its commands; this order is the order of `--help`
+from offline_llmrl.cli import runs, models, experiments, judge, finetune  # noqa: F401, E402  # isort: skip
+
+
+def main() -> None:
+    try:
+        app()
+    except OfflineLLMRLError as e:
+        typer.echo(f"error: {str(e).splitlines()[0]}", err=True)
+        sys.exit(2)

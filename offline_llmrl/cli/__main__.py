@@ -1,0 +1,3 @@
+from offline_llmrl.cli import main
+
+main()

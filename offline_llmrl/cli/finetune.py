@@ -1,0 +1,79 @@
+"""The ``finetune`` command: a LoRA adapter for the bundled model, taught by any backend."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from offline_llmrl.cli.app import app
+
+
+@app.command()
+def finetune(
+    teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules) | "
+                                              "llama | openai | transformers"),
+    teacher_model: str = typer.Option(None, help="the teacher's GGUF file (llama), "
+                                                 "checkpoint (transformers) or model name "
+                                                 "(openai)"),
+    teacher_base_url: str = typer.Option(None, help="OpenAI-compatible server of an openai "
+                                                    "teacher (default: OPENAI_BASE_URL)"),
+    teacher_prompt: str = typer.Option(None, help="what a model teacher reads: paper (the "
+                                                  "style's paper-length prompt, default) or "
+                                                  "student (the student's compact prompt)"),
+    styles: str = typer.Option("default,conservative,aggressive",
+                               help="comma-separated rules styles; each trains student-<style>"),
+    states: int = typer.Option(300, help="varied states to sample (train plus held out)"),
+    out: Path = typer.Option(Path("models/adapters/highway-135m"),
+                             help="adapter path; .gguf is added"),
+    model: Path = typer.Option(None, help="base GGUF (default: the bundled model)"),
+    seed: int = 0,
+    holdout: float = typer.Option(0.2, help="share of states held out for the probe"),
+    rank: int = typer.Option(8, help="LoRA rank"),
+    alpha: float = typer.Option(16.0, help="LoRA alpha"),
+    lr: float = typer.Option(1e-3, help="peak learning rate"),
+    batch: int = typer.Option(8, help="sequences per step"),
+    epochs: float = typer.Option(1.0),
+    max_steps: int = typer.Option(None, help="stop after this many steps"),
+    threads: int = typer.Option(2, help="CPU threads"),
+    verify: int = typer.Option(4, help="held-out states to compare llama.cpp with PEFT on"),
+    eval_states: int = typer.Option(None, help="held-out states to probe (default: all)"),
+    report: Path = typer.Option(None, help="write the report as JSON here"),
+    hf_out: Path = typer.Option(None, help="also write the base with the adapter folded in "
+                                           "as a Hugging Face folder (transformers backend)"),
+    as_json: bool = typer.Option(False, "--json"),
+):
+    """LoRA-tune the local model on a teacher's answers; export a llama.cpp adapter."""
+    from offline_llmrl.finetune.data import TEACHERS, FinetuneError
+    from offline_llmrl.finetune.lora import TrainSettings
+    from offline_llmrl.finetune.pipeline import finetune as run
+    from offline_llmrl.models import check_gguf, default_model_path
+
+    if teacher not in TEACHERS:
+        raise typer.BadParameter(f"choose one of {', '.join(TEACHERS)}", param_hint="--teacher")
+    options = {k: v for k, v in (("model", teacher_model), ("base_url", teacher_base_url))
+               if v is not None}
+    if states < 2:
+        raise typer.BadParameter("need at least 2 states", param_hint="--states")
+    base = model or default_model_path()
+    check_gguf(base)
+    settings = TrainSettings(rank=rank, alpha=alpha, lr=lr, batch=batch, epochs=epochs,
+                             max_steps=max_steps, seed=seed, threads=threads)
+    try:
+        res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
+                  seed=seed, holdout=holdout, settings=settings, verify=verify,
+                  eval_states=eval_states, report_path=report, log=typer.echo,
+                  teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
+                  hf_out=hf_out)
+    except FinetuneError as e:
+        raise typer.BadParameter(str(e)) from None
+    if as_json:
+        typer.echo(json.dumps(res))
+        return
+    typer.echo(f"adapter {res['adapter']} ({res['adapter_bytes'] / 1e6:.1f} MB)")
+    for v, r in res.get("eval", {}).get("styles", {}).items():
+        base_r = res["eval_base"]["styles"][v]
+        typer.echo(f"{v:22s} agreement {r['agreement']:.3f} (base {base_r['agreement']:.3f})")
+    if "style_split" in res.get("eval", {}):
+        typer.echo(f"style split            {res['eval']['style_split']}")

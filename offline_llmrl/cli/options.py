@@ -1,0 +1,111 @@
+"""What the commands share: the error of bad input, options, and reading their values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+import yaml
+
+from offline_llmrl.backends.base import ON_ERROR
+from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.scene import Scene
+
+
+class CliError(OfflineLLMRLError):
+    """Bad input on the command line."""
+
+
+def read_yaml(path: Path | None, what: str = "highway-env config keys") -> dict[str, Any]:
+    """A YAML mapping file (``--config``, ``--hyperparams``); ``{}`` where none is given."""
+    if path is None:
+        return {}
+    if not path.exists():
+        raise CliError(f"config file {path} not found")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark else ""
+        raise CliError(f"{path}{line}: not valid YAML ({getattr(e, 'problem', e)})") from None
+    if not isinstance(data, dict):
+        raise CliError(f"{path}:1: expected a mapping of {what}")
+    return data
+
+
+def scene_at(env_id: str, seed: int, steps: int, config: dict[str, Any]) -> Scene:
+    """The scene after ``steps`` IDLE steps from a seeded reset."""
+    from offline_llmrl.actions import ACTION_INDEX
+    from offline_llmrl.env import make_raw_env
+
+    if steps < 0:
+        raise CliError(f"--steps must be >= 0, got {steps}")
+    env = make_raw_env(env_id, config)
+    env.reset(seed=seed)
+    for _ in range(steps):
+        env.step(ACTION_INDEX["IDLE"])
+    scene = Scene.from_env(env)
+    env.close()
+    return scene
+
+
+def backend_options(model: Path | str | None = None, threads: int | None = None,
+                    n_ctx: int | None = None, adapter: str | None = None,
+                    base_url: str | None = None, on_error: str | None = None,
+                    n_batch: int | None = None, reasoning_tokens: int | None = None
+                    ) -> dict[str, Any]:
+    """The backend options given on the command line; the backend checks that it takes them."""
+    if reasoning_tokens is not None and reasoning_tokens < 0:
+        raise CliError(f"--reasoning-tokens must be >= 0, got {reasoning_tokens}")
+    if on_error is not None and on_error not in ON_ERROR:
+        raise CliError(f"unknown --on-llm-error {on_error!r}; choose one of {', '.join(ON_ERROR)}")
+    given = {"model": str(model) if model is not None else None, "n_threads": threads or None,
+             "n_ctx": n_ctx or None, "adapter": adapter, "base_url": base_url,
+             "on_error": on_error, "n_batch": n_batch or None,
+             "reasoning_tokens": reasoning_tokens or None}
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def default_prompt(prompt: str | None, backend: str, model: Path | str | None,
+                   adapter: str | None) -> str:
+    """The shipped adapter learned the ``student-*`` prompts: use them where it is applied."""
+    if prompt is not None:
+        return prompt
+    if backend == "llama" and adapter != "none":
+        from offline_llmrl.models import default_adapter_path, default_model_path
+
+        bundled = model is None or Path(model).resolve() == default_model_path().resolve()
+        if (adapter is not None or bundled) and default_adapter_path() is not None:
+            return "student-default"
+    return "default"
+
+
+def check_mode(mode: str) -> str:
+    if mode not in ("one", "two"):
+        raise CliError(f"unknown --mode {mode!r}; choose one of one, two")
+    return mode
+
+
+def positive(value: int | None, flag: str) -> int | None:
+    if value is not None and value <= 0:
+        raise CliError(f"{flag} must be positive, got {value}")
+    return value
+
+
+EnvOpt = typer.Option("highway-fast-v0", "--env", help="highway-env id")
+ConfigOpt = typer.Option(None, "--config", help="YAML of highway-env config overrides")
+ModelOpt = typer.Option(None, help="GGUF file (llama), checkpoint (transformers) or model name (openai)")
+AdapterOpt = typer.Option(None, help="LoRA adapter GGUF for llama, or 'none'")
+BaseUrlOpt = typer.Option(None, help="OpenAI-compatible server URL")
+ThreadsOpt = typer.Option(None, help="CPU threads for llama")
+NCtxOpt = typer.Option(None, help="context size for llama")
+NBatchOpt = typer.Option(None, "--n-batch", help="llama: prompt tokens evaluated per batch")
+ReasonOpt = typer.Option(None, "--reasoning-tokens",
+                         help="llama: free reasoning of at most N tokens before the answer (0: off)")
+OnErrorOpt = typer.Option(None, help="openai: fallback | zero | fail after retries")
+SceneOpt = typer.Option(None, "--scene", help="scene text: paper | compact (default: the variant's)")
+PromptOpt = typer.Option(None, help="prompt variant name or folder (default: `default`; "
+                         "`student-default` for the bundled model with its adapter)")
+NoCacheOpt = typer.Option(False, "--no-cache", help="bypass the decision cache")
+JsonOpt = typer.Option(False, "--json", help="one JSON object")

@@ -1,0 +1,227 @@
+"""The scene, decision and run commands: ``describe``, ``ask``, ``probe``, ``train``, ``evaluate``."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from offline_llmrl.cli.app import app
+from offline_llmrl.cli.options import (
+    AdapterOpt,
+    BaseUrlOpt,
+    CliError,
+    ConfigOpt,
+    EnvOpt,
+    JsonOpt,
+    ModelOpt,
+    NBatchOpt,
+    NCtxOpt,
+    NoCacheOpt,
+    OnErrorOpt,
+    PromptOpt,
+    ReasonOpt,
+    SceneOpt,
+    ThreadsOpt,
+    backend_options,
+    check_mode,
+    default_prompt,
+    positive,
+    read_yaml,
+    scene_at,
+)
+
+
+@app.command()
+def describe(
+    env: str = EnvOpt,
+    seed: int = typer.Option(0, help="reset seed"),
+    steps: int = typer.Option(0, help="IDLE steps before the snapshot"),
+    config: Path = ConfigOpt,
+    as_json: bool = typer.Option(False, "--json", help="the structured scene as JSON"),
+    prompt: str = typer.Option(None, help="the whole prompt of this variant (name or folder)"),
+    mode: str = typer.Option("one", help="one | two answers (with --prompt)"),
+    scene: str = SceneOpt,
+):
+    """The scene as the LLM sees it."""
+    from offline_llmrl.prompts import PromptTemplate
+    from offline_llmrl.prompts import describe as describe_text
+
+    snap = scene_at(env, seed, steps, read_yaml(config))
+    if as_json:
+        typer.echo(json.dumps(snap.to_dict()))
+    elif prompt is not None:
+        req = PromptTemplate.load(prompt, scene).render(snap, None, check_mode(mode))
+        for m in req.messages:
+            typer.echo(f"### {m['role']}\n{m['content']}\n")
+    else:
+        typer.echo(describe_text(snap))
+
+
+@app.command()
+def ask(
+    backend: str = typer.Option("rules", help="rules | llama | openai | transformers"),
+    env: str = EnvOpt,
+    seed: int = 0,
+    steps: int = 0,
+    config: Path = ConfigOpt,
+    prompt: str = PromptOpt,
+    mode: str = typer.Option("one", help="one | two answers"),
+    model: Path = ModelOpt,
+    adapter: str = AdapterOpt,
+    base_url: str = BaseUrlOpt,
+    threads: int = ThreadsOpt,
+    n_ctx: int = NCtxOpt,
+    no_cache: bool = NoCacheOpt,
+    on_llm_error: str = OnErrorOpt,
+    scene: str = SceneOpt,
+    n_batch: int = NBatchOpt,
+    reasoning_tokens: int = ReasonOpt,
+    as_json: bool = JsonOpt,
+):
+    """Ask a backend for its decision on one scene."""
+    from offline_llmrl.backends import make_backend
+    from offline_llmrl.cache import CachedBackend, DecisionCache
+    from offline_llmrl.paths import cache_path
+    from offline_llmrl.prompts import PromptTemplate
+
+    if backend == "none":
+        raise CliError("`ask` needs a backend that decides; choose one of rules, llama, openai")
+    template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
+    snap = scene_at(env, seed, steps, read_yaml(config))
+    b = make_backend(backend, style=template.style,
+                     **backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
+                                       n_batch, reasoning_tokens))
+    if not no_cache and backend != "rules":
+        b = CachedBackend(b, DecisionCache(cache_path()))
+    d = b.decide(template.render(snap, None, check_mode(mode)))
+    if as_json:
+        typer.echo(json.dumps({"backend": backend, "model": b.model_id, **d.to_dict()}))
+    else:
+        typer.echo(d.best if d.second is None else f"{d.best} {d.second}")
+
+
+@app.command()
+def train(
+    backend: str = typer.Option(None, help="none | rules | llama | openai | transformers "
+                                "(default: rules)"),
+    reward: str = typer.Option(None, help="env | absolute | next-best | combined | proxy "
+                               "(default: combined)"),
+    objective: str = typer.Option(None, help="proxy reward: prompts/proxy/<objective> "
+                                  "(default: conservative)"),
+    proxy_weight: float = typer.Option(None, help="proxy reward: weight of the episode verdict (1)"),
+    env_weight: float = typer.Option(None, help="proxy reward: weight of the env reward per step (0)"),
+    algo: str = typer.Option(None, help="dqn | ppo (default: dqn)"),
+    env: str = typer.Option(None, "--env", help="highway-env id (default: highway-fast-v0)"),
+    timesteps: int = typer.Option(None, help="environment steps (default: 20000)"),
+    seed: int = typer.Option(None, help="seed (default: 0)"),
+    out: Path = typer.Option(None, help="run folder (default "
+                             "runs/<env>__<algo>__<reward>__<backend>__<seed>)"),
+    config: Path = ConfigOpt,
+    prompt: str = PromptOpt,
+    model: Path = ModelOpt,
+    adapter: str = AdapterOpt,
+    base_url: str = BaseUrlOpt,
+    threads: int = ThreadsOpt,
+    n_ctx: int = NCtxOpt,
+    weight_a: float = typer.Option(None, "--a", help="combined reward: speed weight (1)"),
+    weight_b: float = typer.Option(None, "--b", help="combined reward: collision weight (1)"),
+    weight_c: float = typer.Option(None, "--c", help="combined reward: LLM weight (1)"),
+    hyperparams: Path = typer.Option(None, help="YAML of SB3 hyperparameter overrides"),
+    no_cache: bool = NoCacheOpt,
+    no_overlap: bool = typer.Option(False, "--no-overlap", help="no LLM call in a worker thread"),
+    on_llm_error: str = OnErrorOpt,
+    scene: str = SceneOpt,
+    n_batch: int = NBatchOpt,
+    reasoning_tokens: int = ReasonOpt,
+    checkpoint_every: int = typer.Option(None, help="steps between checkpoints (0: none; "
+                                         "default: 5000)"),
+    resume: Path = typer.Option(None, help="continue this run folder for --timesteps more"),
+    progress: bool = typer.Option(True, "--progress/--no-progress"),
+):
+    """Train an agent; the run folder holds the model, config, logs and checkpoints."""
+    from offline_llmrl.config import TrainConfig
+    from offline_llmrl.runs import RunFolder
+    from offline_llmrl.train import train as run_train
+
+    positive(timesteps, "--timesteps")
+    if resume is not None:
+        cfg = RunFolder(resume).require().load_config()
+        cfg.timesteps = timesteps or TrainConfig.timesteps
+        cfg.progress_bar = progress
+        out_dir = resume
+    else:
+        defaults = TrainConfig()
+        weights = {k: v for k, v in (("a", weight_a), ("b", weight_b), ("c", weight_c))
+                   if v is not None}
+        proxy = {k: v for k, v in (("env", env_weight), ("proxy", proxy_weight)) if v is not None}
+        name = backend or defaults.llm.backend
+        given = {
+            "env_id": env, "algo": algo, "timesteps": timesteps, "seed": seed,
+            "env_config": read_yaml(config), "hyperparams": read_yaml(hyperparams, "SB3 settings"),
+            "checkpoint_every": checkpoint_every, "progress_bar": progress,
+            "reward": {k: v for k, v in (("name", reward), ("objective", objective),
+                                         ("weights", weights), ("proxy_weights", proxy)) if v},
+            "llm": {"backend": name, "prompt": default_prompt(prompt, name, model, adapter),
+                    "scene": scene, "cache": not no_cache, "overlap": not no_overlap,
+                    "options": backend_options(model, threads, n_ctx, adapter, base_url,
+                                               on_llm_error, n_batch, reasoning_tokens)},
+        }
+        cfg = TrainConfig.from_dict({k: v for k, v in given.items() if v is not None})
+        out_dir = out or Path("runs") / (f"{cfg.env_id}__{cfg.algo}__{cfg.reward.name}__"
+                                         f"{cfg.llm.backend}__{cfg.seed}")
+    summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv)
+    typer.echo(json.dumps(summary, indent=2))
+    typer.echo(f"run folder: {out_dir}")
+
+
+@app.command()
+def evaluate(
+    run: Path = typer.Argument(..., help="a run folder made by `train`"),
+    episodes: int = typer.Option(5, help="evaluation episodes"),
+    seed: int = typer.Option(100, help="seed of the first episode"),
+    as_json: bool = JsonOpt,
+):
+    """Evaluate a trained agent on the unshaped env with fixed seeds."""
+    from offline_llmrl.evaluate import evaluate as run_eval
+
+    positive(episodes, "--episodes")
+    res = run_eval(run, episodes, seed)
+    if as_json:
+        typer.echo(json.dumps(res))
+    else:
+        for k, v in res.items():
+            typer.echo(f"{k:26s} {v:.4f}" if isinstance(v, float) else f"{k:26s} {v}")
+
+
+@app.command()
+def probe(
+    backend: str = typer.Option("llama", help="rules | llama | openai | transformers"),
+    model: Path = ModelOpt,
+    adapter: str = AdapterOpt,
+    base_url: str = BaseUrlOpt,
+    prompt: str = PromptOpt,
+    states: int = typer.Option(200, help="number of varied states"),
+    seed: int = 0,
+    threads: int = ThreadsOpt,
+    scene: str = SceneOpt,
+    as_json: bool = JsonOpt,
+):
+    """How good are a backend's decisions? Agreement with the rules backend on varied states."""
+    from offline_llmrl.backends import make_backend
+    from offline_llmrl.probe import probe as run_probe
+    from offline_llmrl.probe import sample_states
+    from offline_llmrl.prompts import PromptTemplate
+
+    positive(states, "--states")
+    template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
+    b = make_backend(backend, style=template.style,
+                     **backend_options(model, threads, None, adapter, base_url))
+    res = run_probe(b, sample_states(states, seed), template)
+    if as_json:
+        typer.echo(json.dumps(res))
+    else:
+        for k, v in res.items():
+            typer.echo(f"{k:22s} {v}")

@@ -1,0 +1,144 @@
+"""``TrainConfig``: everything that defines a run, written to its folder as ``config.yml``.
+
+One set of defaults: the dataclasses below. The command line, the experiment grids and old run
+folders all go through ``TrainConfig.from_dict``, which also reads the flat layout that run
+folders had before the reward and LLM settings got their own sections.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, field, fields
+from functools import cached_property
+from typing import Any
+
+from offline_llmrl.backends import BACKENDS, NONE
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
+from offline_llmrl.rewards.objectives import Objective
+from offline_llmrl.rewards.proxy import proxy_weights
+
+ALGO_NAMES = ("dqn", "ppo")
+
+
+class RunError(OfflineLLMRLError):
+    """A run that cannot start, or a folder that is not a run; nothing has been written."""
+
+
+@dataclass
+class RewardConfig:
+    """What the agent is paid (``rewards.REWARDS``) and that reward's own settings."""
+
+    name: str = "combined"  # env | absolute | next-best | combined | proxy
+    weights: dict[str, float] = field(default_factory=dict)  # combined: a, b, c, v_min, v_max
+    objective: str = "conservative"  # proxy: prompts/proxy/<objective>/ or a folder
+    proxy_weights: dict[str, float] = field(default_factory=dict)  # proxy: env, proxy
+
+    @property
+    def spec(self) -> RewardSpec:
+        return reward_spec(self.name)
+
+
+@dataclass
+class LLMConfig:
+    """Who decides (or judges) and from which prompt."""
+
+    backend: str = "rules"  # none | rules | llama | openai | transformers
+    prompt: str = "default"  # prompt variant name or folder
+    scene: str | None = None  # scene text: paper | compact; None: the variant's own
+    options: dict[str, Any] = field(default_factory=dict)  # the backend's options: model, ...
+    cache: bool = True  # the SQLite decision cache
+    overlap: bool = True  # LLM call in a worker thread while the env steps
+
+
+# the flat keys of config.yml before the sections: key -> (section, key in the section)
+_LEGACY = {"reward": ("reward", "name"), "weights": ("reward", "weights"),
+           "objective": ("reward", "objective"), "proxy_weights": ("reward", "proxy_weights"),
+           "backend": ("llm", "backend"), "prompt": ("llm", "prompt"), "scene": ("llm", "scene"),
+           "backend_options": ("llm", "options"), "cache": ("llm", "cache"),
+           "overlap": ("llm", "overlap")}
+_SECTIONS = {"reward": RewardConfig, "llm": LLMConfig}
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a run; ``config.yml`` is ``to_dict()``."""
+
+    env_id: str = "highway-fast-v0"  # highway-env id
+    algo: str = "dqn"  # dqn | ppo
+    timesteps: int = 20000  # environment steps to train for
+    seed: int = 0
+    env_config: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides
+    hyperparams: dict[str, Any] = field(default_factory=dict)  # overrides of configs/<algo>.yml
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    llm: LLMConfig = field(default_factory=LLMConfig)
+    checkpoint_every: int = 5000  # steps between checkpoints (0: none)
+    torch_threads: int = 1  # the MLPs are tiny: one thread leaves the other cores to env and LLM
+    progress_bar: bool = True
+
+    @classmethod
+    def nest(cls, data: dict[str, Any], where: str = "config") -> dict[str, Any]:
+        """``data`` with the flat keys of older folders moved into their sections; unknown keys
+        are an error. ``reward`` may be a bare name (``reward: combined``)."""
+        if not isinstance(data, dict):
+            raise RunError(f"{where}: expected a mapping of run settings")
+        known = {f.name for f in fields(cls)}
+        out: dict[str, Any] = {}
+        for key, value in copy.deepcopy(data).items():
+            if key in _SECTIONS and isinstance(value, dict):
+                out.setdefault(key, {}).update(value)
+            elif key in _LEGACY:
+                section, name = _LEGACY[key]
+                out.setdefault(section, {})[name] = value
+            elif key in known:
+                out[key] = value
+            else:
+                raise RunError(f"{where}: unknown setting {key!r}; known: "
+                               f"{', '.join(sorted(known | set(_LEGACY)))}")
+        for name, section_cls in _SECTIONS.items():
+            allowed = {f.name for f in fields(section_cls)}
+            unknown = sorted(set(out.get(name, {})) - allowed)
+            if unknown:
+                raise RunError(f"{where}: unknown {name} setting {unknown[0]!r}; known: "
+                               f"{', '.join(sorted(allowed))}")
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str = "config") -> TrainConfig:
+        """A config from its mapping: nested sections, or the flat layout of older run folders."""
+        nested = cls.nest(data, where)
+        for name, section_cls in _SECTIONS.items():
+            nested[name] = section_cls(**nested.get(name, {}))
+        try:
+            return cls(**nested)
+        except TypeError as e:
+            raise RunError(f"{where}: {e}") from None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @cached_property
+    def template(self) -> PromptTemplate:
+        """The prompt, loaded once per config."""
+        return PromptTemplate.load(self.llm.prompt, self.llm.scene)
+
+    def validate(self) -> None:
+        """Every name resolves and the env can be made, before anything is written."""
+        if self.algo not in ALGO_NAMES:
+            raise RunError(f"unknown algo {self.algo!r}; choose one of {', '.join(ALGO_NAMES)}")
+        if self.llm.backend not in BACKENDS:
+            raise RunError(f"unknown backend {self.llm.backend!r}; choose one of {', '.join(BACKENDS)}")
+        if self.reward.name not in REWARDS:
+            raise RunError(f"unknown reward {self.reward.name!r}; choose one of {', '.join(REWARDS)}")
+        if self.timesteps <= 0:
+            raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
+        spec = self.reward.spec
+        if spec.needs_llm and self.llm.backend == NONE:
+            raise RunError(f"--reward {spec.name} needs an LLM: pass --backend rules, llama or openai")
+        if spec.per == "episode":
+            Objective.load(self.reward.objective)
+            proxy_weights(self.reward.proxy_weights)
+        self.template  # noqa: B018  (loads and checks the prompt files)
+        make_raw_env(self.env_id, self.env_config).close()

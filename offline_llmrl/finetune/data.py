@@ -1,0 +1,171 @@
+"""Training data for the LoRA student: states, the teachers that label them, and the examples.
+
+Each example is rendered exactly as the llama backend renders it (chat template plus the
+grammar's pre-filled JSON prefix), so the loss falls only on the tokens the backend generates:
+the action name and the closing ``"}``.
+"""
+
+from __future__ import annotations
+
+import random
+from contextlib import closing
+from dataclasses import dataclass
+from typing import Any
+
+from offline_llmrl.actions import ACTION_INDEX, ACTIONS
+from offline_llmrl.backends import REGISTRY, make_backend
+from offline_llmrl.backends.rules import STYLES, RulesBackend, rank
+from offline_llmrl.cache import CachedBackend, DecisionCache
+from offline_llmrl.decision import answer_grammar
+from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.paths import cache_path
+from offline_llmrl.probe import sample_states, varied_episodes
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.scene import Scene
+
+# The student prompt variants the adapter is trained on, with the style their variant.yml names;
+# the style sentence is the only part of the prompt that differs, so the student has to read it.
+STUDENT_VARIANTS: dict[str, str] = {
+    "student-default": "default",
+    "student-conservative": "conservative",
+    "student-aggressive": "aggressive",
+}
+HOLDOUT_SEED = 7919  # fresh rollouts for the shipped adapter's check, disjoint from training seeds
+TEACHERS = tuple(REGISTRY)  # any backend that decides can teach
+TEACHER_PROMPTS = ("student", "paper")
+
+
+class FinetuneError(OfflineLLMRLError):
+    pass
+
+
+def variant_for(style: str) -> str:
+    """``conservative`` -> ``student-conservative``; a variant name passes through."""
+    name = style if style.startswith("student-") else f"student-{style}"
+    if name not in STUDENT_VARIANTS:
+        raise FinetuneError(f"unknown style {style!r}; choose from "
+                            f"{', '.join(s.removeprefix('student-') for s in STUDENT_VARIANTS)}")
+    return name
+
+
+def teacher_style(variant: str) -> str:
+    """The rules style a prompt variant asks for (its ``variant.yml`` ``style:``, else its name)."""
+    style = PromptTemplate.load(variant).style
+    return style if style in STYLES else "default"
+
+
+def rules_rollout_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
+                         max_steps: int = 30, epsilon: float = 0.2) -> list[Scene]:
+    """Scenes along rollouts driven by the rules teacher itself (mostly), one per step.
+
+    A rules policy keeps up with traffic, so blocked lanes and close leaders show up more often
+    than under random actions; epsilon-random steps keep the states varied.
+    """
+    rng = random.Random(seed)
+    scenes: list[Scene] = []
+    with closing(varied_episodes(rng, env_id)) as episodes:
+        for env in episodes:
+            if len(scenes) >= n:
+                break
+            headways = STYLES[rng.choice(("default", "conservative", "aggressive"))]
+            for _ in range(max_steps):
+                scene = Scene.from_env(env)
+                scenes.append(scene)
+                if len(scenes) >= n:
+                    break
+                action = (rng.randrange(5) if rng.random() < epsilon
+                          else ACTION_INDEX[rank(scene, headways)[0]])
+                _, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    break
+    return scenes
+
+
+def collect_states(n: int, seed: int = 0) -> list[Scene]:
+    """Half random-rollout states (the probe's sampler), half rules-driven rollout states."""
+    half = n // 2
+    return sample_states(half, seed) + rules_rollout_states(n - half, seed + 1)
+
+
+def split_states(scenes: list[Scene], holdout: float, seed: int = 0
+                 ) -> tuple[list[Scene], list[Scene]]:
+    """``(train, held_out)`` by state: every style's copy of a state falls on the same side."""
+    idx = list(range(len(scenes)))
+    random.Random(seed).shuffle(idx)
+    k = int(round(holdout * len(scenes)))
+    return [scenes[i] for i in idx[k:]], [scenes[i] for i in idx[:k]]
+
+
+@dataclass
+class Example:
+    context: str  # chat prompt plus the pre-filled prefix, as the llama backend sends it
+    answer: str  # what the backend generates: the action and the closing quote and brace
+    variant: str
+    action: str
+
+
+def prefill_for(allowed: tuple[str, ...]) -> str:
+    return answer_grammar("one", allowed)[0]
+
+
+class Reprompted:
+    """A teacher that reads its own prompt variant of the student's scene and last action."""
+
+    def __init__(self, backend: Any, template: PromptTemplate) -> None:
+        self.backend, self.template = backend, template
+        self.name = getattr(backend, "name", "teacher")
+        self.model_id = f"{getattr(backend, 'model_id', self.name)}@{template.name}"
+
+    def decide(self, request: Any) -> Any:
+        return self.backend.decide(
+            self.template.render(request.scene, request.last_action, request.mode))
+
+
+def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | None = None,
+                  options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Each student variant's teacher.
+
+    ``rules``: the rules backend of the variant's style, on the student prompt. Any other
+    backend (one instance, its answers cached like a training run's) reads ``prompt``:
+    ``paper`` (default), the paper-length variant of the same style (``default``,
+    ``conservative``, ``aggressive``), which a capable model reads best; or ``student``, the
+    student's own compact prompt.
+    """
+    if teacher not in TEACHERS:
+        raise FinetuneError(f"unknown teacher {teacher!r}; choose from {', '.join(TEACHERS)}")
+    if teacher == "rules":
+        return {v: RulesBackend(style=teacher_style(v)) for v in variants}
+    prompt = prompt or "paper"
+    if prompt not in TEACHER_PROMPTS:
+        raise FinetuneError(f"unknown teacher prompt {prompt!r}; choose from "
+                            f"{', '.join(TEACHER_PROMPTS)}")
+    backend = CachedBackend(make_backend(teacher, **(options or {})), DecisionCache(cache_path()))
+    if prompt == "student":
+        return dict.fromkeys(variants, backend)
+    return {v: Reprompted(backend, PromptTemplate.load(teacher_style(v))) for v in variants}
+
+
+def build_examples(scenes: list[Scene], variants: list[str], format_chat: Any,
+                   seed: int = 0, teachers: dict[str, Any] | None = None) -> list[Example]:
+    """One example per state and variant, the teacher's best action as the target; answers the
+    teacher marks invalid (a failed or unreadable call) are left out."""
+    rng = random.Random(seed)
+    templates = {v: PromptTemplate.load(v) for v in variants}
+    teachers = teachers or make_teachers(variants)
+    out, seen = [], set()
+    for scene in scenes:
+        # the last action varies as in a rollout; IDLE is the start-of-episode value
+        last = rng.choice(ACTIONS + ("IDLE",))
+        for v in variants:
+            request = templates[v].render(scene, last)
+            decision = teachers[v].decide(request)
+            best = decision.best
+            if not decision.valid or best not in request.allowed:
+                continue
+            context = format_chat(request.messages) + prefill_for(request.allowed)
+            # the compact scene is coarse, so many states render alike; a repeat costs a step
+            if (context, best) in seen:
+                continue
+            seen.add((context, best))
+            out.append(Example(context=context, answer=best + '"}', variant=v, action=best))
+    return out

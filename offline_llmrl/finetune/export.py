@@ -1,0 +1,84 @@
+"""The trained LoRA written out: a GGUF adapter for llama.cpp, or a merged Hugging Face folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from offline_llmrl.finetune.data import FinetuneError
+from offline_llmrl.merge import write_gguf
+
+# llama.cpp tensor names of the projections lora.TARGET_MODULES trains
+GGUF_NAMES = {"q_proj": "attn_q", "k_proj": "attn_k", "v_proj": "attn_v", "o_proj": "attn_output",
+              "gate_proj": "ffn_gate", "up_proj": "ffn_up", "down_proj": "ffn_down"}
+
+
+def _permute(w: np.ndarray, n_head: int) -> np.ndarray:
+    """llama.cpp's converter row order for q and k (rotary halves interleaved)."""
+    return w.reshape(n_head, 2, w.shape[0] // n_head // 2, *w.shape[1:]).swapaxes(1, 2).reshape(w.shape)
+
+
+def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
+                   dtype: str = "f16") -> Path:
+    """Write the LoRA as a GGUF adapter that ``llama_cpp.Llama(lora_path=...)`` applies."""
+    import gguf
+
+    reader = gguf.GGUFReader(str(base_gguf))
+    base_names = {t.name for t in reader.tensors}
+    field_ = reader.fields
+
+    def _int(key: str) -> int:
+        f = field_[key]
+        return int(f.parts[f.data[0]][0])
+
+    n_head = _int("llama.attention.head_count")
+    n_head_kv = _int("llama.attention.head_count_kv")
+    np_dtype = np.float16 if dtype == "f16" else np.float32
+    tensors: list[tuple[str, np.ndarray]] = []
+    for name, module in peft_model.named_modules():
+        if not hasattr(module, "lora_A") or "default" not in getattr(module, "lora_A", {}):
+            continue
+        parts = name.split(".")
+        proj = parts[-1]
+        layer = int(parts[parts.index("layers") + 1])
+        a = module.lora_A["default"].weight.detach().float().numpy()
+        b = module.lora_B["default"].weight.detach().float().numpy()
+        if proj == "q_proj":
+            b = _permute(b, n_head)
+        elif proj == "k_proj":
+            b = _permute(b, n_head_kv)
+        base = f"blk.{layer}.{GGUF_NAMES[proj]}.weight"
+        if base not in base_names:
+            raise FinetuneError(f"{base} is not a tensor of {base_gguf.name}")
+        tensors += [(base + ".lora_a", a.astype(np_dtype)), (base + ".lora_b", b.astype(np_dtype))]
+    if not tensors:
+        raise FinetuneError("the model has no LoRA layers to export")
+    part = out.with_suffix(".part")
+    writer = gguf.GGUFWriter(str(part), "llama")
+    writer.add_type(gguf.GGUFType.ADAPTER)
+    writer.add_string(gguf.Keys.Adapter.TYPE, "lora")
+    writer.add_float32(gguf.Keys.Adapter.LORA_ALPHA, float(alpha))
+    for tname, arr in tensors:
+        writer.add_tensor(tname, np.ascontiguousarray(arr))
+    return write_gguf(writer, part, out)
+
+
+def export_hf(peft_model: Any, tok: Any, out_dir: Path, dtype: str = "bfloat16") -> Path:
+    """The LoRA folded into the fp32 base, saved as a Hugging Face folder (safetensors and
+    tokenizer) that ``--backend transformers --model DIR`` loads. Folds the adapter in place:
+    call it after everything that needs the PEFT model."""
+    import torch
+
+    out_dir = Path(out_dir)
+    merged = peft_model.merge_and_unload()
+    merged = merged.to(getattr(torch, dtype))
+    # loaded from GGUF, the weights are already dequantized: drop the marker that blocks saving
+    merged.hf_quantizer = None
+    merged.is_quantized = False
+    if hasattr(merged.config, "quantization_config"):
+        del merged.config.quantization_config
+    merged.save_pretrained(str(out_dir), safe_serialization=True)
+    tok.save_pretrained(str(out_dir))
+    return out_dir

@@ -1,0 +1,126 @@
+"""LoRA training of the Hugging Face copy of the bundled GGUF, with the loss on the answer only."""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from offline_llmrl.finetune.data import Example
+
+# every attention and MLP projection; export.GGUF_NAMES maps each to its llama.cpp tensor
+TARGET_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+
+def load_hf(model_path: Path) -> tuple[Any, Any]:
+    """The GGUF base dequantized to fp32 by transformers, with its tokenizer."""
+    import os
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(str(model_path.parent), gguf_file=model_path.name)
+    model = AutoModelForCausalLM.from_pretrained(str(model_path.parent), gguf_file=model_path.name)
+    return model, tok
+
+
+def encode(tok: Any, ex: Example) -> tuple[list[int], list[int]]:
+    """Context and answer tokenized apart, as llama.cpp sees the prompt and then generates."""
+    ctx = tok(ex.context, add_special_tokens=False)["input_ids"]
+    ans = tok(ex.answer, add_special_tokens=False)["input_ids"]
+    return ctx + ans, [-100] * len(ctx) + ans
+
+
+@dataclass
+class TrainSettings:
+    rank: int = 8
+    alpha: float = 16.0
+    lr: float = 1e-3
+    batch: int = 8
+    epochs: float = 1.0
+    max_steps: int | None = None
+    seed: int = 0
+    threads: int = 2
+    bf16: bool = True  # autocast matmuls to bfloat16: several times faster where the CPU has AMX
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    examples: int
+    seconds: float
+    seconds_per_step: float
+    losses: list[float] = field(default_factory=list)
+
+
+def train_lora(model: Any, tok: Any, examples: list[Example], s: TrainSettings,
+               progress: bool = True) -> tuple[Any, TrainResult]:
+    """LoRA on every attention and MLP projection; loss on the answer tokens only."""
+    import torch
+    from peft import LoraConfig, get_peft_model
+    from tqdm import tqdm
+
+    torch.manual_seed(s.seed)
+    torch.set_num_threads(s.threads)
+    config = LoraConfig(r=s.rank, lora_alpha=s.alpha, lora_dropout=0.0, bias="none",
+                        target_modules=list(TARGET_MODULES), task_type="CAUSAL_LM")
+    model = get_peft_model(model, config)
+    model.train()
+    encoded = [encode(tok, ex) for ex in examples]
+    rng = random.Random(s.seed)
+    order: list[int] = []
+    for _ in range(max(1, math.ceil(s.epochs))):
+        epoch = list(range(len(encoded)))
+        rng.shuffle(epoch)
+        order += epoch
+    order = order[:max(1, int(round(s.epochs * len(encoded))))]
+    steps = math.ceil(len(order) / s.batch)
+    if s.max_steps is not None:
+        steps = min(steps, s.max_steps)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=s.lr, weight_decay=0.0)
+    warm = max(1, steps // 20)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda i: min((i + 1) / warm, max(0.05, (steps - i) / max(1, steps - warm))))
+    pad = tok.pad_token_id if tok.pad_token_id is not None else 0
+    result = TrainResult(steps=steps, examples=len(examples), seconds=0.0, seconds_per_step=0.0)
+    t0 = time.perf_counter()
+    bar = tqdm(range(steps), desc="lora", disable=not progress, dynamic_ncols=True)
+    for step in bar:
+        batch = [encoded[i] for i in order[step * s.batch:(step + 1) * s.batch]]
+        width = max(len(ids) for ids, _ in batch)
+        ids = torch.full((len(batch), width), pad, dtype=torch.long)
+        labels = torch.full((len(batch), width), -100, dtype=torch.long)
+        mask = torch.zeros((len(batch), width), dtype=torch.long)
+        for j, (x, y) in enumerate(batch):
+            ids[j, :len(x)] = torch.tensor(x)
+            labels[j, :len(y)] = torch.tensor(y)
+            mask[j, :len(x)] = 1
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=s.bf16):
+            loss = answer_loss(model, ids, mask, labels)
+        loss.backward()
+        opt.step()
+        sched.step()
+        opt.zero_grad(set_to_none=True)
+        result.losses.append(float(loss.detach()))
+        recent = result.losses[-20:]
+        bar.set_postfix(loss=f"{sum(recent) / len(recent):.4f}")
+    result.seconds = time.perf_counter() - t0
+    result.seconds_per_step = result.seconds / max(1, steps)
+    model.eval()
+    return model, result
+
+
+def answer_loss(model: Any, ids: Any, mask: Any, labels: Any) -> Any:
+    """Cross-entropy on the answer tokens, projecting only those positions onto the vocabulary."""
+    import torch
+
+    causal = model.get_base_model()
+    hidden = causal.model(input_ids=ids, attention_mask=mask).last_hidden_state
+    target = labels[:, 1:]
+    keep = target != -100
+    logits = causal.lm_head(hidden[:, :-1][keep])
+    return torch.nn.functional.cross_entropy(logits.float(), target[keep])

@@ -1,0 +1,82 @@
+"""The whole run: sample states, label them by a teacher, train the LoRA, export it, check it."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from offline_llmrl.finetune.check import evaluate, verify_export
+from offline_llmrl.finetune.data import (
+    FinetuneError,
+    build_examples,
+    collect_states,
+    make_teachers,
+    split_states,
+    teacher_style,
+    variant_for,
+)
+from offline_llmrl.finetune.export import export_adapter, export_hf
+from offline_llmrl.finetune.lora import TrainSettings, load_hf, train_lora
+
+
+def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int = 0,
+             holdout: float = 0.1, settings: TrainSettings | None = None, verify: int = 4,
+             eval_states: int | None = None, progress: bool = True, report_path: Path | None = None,
+             log: Any = print, teacher: str = "rules", teacher_prompt: str | None = None,
+             teacher_options: dict[str, Any] | None = None,
+             hf_out: Path | None = None) -> dict[str, Any]:
+    """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
+    measure against the same teacher; returns a report."""
+    from offline_llmrl.backends.llama import LlamaBackend
+
+    settings = settings or TrainSettings(seed=seed)
+    variants = [variant_for(s) for s in styles]
+    teachers = make_teachers(variants, teacher, teacher_prompt, teacher_options)
+    out = Path(out)
+    gguf_out = out if out.suffix == ".gguf" else out.with_name(out.name + ".gguf")
+    t0 = time.perf_counter()
+    scenes = collect_states(states, seed)
+    train_scenes, held = split_states(scenes, holdout, seed)
+    log(f"states: {len(train_scenes)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
+    renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
+    examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers)
+    if not examples:
+        raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
+    del renderer
+    targets = Counter((ex.variant, ex.action) for ex in examples)
+    hf_model, tok = load_hf(model)
+    peft_model, result = train_lora(hf_model, tok, examples, settings, progress)
+    log(f"trained {result.steps} steps in {result.seconds:.0f} s "
+        f"({result.seconds_per_step:.2f} s/step)")
+    export_adapter(peft_model, model, gguf_out, settings.alpha)
+    report: dict[str, Any] = {
+        "teacher": {v: t.model_id for v, t in teachers.items()},
+        "styles": {v: teacher_style(v) for v in variants},
+        "states": states, "train_states": len(train_scenes), "held_out_states": len(held),
+        "examples": len(examples), "targets": {f"{v}:{a}": c for (v, a), c in sorted(targets.items())},
+        "settings": asdict(settings), "train": {k: v for k, v in asdict(result).items()
+                                                 if k != "losses"},
+        "final_loss": sum(result.losses[-20:]) / max(1, len(result.losses[-20:])),
+        "adapter": str(gguf_out), "adapter_bytes": gguf_out.stat().st_size,
+    }
+    if verify:
+        report["verify"] = verify_export(peft_model, tok, gguf_out, model, held[:verify], variants,
+                                         settings.threads)
+        log(f"verify: {report['verify']}")
+    if eval_states != 0 and held:
+        probe_scenes = held[:eval_states] if eval_states else held
+        report["eval"] = evaluate(probe_scenes, variants, model, gguf_out, settings.threads,
+                                  teachers)
+        report["eval_base"] = evaluate(probe_scenes, variants, model, "none", settings.threads,
+                                       teachers)
+    if hf_out:
+        report["hf_folder"] = str(export_hf(peft_model, tok, Path(hf_out)))
+        log(f"merged Hugging Face folder: {report['hf_folder']}")
+    if report_path:
+        Path(report_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(report_path).write_text(json.dumps(report, indent=1))
+    return report

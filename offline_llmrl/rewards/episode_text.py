@@ -1,0 +1,109 @@
+"""rho3: the episode as a timeline a judge reads (the paper's parser f).
+
+``Time 0:05 - Smooth Lane Change Right - Speed 65 mph - Safe Distance (headway 2.4 s)``
+"""
+
+from __future__ import annotations
+
+import math
+
+from offline_llmrl.rewards.episode import Episode, StepFact
+
+MPS_TO_MPH = 2.236936
+TAILGATING_S = 1.0  # time headway [s] under which the text says "Tailgating"
+CLOSE_S = 2.0  # under which it says "Close Following"; the two-second rule
+SPEED_DELTA = 1.0  # [m/s] speed change in one step that the text reports
+HARD_BRAKE = 6.0  # [m/s] lost in one step: more than one notch of the 5 m/s speed targets
+
+
+def clock(t: float) -> str:
+    s = int(round(t))
+    return f"{s // 60}:{s % 60:02d}"
+
+
+def mph(v: float) -> int:
+    return int(round(v * MPS_TO_MPH))
+
+
+def _lane_name(lane: int, count: int) -> str:
+    where = " (leftmost)" if lane == 0 else " (rightmost)" if lane == count - 1 else ""
+    return f"lane {lane + 1} of {count}{where}"
+
+
+def _event(f: StepFact) -> str:
+    if f.crashed:
+        return "Collision"
+    side = f.lane_change
+    if side is not None:
+        return f"{'Smooth' if f.change_safe else 'Unsafe'} Lane Change {side}"
+    dv = f.speed - f.speed_before
+    if dv > SPEED_DELTA:
+        return "Accelerate"
+    if dv < -HARD_BRAKE:
+        return "Brake Hard"
+    if dv < -SPEED_DELTA:
+        return "Slow Down"
+    return "Keep Lane"
+
+
+def _band(h: float | None) -> str:
+    if h is None:
+        return "Open Road"
+    if h < TAILGATING_S:
+        return "Tailgating"
+    return "Close Following" if h < CLOSE_S else "Safe Distance"
+
+
+def _headway_text(facts: list[StepFact]) -> str:
+    band = _band(facts[0].headway_s)
+    if band == "Open Road":
+        return band
+    h = min(f.headway_s for f in facts if f.headway_s is not None)
+    return f"{band} ({'min headway' if len(facts) > 1 else 'headway'} {tenths(h)} s)"
+
+
+def tenths(h: float) -> str:
+    """Rounded down, so a headway just under a band's limit never reads as the limit."""
+    return f"{math.floor(h * 10) / 10:.1f}"
+
+
+def describe_episode(ep: Episode) -> str:
+    """rho3: a timeline of what happened, one line per event, quiet stretches merged.
+
+    ``Time 0:05 - Smooth Lane Change Right - Speed 65 mph - Safe Distance (headway 2.4 s)``
+    """
+    lines = [f"Episode: {ep.duration_s:.0f} s on a {ep.lanes_count}-lane highway; start in "
+             f"{_lane_name(ep.start_lane, ep.lanes_count)} at {mph(ep.start_speed)} mph."]
+    groups: list[list[StepFact]] = []
+    for f in ep.facts:
+        prev = groups[-1][-1] if groups else None
+        # merge only quiet steps that read the same, so every event keeps its own line
+        if (prev is not None and _event(f) == "Keep Lane" == _event(prev)
+                and _band(f.headway_s) == _band(prev.headway_s) and mph(f.speed) == mph(prev.speed)):
+            groups[-1].append(f)
+        else:
+            groups.append([f])
+    for g in groups:
+        first, last = g[0], g[-1]
+        when = clock(first.time_s) if len(g) == 1 else f"{clock(first.time_s)}-{clock(last.time_s)}"
+        parts = [f"Time {when}", _event(first), f"Speed {mph(last.speed)} mph"]
+        if not first.crashed:
+            parts.append(_headway_text(g))
+        lines.append(" - ".join(parts))
+    lines.append(_outcome(ep))
+    return "\n".join(lines)
+
+
+def _outcome(ep: Episode) -> str:
+    t = ep.collision_time_s
+    if t is not None:
+        head = f"Outcome: collision at {clock(t)}"
+    elif ep.truncated:
+        head = f"Outcome: no collision; drove the full {ep.duration_s:.0f} s"
+    else:
+        head = f"Outcome: no collision; episode ended at {clock(ep.duration_s)}"
+    n = ep.lane_changes
+    h = ep.min_headway_s
+    tail = [f"{n} lane change{'' if n == 1 else 's'}", f"mean speed {mph(ep.mean_speed)} mph",
+            "no car ahead" if h is None else f"min headway {tenths(h)} s"]
+    return head + "; " + "; ".join(tail) + "."

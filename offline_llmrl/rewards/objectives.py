@@ -1,0 +1,108 @@
+"""The user's objective for the episode judge: rho1 (task), rho2 (objective with examples), rho4
+(question), from ``prompts/proxy/<objective>/``, and the thresholds of its rules judge (``rule.yml``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from offline_llmrl.decision import check_grammar
+from offline_llmrl.paths import data_dir
+from offline_llmrl.prompts import PromptError
+
+OBJECTIVE_FILES = ("task", "objective", "question")
+GRAMMAR_FILE = "yes_no.gbnf"
+
+
+class ProxyError(PromptError):
+    """An objective folder or proxy setting that cannot be used; one line naming the file."""
+
+
+@dataclass(frozen=True)
+class RuleThresholds:
+    """The rules judge says Yes only when every one of these holds (``rule.yml``)."""
+
+    allow_collision: bool = False
+    min_headway_s: float = 1.0  # time headway to the car ahead [s]
+    max_close_steps: int = 2  # longest run of consecutive steps under min_headway_s
+    max_lane_changes_per_min: float = 4.0
+    min_mean_speed_mph: float = 0.0
+
+    @classmethod
+    def from_yaml(cls, path: Path) -> RuleThresholds:
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            raise ProxyError(f"{path}:{mark.line + 1 if mark else 1}: not valid YAML") from None
+        if not isinstance(data, dict):
+            raise ProxyError(f"{path}:1: expected a mapping of rule thresholds")
+        known = {f.name: f.type for f in fields(cls)}
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ProxyError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(known)})")
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            kind = bool if key == "allow_collision" else int if key == "max_close_steps" else float
+            if kind is bool and not isinstance(value, bool):
+                raise ProxyError(f"{path}: {key} must be true or false, got {value!r}")
+            try:
+                out[key] = kind(value)
+            except (TypeError, ValueError):
+                raise ProxyError(f"{path}: {key} must be a number, got {value!r}") from None
+        return cls(**out)
+
+
+def objectives() -> list[str]:
+    root = data_dir("prompts") / "proxy"
+    return sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+
+
+@dataclass(frozen=True)
+class Objective:
+    """rho1 (task), rho2 (objective with examples), rho4 (question), and the rule thresholds."""
+
+    name: str
+    task: str
+    objective: str
+    question: str
+    rule: RuleThresholds | None  # None: the folder has no rule.yml
+
+    @classmethod
+    def load(cls, name_or_dir: str | Path = "conservative") -> Objective:
+        """A named objective under ``prompts/proxy/``, or a folder with the same files."""
+        path = Path(name_or_dir)
+        if not path.is_dir():
+            if str(name_or_dir) not in objectives():
+                raise ProxyError(f"unknown objective {str(name_or_dir)!r}; choose one of "
+                                 f"{', '.join(objectives())} or give a folder")
+            path = data_dir("prompts") / "proxy" / str(name_or_dir)
+        parts = {}
+        for part in OBJECTIVE_FILES:
+            f = path / f"{part}.txt"
+            if not f.exists():
+                raise ProxyError(f"{f}: missing; an objective folder needs "
+                                 f"{', '.join(p + '.txt' for p in OBJECTIVE_FILES)}")
+            text = f.read_text(encoding="utf-8").strip()
+            if not text:
+                raise ProxyError(f"{f}:1: empty prompt file")
+            parts[part] = text
+        rule_file = path / "rule.yml"
+        rule = RuleThresholds.from_yaml(rule_file) if rule_file.exists() else None
+        return cls(name=path.name, rule=rule, **parts)
+
+    def messages(self, episode_text: str) -> list[dict[str, str]]:
+        """The chat: fixed rho1 + rho2 first, so a local model reuses its KV cache across calls."""
+        return [{"role": "system", "content": f"{self.task}\n\n{self.objective}"},
+                {"role": "user", "content": f"{episode_text}\n\n{self.question}"}]
+
+
+def read_yes_no_grammar(folder: Path | None = None) -> str:
+    path = (folder or data_dir("grammars")) / GRAMMAR_FILE
+    text = path.read_text(encoding="utf-8")
+    check_grammar(text, path)
+    return text

@@ -1,0 +1,142 @@
+"""The per-step shaping wrapper: scene -> prompt -> backend -> reward, each step.
+
+``make_shaped_env`` builds the training env: highway-env, a ``Monitor`` of the raw reward, then
+``LLMRewardWrapper``.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3.common.monitor import Monitor
+
+from offline_llmrl.actions import ACTION_NAMES
+from offline_llmrl.decision import Decision
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards import RewardError, reward_spec
+from offline_llmrl.rewards.episode import EpisodeStats
+from offline_llmrl.rewards.step import CombinedWeights, step_reward
+from offline_llmrl.scene import Scene, is_lane_change
+
+
+class LLMRewardWrapper(gym.Wrapper):
+    """Replaces the env reward by an LLM-shaped one; the raw reward stays in ``info``.
+
+    The decision for state s_t is requested before ``env.step(a_t)``; with ``overlap`` the
+    backend runs in a worker thread while the env steps (it reads only the frozen request).
+    """
+
+    def __init__(self, env: gym.Env, backend: Any, reward: str = "combined",
+                 prompt: PromptTemplate | None = None,
+                 weights: CombinedWeights = CombinedWeights(), overlap: bool = True) -> None:
+        super().__init__(env)
+        spec = reward_spec(reward)
+        if spec.per != "step":
+            raise RewardError(f"reward {reward!r} is paid per episode; build it with make_proxy_env")
+        if spec.needs_llm and backend is None:
+            raise RewardError(f"reward {reward!r} needs an LLM backend; pass --backend rules|llama")
+        self.backend = backend if spec.needs_llm else None
+        self.reward = reward
+        self.prompt = prompt or PromptTemplate.load("default")
+        self.weights = weights
+        self.mode = spec.mode
+        # a worker thread pays only for backends that release the GIL while they wait (a model
+        # or a server); for the rules backend the thread hand-off costs more than it hides
+        pays = getattr(self.backend, "overlaps", False)
+        self._pool = ThreadPoolExecutor(1) if (overlap and pays) else None
+        self._scene: Scene | None = None
+        self._last_action: str | None = None
+        self.stats = EpisodeStats()
+        self.timing = {"env_s": 0.0, "llm_wait_s": 0.0, "scene_s": 0.0, "steps": 0}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._scene = Scene.from_env(self.env)
+        self._last_action = None
+        self.stats = EpisodeStats()
+        return obs, info
+
+    def _ask(self) -> Decision | Future | None:
+        if self.backend is None or self._scene is None:
+            return None
+        request = self.prompt.render(self._scene, self._last_action, self.mode)
+        if self._pool is not None:
+            return self._pool.submit(self.backend.decide, request)
+        return self.backend.decide(request)
+
+    def step(self, action):
+        if self._scene is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = ACTION_NAMES[int(action)]
+        changes_lane = is_lane_change(a, self._scene)
+        tm = self.timing
+        t0 = time.perf_counter()
+        pending = self._ask()
+        t1 = time.perf_counter()
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        t2 = time.perf_counter()
+        decision = pending.result() if isinstance(pending, Future) else pending
+        t3 = time.perf_counter()
+        tm["env_s"] += t2 - t1
+        tm["llm_wait_s"] += (t3 - t2) + (t1 - t0)
+        tm["steps"] += 1
+        uenv = self.env.unwrapped
+        speed = float(uenv.vehicle.speed)
+        crashed = bool(uenv.vehicle.crashed)
+        shaped, llm_reward = step_reward(self.reward, a, decision, float(env_reward), speed, crashed,
+                                         self.weights)
+        st = self.stats
+        st.add(a, changes_lane, float(env_reward), shaped, speed, crashed)
+        info["env_reward"] = float(env_reward)
+        info["shaped_reward"] = shaped
+        if decision is not None:
+            st.asked += 1
+            st.agree += a == decision.best
+            st.invalid += not decision.valid
+            info.update(llm_best=decision.best, llm_second=decision.second,
+                        llm_reward=llm_reward, llm_cached=decision.cached,
+                        llm_latency_s=decision.latency_s, llm_valid=decision.valid)
+        self._last_action = a
+        done = terminated or truncated
+        t4 = time.perf_counter()
+        self._scene = None if done else Scene.from_env(self.env)
+        tm["scene_s"] += time.perf_counter() - t4
+        if done:
+            info["episode_stats"] = st.summary()
+        return obs, shaped, terminated, truncated, info
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+        super().close()
+
+
+def combined_weights(env: gym.Env, weights: dict[str, float] | None = None) -> CombinedWeights:
+    """The combined reward's weights; the speed range defaults to the env's reward_speed_range."""
+    lo, hi = env.unwrapped.config.get("reward_speed_range", [20, 30])
+    try:
+        return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi), **(weights or {})})
+    except TypeError:
+        known = ", ".join(CombinedWeights.__dataclass_fields__)
+        raise RewardError(f"unknown combined-reward weight in {sorted(weights or {})}; "
+                          f"use {known}") from None
+
+
+def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: Any = None,
+                    reward: str = "env", prompt: PromptTemplate | None = None,
+                    weights: CombinedWeights | dict[str, float] | None = None,
+                    overlap: bool = True, monitor: bool = True) -> gym.Env:
+    """The training env of a per-step reward: highway-env, a ``Monitor``, then the shaping.
+
+    ``weights``: the combined reward's weights, or a dict of some of them (a, b, c, v_min, v_max).
+    """
+    env = make_raw_env(env_id, config)
+    if monitor:
+        env = Monitor(env)
+    if not isinstance(weights, CombinedWeights):
+        weights = combined_weights(env, weights)
+    return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap)

@@ -1,0 +1,134 @@
+"""The run folder: its file names, its config, its trained policy, and whether it is finished.
+
+A run folder (rl-zoo3 style) holds ``config.yml``, ``command.txt``, ``model.zip``,
+``checkpoints/``, ``episodes.csv``, ``summary.json``, TensorBoard logs in ``tb/`` and, once
+evaluated by a grid, ``eval.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from stable_baselines3 import DQN, PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from offline_llmrl.config import RunError, TrainConfig
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {"dqn": DQN, "ppo": PPO}
+Policy = Callable[[Any], int]
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    path: Path
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "path", Path(self.path))
+
+    @property
+    def config_file(self) -> Path:
+        return self.path / "config.yml"
+
+    @property
+    def model_file(self) -> Path:
+        return self.path / "model.zip"
+
+    @property
+    def command_file(self) -> Path:
+        return self.path / "command.txt"
+
+    @property
+    def episodes_file(self) -> Path:
+        return self.path / "episodes.csv"
+
+    @property
+    def summary_file(self) -> Path:
+        return self.path / "summary.json"
+
+    @property
+    def eval_file(self) -> Path:
+        return self.path / "eval.json"
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.path / "checkpoints"
+
+    @property
+    def tb(self) -> Path:
+        return self.path / "tb"
+
+    def is_run(self) -> bool:
+        """Trained at least once: ``config.yml`` and ``model.zip`` are there."""
+        return self.config_file.is_file() and self.model_file.is_file()
+
+    def is_finished(self) -> bool:
+        """Trained and evaluated: ``model.zip`` and ``eval.json`` are there."""
+        return self.model_file.is_file() and self.eval_file.is_file()
+
+    def require(self) -> RunFolder:
+        if not self.is_run():
+            raise RunError(f"{self.path} is not a run folder (needs config.yml and model.zip); "
+                           "make one with `offline-llmrl train --out DIR`")
+        return self
+
+    def saved_config(self) -> dict[str, Any]:
+        """``config.yml`` as written (old folders: the flat layout)."""
+        try:
+            return yaml.safe_load(self.config_file.read_text()) or {}
+        except yaml.YAMLError:
+            raise RunError(f"{self.config_file}: not valid YAML; the run folder is damaged") from None
+
+    def load_config(self) -> TrainConfig:
+        return TrainConfig.from_dict(self.saved_config(), where=str(self.config_file))
+
+    def load_model(self, cfg: TrainConfig | None = None, **kwargs: Any) -> BaseAlgorithm:
+        cfg = cfg or self.load_config()
+        return ALGOS[cfg.algo].load(self.model_file, **kwargs)
+
+    def policy(self, cfg: TrainConfig | None = None) -> Policy:
+        """The trained agent as ``obs -> action``, deterministic, on the CPU."""
+        model = self.load_model(cfg, device="cpu")
+        return lambda obs: int(model.predict(obs, deterministic=True)[0])
+
+    def read_json(self, path: Path) -> dict[str, Any] | None:
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+
+    def summary(self) -> dict[str, Any] | None:
+        return self.read_json(self.summary_file)
+
+    def evaluation(self) -> dict[str, Any] | None:
+        return self.read_json(self.eval_file)
+
+    def episodes_summary(self, last: int = 20) -> dict[str, float | None]:
+        """Means over the last ``last`` training episodes of ``episodes.csv``."""
+        if not self.episodes_file.exists():
+            return {}
+        with self.episodes_file.open() as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            return {}
+        tail = rows[-last:]
+
+        def mean(key: str) -> float | None:
+            vals = [float(r[key]) for r in tail if r.get(key) not in (None, "", "nan")]
+            return round(sum(vals) / len(vals), 4) if vals else None
+
+        return {f"last{last}_env_return": mean("env_return"),
+                f"last{last}_shaped_return": mean("shaped_return"),
+                f"last{last}_llm_agreement": mean("llm_agreement"),
+                f"last{last}_collision": mean("collision")}
+
+
+def load_run(run: str | Path) -> tuple[TrainConfig, Path]:
+    """A run folder's config and model file; a clear error where it is not one."""
+    folder = RunFolder(Path(run)).require()
+    return folder.load_config(), folder.model_file
