@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 import shutil
@@ -131,29 +132,30 @@ def test_named_grids_are_shipped_and_parse():
     pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
     assert '"experiments" = "offline_llmrl/_data/experiments"' in pyproject
     rq1, rq2, rq3 = (X.load_grid(n) for n in ("rq1", "rq2", "rq3"))
-    cfg = {c.name: c.config for c in rq1.cells}
-    assert (cfg["dqn-env"]["algo"], cfg["dqn-env"]["reward"], cfg["dqn-env"]["backend"]) == \
+    cfg = {c.name: X.train_config(c, 0) for c in rq1.cells}
+    assert (cfg["dqn-env"].algo, cfg["dqn-env"].reward.name, cfg["dqn-env"].llm.backend) == \
         ("dqn", "env", "none")
-    assert (cfg["ppo-env"]["algo"], cfg["ppo-env"]["backend"]) == ("ppo", "none")
-    assert (cfg["dqn-llm"]["reward"], cfg["dqn-llm"]["backend"]) == ("combined", "rules")
+    assert (cfg["ppo-env"].algo, cfg["ppo-env"].llm.backend) == ("ppo", "none")
+    assert (cfg["dqn-llm"].reward.name, cfg["dqn-llm"].llm.backend) == ("combined", "rules")
     assert len(rq1.seeds) >= 3 and rq1.episodes == 5
-    rewards = {c.name: c.config["reward"] for c in rq2.cells}
+    rewards = {c.name: c.config["reward"]["name"] for c in rq2.cells}
     assert rewards["absolute"] == "absolute" and rewards["next-best"] == "next-best"
-    sweep = sorted(c.config["weights"]["c"] for c in rq2.cells if c.name.startswith("combined"))
-    assert len(sweep) >= 3 and all(c.config["weights"]["a"] == 1.0 for c in rq2.cells
-                                   if c.config["reward"] == "combined")
-    prompts = sorted(c.config["prompt"] for c in rq3.cells)
+    sweep = sorted(c.config["reward"]["weights"]["c"] for c in rq2.cells
+                   if c.name.startswith("combined"))
+    assert len(sweep) >= 3 and all(c.config["reward"]["weights"]["a"] == 1.0 for c in rq2.cells
+                                   if c.config["reward"]["name"] == "combined")
+    prompts = sorted(c.config["llm"]["prompt"] for c in rq3.cells)
     assert prompts == ["aggressive", "conservative", "default", "refined"]
     assert set(prompts) <= set(variants())
-    assert len({c.config["backend"] for c in rq3.cells}) == 1
+    assert len({c.config["llm"]["backend"] for c in rq3.cells}) == 1
     local = X.load_grid("rq3-local")
-    assert sorted(c.config["prompt"] for c in local.cells) == [
+    assert sorted(c.config["llm"]["prompt"] for c in local.cells) == [
         "student-aggressive", "student-conservative", "student-default"]
-    assert {c.config["backend"] for c in local.cells} == {"llama"}
+    assert {c.config["llm"]["backend"] for c in local.cells} == {"llama"}
     versus = X.load_grid("local-vs-rules")
-    assert {c.name: c.config["backend"] for c in versus.cells} == {
+    assert {c.name: c.config["llm"]["backend"] for c in versus.cells} == {
         "dqn-llama": "llama", "dqn-rules": "rules"}
-    assert {c.config["prompt"] for c in versus.cells} == {"student-default"}
+    assert {c.config["llm"]["prompt"] for c in versus.cells} == {"student-default"}
     for g in (rq1, rq2, rq3, local, versus):
         X.validate(g)
 
@@ -162,12 +164,36 @@ def test_overrides_touch_only_llm_cells_and_split_hyperparams():
     g = X.override(X.load_grid("rq1"), backend="llama", timesteps=80, seeds=[3, 4], episodes=7,
                    hyperparams=TINY)
     cfg = {c.name: c.config for c in g.cells}
-    assert cfg["dqn-env"]["backend"] == "none" and cfg["dqn-llm"]["backend"] == "llama"
+    assert cfg["dqn-env"]["llm"]["backend"] == "none" and cfg["dqn-llm"]["llm"]["backend"] == "llama"
     assert {c["timesteps"] for c in cfg.values()} == {80} and g.seeds == [3, 4] and g.episodes == 7
     assert cfg["ppo-env"]["hyperparams"] == {"policy_kwargs": {"net_arch": [8]}, **TINY["ppo"]}
     assert cfg["dqn-env"]["hyperparams"]["learning_starts"] == 16
     assert "n_steps" not in cfg["dqn-env"]["hyperparams"]
     assert X.parse_seeds("0-2,5") == [0, 1, 2, 5]
+
+
+def test_model_options_reach_only_the_cells_that_run_a_model():
+    """``--model`` on local-vs-rules: the llama cell gets it, its rules teacher is left alone."""
+    g = X.override(X.load_grid("local-vs-rules"), backend_options={"model": "m.gguf"})
+    opts = {c.name: X.train_config(c, 0).llm.options for c in g.cells}
+    assert opts == {"dqn-llama": {"model": "m.gguf"}, "dqn-rules": {}}
+    X.validate(X.override(X.load_grid("rq1"), backend_options={"n_threads": 2}))
+
+
+def test_a_grid_in_the_flat_layout_of_older_files_still_parses():
+    grid = X.parse_grid({
+        "defaults": {"backend": "rules", "timesteps": 10, "prompt": "conservative"},
+        "cells": [{"name": "c{c}", "reward": "combined", "weights": {"a": 1.0},
+                   "sweep": {"weights.c": [0.5, 2.0]}}],
+        "tables": [{"metrics": ["llm_agreement"]}]}, "old.yml")
+    cfgs = [X.train_config(c, 0) for c in grid.cells]
+    assert [c.name for c in grid.cells] == ["c0.5", "c2"]
+    assert [(c.reward.name, c.reward.weights, c.llm.backend, c.llm.prompt) for c in cfgs] == [
+        ("combined", {"a": 1.0, "c": 0.5}, "rules", "conservative"),
+        ("combined", {"a": 1.0, "c": 2.0}, "rules", "conservative")]
+    assert grid.tables[0].metrics == ["rules_agreement"]
+    with pytest.raises(X.ExperimentError, match="unknown setting 'backnd'"):
+        X.parse_grid({"cells": [{"name": "x", "backnd": "rules"}]}, "typo.yml")
 
 
 @pytest.mark.parametrize("args, words", [
@@ -238,10 +264,10 @@ def test_rq3_compares_prompt_variants(tmp_path):
                  "--episodes", "1", "--no-video")
     grid = X.load_experiment(out)
     rows = check_outputs(out, grid, [0], videos=False)
-    assert sorted(r["prompt"] for r in rows) == sorted(c.config["prompt"] for c in grid.cells)
+    assert sorted(r["prompt"] for r in rows) == sorted(c.config["llm"]["prompt"] for c in grid.cells)
     table = next(iter(md_tables((out / "results.md").read_text()).values()))
     assert {"lane changes / episode", "time headway [s]", "headway < 1 s", "speed [m/s]",
-            "collision rate", "LLM agreement"} <= set(table[0])
+            "collision rate", "rules agreement"} <= set(table[0])
 
 
 def test_rerun_skips_finished_and_resumes_killed_runs(rq1, tmp_path, capsys):
@@ -261,6 +287,36 @@ def test_rerun_skips_finished_and_resumes_killed_runs(rq1, tmp_path, capsys):
     assert "dqn-env seed 1: evaluated" in log and "dqn-llm seed 1: trained and evaluated" in log
     assert untouched.stat().st_mtime_ns == before
     check_outputs(out, X.load_experiment(out), [0, 1], videos=True)
+
+
+def _as_written_before_the_sections(run: Path) -> float:
+    """Rewrite a finished cell as an older version wrote it; returns its agreement figure."""
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    reward, llm = cfg.pop("reward"), cfg.pop("llm")
+    flat = {**cfg, "reward": reward["name"], "weights": reward["weights"],
+            "objective": reward["objective"], "proxy_weights": reward["proxy_weights"],
+            "backend": llm["backend"], "prompt": llm["prompt"], "scene": llm["scene"],
+            "backend_options": llm["options"], "cache": llm["cache"], "overlap": llm["overlap"]}
+    (run / "config.yml").write_text(yaml.safe_dump(flat, sort_keys=False))
+    ev = json.loads((run / "eval.json").read_text())
+    ev["llm_agreement"] = ev.pop("rules_agreement")
+    (run / "eval.json").write_text(json.dumps(ev))
+    return ev["llm_agreement"]
+
+
+def test_cells_finished_by_an_older_version_are_skipped_and_reported(rq1, tmp_path, capsys):
+    out = tmp_path / "out"
+    shutil.copytree(rq1, out)
+    grid = X.load_experiment(out)
+    agreement = {(c.name, s): _as_written_before_the_sections(X.run_dir(out, c.name, s))
+                 for c in grid.cells for s in grid.seeds}
+    capsys.readouterr()
+    run_grid_cli(tmp_path, "rq1", "--out", out, "--timesteps", "64", "--seeds", "0,1",
+                 "--episodes", "1")
+    assert "6 of 6 runs already finished" in capsys.readouterr().out
+    rows = read_csv(out / "results.csv")
+    assert {(r["cell"], int(r["seed"])): float(r["rules_agreement"]) for r in rows} == agreement
+    assert {r["backend"] for r in rows} == {"none", "rules"}
 
 
 def test_rerun_with_another_config_refuses_stale_cells(rq1, capsys):

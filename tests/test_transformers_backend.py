@@ -181,3 +181,22 @@ def test_agreement_with_llama(hf_decisions: dict[str, list[Any]],
         print(f"\ntransformers vs {which}: best action agrees on {same_best}/{total}, "
               f"whole answer on {same_pair}/{total} ({N_SCENES} scenes x {len(MODES)} modes; "
               f"transformers' best answers: {dict(spread)})")
+
+
+@needs_model
+def test_the_judge_completes_under_the_yes_no_grammar(hf: TransformersBackend) -> None:
+    """The transformers backend judges too: one LLM judge over it, an answer of Yes or No."""
+    from offline_llmrl.rewards.episode import Episode
+    from offline_llmrl.rewards.episode_text import describe_episode
+    from offline_llmrl.rewards.judges import LLMJudge
+    from offline_llmrl.rewards.objectives import Objective, read_yes_no_grammar
+
+    ep = Episode(dt=1.0, lanes_count=3, start_lane=1, start_speed=25.0)
+    msgs = Objective.load("conservative").messages(describe_episode(ep))
+    scorer = copy.copy(hf)
+    scorer.constrain, scorer._answers = "scores", {}
+    for backend in (hf, scorer):
+        text = backend.complete(msgs, read_yes_no_grammar(), 4)
+        assert text in ("Yes", "No")
+        v = LLMJudge(backend).judge(ep, msgs)
+        assert v.valid and v.raw == text and v.judge.startswith("transformers-SmolLM2")
