@@ -11,6 +11,7 @@ import json
 import sqlite3
 import threading
 from pathlib import Path
+from typing import Any
 
 from offline_llmrl.decision import Decision, DecisionRequest
 
@@ -121,3 +122,8 @@ class CachedBackend:
         text = self.backend.complete(messages, grammar, max_tokens)
         self.cache.put(key, self.name, self.model_id, Decision(best="", raw=text))
         return text
+
+
+def unwrap(backend: Any) -> Any:
+    """The backend itself, under a ``CachedBackend`` if it is wrapped in one."""
+    return backend.backend if isinstance(backend, CachedBackend) else backend

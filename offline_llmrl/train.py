@@ -15,7 +15,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 from offline_llmrl.backends import Backend, make_backend
-from offline_llmrl.cache import CachedBackend, DecisionCache
+from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.paths import cache_path, data_dir
 from offline_llmrl.rewards.judges import make_judge
@@ -143,7 +143,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         "interrupted": interrupted,
     }
     summary.update(run.episodes_summary())
-    stats = getattr(getattr(backend, "backend", backend), "stats", None) or {}  # under the cache
+    stats = getattr(unwrap(backend), "stats", None) or {}
     summary.update({f"llm_{k}": v for k, v in stats.items()})
     run.summary_file.write_text(json.dumps(summary, indent=2))
     return summary

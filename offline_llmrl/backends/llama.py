@@ -120,6 +120,10 @@ class LlamaBackend:
             raise CompletionError(f"llama: {str(e).splitlines()[0]}; the prompt is too long for "
                                   f"n_ctx={self.llm.n_ctx()}, pass a larger --n-ctx") from None
 
+    def close(self) -> None:
+        """Free the model now rather than at garbage collection."""
+        self.llm.close()
+
     def _complete(self, prompt: str, grammar: Any, max_tokens: int,
                   stop: list[str] | None = None) -> str:
         tokens = self.llm.tokenize(prompt.encode(), add_bos=False, special=True)

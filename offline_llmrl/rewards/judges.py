@@ -20,7 +20,7 @@ from offline_llmrl.backends import (
     backend_class,
     make_backend,
 )
-from offline_llmrl.cache import CachedBackend, DecisionCache
+from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
 from offline_llmrl.paths import cache_path
 from offline_llmrl.rewards.episode import Episode
 from offline_llmrl.rewards.episode_text import MPS_TO_MPH, clock
@@ -129,8 +129,7 @@ class LLMJudge:
 
     def __init__(self, backend: Backend, fallback: RulesJudge | None = None) -> None:
         self.backend = backend
-        inner = getattr(backend, "backend", backend)  # under the cache
-        self.on_error = getattr(inner, "on_error", "fail")
+        self.on_error = getattr(unwrap(backend), "on_error", "fail")
         self.fallback = fallback
         self.model_id = backend.model_id
         self.label = f"{backend.name}-{backend.model_id}"
@@ -155,7 +154,7 @@ class LLMJudge:
                        latency_s=time.perf_counter() - t0, judge=self.label)
 
     def close(self) -> None:
-        closer = getattr(getattr(self.backend, "backend", self.backend), "close", None)
+        closer = getattr(unwrap(self.backend), "close", None)
         if closer is not None:
             closer()
 
