@@ -103,6 +103,10 @@ class CachedBackend:
         self.model_id = backend.model_id
         self.overlaps = getattr(backend, "overlaps", False)
 
+    def lookup(self, request: DecisionRequest) -> Decision | None:
+        """The stored decision, without asking the model."""
+        return self.cache.get(cache_key(self.name, self.model_id, request))
+
     def decide(self, request: DecisionRequest) -> Decision:
         key = cache_key(self.name, self.model_id, request)
         hit = self.cache.get(key)

@@ -10,17 +10,20 @@ from __future__ import annotations
 import copy
 from dataclasses import asdict, dataclass, field, fields
 from functools import cached_property
+from pathlib import Path
 from typing import Any
 
-from offline_llmrl.backends import BACKENDS, NONE
+from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
+from offline_llmrl.rewards.amortized import DEFAULT_BUDGET
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import proxy_weights
 
 ALGO_NAMES = ("dqn", "ppo")
+STUDENT_FILE = "reward_student.pt"  # in the run folder
 
 
 class RunError(OfflineLLMRLError):
@@ -51,6 +54,21 @@ class LLMConfig:
     options: dict[str, Any] = field(default_factory=dict)  # the backend's options: model, ...
     cache: bool = True  # the SQLite decision cache
     overlap: bool = True  # LLM call in a worker thread while the env steps
+    budget: float | None = None  # share of steps that may call the model; None: 0.05 for a
+    # model backend, every step for the rules backend; 1.0: the paper's way, every step
+    audit: float = 0.01  # share of steps asked whatever the student says, to score it
+    warmup_labels: int = 0  # states labelled from random rollouts before training
+    student: str | None = None  # a run folder whose reward student to start from
+
+    def amortized(self, reward: RewardSpec) -> bool:
+        """The reward student answers most steps: a model backend under a budget below 1."""
+        return reward.answers > 0 and self.backend in LLM_BACKENDS and self.share < 1.0
+
+    @property
+    def share(self) -> float:
+        if self.budget is not None:
+            return float(self.budget)
+        return DEFAULT_BUDGET if self.backend in LLM_BACKENDS else 1.0
 
 
 # the flat keys of config.yml before the sections: key -> (section, key in the section)
@@ -92,6 +110,8 @@ class TrainConfig:
             elif key in _LEGACY:
                 section, name = _LEGACY[key]
                 out.setdefault(section, {})[name] = value
+                # written before the reward student: every step asked the LLM
+                out.setdefault("llm", {}).setdefault("budget", 1.0)
             elif key in known:
                 out[key] = value
             else:
@@ -137,6 +157,17 @@ class TrainConfig:
         spec = self.reward.spec
         if spec.needs_llm and self.llm.backend == NONE:
             raise RunError(f"--reward {spec.name} needs an LLM: pass --backend rules, llama or openai")
+        llm = self.llm
+        if llm.budget is not None and not 0.0 < llm.budget <= 1.0:
+            raise RunError(f"--llm-budget is a share of steps in (0, 1], got {llm.budget}; "
+                           "1.0 asks the LLM every step")
+        if not 0.0 <= llm.audit <= 1.0:
+            raise RunError(f"the audit share must be in [0, 1], got {llm.audit}")
+        if llm.warmup_labels < 0:
+            raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
+        if llm.student is not None and not (Path(llm.student) / STUDENT_FILE).is_file():
+            raise RunError(f"--reward-student {llm.student}: no {STUDENT_FILE} there; give a run "
+                           "folder trained with a reward student")
         if spec.per == "episode":
             Objective.load(self.reward.objective)
             proxy_weights(self.reward.proxy_weights)

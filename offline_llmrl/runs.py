@@ -18,7 +18,7 @@ import yaml
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.config import STUDENT_FILE, RunError, TrainConfig
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"dqn": DQN, "ppo": PPO}
 Policy = Callable[[Any], int]
@@ -54,6 +54,10 @@ class RunFolder:
     @property
     def eval_file(self) -> Path:
         return self.path / "eval.json"
+
+    @property
+    def student_file(self) -> Path:
+        return self.path / STUDENT_FILE
 
     @property
     def checkpoints(self) -> Path:

@@ -7,25 +7,36 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import yaml
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    CheckpointCallback,
+    ProgressBarCallback,
+)
 
 from offline_llmrl.backends import Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.paths import cache_path, data_dir
+from offline_llmrl.probe import sample_states
+from offline_llmrl.rewards.amortized import AmortizedLabeller, student_identity
 from offline_llmrl.rewards.judges import make_judge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import make_proxy_env
-from offline_llmrl.rewards.shaping import make_shaped_env
+from offline_llmrl.rewards.shaping import LLMRewardWrapper, make_shaped_env
+from offline_llmrl.rewards.student import RewardStudent
 from offline_llmrl.runs import ALGOS, RunFolder
 
 CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
-              "llm_invalid", "lane_changes", "mean_speed", "collision", "wall_s")
+              "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
+              "from_cache", "from_student", "wall_s")
 
 
 def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -45,14 +56,117 @@ def build_backend(cfg: TrainConfig) -> Backend | None:
     return backend
 
 
-def build_env(cfg: TrainConfig, backend: Backend | None = None) -> gym.Env:
+def build_labeller(cfg: TrainConfig, backend: Backend | None,
+                   start_from: Path | None = None) -> AmortizedLabeller | None:
+    """The reward student and its LLM budget, for a model backend under a budget below 1.
+
+    ``start_from``: a ``reward_student.pt`` to continue (the run's own on resume, or
+    ``--reward-student``); it must have learned the same backend, model and prompt.
+    """
+    if backend is None or not cfg.llm.amortized(cfg.reward.spec):
+        return None
+    mode = cfg.reward.spec.mode
+    identity = student_identity(backend, cfg.template, mode)
+    student = (RewardStudent.load(start_from, identity) if start_from is not None
+               else RewardStudent(identity, seed=cfg.seed))
+    labeller = AmortizedLabeller(backend, student, cfg.template, budget=cfg.llm.share,
+                                 audit=cfg.llm.audit, seed=cfg.seed)
+    if cfg.llm.warmup_labels:
+        scenes = sample_states(cfg.llm.warmup_labels, seed=cfg.seed, env_id=cfg.env_id)
+        labeller.warm_up([cfg.template.render(sc, None, mode) for sc in scenes])
+    return labeller
+
+
+def build_env(cfg: TrainConfig, backend: Backend | None = None,
+              labeller: AmortizedLabeller | None = None) -> gym.Env:
     """The training env of ``cfg``'s reward: per step with ``backend``, or per episode with a judge."""
     if cfg.reward.spec.per == "episode":
         objective = Objective.load(cfg.reward.objective)
         judge = make_judge(cfg.llm.backend, objective, cfg.llm.options, cache=cfg.llm.cache)
         return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective, cfg.reward.proxy_weights)
     return make_shaped_env(cfg.env_id, cfg.env_config, backend, cfg.reward.name, cfg.template,
-                           cfg.reward.weights or None, cfg.llm.overlap)
+                           cfg.reward.weights or None, cfg.llm.overlap, labeller=labeller)
+
+
+class DeferredRolloutBuffer(RolloutBuffer):
+    """PPO's rollout buffer, whose rewards are made final before returns and advantages."""
+
+    before_returns: Callable[[], None] | None = None
+
+    def compute_returns_and_advantage(self, last_values: Any, dones: Any) -> None:
+        if self.before_returns is not None:
+            self.before_returns()
+        super().compute_returns_and_advantage(last_values, dones)
+
+
+class DeferredLabels(BaseCallback):
+    """Writes a late LLM answer's reward into the stored transition of its step.
+
+    DQN: into the replay buffer, while the transition is still there. PPO: into the rollout
+    buffer; at the rollout's end it waits for the answers still out, so every reward of the
+    rollout is final before SB3 computes its advantages.
+    """
+
+    def __init__(self, env: LLMRewardWrapper) -> None:
+        super().__init__()
+        self.env = env
+        self.where: dict[int, int] = {}  # step id -> buffer position
+        self.applied = self.expired = 0
+
+    def _init_callback(self) -> None:
+        buffer = getattr(self.model, "rollout_buffer", None)
+        if isinstance(buffer, DeferredRolloutBuffer):
+            buffer.before_returns = self.finish_rollout
+
+    def _buffer(self) -> Any:
+        return getattr(self.model, "replay_buffer", None) or self.model.rollout_buffer
+
+    def _on_rollout_start(self) -> None:
+        if isinstance(self._buffer(), RolloutBuffer):
+            self.where.clear()  # a new rollout overwrites the old positions
+
+    def _on_step(self) -> bool:
+        buffer = self._buffer()
+        for info in self.locals.get("infos", []):
+            if "llm_step" in info:  # SB3 stores this step's transition at buffer.pos next
+                self.where[info["llm_step"]] = buffer.pos
+        self._apply(buffer)
+        return True
+
+    def _apply(self, buffer: Any) -> None:
+        size = buffer.buffer_size
+        newest = max(self.where, default=0)
+        for step, reward in self.env.take_corrections():
+            pos = self.where.get(step)
+            if pos is None or newest - step >= size:
+                self.expired += 1  # overwritten (or from a rollout already learned from)
+                continue
+            buffer.rewards[pos, 0] = reward
+            self.applied += 1
+        if len(self.where) > 2 * size:
+            self.where = {k: v for k, v in self.where.items() if newest - k < size}
+
+    def finish_rollout(self) -> None:
+        self.env.collect_late(block=True)
+        self._apply(self.model.rollout_buffer)
+
+
+class LabelProgress(BaseCallback):
+    """The LLM's share of steps and the audit agreement beside the progress bar."""
+
+    def __init__(self, labeller: AmortizedLabeller, bar: ProgressBarCallback | None,
+                 every: int = 100) -> None:
+        super().__init__()
+        self.labeller, self.bar, self.every = labeller, bar, every
+
+    def _on_step(self) -> bool:
+        if self.bar is not None and self.n_calls % self.every == 0:
+            lab = self.labeller
+            audit = lab.audit_agreement
+            self.bar.pbar.set_postfix_str(
+                f"LLM {lab.calls / max(lab.steps, 1):.1%} of steps, audit "
+                f"{'-' if audit is None else f'{audit:.2f}'} ({lab.audits})", refresh=False)
+        return True
 
 
 class EpisodeLog(BaseCallback):
@@ -108,33 +222,50 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         torch.set_num_threads(cfg.torch_threads)
     # the proxy reward builds its own episode judge; no per-step backend
     backend = None if cfg.reward.spec.per == "episode" else build_backend(cfg)
-    env = build_env(cfg, backend)
+    own = run.student_file if resume and run.student_file.is_file() else None
+    given = RunFolder(Path(cfg.llm.student)).student_file if cfg.llm.student else None
+    t_warm = time.perf_counter()
+    labeller = build_labeller(cfg, backend, own or given)
+    warm_s = time.perf_counter() - t_warm
+    env = build_env(cfg, backend, labeller)
     run.path.mkdir(parents=True, exist_ok=True)
     algo = ALGOS[cfg.algo]
+    deferred_buffer = labeller is not None and cfg.algo == "ppo"
     if resume:
         model = algo.load(run.model_file, env=env, tensorboard_log=str(run.tb))
+        if deferred_buffer:
+            model.rollout_buffer.__class__ = DeferredRolloutBuffer  # adds a hook, no state
     else:
         run.config_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        model = algo(env=env, seed=cfg.seed, tensorboard_log=str(run.tb), verbose=0,
-                     **hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams))
+        hp = hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams)
+        if deferred_buffer:
+            hp["rollout_buffer_class"] = DeferredRolloutBuffer
+        model = algo(env=env, seed=cfg.seed, tensorboard_log=str(run.tb), verbose=0, **hp)
     with run.command_file.open("a") as fh:
         fh.write(" ".join(argv or sys.argv) + "\n")
     log = EpisodeLog(run.episodes_file)
     callbacks: list[BaseCallback] = [log]
+    bar = ProgressBarCallback() if cfg.progress_bar else None
+    deferred = DeferredLabels(env) if labeller is not None else None
+    if deferred is not None:
+        callbacks += [deferred, LabelProgress(labeller, bar)]
+    if bar is not None:
+        callbacks.append(bar)
     if cfg.checkpoint_every > 0:
         callbacks.append(CheckpointCallback(cfg.checkpoint_every, str(run.checkpoints),
                                             name_prefix="model"))
     interrupted = False
     t0 = time.perf_counter()
     try:
-        model.learn(cfg.timesteps, callback=CallbackList(callbacks),
-                    progress_bar=cfg.progress_bar, reset_num_timesteps=not resume,
-                    tb_log_name=cfg.algo)
+        model.learn(cfg.timesteps, callback=CallbackList(callbacks), progress_bar=False,
+                    reset_num_timesteps=not resume, tb_log_name=cfg.algo)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         model.save(run.model_file)
         env.close()
+        if labeller is not None:
+            labeller.student.save(run.student_file)
     summary = {
         "run": str(run.path),
         "timesteps": int(model.num_timesteps),
@@ -143,6 +274,10 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         "interrupted": interrupted,
     }
     summary.update(run.episodes_summary())
+    if labeller is not None:
+        summary["reward_student"] = {**labeller.summary(), "warmup_total_s": round(warm_s, 2),
+                                     "deferred_applied": deferred.applied,
+                                     "deferred_expired": deferred.expired}
     stats = getattr(unwrap(backend), "stats", None) or {}
     summary.update({f"llm_{k}": v for k, v in stats.items()})
     run.summary_file.write_text(json.dumps(summary, indent=2))

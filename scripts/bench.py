@@ -5,7 +5,8 @@
 Same scenes and seeds for every variant. Latency: the paper's way (whole prompt every call, no KV
 reuse, free generation then a regex parse) against ours (fixed prefix kept in the KV cache,
 pre-filled JSON, grammar-constrained action; decision cache off). Throughput: DQN training on
-highway-fast-v0 with the env reward, the rules backend and the llama backend (cache on).
+highway-fast-v0 with the env reward, the rules backend and the llama backend (cache on); and
+the amortized reward (reward student, 5 % LLM budget, cold cache) against the env reward.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from offline_llmrl.config import TrainConfig  # noqa: E402
 from offline_llmrl.decision import ParseError, parse_answer  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
-from offline_llmrl.train import build_env, hyperparams  # noqa: E402
+from offline_llmrl.train import build_backend, build_env, hyperparams  # noqa: E402
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -85,6 +86,56 @@ def train_throughput(cfg: TrainConfig, backend, torch_threads: int = 1) -> tuple
     return cfg.timesteps / wall, shares
 
 
+def amortized_throughput(steps: int, seed: int, threads: int) -> dict:
+    """DQN on the env reward against DQN on the amortized llama reward, same steps and seeds.
+
+    The amortized run starts from a cold decision cache (an empty file) and includes everything
+    a real run does: building the backend and the student, the worker, deferred labels.
+    """
+    import torch
+    from stable_baselines3 import DQN
+
+    from offline_llmrl.train import DeferredLabels, build_labeller
+
+    torch.set_num_threads(1)
+    base = {"env_id": "highway-fast-v0", "algo": "dqn", "timesteps": steps, "seed": seed,
+            "progress_bar": False, "checkpoint_every": 0}
+    env_cfg = TrainConfig.from_dict({**base, "reward": {"name": "env"}, "llm": {"backend": "none"}})
+    t0 = time.perf_counter()
+    env = build_env(env_cfg)
+    DQN(env=env, seed=seed, verbose=0, **hyperparams("dqn", base["env_id"])).learn(steps)
+    env_wall = time.perf_counter() - t0
+    env.close()
+
+    os.environ["OFFLINE_LLMRL_CACHE"] = str(Path(tempfile.mkdtemp()) / "cold-cache.sqlite")
+    cfg = TrainConfig.from_dict({**base, "reward": {"name": "combined"},
+                                 "llm": {"backend": "llama", "prompt": "student-default",
+                                         "options": {"n_threads": threads}}})
+    t0 = time.perf_counter()
+    backend = build_backend(cfg)
+    labeller = build_labeller(cfg, backend)
+    env = build_env(cfg, backend, labeller)
+    deferred = DeferredLabels(env)
+    DQN(env=env, seed=seed, verbose=0, **hyperparams("dqn", base["env_id"])).learn(
+        steps, callback=deferred)
+    env.close()  # waits for the answers still out
+    wall = time.perf_counter() - t0
+    st = labeller.summary()
+    return {
+        "amortized_steps": steps,
+        "steps_per_s_env_dqn": round(steps / env_wall, 2),
+        "steps_per_s_amortized": round(steps / wall, 2),
+        "amortized_vs_env_throughput": round(env_wall / wall, 3),
+        "amortized_llm_share": st["llm_share"],
+        "amortized_llm_calls": st["llm_calls"],
+        "amortized_audits": st["audits"],
+        "amortized_audit_agreement": (round(st["audit_agreement"], 4)
+                                      if st["audit_agreement"] is not None else None),
+        "amortized_sources": {k: st[f"from_{k}"] for k in ("llm", "cache", "student")},
+        "amortized_deferred_labels": deferred.applied,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
@@ -95,7 +146,16 @@ def main() -> None:
     ap.add_argument("--model", default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--latency-only", action="store_true", help="skip the training throughput")
+    ap.add_argument("--amortized-steps", type=int, default=2000,
+                    help="steps of the amortized-reward DQN and its env-reward twin (0: skip)")
+    ap.add_argument("--amortized-only", action="store_true",
+                    help="only the amortized-reward figures")
     args = ap.parse_args()
+    if args.amortized_only:
+        res = amortized_throughput(args.amortized_steps, args.seed, args.threads)
+        res["machine"] = f"{platform.machine()} {os.cpu_count()} cores"
+        print(json.dumps(res, indent=2))
+        return
 
     scenes = sample_states(args.states, args.seed)
     backend = LlamaBackend(model=args.model, n_threads=args.threads, adapter="none")
@@ -178,6 +238,8 @@ def main() -> None:
         res["adapter_at_load_vs_base_latency"] = round(
             statistics.median(runtime_s) / statistics.median(base_s), 3)
     res.update(train)
+    if args.amortized_steps > 0 and not args.latency_only:
+        res.update(amortized_throughput(args.amortized_steps, args.seed, args.threads))
     if args.json:
         print(json.dumps(res, indent=2))
     else:

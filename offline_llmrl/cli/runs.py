@@ -136,6 +136,15 @@ def train(
     scene: str = SceneOpt,
     n_batch: int = NBatchOpt,
     reasoning_tokens: int = ReasonOpt,
+    llm_budget: float = typer.Option(None, "--llm-budget",
+                                     help="share of steps that may call the model (0-1]; a "
+                                     "reward student answers the rest (default: 0.05 for model "
+                                     "backends; 1.0: every step, the paper's way)"),
+    warmup_labels: int = typer.Option(None, "--warmup-labels",
+                                      help="states from random rollouts labelled before "
+                                      "training (default: 0)"),
+    reward_student: Path = typer.Option(None, "--reward-student",
+                                        help="start from this run folder's reward student"),
     checkpoint_every: int = typer.Option(None, help="steps between checkpoints (0: none; "
                                          "default: 5000)"),
     resume: Path = typer.Option(None, help="continue this run folder for --timesteps more"),
@@ -166,9 +175,12 @@ def train(
                                          ("weights", weights), ("proxy_weights", proxy)) if v},
             "llm": {"backend": name, "prompt": default_prompt(prompt, name, model, adapter),
                     "scene": scene, "cache": not no_cache, "overlap": not no_overlap,
+                    "budget": llm_budget, "warmup_labels": warmup_labels,
+                    "student": str(reward_student) if reward_student is not None else None,
                     "options": backend_options(model, threads, n_ctx, adapter, base_url,
                                                on_llm_error, n_batch, reasoning_tokens)},
         }
+        given["llm"] = {k: v for k, v in given["llm"].items() if v is not None}
         cfg = TrainConfig.from_dict({k: v for k, v in given.items() if v is not None})
         out_dir = out or Path("runs") / (f"{cfg.env_id}__{cfg.algo}__{cfg.reward.name}__"
                                          f"{cfg.llm.backend}__{cfg.seed}")

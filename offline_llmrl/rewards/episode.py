@@ -7,6 +7,8 @@ from typing import Any
 
 from offline_llmrl.scene import Scene, time_headway
 
+SOURCES = ("llm", "cache", "student")  # where a step's decision came from
+
 
 @dataclass
 class EpisodeStats:
@@ -22,6 +24,8 @@ class EpisodeStats:
     speed_sum: float = 0.0
     collision: bool = False
     actions: list[str] = field(default_factory=list)
+    llm_calls: int = 0  # model calls made for this episode's states
+    sources: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SOURCES, 0))
 
     def add(self, action: str, lane_change: bool, env_reward: float, shaped: float, speed: float,
             crashed: bool) -> None:
@@ -44,6 +48,8 @@ class EpisodeStats:
             "lane_changes": self.lane_changes,
             "mean_speed": self.speed_sum / max(self.length, 1),
             "collision": int(self.collision),
+            "llm_calls": self.llm_calls,
+            **{f"from_{k}": v for k, v in self.sources.items()},
         }
 
 

@@ -18,6 +18,7 @@ from offline_llmrl.decision import Decision
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError, reward_spec
+from offline_llmrl.rewards.amortized import AmortizedLabeller, Label
 from offline_llmrl.rewards.episode import EpisodeStats
 from offline_llmrl.rewards.step import CombinedWeights, step_reward
 from offline_llmrl.scene import Scene, is_lane_change
@@ -32,7 +33,8 @@ class LLMRewardWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, backend: Any, reward: str = "combined",
                  prompt: PromptTemplate | None = None,
-                 weights: CombinedWeights = CombinedWeights(), overlap: bool = True) -> None:
+                 weights: CombinedWeights = CombinedWeights(), overlap: bool = True,
+                 labeller: AmortizedLabeller | None = None) -> None:
         super().__init__(env)
         spec = reward_spec(reward)
         if spec.per != "step":
@@ -47,7 +49,11 @@ class LLMRewardWrapper(gym.Wrapper):
         # a worker thread pays only for backends that release the GIL while they wait (a model
         # or a server); for the rules backend the thread hand-off costs more than it hides
         pays = getattr(self.backend, "overlaps", False)
-        self._pool = ThreadPoolExecutor(1) if (overlap and pays) else None
+        self._pool = ThreadPoolExecutor(1) if (overlap and pays and labeller is None) else None
+        self.labeller = labeller if self.backend is not None else None
+        self.t = 0  # steps taken by this env since it was made: the id of a deferred label
+        self._open: dict[int, tuple[int, str, float, float, bool]] = {}  # ticket -> the step
+        self.corrections: list[tuple[int, float]] = []  # (step id, corrected reward)
         self._scene: Scene | None = None
         self._last_action: str | None = None
         self.stats = EpisodeStats()
@@ -60,13 +66,53 @@ class LLMRewardWrapper(gym.Wrapper):
         self.stats = EpisodeStats()
         return obs, info
 
-    def _ask(self) -> Decision | Future | None:
+    def _ask(self) -> Decision | Future | Label | None:
         if self.backend is None or self._scene is None:
             return None
         request = self.prompt.render(self._scene, self._last_action, self.mode)
+        if self.labeller is not None:
+            return self.labeller.label(request)
         if self._pool is not None:
             return self._pool.submit(self.backend.decide, request)
         return self.backend.decide(request)
+
+    def _answer(self, pending: Decision | Future | Label | None, step: tuple
+                ) -> tuple[Decision | None, str | None]:
+        """This step's decision and its source; late answers of earlier steps become corrections."""
+        if isinstance(pending, Future):
+            pending = pending.result()
+        if isinstance(pending, Decision):
+            return pending, "cache" if pending.cached else "llm"
+        if self.labeller is None:
+            return None, None
+        arrived = self.labeller.collect()
+        decision, source = (pending.decision, pending.source) if pending else (None, None)
+        if pending is not None and pending.ticket is not None:
+            self.stats.llm_calls += 1
+            if pending.ticket in arrived:
+                decision, source = arrived.pop(pending.ticket), "llm"
+            else:
+                self._open[pending.ticket] = step
+        self._correct(arrived)
+        return decision, source
+
+    def _correct(self, arrived: dict[int, Decision]) -> None:
+        for ticket, d in arrived.items():
+            late = self._open.pop(ticket, None)
+            if late is not None and d.valid:
+                t, a, env_reward, speed, crashed = late
+                shaped, _ = step_reward(self.reward, a, d, env_reward, speed, crashed, self.weights)
+                self.corrections.append((t, shaped))
+
+    def collect_late(self, block: bool = False) -> None:
+        """Late answers that arrived between steps (all of them with ``block``) as corrections."""
+        if self.labeller is not None:
+            self._correct(self.labeller.collect(block=block))
+
+    def take_corrections(self) -> list[tuple[int, float]]:
+        """The rewards of earlier steps that a late LLM answer changed, once each."""
+        out, self.corrections = self.corrections, []
+        return out
 
     def step(self, action):
         if self._scene is None:
@@ -79,20 +125,26 @@ class LLMRewardWrapper(gym.Wrapper):
         t1 = time.perf_counter()
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         t2 = time.perf_counter()
-        decision = pending.result() if isinstance(pending, Future) else pending
+        uenv = self.env.unwrapped
+        speed = float(uenv.vehicle.speed)
+        crashed = bool(uenv.vehicle.crashed)
+        self.t += 1
+        decision, source = self._answer(pending, (self.t, a, float(env_reward), speed, crashed))
         t3 = time.perf_counter()
         tm["env_s"] += t2 - t1
         tm["llm_wait_s"] += (t3 - t2) + (t1 - t0)
         tm["steps"] += 1
-        uenv = self.env.unwrapped
-        speed = float(uenv.vehicle.speed)
-        crashed = bool(uenv.vehicle.crashed)
         shaped, llm_reward = step_reward(self.reward, a, decision, float(env_reward), speed, crashed,
                                          self.weights)
         st = self.stats
         st.add(a, changes_lane, float(env_reward), shaped, speed, crashed)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = shaped
+        info["llm_step"] = self.t
+        info["llm_source"] = source
+        if source is not None:
+            st.sources[source] += 1
+            st.llm_calls += source == "llm" and self.labeller is None
         if decision is not None:
             st.asked += 1
             st.agree += a == decision.best
@@ -112,6 +164,8 @@ class LLMRewardWrapper(gym.Wrapper):
     def close(self):
         if self._pool is not None:
             self._pool.shutdown(wait=True)
+        if self.labeller is not None:
+            self.labeller.close()
         super().close()
 
 
@@ -129,7 +183,8 @@ def combined_weights(env: gym.Env, weights: dict[str, float] | None = None) -> C
 def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: Any = None,
                     reward: str = "env", prompt: PromptTemplate | None = None,
                     weights: CombinedWeights | dict[str, float] | None = None,
-                    overlap: bool = True, monitor: bool = True) -> gym.Env:
+                    overlap: bool = True, monitor: bool = True,
+                    labeller: AmortizedLabeller | None = None) -> gym.Env:
     """The training env of a per-step reward: highway-env, a ``Monitor``, then the shaping.
 
     ``weights``: the combined reward's weights, or a dict of some of them (a, b, c, v_min, v_max).
@@ -139,4 +194,4 @@ def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: 
         env = Monitor(env)
     if not isinstance(weights, CombinedWeights):
         weights = combined_weights(env, weights)
-    return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap)
+    return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap, labeller)

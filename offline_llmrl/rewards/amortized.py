@@ -1,0 +1,171 @@
+"""The LLM off the critical path: every step is answered at once, by the cache, the LLM or the student.
+
+A cache hit is free and always taken. Otherwise the reward student answers, and the LLM is asked
+in a worker thread when the student is unsure, or for a random audit slice, as long as the calls
+stay within the budget (a share of the steps so far). An answer that arrives after its step
+becomes a label for the student and a deferred correction of that step's reward. The student's
+guess for an audited state is recorded before it learns the label, so the audit agreement is an
+honest measure of its fidelity.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import random
+import time
+from collections import Counter
+from concurrent.futures import Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from offline_llmrl.cache import CachedBackend
+from offline_llmrl.decision import Decision, DecisionRequest
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards.episode import SOURCES
+from offline_llmrl.rewards.student import RewardStudent, available_mask, scene_features
+
+DEFAULT_BUDGET = 0.05  # share of steps that may call a model backend
+
+
+def student_identity(backend: Any, template: PromptTemplate, mode: str) -> str:
+    """What a student learned: the backend's model and the exact fixed prompt it read."""
+    prefix = hashlib.sha256(template.fixed_prefix(mode).encode()).hexdigest()[:12]
+    return f"{backend.name}:{backend.model_id}:{template.name}:{template.scene_format}:{prefix}:{mode}"
+
+
+@dataclass
+class Label:
+    decision: Decision
+    source: str  # llm | cache | student
+    ticket: int | None = None  # the LLM call made for this state, answered later
+
+
+@dataclass
+class _Pending:
+    future: Future
+    x: np.ndarray
+    mask: np.ndarray
+    guess: str | None  # the student's answer before the label, for an audited state
+
+
+class AmortizedLabeller:
+    """Answers each request at once and keeps the LLM calls within ``budget`` of the steps."""
+
+    def __init__(self, backend: Any, student: RewardStudent, template: PromptTemplate,
+                 budget: float = DEFAULT_BUDGET, audit: float = 0.01, seed: int = 0,
+                 confidence: float = 0.9, min_labels: int = 32, max_pending: int = 2,
+                 fit_every: int = 8) -> None:
+        self.backend = backend
+        self.student = student
+        self.headways = template.headways
+        self.budget, self.audit = float(budget), float(audit)
+        self.confidence, self.min_labels = confidence, min_labels
+        self.max_pending, self.fit_every = max_pending, fit_every
+        self._rng = random.Random(seed)
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="llm-labels")
+        self._pending: dict[int, _Pending] = {}
+        self._tickets = 0
+        self._unfit = 0
+        self.steps = self.calls = self.audits = self.audit_agree = self.failed = 0
+        self.sources: Counter[str] = Counter()
+        self.warmup = {"labels": 0, "calls": 0, "wall_s": 0.0}
+
+    def _features(self, request: DecisionRequest) -> tuple[np.ndarray, np.ndarray]:
+        return (scene_features(request.scene, request.last_action, self.headways),
+                available_mask(request.scene))
+
+    def _lookup(self, request: DecisionRequest) -> Decision | None:
+        return self.backend.lookup(request) if isinstance(self.backend, CachedBackend) else None
+
+    def within_budget(self, share: float | None = None) -> bool:
+        """One more call keeps the calls at or under ``share`` (the budget) of the steps so far."""
+        return self.calls + 1 <= (self.budget if share is None else share) * self.steps
+
+    def label(self, request: DecisionRequest) -> Label:
+        self.steps += 1
+        x, mask = self._features(request)
+        hit = self._lookup(request)
+        if hit is not None:
+            self._learn(x, mask, hit)
+            self.sources["cache"] += 1
+            return Label(hit, "cache")
+        guess = self.student.predict(x, mask)
+        audit = self._rng.random() < self.audit
+        unsure = (self.student.labels < self.min_labels or guess.disagreement > 0
+                  or guess.confidence < self.confidence)
+        # audits have their share of the budget and skip the queue limit, so they always run
+        ask = (self.within_budget() if audit else
+               unsure and len(self._pending) < self.max_pending
+               and self.within_budget(self.budget - self.audit))
+        ticket = None
+        if ask:
+            self._tickets += 1
+            ticket = self._tickets
+            self.calls += 1
+            self._pending[ticket] = _Pending(self._pool.submit(self.backend.decide, request), x,
+                                             mask, guess.best if audit else None)
+        self.sources["student"] += 1
+        d = Decision(best=guess.best, second=guess.second if request.mode == "two" else None,
+                     raw="", scores=None, extra={"source": "student",
+                                                 "confidence": round(guess.confidence, 4)})
+        return Label(d, "student", ticket)
+
+    def collect(self, block: bool = False) -> dict[int, Decision]:
+        """The answers that arrived (all of them with ``block``); each one teaches the student."""
+        if block and self._pending:
+            wait([p.future for p in self._pending.values()])
+        done = {t: p for t, p in self._pending.items() if p.future.done()}
+        out: dict[int, Decision] = {}
+        for t, p in done.items():
+            del self._pending[t]
+            d = p.future.result()
+            out[t] = d
+            if not d.valid:
+                self.failed += 1
+                continue
+            if p.guess is not None:
+                self.audits += 1
+                self.audit_agree += p.guess == d.best
+            self._learn(p.x, p.mask, d)
+        return out
+
+    def _learn(self, x: np.ndarray, mask: np.ndarray, d: Decision) -> None:
+        if not d.valid:
+            return
+        self.student.add(x, mask, d.best, d.second)
+        self._unfit += 1
+        if self._unfit >= self.fit_every:
+            self.student.fit()
+            self._unfit = 0
+
+    def warm_up(self, requests: list[DecisionRequest]) -> None:
+        """Label these states before training starts (cache hits cost nothing), then fit."""
+        t0 = time.perf_counter()
+        for r in requests:
+            x, mask = self._features(r)
+            self.warmup["calls"] += self._lookup(r) is None
+            d = self.backend.decide(r)
+            if d.valid:
+                self.student.add(x, mask, d.best, d.second)
+                self.warmup["labels"] += 1
+        if requests:
+            self.student.fit(steps=200)
+        self.warmup["wall_s"] = round(time.perf_counter() - t0, 2)
+
+    @property
+    def audit_agreement(self) -> float | None:
+        return self.audit_agree / self.audits if self.audits else None
+
+    def summary(self) -> dict[str, Any]:
+        return {"budget": self.budget, "steps": self.steps, "llm_calls": self.calls,
+                "llm_share": round(self.calls / self.steps, 4) if self.steps else None,
+                "audits": self.audits, "audit_agreement": self.audit_agreement,
+                "failed_calls": self.failed, "student_labels": self.student.labels,
+                **{f"from_{s}": self.sources[s] for s in SOURCES},
+                **{f"warmup_{k}": v for k, v in self.warmup.items()}}
+
+    def close(self) -> None:
+        self.collect(block=True)
+        self._pool.shutdown(wait=True)

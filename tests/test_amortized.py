@@ -1,0 +1,242 @@
+"""The amortized reward: the student learns its labeller, the budget holds, late labels land."""
+
+from __future__ import annotations
+
+import json
+import random
+import re
+import time
+
+import pytest
+from stable_baselines3 import DQN, PPO
+from stable_baselines3.common.callbacks import BaseCallback
+
+from offline_llmrl.actions import ACTION_INDEX, ACTIONS
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.decision import Decision, DecisionRequest
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards import RewardError
+from offline_llmrl.rewards.amortized import AmortizedLabeller
+from offline_llmrl.rewards.shaping import make_shaped_env
+from offline_llmrl.rewards.student import (
+    N_FEATURES,
+    RewardStudent,
+    available_mask,
+    scene_features,
+)
+from offline_llmrl.scene import Scene
+from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
+
+TEMPLATE = PromptTemplate.load("default")
+DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 1000}
+PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 48, "batch_size": 16, "n_epochs": 1}
+
+
+class Slow:
+    """The rules backend, answering ``delay_s`` late: every answer reaches the env after its step."""
+
+    name = "rules"
+    model_id = "rules-slow"
+
+    def __init__(self, delay_s: float = 0.05) -> None:
+        self.rules, self.delay_s, self.calls = RulesBackend(), delay_s, 0
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        self.calls += 1
+        time.sleep(self.delay_s)
+        return self.rules.decide(request)
+
+
+def _states(n: int, seed: int = 0) -> list[tuple[Scene, str]]:
+    """Scenes along epsilon-random rollouts on a 3-lane road, each with the last action."""
+    rng = random.Random(seed)
+    env = make_raw_env("highway-fast-v0", {"duration": 20})
+    out: list[tuple[Scene, str]] = []
+    env.reset(seed=seed)
+    last = "IDLE"
+    while len(out) < n:
+        scene = Scene.from_env(env)
+        out.append((scene, last))
+        last = rng.choice(ACTIONS)
+        _, _, term, trunc, _ = env.step(ACTION_INDEX[last])
+        if term or trunc:
+            env.reset(seed=rng.randrange(1 << 20))
+            last = "IDLE"
+    env.close()
+    return out
+
+
+def test_features_have_one_layout():
+    scene, last = _states(1)[0]
+    x = scene_features(scene, last)
+    assert x.shape == (N_FEATURES,) and x.dtype.name == "float32"
+    assert list(available_mask(scene)) == [a in scene.available_actions for a in ACTIONS]
+
+
+def test_the_student_learns_a_known_labeller():
+    """Taught by the rules backend, it agrees with it on held-out states."""
+    rules = RulesBackend()
+    rows = []
+    for scene, last in _states(360):
+        d = rules.decide(TEMPLATE.render(scene, last, "two"))
+        rows.append((scene_features(scene, last), available_mask(scene), d.best, d.second))
+    student = RewardStudent("rules-test", seed=0)
+    for row in rows[:240]:
+        student.add(*row)
+    student.fit(steps=300)
+    held = rows[240:]
+    preds = [student.predict(x, m) for x, m, _, _ in held]
+    agree = sum(p.best == b for p, (_, _, b, _) in zip(preds, held, strict=True)) / len(held)
+    assert agree >= 0.9, agree
+    for p, (_, m, _, _) in zip(preds, held, strict=True):
+        assert m[ACTIONS.index(p.best)]  # never an unavailable action
+
+
+def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
+    env = make_shaped_env("highway-fast-v0", {"duration": 30}, Slow(0.0), "combined", TEMPLATE)
+    labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.1, audit=0.05)
+    env.labeller = labeller
+    env.reset(seed=0)
+    rng = random.Random(1)
+    for _ in range(400):
+        _, _, term, trunc, info = env.step(rng.randrange(5))
+        assert labeller.calls <= 0.1 * labeller.steps
+        assert info["llm_source"] in ("llm", "student")
+        if term or trunc:
+            env.reset(seed=rng.randrange(1 << 20))
+    env.close()
+    st = labeller.summary()
+    assert st["llm_calls"] == env.backend.calls and 0 < st["llm_share"] <= 0.1
+    assert st["audits"] >= 5 and 0.0 <= st["audit_agreement"] <= 1.0
+    assert st["student_labels"] == st["llm_calls"] - st["failed_calls"]
+
+
+def _slow_env(delay_s: float = 0.03):
+    env = make_shaped_env("highway-fast-v0", {"duration": 20}, Slow(delay_s), "combined", TEMPLATE)
+    env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.3,
+                                     audit=0.05)
+    return env
+
+
+class _Watch(BaseCallback):
+    """Records each correction with the buffer position it was meant for, and (PPO) what is
+    still out when SB3 is about to compute the rollout's returns."""
+
+    def __init__(self, deferred: DeferredLabels) -> None:
+        super().__init__()
+        self.deferred, self.log, self.at_returns = deferred, [], []
+
+    def _init_callback(self) -> None:
+        env, deferred = self.deferred.env, self.deferred
+        take = env.take_corrections
+
+        def logged():
+            out = take()
+            self.log += [(t, deferred.where.get(t), r) for t, r in out]
+            return out
+
+        env.take_corrections = logged
+        buffer = getattr(self.model, "rollout_buffer", None)
+        if isinstance(buffer, DeferredRolloutBuffer):
+            hook = buffer.before_returns
+
+            def checked():
+                hook()
+                self.at_returns.append((len(env.labeller._pending), len(env._open),
+                                        len(env.corrections)))
+
+            buffer.before_returns = checked
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def test_a_deferred_label_reaches_the_replay_buffer():
+    env = _slow_env()
+    model = DQN("MlpPolicy", env, seed=0, verbose=0, **DQN_TINY)
+    deferred = DeferredLabels(env)
+    watch = _Watch(deferred)
+    model.learn(150, callback=[deferred, watch])
+    env.close()
+    assert deferred.applied > 0 and len(watch.log) == deferred.applied + deferred.expired
+    buf = model.replay_buffer
+    for _step, pos, reward in watch.log:
+        assert pos is not None and buf.rewards[pos, 0] == pytest.approx(reward)
+
+
+def test_ppo_rewards_are_final_before_its_advantages():
+    env = _slow_env()
+    model = PPO("MlpPolicy", env, seed=0, verbose=0, rollout_buffer_class=DeferredRolloutBuffer,
+                **PPO_TINY)
+    deferred = DeferredLabels(env)
+    watch = _Watch(deferred)
+    model.learn(96, callback=[deferred, watch])
+    env.close()
+    # two rollouts; when SB3 computes each one's returns, no answer of it is still out
+    assert watch.at_returns == [(0, 0, 0), (0, 0, 0)]
+    assert deferred.applied > 0 and deferred.expired == 0
+
+
+@pytest.mark.parametrize(("llm", "message"), [
+    ({"budget": 0.0}, "--llm-budget is a share of steps in (0, 1]"),
+    ({"budget": 1.5}, "--llm-budget is a share of steps in (0, 1]"),
+    ({"warmup_labels": -1}, "--warmup-labels must be >= 0"),
+    ({"student": "/nonexistent"}, "no reward_student.pt there"),
+])
+def test_bad_amortized_settings(llm, message):
+    cfg = TrainConfig.from_dict({"llm": {"backend": "llama", **llm}})
+    with pytest.raises(RunError, match=re.escape(message)):
+        cfg.validate()
+
+
+def test_the_default_is_amortized_for_model_backends_only():
+    spec = TrainConfig().reward.spec
+    assert TrainConfig.from_dict({"llm": {"backend": "llama"}}).llm.amortized(spec)
+    assert not TrainConfig.from_dict({"llm": {"backend": "llama", "budget": 1.0}}).llm.amortized(spec)
+    assert not TrainConfig.from_dict({"llm": {"backend": "rules"}}).llm.amortized(spec)
+    # a folder written before the student asked the LLM every step, and still does
+    assert TrainConfig.from_dict({"backend": "llama", "reward": "combined"}).llm.share == 1.0
+
+
+def test_a_student_of_another_prompt_is_refused(tmp_path):
+    student = RewardStudent("llama:m:default:paper:abc:one")
+    scene, last = _states(1)[0]
+    student.add(scene_features(scene, last), available_mask(scene), "IDLE", None)
+    student.save(tmp_path / "s.pt")
+    again = RewardStudent.load(tmp_path / "s.pt", "llama:m:default:paper:abc:one")
+    assert again.labels == 1 and again.best == student.best
+    with pytest.raises(RewardError, match="learned 'llama:m:default:paper:abc:one'"):
+        RewardStudent.load(tmp_path / "s.pt", "llama:m:conservative:paper:def:one")
+
+
+@pytest.mark.llama
+def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
+    """A real run on the bundled model: the student is saved, reported, and continued."""
+    pytest.importorskip("llama_cpp")
+    from offline_llmrl.models import default_model_path
+    from offline_llmrl.train import train
+
+    if not default_model_path().exists():
+        pytest.skip("bundled model missing (offline-llmrl models fetch)")
+    monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "cold.sqlite"))
+    cfg = TrainConfig.from_dict({
+        "timesteps": 120, "hyperparams": DQN_TINY, "checkpoint_every": 0, "progress_bar": False,
+        "env_config": {"duration": 10}, "reward": {"name": "combined"},
+        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2}})
+    run = tmp_path / "run"
+    summary = train(cfg, run, argv=["test"])
+    st = summary["reward_student"]
+    assert (run / "reward_student.pt").is_file()
+    assert 0 < st["llm_calls"] <= 0.2 * 120 and st["from_student"] + st["from_cache"] == 120
+    labels = st["student_labels"]
+    rows = (run / "episodes.csv").read_text().splitlines()
+    assert "from_student" in rows[0]
+
+    cfg.timesteps = 60
+    again = train(cfg, run, resume=True, argv=["test", "--resume"])
+    assert again["timesteps"] == 180
+    assert again["reward_student"]["student_labels"] >= labels
+    saved = json.loads((run / "summary.json").read_text())
+    assert saved["reward_student"]["student_labels"] == again["reward_student"]["student_labels"]
