@@ -16,6 +16,7 @@ from typing import Any
 from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.models import default_adapter_path, default_model_path
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
 from offline_llmrl.rewards.amortized import DEFAULT_BUDGET
@@ -69,6 +70,19 @@ class LLMConfig:
         if self.budget is not None:
             return float(self.budget)
         return DEFAULT_BUDGET if self.backend in LLM_BACKENDS else 1.0
+
+
+def default_prompt(prompt: str | None, backend: str, model: str | Path | None = None,
+                   adapter: str | None = None) -> str:
+    """The prompt when none is given: the ``student-*`` prompts where the shipped adapter is
+    applied (it learned them), else ``default``."""
+    if prompt is not None:
+        return prompt
+    if backend == "llama" and adapter != "none":
+        bundled = model is None or Path(model).resolve() == default_model_path().resolve()
+        if (adapter is not None or bundled) and default_adapter_path() is not None:
+            return "student-default"
+    return "default"
 
 
 # the flat keys of config.yml before the sections: key -> (section, key in the section)

@@ -67,20 +67,6 @@ def backend_options(model: Path | str | None = None, threads: int | None = None,
     return {k: v for k, v in given.items() if v is not None}
 
 
-def default_prompt(prompt: str | None, backend: str, model: Path | str | None,
-                   adapter: str | None) -> str:
-    """The shipped adapter learned the ``student-*`` prompts: use them where it is applied."""
-    if prompt is not None:
-        return prompt
-    if backend == "llama" and adapter != "none":
-        from offline_llmrl.models import default_adapter_path, default_model_path
-
-        bundled = model is None or Path(model).resolve() == default_model_path().resolve()
-        if (adapter is not None or bundled) and default_adapter_path() is not None:
-            return "student-default"
-    return "default"
-
-
 def check_mode(mode: str) -> str:
     if mode not in ("one", "two"):
         raise CliError(f"unknown --mode {mode!r}; choose one of one, two")

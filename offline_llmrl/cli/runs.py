@@ -27,11 +27,11 @@ from offline_llmrl.cli.options import (
     ThreadsOpt,
     backend_options,
     check_mode,
-    default_prompt,
     positive,
     read_yaml,
     scene_at,
 )
+from offline_llmrl.config import default_prompt
 
 
 @app.command()

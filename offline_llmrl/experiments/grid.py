@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from offline_llmrl.backends import LLM_BACKENDS, NONE
-from offline_llmrl.config import LLMConfig, TrainConfig
+from offline_llmrl.config import LLMConfig, TrainConfig, default_prompt
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import data_dir
 
@@ -291,6 +291,10 @@ def override(grid: Grid, backend: str | None = None, timesteps: int | None = Non
         uses_llm = llm.get("backend", LLMConfig.backend) != NONE
         if backend is not None and uses_llm:
             llm["backend"] = backend
+            # a cell that names no prompt gets the one the backend's model reads, as in `train`
+            opts = {**llm.get("options", {}), **(backend_options or {})}
+            llm.setdefault("prompt", default_prompt(None, backend, opts.get("model"),
+                                                    opts.get("adapter")))
         # a model's options reach only the cells that run a model, not the rules teacher's
         if backend_options and llm.get("backend", LLMConfig.backend) in LLM_BACKENDS:
             llm["options"] = {**llm.get("options", {}), **backend_options}

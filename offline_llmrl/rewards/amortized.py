@@ -56,13 +56,13 @@ class AmortizedLabeller:
     def __init__(self, backend: Any, student: RewardStudent, template: PromptTemplate,
                  budget: float = DEFAULT_BUDGET, audit: float = 0.01, seed: int = 0,
                  confidence: float = 0.9, min_labels: int = 32, max_pending: int = 2,
-                 fit_every: int = 8) -> None:
+                 fit_every: int = 4, fit_steps: int = 50) -> None:
         self.backend = backend
         self.student = student
         self.headways = template.headways
         self.budget, self.audit = float(budget), float(audit)
         self.confidence, self.min_labels = confidence, min_labels
-        self.max_pending, self.fit_every = max_pending, fit_every
+        self.max_pending, self.fit_every, self.fit_steps = max_pending, fit_every, fit_steps
         self._rng = random.Random(seed)
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="llm-labels")
         self._pending: dict[int, _Pending] = {}
@@ -137,7 +137,7 @@ class AmortizedLabeller:
         self.student.add(x, mask, d.best, d.second)
         self._unfit += 1
         if self._unfit >= self.fit_every:
-            self.student.fit()
+            self.student.fit(self.fit_steps)
             self._unfit = 0
 
     def warm_up(self, requests: list[DecisionRequest]) -> None:
