@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from contextlib import closing
 from typing import Any
 
-from offline_llmrl.actions import ACTIONS
+from offline_llmrl.actions import ACTION_INDEX, ACTIONS
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.prompts import PromptTemplate
@@ -57,6 +57,26 @@ def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
             else:
                 scenes.append(Scene.from_env(env))
     return scenes
+
+
+def rollout_scenes(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
+                   config: dict[str, Any] | None = None) -> list[tuple[Scene, str]]:
+    """``n`` consecutive scenes of random-action episodes on one road, each with the action
+    taken just before it (``IDLE`` after a reset): states as a training run meets them."""
+    rng = random.Random(seed)
+    env = make_raw_env(env_id, {"duration": 20, **(config or {})})
+    env.reset(seed=seed)
+    out: list[tuple[Scene, str]] = []
+    last = "IDLE"
+    while len(out) < n:
+        out.append((Scene.from_env(env), last))
+        last = rng.choice(ACTIONS)
+        _, _, term, trunc, _ = env.step(ACTION_INDEX[last])
+        if term or trunc:
+            env.reset(seed=rng.randrange(1 << 20))
+            last = "IDLE"
+    env.close()
+    return out
 
 
 def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,

@@ -11,11 +11,11 @@ import pytest
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
-from offline_llmrl.actions import ACTION_INDEX, ACTIONS
+from offline_llmrl.actions import ACTIONS
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.decision import Decision, DecisionRequest
-from offline_llmrl.env import make_raw_env
+from offline_llmrl.probe import rollout_scenes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
 from offline_llmrl.rewards.amortized import AmortizedLabeller
@@ -26,7 +26,6 @@ from offline_llmrl.rewards.student import (
     available_mask,
     scene_features,
 )
-from offline_llmrl.scene import Scene
 from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
 
 TEMPLATE = PromptTemplate.load("default")
@@ -49,27 +48,8 @@ class Slow:
         return self.rules.decide(request)
 
 
-def _states(n: int, seed: int = 0) -> list[tuple[Scene, str]]:
-    """Scenes along epsilon-random rollouts on a 3-lane road, each with the last action."""
-    rng = random.Random(seed)
-    env = make_raw_env("highway-fast-v0", {"duration": 20})
-    out: list[tuple[Scene, str]] = []
-    env.reset(seed=seed)
-    last = "IDLE"
-    while len(out) < n:
-        scene = Scene.from_env(env)
-        out.append((scene, last))
-        last = rng.choice(ACTIONS)
-        _, _, term, trunc, _ = env.step(ACTION_INDEX[last])
-        if term or trunc:
-            env.reset(seed=rng.randrange(1 << 20))
-            last = "IDLE"
-    env.close()
-    return out
-
-
 def test_features_have_one_layout():
-    scene, last = _states(1)[0]
+    scene, last = rollout_scenes(1)[0]
     x = scene_features(scene, last)
     assert x.shape == (N_FEATURES,) and x.dtype.name == "float32"
     assert list(available_mask(scene)) == [a in scene.available_actions for a in ACTIONS]
@@ -79,7 +59,7 @@ def test_the_student_learns_a_known_labeller():
     """Taught by the rules backend, it agrees with it on held-out states."""
     rules = RulesBackend()
     rows = []
-    for scene, last in _states(360):
+    for scene, last in rollout_scenes(360):
         d = rules.decide(TEMPLATE.render(scene, last, "two"))
         rows.append((scene_features(scene, last), available_mask(scene), d.best, d.second))
     student = RewardStudent("rules-test", seed=0)
@@ -202,7 +182,7 @@ def test_the_default_is_amortized_for_model_backends_only():
 
 def test_a_student_of_another_prompt_is_refused(tmp_path):
     student = RewardStudent("llama:m:default:paper:abc:one")
-    scene, last = _states(1)[0]
+    scene, last = rollout_scenes(1)[0]
     student.add(scene_features(scene, last), available_mask(scene), "IDLE", None)
     student.save(tmp_path / "s.pt")
     again = RewardStudent.load(tmp_path / "s.pt", "llama:m:default:paper:abc:one")
