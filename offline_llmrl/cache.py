@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from offline_llmrl.decision import Decision, DecisionRequest
+from offline_llmrl.errors import OfflineLLMRLError
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS decisions (
@@ -27,6 +28,10 @@ CREATE TABLE IF NOT EXISTS decisions (
     created REAL DEFAULT (julianday('now'))
 )
 """
+
+
+class CacheError(OfflineLLMRLError):
+    """A decision cache file that cannot be read."""
 
 
 def cache_key(backend: str, model: str, request: DecisionRequest) -> str:
@@ -54,8 +59,12 @@ class DecisionCache:
         self._local = threading.local()
         self.hits = 0
         self.misses = 0
-        with self._conn() as c:
-            c.execute(_SCHEMA)
+        try:
+            with self._conn() as c:
+                c.execute(_SCHEMA)
+        except sqlite3.DatabaseError as e:
+            raise CacheError(f"{self.path} is not a decision cache ({e}); move it aside (a new "
+                             "one is made) or pass --no-cache") from None
 
     def _conn(self) -> sqlite3.Connection:
         conn = getattr(self._local, "conn", None)

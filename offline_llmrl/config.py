@@ -8,6 +8,7 @@ folders had before the reward and LLM settings got their own sections.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
@@ -107,6 +108,7 @@ class TrainConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     llm: LLMConfig = field(default_factory=LLMConfig)
     checkpoint_every: int = 5000  # steps between checkpoints (0: none)
+    save_replay_buffer: bool = True  # DQN: with the model and each checkpoint, for resume
     torch_threads: int = 1  # the MLPs are tiny: one thread leaves the other cores to env and LLM
     progress_bar: bool = True
 
@@ -168,6 +170,18 @@ class TrainConfig:
             raise RunError(f"unknown reward {self.reward.name!r}; choose one of {', '.join(REWARDS)}")
         if self.timesteps <= 0:
             raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
+        if self.seed < 0:
+            raise RunError(f"--seed must be >= 0, got {self.seed}")
+        if self.checkpoint_every < 0 or self.torch_threads < 0:
+            raise RunError("--checkpoint-every and torch_threads must be >= 0, got "
+                           f"{self.checkpoint_every} and {self.torch_threads}")
+        for section, weights in (("--a/--b/--c", self.reward.weights),
+                                 ("proxy weights", self.reward.proxy_weights)):
+            bad = {k: v for k, v in weights.items()
+                   if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)}
+            if bad:
+                k = next(iter(bad))
+                raise RunError(f"{section}: {k} must be a finite number, got {bad[k]!r}")
         spec = self.reward.spec
         if spec.needs_llm and self.llm.backend == NONE:
             raise RunError(f"--reward {spec.name} needs an LLM: pass --backend rules, llama or openai")

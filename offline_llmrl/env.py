@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import difflib
+import math
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway envs)
+from gymnasium.envs.registration import load_env_creator
 
+from offline_llmrl.actions import ACTION_NAMES
 from offline_llmrl.errors import OfflineLLMRLError
 
 gym.register_envs(highway_env)
@@ -21,11 +25,52 @@ def env_ids() -> list[str]:
     return sorted(k for k in gym.registry if k.startswith(("highway", "merge", "roundabout")))
 
 
+def default_config(env_id: str) -> dict[str, Any]:
+    """highway-env's own settings of ``env_id``: every key a ``--config`` may set."""
+    return load_env_creator(gym.spec(env_id).entry_point).default_config()
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true or false"
+    if isinstance(value, (int, float)):
+        return "a number"
+    return {str: "a string", list: "a list", dict: "a mapping"}.get(type(value), "")
+
+
+def check_config(env_id: str, config: dict[str, Any]) -> None:
+    """Every key is one of the env's own, with a value of its default's kind.
+
+    highway-env drops an unknown key without a word, so a typo would train on the default road.
+    """
+    defaults = default_config(env_id)
+    for key, value in config.items():
+        if key not in defaults:
+            near = difflib.get_close_matches(str(key), defaults, n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise EnvError(f"{env_id} has no config key {key!r}{hint}")
+        want, got = _kind(defaults[key]), _kind(value)
+        if defaults[key] is not None and want and got != want:
+            raise EnvError(f"{env_id} config {key}: expected {want} (default "
+                           f"{defaults[key]!r}), got {value!r}")
+        if got == "a number" and not math.isfinite(value):
+            raise EnvError(f"{env_id} config {key}: expected a finite number, got {value!r}")
+
+
 def make_raw_env(env_id: str, config: dict[str, Any] | None = None,
                  render_mode: str | None = None) -> gym.Env:
+    """highway-env's ``env_id`` with ``config``; refused where the scene cannot read it."""
     if env_id not in gym.registry:
         raise EnvError(f"unknown env {env_id!r}; choose one of {', '.join(env_ids())}")
-    return gym.make(env_id, config=dict(config or {}), render_mode=render_mode)
+    config = dict(config or {})
+    check_config(env_id, config)
+    env = gym.make(env_id, config=config, render_mode=render_mode)
+    actions = getattr(env.unwrapped.action_type, "actions", None)
+    if actions != ACTION_NAMES:
+        env.close()
+        raise EnvError(f"{env_id} acts with {actions or env.action_space}, not highway's five "
+                       f"meta-actions that the rewards score; choose one of {', '.join(env_ids())}")
+    return env
 
 
 def episode_steps(env: gym.Env, policy: Callable[[Any], int], seed: int | None = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,9 +68,42 @@ class RunFolder:
     def tb(self) -> Path:
         return self.path / "tb"
 
-    def is_run(self) -> bool:
-        """Trained at least once: ``config.yml`` and ``model.zip`` are there."""
-        return self.config_file.is_file() and self.model_file.is_file()
+    @property
+    def replay_buffer_file(self) -> Path:
+        return self.path / "replay_buffer.pkl"
+
+    def checkpoint_model(self, steps: int) -> Path:
+        return self.checkpoints / f"model_{steps}_steps.zip"
+
+    def checkpoint_buffer(self, steps: int) -> Path:
+        return self.checkpoints / f"model_replay_buffer_{steps}_steps.pkl"
+
+    def checkpoint_meta(self, steps: int) -> Path:
+        return self.checkpoints / f"model_{steps}_steps.json"
+
+    def newest_checkpoint(self) -> int | None:
+        """The step of the newest complete checkpoint (its model and its record are there)."""
+        steps = [int(m.group(1)) for p in self.checkpoints.glob("model_*_steps.zip")
+                 if (m := re.fullmatch(r"model_(\d+)_steps\.zip", p.name))]
+        done = [n for n in steps if self.checkpoint_meta(n).is_file()]
+        return max(done) if done else None
+
+    def is_run(self, allow_checkpoint: bool = False) -> bool:
+        """Trained at least once: ``config.yml`` and ``model.zip`` (or, killed before it saved
+        one, a complete checkpoint) are there."""
+        if not self.config_file.is_file():
+            return False
+        return self.model_file.is_file() or (allow_checkpoint and self.newest_checkpoint() is not None)
+
+    def holds_other_files(self) -> bool:
+        """Anything but what a start that failed leaves (no model, no checkpoint)."""
+        if not self.path.is_dir():
+            return False
+        litter = {self.config_file.name, self.command_file.name, self.episodes_file.name,
+                  self.summary_file.name, self.tb.name, self.checkpoints.name}
+        if self.model_file.exists() or (self.checkpoints.is_dir() and any(self.checkpoints.iterdir())):
+            return True
+        return any(p.name not in litter for p in self.path.iterdir())
 
     def is_finished(self) -> bool:
         """Trained and evaluated: ``model.zip`` and ``eval.json`` are there."""

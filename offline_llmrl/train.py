@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import csv
+import difflib
+import inspect
 import json
 import math
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -14,12 +17,7 @@ from typing import Any
 import gymnasium as gym
 import yaml
 from stable_baselines3.common.buffers import RolloutBuffer
-from stable_baselines3.common.callbacks import (
-    BaseCallback,
-    CallbackList,
-    CheckpointCallback,
-    ProgressBarCallback,
-)
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 
 from offline_llmrl.backends import Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
@@ -40,11 +38,49 @@ CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "
 
 
 def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``configs/<algo>.yml`` for ``env_id`` with ``overrides``; a key SB3 does not take is an
+    error naming the closest one it does."""
     table = yaml.safe_load((data_dir("configs") / f"{algo}.yml").read_text())
     hp = dict(table.get("default", {}))
     hp.update(table.get(env_id) or {})
     hp.update(overrides or {})
+    takes = set(inspect.signature(ALGOS[algo].__init__).parameters) - {"self", "env", "seed",
+                                                                        "tensorboard_log", "verbose"}
+    for key in hp:
+        if key not in takes:
+            near = difflib.get_close_matches(key, sorted(takes), n=1)
+            raise RunError(f"--hyperparams: {algo.upper()} takes no {key!r}"
+                           + (f"; did you mean {near[0]!r}?" if near else ""))
     return hp
+
+
+def _save_atomic(save: Callable[[Path], None], path: Path) -> None:
+    """Write through a temporary file, so a kill mid-save never leaves a truncated file."""
+    tmp = path.with_name(path.name + ".tmp")
+    save(tmp)
+    tmp.replace(path)
+
+
+class Checkpoints(BaseCallback):
+    """Every ``every`` steps: the model, DQN's replay buffer and the episode count, atomically.
+
+    ``checkpoints/model_<steps>_steps.zip`` is written last, so it marks a complete checkpoint.
+    """
+
+    def __init__(self, run: RunFolder, every: int, log: EpisodeLog, replay: bool) -> None:
+        super().__init__()
+        self.run, self.every, self.log, self.replay = run, every, log, replay
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.every == 0:
+            self.run.checkpoints.mkdir(parents=True, exist_ok=True)
+            n = self.num_timesteps
+            if self.replay and getattr(self.model, "replay_buffer", None) is not None:
+                _save_atomic(self.model.save_replay_buffer, self.run.checkpoint_buffer(n))
+            self.run.checkpoint_meta(n).write_text(json.dumps({"timesteps": n,
+                                                               "episodes": self.log.episodes}))
+            _save_atomic(self.model.save, self.run.checkpoint_model(n))
+        return True
 
 
 def build_backend(cfg: TrainConfig) -> Backend | None:
@@ -206,16 +242,42 @@ class EpisodeLog(BaseCallback):
         self._fh.close()
 
 
+def _restore(run: RunFolder) -> str | None:
+    """A run killed before it saved ``model.zip``: its newest complete checkpoint becomes the
+    model, and ``episodes.csv`` is cut back to that checkpoint. Returns what was done."""
+    if run.model_file.is_file():
+        return None
+    steps = run.newest_checkpoint()
+    if steps is None:
+        return None
+    shutil.copyfile(run.checkpoint_model(steps), run.model_file)
+    buffer = run.checkpoint_buffer(steps)
+    if buffer.is_file():
+        shutil.copyfile(buffer, run.replay_buffer_file)
+    meta = json.loads(run.checkpoint_meta(steps).read_text())
+    if run.episodes_file.is_file():
+        lines = run.episodes_file.read_text().splitlines(keepends=True)
+        run.episodes_file.write_text("".join(lines[:1 + int(meta["episodes"])]))
+    return f"resuming from the checkpoint at step {steps} (model.zip was missing)"
+
+
 def train(cfg: TrainConfig, out: Path, resume: bool = False,
-          argv: list[str] | None = None) -> dict[str, Any]:
-    """Train (or continue) a run in ``out``; Ctrl-C saves what it has."""
+          argv: list[str] | None = None, log_line: Callable[[str], None] | None = None
+          ) -> dict[str, Any]:
+    """Train (or continue) a run in ``out``; Ctrl-C saves what it has.
+
+    Nothing is written before the backend, env and model exist; a folder left by a start that
+    failed (no model, no checkpoint) is used as if it were empty.
+    """
     run = RunFolder(Path(out))
     if resume:
-        if not run.is_run():
-            raise RunError(f"{run.path} is not a run folder (no config.yml and model.zip) to resume")
-    elif run.path.exists() and any(run.path.iterdir()):
+        if not run.is_run(allow_checkpoint=True):
+            raise RunError(f"{run.path} is not a run folder (no config.yml and model.zip or a "
+                           "checkpoint) to resume")
+    elif run.holds_other_files():
         raise RunError(f"{run.path} already holds files; pick a new --out or pass --resume {run.path}")
     cfg.validate()
+    hp = hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams)
     if cfg.torch_threads > 0:
         import torch
 
@@ -228,19 +290,29 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     labeller = build_labeller(cfg, backend, own or given)
     warm_s = time.perf_counter() - t_warm
     env = build_env(cfg, backend, labeller)
-    run.path.mkdir(parents=True, exist_ok=True)
     algo = ALGOS[cfg.algo]
     deferred_buffer = labeller is not None and cfg.algo == "ppo"
+    try:
+        run.path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        env.close()
+        raise RunError(f"cannot make the run folder {run.path}: {e.strerror}; "
+                       "pick another --out") from None
     if resume:
+        note = _restore(run)
+        if note and log_line is not None:
+            log_line(note)
         model = algo.load(run.model_file, env=env, tensorboard_log=str(run.tb))
         if deferred_buffer:
             model.rollout_buffer.__class__ = DeferredRolloutBuffer  # adds a hook, no state
+        if (cfg.save_replay_buffer and run.replay_buffer_file.is_file()
+                and hasattr(model, "replay_buffer")):
+            model.load_replay_buffer(run.replay_buffer_file)
     else:
-        run.config_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        hp = hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams)
         if deferred_buffer:
             hp["rollout_buffer_class"] = DeferredRolloutBuffer
         model = algo(env=env, seed=cfg.seed, tensorboard_log=str(run.tb), verbose=0, **hp)
+        run.config_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     with run.command_file.open("a") as fh:
         fh.write(" ".join(argv or sys.argv) + "\n")
     log = EpisodeLog(run.episodes_file)
@@ -252,8 +324,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     if bar is not None:
         callbacks.append(bar)
     if cfg.checkpoint_every > 0:
-        callbacks.append(CheckpointCallback(cfg.checkpoint_every, str(run.checkpoints),
-                                            name_prefix="model"))
+        callbacks.append(Checkpoints(run, cfg.checkpoint_every, log, cfg.save_replay_buffer))
     interrupted = False
     t0 = time.perf_counter()
     try:
@@ -262,7 +333,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        model.save(run.model_file)
+        _save_atomic(model.save, run.model_file)
+        if cfg.save_replay_buffer and getattr(model, "replay_buffer", None) is not None:
+            _save_atomic(model.save_replay_buffer, run.replay_buffer_file)
         env.close()
         if labeller is not None:
             labeller.student.save(run.student_file)

@@ -7,6 +7,7 @@ the classes.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar, Protocol
 
 from offline_llmrl.decision import Decision, DecisionRequest
@@ -40,9 +41,19 @@ def check_on_error(on_error: str) -> str:
     return on_error
 
 
+POSITIVE = ("n_threads", "n_ctx", "n_batch", "max_tokens", "max_new_tokens", "timeout_s")
+
+
 def check_options(name: str, allowed: tuple[str, ...], options: dict[str, Any]) -> None:
-    """An option the backend does not take is an error naming the ones it does."""
+    """An option the backend does not take is an error naming the ones it does; numbers are
+    finite and not negative (counts, sizes and timeouts above zero)."""
     unknown = sorted(set(options) - set(allowed))
     if unknown:
         takes = ", ".join(allowed) if allowed else "no options"
         raise BackendError(f"the {name} backend takes no option {unknown[0]!r} (it takes: {takes})")
+    for key, value in options.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        floor = "above 0" if key in POSITIVE else "at least 0"
+        if not math.isfinite(value) or value < 0 or (key in POSITIVE and value == 0):
+            raise BackendError(f"the {name} backend's {key} must be a number {floor}, got {value}")

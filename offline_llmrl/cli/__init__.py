@@ -1,7 +1,8 @@
 """The ``offline-llmrl`` command line: parses, builds configs, calls the modules below it.
 
 ``app.py`` holds the Typer app; each command module adds its commands to it; ``options.py``
-holds what they share. ``main`` prints any ``OfflineLLMRLError`` as one line and exits 2.
+holds what they share. ``main`` prints any ``OfflineLLMRLError`` as one line and exits 2 (bad
+input); 130 is an interrupted run (its model saved), 1 a run that failed.
 """
 
 from __future__ import annotations
@@ -23,3 +24,6 @@ def main() -> None:
     except OfflineLLMRLError as e:
         typer.echo(f"error: {str(e).splitlines()[0]}", err=True)
         sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(130)

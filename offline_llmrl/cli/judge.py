@@ -15,6 +15,7 @@ from offline_llmrl.cli.options import (
     NCtxOpt,
     ThreadsOpt,
     backend_options,
+    non_negative,
     positive,
 )
 
@@ -39,6 +40,7 @@ def judge(
     from offline_llmrl.rewards.judges import JUDGES
 
     positive(episodes, "--episodes")
+    non_negative(seed, "--seed")
     if backend is not None and backend not in JUDGES:
         raise CliError(f"unknown judge --backend {backend!r}; choose one of {', '.join(JUDGES)}")
     verdicts = judge_run(run, episodes, seed, backend=backend, objective=objective,

@@ -39,8 +39,8 @@ def scene_at(env_id: str, seed: int, steps: int, config: dict[str, Any]) -> Scen
     from offline_llmrl.actions import ACTION_INDEX
     from offline_llmrl.env import make_raw_env
 
-    if steps < 0:
-        raise CliError(f"--steps must be >= 0, got {steps}")
+    non_negative(steps, "--steps")
+    non_negative(seed, "--seed")
     env = make_raw_env(env_id, config)
     env.reset(seed=seed)
     for _ in range(steps):
@@ -76,6 +76,12 @@ def check_mode(mode: str) -> str:
 def positive(value: int | None, flag: str) -> int | None:
     if value is not None and value <= 0:
         raise CliError(f"{flag} must be positive, got {value}")
+    return value
+
+
+def non_negative(value: int | None, flag: str) -> int | None:
+    if value is not None and value < 0:
+        raise CliError(f"{flag} must be >= 0, got {value}")
     return value
 
 

@@ -27,6 +27,7 @@ from offline_llmrl.cli.options import (
     ThreadsOpt,
     backend_options,
     check_mode,
+    non_negative,
     positive,
     read_yaml,
     scene_at,
@@ -157,7 +158,10 @@ def train(
 
     positive(timesteps, "--timesteps")
     if resume is not None:
-        cfg = RunFolder(resume).require().load_config()
+        folder = RunFolder(resume)
+        if not folder.is_run(allow_checkpoint=True):
+            folder.require()  # says what a run folder needs
+        cfg = folder.load_config()
         cfg.timesteps = timesteps or TrainConfig.timesteps
         cfg.progress_bar = progress
         out_dir = resume
@@ -184,9 +188,13 @@ def train(
         cfg = TrainConfig.from_dict({k: v for k, v in given.items() if v is not None})
         out_dir = out or Path("runs") / (f"{cfg.env_id}__{cfg.algo}__{cfg.reward.name}__"
                                          f"{cfg.llm.backend}__{cfg.seed}")
-    summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv)
+    summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv,
+                        log_line=lambda m: typer.echo(m, err=True))
     typer.echo(json.dumps(summary, indent=2))
     typer.echo(f"run folder: {out_dir}")
+    if summary["interrupted"]:
+        typer.echo(f"interrupted; the model is saved: --resume {out_dir} continues", err=True)
+        raise typer.Exit(130)
 
 
 @app.command()
@@ -200,6 +208,7 @@ def evaluate(
     from offline_llmrl.evaluate import evaluate as run_eval
 
     positive(episodes, "--episodes")
+    non_negative(seed, "--seed")
     res = run_eval(run, episodes, seed)
     if as_json:
         typer.echo(json.dumps(res))
@@ -228,6 +237,7 @@ def probe(
     from offline_llmrl.prompts import PromptTemplate
 
     positive(states, "--states")
+    non_negative(seed, "--seed")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
     b = make_backend(backend, style=template.style,
                      **backend_options(model, threads, None, adapter, base_url))

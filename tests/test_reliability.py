@@ -1,0 +1,209 @@
+"""Nothing lost, nothing silently wrong: a killed run resumes, bad input is one line, and no
+scene the envs can make breaks the prompt or the rules."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.env import default_config, env_ids, make_raw_env
+from offline_llmrl.prompts import PromptTemplate, variants
+from offline_llmrl.scene import Scene
+
+CLI = [sys.executable, "-m", "offline_llmrl.cli"]
+TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 5000}
+
+
+def _env(tmp_path: Path) -> dict[str, str]:
+    return {**os.environ, "OFFLINE_LLMRL_CACHE": str(tmp_path / "decisions.sqlite")}
+
+
+def _cli(args: list[str], tmp_path: Path, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(CLI + args, env=_env(tmp_path), capture_output=True, text=True,
+                          timeout=timeout, cwd=tmp_path)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _start(args: list[str], tmp_path: Path) -> subprocess.Popen:
+    return subprocess.Popen(CLI + args, env=_env(tmp_path), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 240.0) -> None:
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < timeout_s, f"{path} never appeared"
+        time.sleep(0.1)
+
+
+@pytest.fixture
+def hp_file(tmp_path: Path) -> Path:
+    path = tmp_path / "hp.yml"
+    path.write_text(yaml.safe_dump(TINY))
+    return path
+
+
+def test_a_killed_run_resumes_from_its_last_checkpoint_with_its_replay_buffer(tmp_path, hp_file):
+    run = tmp_path / "run"
+    proc = _start(["train", "--backend", "rules", "--timesteps", "100000", "--checkpoint-every",
+                   "100", "--hyperparams", str(hp_file), "--no-progress", "--out", str(run)],
+                  tmp_path)
+    _wait_for(run / "checkpoints" / "model_300_steps.json", proc)
+    time.sleep(0.5)  # into the next stretch between checkpoints
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (run / "model.zip").exists()
+    steps = max(json.loads(p.read_text())["timesteps"]
+                for p in (run / "checkpoints").glob("*.json")
+                if (run / "checkpoints" / p.name.replace(".json", ".zip")).exists())
+    res = _cli(["train", "--resume", str(run), "--timesteps", "50", "--no-progress"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert f"resuming from the checkpoint at step {steps}" in res.stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["timesteps"] == steps + 50
+    rows = _rows(run / "episodes.csv")
+    before = [r for r in rows if int(r["timesteps"]) <= steps]
+    assert before and rows[:len(before)] == before  # nothing past the checkpoint before the resume
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    buffer = load_from_pkl(run / "replay_buffer.pkl")
+    # the checkpoint's buffer, continued, not refilled from 0; SB3 calls callbacks before it
+    # stores the step's transition, so a checkpoint at step N holds N - 1 of them
+    assert buffer.pos == steps - 1 + 50
+
+
+def test_ctrl_c_saves_the_model_and_exits_130(tmp_path, hp_file):
+    run = tmp_path / "run"
+    proc = _start(["train", "--backend", "rules", "--timesteps", "100000", "--checkpoint-every",
+                   "100", "--hyperparams", str(hp_file), "--no-progress", "--out", str(run)],
+                  tmp_path)
+    _wait_for(run / "checkpoints" / "model_100_steps.json", proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert (run / "model.zip").is_file() and "--resume" in err
+    assert json.loads((run / "summary.json").read_text())["interrupted"] is True
+
+
+def test_a_folder_left_by_a_failed_start_is_used_without_complaint(tmp_path, hp_file):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yml").write_text("backend: rules\n")  # what an older failed start left
+    (run / "command.txt").write_text("offline-llmrl train\n")
+    res = _cli(["train", "--backend", "rules", "--timesteps", "30", "--hyperparams", str(hp_file),
+                "--checkpoint-every", "0", "--no-progress", "--out", str(run)], tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert (run / "model.zip").is_file()
+    assert yaml.safe_load((run / "config.yml").read_text())["llm"]["backend"] == "rules"
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "notes.txt").write_text("mine")
+    res = _cli(["train", "--backend", "rules", "--out", str(tmp_path / "notes")], tmp_path)
+    assert res.returncode == 2 and "already holds files" in res.stderr
+
+
+BAD = {
+    "config-type": (["train", "--backend", "rules", "--config", "{bad_type}", "--out", "{out}"],
+                    "highway-fast-v0 config lanes_count: expected a number (default 3), got 'abc'"),
+    "config-typo": (["train", "--backend", "rules", "--config", "{typo}", "--out", "{out}"],
+                    "has no config key 'lane_count'; did you mean 'lanes_count'?"),
+    "hyperparams": (["train", "--backend", "rules", "--hyperparams", "{hp_typo}", "--out", "{out}"],
+                    "DQN takes no 'learning_rat'; did you mean 'learning_rate'?"),
+    "nan-weight": (["train", "--backend", "rules", "--c", "nan", "--out", "{out}"],
+                   "--a/--b/--c: c must be a finite number, got nan"),
+    "threads": (["train", "--backend", "llama", "--threads", "-3", "--out", "{out}"],
+                "the llama backend's n_threads must be a number above 0, got -3"),
+    "seed": (["ask", "--seed", "-1"], "--seed must be >= 0, got -1"),
+    "out": (["train", "--backend", "rules", "--out", "{unwritable}"], "cannot make the run folder"),
+    "cache": (["ask", "--backend", "llama"], "is not a decision cache"),
+    "env": (["train", "--env", "intersection-v2", "--backend", "rules", "--out", "{out}"],
+            "intersection-v2 acts with {0: 'SLOWER', 1: 'IDLE', 2: 'FASTER'}"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_is_one_line_exit_2_and_no_folder(tmp_path, case):
+    args, words = BAD[case]
+    files = {"bad_type": "lanes_count: abc\n", "typo": "lane_count: 5\n",
+             "hp_typo": "learning_rat: 0.1\n"}
+    where = {"out": str(tmp_path / "out"), "unwritable": str(tmp_path / "file" / "run")}
+    (tmp_path / "file").write_text("a file, not a folder")
+    for name, text in files.items():
+        (tmp_path / f"{name}.yml").write_text(text)
+        where[name] = str(tmp_path / f"{name}.yml")
+    env = _env(tmp_path)
+    if case == "cache":
+        Path(env["OFFLINE_LLMRL_CACHE"]).write_text("not a database " * 100)
+    res = subprocess.run(CLI + [a.format(**where) for a in args], env=env, capture_output=True,
+                         text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "out").exists()
+
+
+def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
+    """Each id `train --env` accepts runs a few steps of a shaped DQN and evaluates."""
+    from offline_llmrl.config import TrainConfig
+    from offline_llmrl.evaluate import evaluate
+    from offline_llmrl.train import train
+
+    for env_id in env_ids():
+        short = {"duration": 4} if "duration" in default_config(env_id) else {}
+        cfg = TrainConfig.from_dict({"env_id": env_id, "timesteps": 12, "hyperparams": TINY,
+                                     "checkpoint_every": 0, "progress_bar": False,
+                                     "env_config": short})
+        out = tmp_path / env_id
+        summary = train(cfg, out, argv=["test"])
+        assert summary["timesteps"] == 12
+        assert evaluate(out, episodes=1)["episodes"] == 1
+
+
+def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
+    """1,000 seeded states: 1-8 lanes, 0-100 vehicles, every offered env, every prompt variant
+    in both answer modes, decided by the rules backend."""
+    rng = random.Random(0)
+    templates = [PromptTemplate.load(v) for v in variants()]
+    rules = RulesBackend()
+    envs: dict[tuple, object] = {}
+    n = 0
+    while n < 1000:
+        env_id = rng.choice(env_ids())
+        keys = default_config(env_id)
+        config = {k: v for k, v in (("lanes_count", rng.choice((1, 2, 3, 5, 8))),
+                                    ("vehicles_count", rng.choice((0, 30, 100))),
+                                    ("duration", 12)) if k in keys}
+        key = (env_id, *sorted(config.items()))
+        if key not in envs:
+            envs[key] = make_raw_env(env_id, config)
+        env = envs[key]
+        env.reset(seed=rng.randrange(1 << 20))
+        for _ in range(rng.randrange(1, 12)):
+            scene = Scene.from_env(env)
+            for tpl in templates:
+                for mode in ("one", "two"):
+                    d = rules.decide(tpl.render(scene, rng.choice((None, "IDLE", "FASTER")), mode))
+                    assert d.best in scene.available_actions
+            n += 1
+            _, _, term, trunc, _ = env.step(rng.randrange(5))
+            if term or trunc:
+                break
+    for env in envs.values():
+        env.close()
+    assert n >= 1000
