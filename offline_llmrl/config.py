@@ -120,19 +120,22 @@ class TrainConfig:
             raise RunError(f"{where}: expected a mapping of run settings")
         known = {f.name for f in fields(cls)}
         out: dict[str, Any] = {}
+        legacy = False
         for key, value in copy.deepcopy(data).items():
             if key in _SECTIONS and isinstance(value, dict):
                 out.setdefault(key, {}).update(value)
             elif key in _LEGACY:
                 section, name = _LEGACY[key]
                 out.setdefault(section, {})[name] = value
-                # written before the reward student: every step asked the LLM
-                out.setdefault("llm", {}).setdefault("budget", 1.0)
+                legacy = True
             elif key in known:
                 out[key] = value
             else:
                 raise RunError(f"{where}: unknown setting {key!r}; known: "
                                f"{', '.join(sorted(known | set(_LEGACY)))}")
+        llm = out.get("llm", {})
+        if legacy and llm.get("backend", LLMConfig.backend) in LLM_BACKENDS:
+            llm.setdefault("budget", 1.0)  # written before the reward student: every step asked
         for name, section_cls in _SECTIONS.items():
             allowed = {f.name for f in fields(section_cls)}
             unknown = sorted(set(out.get(name, {})) - allowed)

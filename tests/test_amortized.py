@@ -220,3 +220,13 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     assert again["reward_student"]["student_labels"] >= labels
     saved = json.loads((run / "summary.json").read_text())
     assert saved["reward_student"]["student_labels"] == again["reward_student"]["student_labels"]
+
+
+def test_warm_up_labels_states_before_training():
+    backend = Slow(0.0)
+    labeller = AmortizedLabeller(backend, RewardStudent("t"), TEMPLATE)
+    requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(40)]
+    labeller.warm_up(requests)
+    assert labeller.student.labels == 40 == backend.calls == labeller.warmup["calls"]
+    assert labeller.student.updates == 200
+    assert labeller.steps == labeller.calls == 0  # the budget counts training steps only

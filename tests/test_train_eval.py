@@ -24,7 +24,8 @@ TINY = {
     "ppo": {"policy_kwargs": {"net_arch": [8]}, "n_steps": 32, "batch_size": 16, "n_epochs": 1},
 }
 HEADER = ["episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
-          "llm_invalid", "lane_changes", "mean_speed", "collision", "wall_s"]
+          "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
+          "from_cache", "from_student", "wall_s"]
 METRICS = {"episodes", "mean_env_reward", "std_env_reward", "collision_rate", "mean_speed",
            "lane_changes_per_episode", "mean_time_headway", "mean_episode_length",
            "rules_agreement"}
@@ -91,6 +92,10 @@ def test_episode_log(run):
         assert r["collision"] in ("0", "1")
         env_ret, shaped = float(r["env_return"]), float(r["shaped_return"])
         agreement = float(r["llm_agreement"])
+        sources = [int(r[k]) for k in ("from_llm", "from_cache", "from_student")]
+        # the rules backend answers each step itself; the env reward asks nobody
+        assert sources == ([0, 0, 0] if cfg.reward.name == "env" else [length, 0, 0])
+        assert int(r["llm_calls"]) == sources[0]
         if cfg.reward.name == "env":
             assert shaped == env_ret
             assert math.isnan(agreement)

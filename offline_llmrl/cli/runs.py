@@ -148,7 +148,11 @@ def train(
                                         help="start from this run folder's reward student"),
     checkpoint_every: int = typer.Option(None, help="steps between checkpoints (0: none; "
                                          "default: 5000)"),
-    resume: Path = typer.Option(None, help="continue this run folder for --timesteps more"),
+    save_replay_buffer: bool = typer.Option(None, "--save-replay-buffer/--no-save-replay-buffer",
+                                            help="DQN: save the replay buffer with the model and "
+                                            "each checkpoint, for resume (default: on)"),
+    resume: Path = typer.Option(None, help="continue this run folder for --timesteps more "
+                                "(from its newest checkpoint if it was killed)"),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
 ):
     """Train an agent; the run folder holds the model, config, logs and checkpoints."""
@@ -175,6 +179,7 @@ def train(
             "env_id": env, "algo": algo, "timesteps": timesteps, "seed": seed,
             "env_config": read_yaml(config), "hyperparams": read_yaml(hyperparams, "SB3 settings"),
             "checkpoint_every": checkpoint_every, "progress_bar": progress,
+            "save_replay_buffer": save_replay_buffer,
             "reward": {k: v for k, v in (("name", reward), ("objective", objective),
                                          ("weights", weights), ("proxy_weights", proxy)) if v},
             "llm": {"backend": name, "prompt": default_prompt(prompt, name, model, adapter),

@@ -131,6 +131,11 @@ class AmortizedLabeller:
             self._learn(p.x, p.mask, d)
         return out
 
+    def in_time(self) -> None:
+        """The LLM's answer reached its own step: that step's reward came from the LLM."""
+        self.sources["student"] -= 1
+        self.sources["llm"] += 1
+
     def _learn(self, x: np.ndarray, mask: np.ndarray, d: Decision) -> None:
         if not d.valid:
             return

@@ -91,6 +91,7 @@ class LLMRewardWrapper(gym.Wrapper):
             self.stats.llm_calls += 1
             if pending.ticket in arrived:
                 decision, source = arrived.pop(pending.ticket), "llm"
+                self.labeller.in_time()
             else:
                 self._open[pending.ticket] = step
         self._correct(arrived)
