@@ -199,8 +199,8 @@ class LabelProgress(BaseCallback):
         if self.bar is not None and self.n_calls % self.every == 0:
             lab = self.labeller
             audit = lab.audit_agreement
-            self.bar.pbar.set_postfix_str(
-                f"LLM {lab.calls / max(lab.steps, 1):.1%} of steps, audit "
+            self.bar.pbar.set_description_str(
+                f"LLM {lab.calls / max(lab.steps, 1):.1%}, audit "
                 f"{'-' if audit is None else f'{audit:.2f}'} ({lab.audits})", refresh=False)
         return True
 
