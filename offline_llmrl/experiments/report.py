@@ -23,6 +23,7 @@ from offline_llmrl.experiments.grid import (
     find_video,
     load_experiment,
     run_dir,
+    train_config,
 )
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.video import record_episode
@@ -130,8 +131,10 @@ def _tables(grid: Grid, rows: list[dict[str, Any]]) -> list[tuple[str, list[str]
 
 
 def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
-    steps = sorted({int(c.config.get("timesteps", 0)) for c in grid.cells})
-    backends = sorted({str(c.config.get("backend", "rules")) for c in grid.cells})
+    cfgs = [train_config(c, grid.seeds[0]) for c in grid.cells]
+    steps = sorted({c.timesteps for c in cfgs})
+    backends = sorted({f"{c.llm.backend} ({c.llm.prompt})" if c.llm.backend != "none" else "none"
+                       for c in cfgs})
     total = len(grid.cells) * len(grid.seeds)
     return (f"{len(rows)} of {total} runs finished ({len(grid.cells)} cells x seeds "
             f"{', '.join(map(str, grid.seeds))}); {'/'.join(map(str, steps))} training steps; "
