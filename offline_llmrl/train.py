@@ -147,6 +147,7 @@ class DeferredLabels(BaseCallback):
         super().__init__()
         self.env = env
         self.where: dict[int, int] = {}  # step id -> buffer position
+        self.newest = 0  # the last step id stored
         self.applied = self.expired = 0
 
     def _init_callback(self) -> None:
@@ -155,7 +156,8 @@ class DeferredLabels(BaseCallback):
             buffer.before_returns = self.finish_rollout
 
     def _buffer(self) -> Any:
-        return getattr(self.model, "replay_buffer", None) or self.model.rollout_buffer
+        replay = getattr(self.model, "replay_buffer", None)
+        return self.model.rollout_buffer if replay is None else replay
 
     def _on_rollout_start(self) -> None:
         if isinstance(self._buffer(), RolloutBuffer):
@@ -165,13 +167,13 @@ class DeferredLabels(BaseCallback):
         buffer = self._buffer()
         for info in self.locals.get("infos", []):
             if "llm_step" in info:  # SB3 stores this step's transition at buffer.pos next
-                self.where[info["llm_step"]] = buffer.pos
+                self.newest = info["llm_step"]
+                self.where[self.newest] = buffer.pos
         self._apply(buffer)
         return True
 
     def _apply(self, buffer: Any) -> None:
-        size = buffer.buffer_size
-        newest = max(self.where, default=0)
+        size, newest = buffer.buffer_size, self.newest
         for step, reward in self.env.take_corrections():
             pos = self.where.get(step)
             if pos is None or newest - step >= size:
