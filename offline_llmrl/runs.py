@@ -164,9 +164,3 @@ class RunFolder:
                 f"last{last}_shaped_return": mean("shaped_return"),
                 f"last{last}_llm_agreement": mean("llm_agreement"),
                 f"last{last}_collision": mean("collision")}
-
-
-def load_run(run: str | Path) -> tuple[TrainConfig, Path]:
-    """A run folder's config and model file; a clear error where it is not one."""
-    folder = RunFolder(Path(run)).require()
-    return folder.load_config(), folder.model_file

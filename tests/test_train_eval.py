@@ -15,7 +15,7 @@ from offline_llmrl.backends.rules import rank
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.env import EnvError, make_raw_env
 from offline_llmrl.evaluate import evaluate, evaluate_policy
-from offline_llmrl.runs import ALGOS, load_run
+from offline_llmrl.runs import ALGOS, RunFolder
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene
 from offline_llmrl.train import build_backend, build_env, train
 
@@ -71,9 +71,9 @@ def test_run_folder(run):
     assert not (out / "checkpoints").exists()
     assert (out / "command.txt").read_text() == f"offline-llmrl train --algo {cfg.algo}\n"
     assert yaml.safe_load((out / "config.yml").read_text())["reward"]["name"] == cfg.reward.name
-    loaded, model_file = load_run(out)
-    assert loaded == cfg
-    model = ALGOS[cfg.algo].load(model_file, device="cpu")
+    folder = RunFolder(out).require()
+    assert folder.load_config() == cfg
+    model = ALGOS[cfg.algo].load(folder.model_file, device="cpu")
     assert model.num_timesteps == summary["timesteps"] == STEPS
 
 
@@ -156,7 +156,7 @@ def test_resume_adds_timesteps(trained_run, tmp_path):
     shutil.copytree(trained_run, out)
     config_before = (out / "config.yml").read_bytes()
     _, rows_before = read_rows(out / "episodes.csv")
-    cfg, _ = load_run(out)
+    cfg = RunFolder(out).load_config()
     cfg.timesteps = 32
     summary = train(cfg, out, resume=True, argv=["offline-llmrl", "train", "--resume", str(out)])
     assert summary["timesteps"] == STEPS + 32
