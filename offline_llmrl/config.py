@@ -50,7 +50,7 @@ class RewardConfig:
 class LLMConfig:
     """Who decides (or judges) and from which prompt."""
 
-    backend: str = "rules"  # none | rules | llama | openai | transformers
+    backend: str = "rules"  # none | rules | lookahead | llama | openai | transformers
     prompt: str = "default"  # prompt variant name or folder
     scene: str | None = None  # scene text: paper | compact; None: the variant's own
     options: dict[str, Any] = field(default_factory=dict)  # the backend's options: model, ...

@@ -126,10 +126,15 @@ class Scene:
         side = sorted(network.all_side_lanes(ego_lane_index), key=lambda li: li[2])
         ids = {id(v): i for i, v in enumerate(road.vehicles)}
         lanes = []
+        merging: dict[str, int] = {}  # neighbours changing lane: id -> the lane they move to
         for lane_index in side:
             lane = network.get_lane(lane_index)
             s_ego = lane.local_coordinates(ego.position)[0]
             front, rear = road.neighbour_vehicles(ego, lane_index)
+            for v in (front, rear):
+                to = getattr(v, "target_lane_index", None)
+                if v is not None and to is not None and to[2] != v.lane_index[2]:
+                    merging[f"veh{ids.get(id(v), -1)}"] = int(to[2])
             lanes.append(
                 LaneView(
                     index=lane_index[2],
@@ -146,7 +151,20 @@ class Scene:
             safety=assess(ego_v, lanes_t, headways),
             available_actions=available,
             crashed=bool(ego.crashed),
+            extra=_controls(ego, merging),
         )
+
+
+def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:
+    """What the look-ahead needs beyond the text: the ego's tracked and allowed speeds, and
+    which neighbours are changing lane (not part of the JSON form or any prompt)."""
+    out: dict[str, Any] = {"merging": merging}
+    if getattr(ego, "target_speed", None) is not None:
+        out["target_speed"] = float(ego.target_speed)
+    speeds = getattr(ego, "target_speeds", None)
+    if speeds is not None:
+        out["target_speeds"] = tuple(float(s) for s in speeds)
+    return out
 
 
 def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, int]) -> Neighbour | None:

@@ -19,7 +19,7 @@ import yaml
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 
-from offline_llmrl.backends import Backend, make_backend
+from offline_llmrl.backends import LLM_BACKENDS, Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.paths import cache_path, data_dir
@@ -87,7 +87,7 @@ def build_backend(cfg: TrainConfig) -> Backend | None:
     """The per-step decision backend of a run (under the decision cache where it pays)."""
     llm = cfg.llm
     backend = make_backend(llm.backend, style=cfg.template.style, **llm.options)
-    if backend is not None and llm.cache and llm.backend != "rules":
+    if backend is not None and llm.cache and llm.backend in LLM_BACKENDS:
         backend = CachedBackend(backend, DecisionCache(cache_path()))
     return backend
 

@@ -11,17 +11,21 @@ from typing import Any
 
 from offline_llmrl.backends.base import Backend, BackendError, CompletionError, check_options
 from offline_llmrl.backends.llama import LlamaBackend
+from offline_llmrl.backends.lookahead import LookaheadBackend
 from offline_llmrl.backends.openai_chat import OpenAIBackend
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.backends.transformers_hf import TransformersBackend
 
 NONE = "none"  # no backend: the env reward only
-REGISTRY: dict[str, type] = {c.name: c for c in (RulesBackend, LlamaBackend, OpenAIBackend,
-                                                 TransformersBackend)}
+REGISTRY: dict[str, type] = {c.name: c for c in (RulesBackend, LookaheadBackend, LlamaBackend,
+                                                 OpenAIBackend, TransformersBackend)}
 BACKENDS = (NONE, *REGISTRY)
-LLM_BACKENDS = tuple(n for n in REGISTRY if n != "rules")  # the ones that run a language model
+# the ones that run a language model (cached, amortized, can judge); the others are rules that
+# read the scene and answer in microseconds
+LLM_BACKENDS = tuple(n for n, c in REGISTRY.items() if getattr(c, "language_model", True))
+RULE_BACKENDS = tuple(n for n in REGISTRY if n not in LLM_BACKENDS)
 
-__all__ = ["BACKENDS", "LLM_BACKENDS", "NONE", "REGISTRY", "Backend", "BackendError",
+__all__ = ["BACKENDS", "LLM_BACKENDS", "NONE", "REGISTRY", "RULE_BACKENDS", "Backend", "BackendError",
            "CompletionError", "backend_class", "make_backend"]
 
 

@@ -57,6 +57,7 @@ class RulesBackend:
 
     name = "rules"
     options: tuple[str, ...] = ()
+    language_model = False
 
     def __init__(self, style: str = "default") -> None:
         if style not in STYLES:

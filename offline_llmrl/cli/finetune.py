@@ -12,7 +12,7 @@ from offline_llmrl.cli.app import app
 
 @app.command()
 def finetune(
-    teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules) | "
+    teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules) | lookahead | "
                                               "llama | openai | transformers"),
     teacher_model: str = typer.Option(None, help="the teacher's GGUF file (llama), "
                                                  "checkpoint (transformers) or model name "

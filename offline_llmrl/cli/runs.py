@@ -63,7 +63,7 @@ def describe(
 
 @app.command()
 def ask(
-    backend: str = typer.Option("rules", help="rules | llama | openai | transformers"),
+    backend: str = typer.Option("rules", help="rules | lookahead | llama | openai | transformers"),
     env: str = EnvOpt,
     seed: int = 0,
     steps: int = 0,
@@ -83,7 +83,7 @@ def ask(
     as_json: bool = JsonOpt,
 ):
     """Ask a backend for its decision on one scene."""
-    from offline_llmrl.backends import make_backend
+    from offline_llmrl.backends import LLM_BACKENDS, make_backend
     from offline_llmrl.cache import CachedBackend, DecisionCache
     from offline_llmrl.paths import cache_path
     from offline_llmrl.prompts import PromptTemplate
@@ -95,7 +95,7 @@ def ask(
     b = make_backend(backend, style=template.style,
                      **backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
                                        n_batch, reasoning_tokens))
-    if not no_cache and backend != "rules":
+    if not no_cache and backend in LLM_BACKENDS:
         b = CachedBackend(b, DecisionCache(cache_path()))
     d = b.decide(template.render(snap, None, check_mode(mode)))
     if as_json:
@@ -106,7 +106,7 @@ def ask(
 
 @app.command()
 def train(
-    backend: str = typer.Option(None, help="none | rules | llama | openai | transformers "
+    backend: str = typer.Option(None, help="none | rules | lookahead | llama | openai | transformers "
                                 "(default: rules)"),
     reward: str = typer.Option(None, help="env | absolute | next-best | combined | proxy "
                                "(default: combined)"),
@@ -224,7 +224,7 @@ def evaluate(
 
 @app.command()
 def probe(
-    backend: str = typer.Option("llama", help="rules | llama | openai | transformers"),
+    backend: str = typer.Option("llama", help="rules | lookahead | llama | openai | transformers"),
     model: Path = ModelOpt,
     adapter: str = AdapterOpt,
     base_url: str = BaseUrlOpt,

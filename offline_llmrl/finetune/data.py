@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from offline_llmrl.actions import ACTION_INDEX, ACTIONS
-from offline_llmrl.backends import REGISTRY, make_backend
-from offline_llmrl.backends.rules import STYLES, RulesBackend, rank
+from offline_llmrl.backends import REGISTRY, RULE_BACKENDS, backend_class, make_backend
+from offline_llmrl.backends.rules import STYLES, rank
 from offline_llmrl.cache import CachedBackend, DecisionCache
 from offline_llmrl.decision import answer_grammar
 from offline_llmrl.errors import OfflineLLMRLError
@@ -125,7 +125,8 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
                   options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Each student variant's teacher.
 
-    ``rules``: the rules backend of the variant's style, on the student prompt. Any other
+    ``rules`` or ``lookahead``: that backend in the variant's style, on the student prompt
+    (they read the scene, not the text). Any other
     backend (one instance, its answers cached like a training run's) reads ``prompt``:
     ``paper`` (default), the paper-length variant of the same style (``default``,
     ``conservative``, ``aggressive``), which a capable model reads best; or ``student``, the
@@ -133,8 +134,8 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
     """
     if teacher not in TEACHERS:
         raise FinetuneError(f"unknown teacher {teacher!r}; choose from {', '.join(TEACHERS)}")
-    if teacher == "rules":
-        return {v: RulesBackend(style=teacher_style(v)) for v in variants}
+    if teacher in RULE_BACKENDS:
+        return {v: backend_class(teacher)(style=teacher_style(v)) for v in variants}
     prompt = prompt or "paper"
     if prompt not in TEACHER_PROMPTS:
         raise FinetuneError(f"unknown teacher prompt {prompt!r}; choose from "

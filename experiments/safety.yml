@@ -1,0 +1,49 @@
+# Safety: can a shaped reward make DQN safer than the env reward at HighwayEnv's own length?
+# Full length by default (20k steps, about 8-10 minutes a run on 2 cores); --timesteps 2000
+# for a quick look. The cells name their backends: do not pass --backend to this grid.
+name: safety
+title: "Safety: shaped rewards against the env reward at 20k steps"
+description: >
+  DQN on the env reward against DQN on shaped rewards from the rules backend (the current
+  headway only) and the look-ahead backend (each action projected a few seconds ahead), with
+  the combined reward's collision weight b and LLM weight c swept one at a time. Every agent
+  is evaluated on the unshaped env with fixed seeds.
+seeds: [0, 1, 2]
+episodes: 5
+eval_seed: 100
+defaults:
+  env_id: highway-fast-v0
+  timesteps: 20000
+  algo: dqn
+  checkpoint_every: 0
+hyperparams: {}
+cells:
+  - name: dqn-env
+    label: DQN, env reward
+    reward: {name: env}
+    llm: {backend: none}
+  - name: combined-rules
+    label: "combined, rules (a=b=c=1, the paper's weights)"
+    reward: {name: combined}
+    llm: {backend: rules}
+  - name: combined-lookahead
+    label: "combined, look-ahead (a=b=c=1)"
+    reward: {name: combined}
+    llm: {backend: lookahead}
+  - name: combined-lookahead-b4
+    label: "combined, look-ahead, collision weight b=4"
+    reward: {name: combined, weights: {b: 4.0}}
+    llm: {backend: lookahead}
+  - name: combined-lookahead-c3
+    label: "combined, look-ahead, LLM weight c=3"
+    reward: {name: combined, weights: {c: 3.0}}
+    llm: {backend: lookahead}
+  - name: next-best-lookahead
+    label: "next-best, look-ahead"
+    reward: {name: next-best}
+    llm: {backend: lookahead}
+tables:
+  - title: "Safety: shaped rewards against the env reward"
+    metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,
+              mean_time_headway, share_headway_under_1s, rules_agreement, train_wall_s]
+figures: [learning_curves, eval_reward, behaviour]

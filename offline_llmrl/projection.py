@@ -1,0 +1,185 @@
+"""What happens next: each available action followed by a few seconds of plain continuation.
+
+The look-ahead backend ranks actions by these projections. Pure and deterministic: the ego
+follows highway-env's own controllers (first-order speed response towards the meta-action's
+target speed, a lane change that leaves the old lane after about a second), neighbours keep
+their speed, and a neighbour that is changing lane (``Scene.extra["merging"]``) counts in both
+lanes. No env copy is stepped, so a projection costs well under a millisecond.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from offline_llmrl.scene import VEHICLE_LENGTH, Neighbour, Scene
+
+KP_A = 1 / 0.6  # [1/s], highway-env's ControlledVehicle speed gain
+DEFAULT_TARGET_SPEEDS = (20.0, 25.0, 30.0)  # [m/s], MDPVehicle's
+DT = 0.25  # [s] projection step
+ENTER_TARGET_S = 0.4  # [s] a lane change occupies the target lane from here on
+LEAVE_ORIGIN_S = 1.2  # [s] and the old lane until here
+MERGE_ENTER_S = 0.5  # [s] a neighbour changing lane occupies its target lane from here on
+
+
+@dataclass(frozen=True)
+class Horizon:
+    """A style's look-ahead: how far, and which margins count as unsafe."""
+
+    seconds: float = 3.0  # projection length
+    ttc: float = 4.0  # [s] time to collision below this costs
+    headway: float = 1.0  # [s] time headway (gap / own speed) below this costs
+    rear: float = 1.0  # [s] time gap of a car behind in a lane the ego enters
+
+
+STYLE_HORIZONS: dict[str, Horizon] = {
+    "default": Horizon(),
+    "refined": Horizon(),
+    "conservative": Horizon(seconds=4.0, ttc=6.0, headway=1.5, rear=1.5),
+    "aggressive": Horizon(seconds=2.5, ttc=2.5, headway=0.6, rear=0.6),
+}
+
+# cost weights: a crash outweighs every margin; margins outweigh speed
+CRASH = 100.0
+TTC = 2.0
+HEADWAY = 1.0
+REAR = 1.0
+SPEED = 0.5
+LANE_CHANGE = 0.05  # a lane change that gains nothing loses to keeping the lane
+
+
+@dataclass(frozen=True)
+class Projection:
+    """One action's projected outcome; ``cost`` ranks (lower is better)."""
+
+    action: str
+    crash_s: float | None  # time of the first projected contact, None if none
+    min_ttc: float | None  # [s] smallest time to collision with the car ahead (None: never closing)
+    min_headway: float | None  # [s] smallest time headway (None: nobody ahead)
+    min_rear_gap: float | None  # [s] smallest time gap of a car behind in an entered lane
+    mean_speed: float  # [m/s]
+    cost: float
+
+    @property
+    def crashes(self) -> bool:
+        return self.crash_s is not None
+
+
+def target_speeds(scene: Scene) -> tuple[float, ...]:
+    speeds = scene.extra.get("target_speeds")
+    return tuple(float(s) for s in speeds) if speeds else DEFAULT_TARGET_SPEEDS
+
+
+def _speed_index(speed: float, speeds: tuple[float, ...]) -> int:
+    """MDPVehicle.speed_to_index: the closest allowed speed on a uniform grid."""
+    if len(speeds) < 2:
+        return 0
+    x = (speed - speeds[0]) / (speeds[-1] - speeds[0])
+    return int(min(max(round(x * (len(speeds) - 1)), 0), len(speeds) - 1))
+
+
+def target_speed(scene: Scene, action: str) -> float:
+    """The speed the ego tracks after ``action`` (FASTER/SLOWER step from the current speed)."""
+    speeds = target_speeds(scene)
+    here = _speed_index(scene.ego.speed, speeds)
+    if action == "FASTER":
+        return speeds[min(here + 1, len(speeds) - 1)]
+    if action == "SLOWER":
+        return speeds[max(here - 1, 0)]
+    current = scene.extra.get("target_speed")
+    return float(current) if current is not None else speeds[here]
+
+
+def target_lane(scene: Scene, action: str) -> int:
+    if action == "LANE_LEFT" and scene.lane(scene.ego.lane - 1) is not None:
+        return scene.ego.lane - 1
+    if action == "LANE_RIGHT" and scene.lane(scene.ego.lane + 1) is not None:
+        return scene.ego.lane + 1
+    return scene.ego.lane
+
+
+def _obstacles(scene: Scene) -> dict[int, list[tuple[float, float, float]]]:
+    """Per lane: ``(x0, speed, enters_at)`` of each neighbour, x0 relative to the ego (+ ahead)."""
+    merging: dict[str, int] = scene.extra.get("merging", {})
+    out: dict[int, list[tuple[float, float, float]]] = {lv.index: [] for lv in scene.lanes}
+
+    def add(nb: Neighbour | None, sign: float, lane: int) -> None:
+        if nb is None:
+            return
+        out[lane].append((sign * nb.distance, nb.speed, 0.0))
+        to = merging.get(nb.id)
+        if to is not None and to in out and to != lane:
+            out[to].append((sign * nb.distance, nb.speed, MERGE_ENTER_S))
+
+    for lv in scene.lanes:
+        add(lv.ahead, 1.0, lv.index)
+        add(lv.behind, -1.0, lv.index)
+    return out
+
+
+def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projection:
+    """Follow ``action`` for ``horizon.seconds`` and score what happens."""
+    lane0, lane1 = scene.ego.lane, target_lane(scene, action)
+    v_target = target_speed(scene, action)
+    obstacles = _obstacles(scene)
+    v, x, t = scene.ego.speed, 0.0, 0.0
+    crash_s = min_ttc = min_hw = min_rear = None
+    margin_cost = speed_sum = 0.0
+    n = 0
+    while t < horizon.seconds - 1e-9:
+        v += KP_A * (v_target - v) * DT
+        v = max(v, 0.0)
+        x += v * DT
+        t += DT
+        n += 1
+        speed_sum += v
+        lanes = {lane1} if lane1 == lane0 else set()
+        if lane1 != lane0:
+            if t >= ENTER_TARGET_S:
+                lanes.add(lane1)
+            if t < LEAVE_ORIGIN_S:
+                lanes.add(lane0)
+        worst_ttc = worst_hw = worst_rear = 0.0
+        for lane in lanes:
+            for x0, vo, enters in obstacles.get(lane, ()):
+                if t < enters:
+                    continue
+                gap = x0 + vo * t - x  # + : the other car is ahead
+                if gap <= 0 and lane == lane0:
+                    continue  # a car behind in the own lane brakes for the ego (IDM)
+                if abs(gap) < VEHICLE_LENGTH and crash_s is None:
+                    crash_s = t
+                free = abs(gap) - VEHICLE_LENGTH
+                if gap > 0:  # ahead
+                    if v > 0.1:
+                        hw = max(free, 0.0) / v
+                        min_hw = hw if min_hw is None else min(min_hw, hw)
+                        worst_hw = max(worst_hw, 1 - hw / horizon.headway)
+                    closing = v - vo
+                    if closing > 0:
+                        ttc = max(free, 0.0) / closing
+                        min_ttc = ttc if min_ttc is None else min(min_ttc, ttc)
+                        worst_ttc = max(worst_ttc, 1 - ttc / horizon.ttc)
+                elif vo > 0.1:  # a car behind in the lane the ego moves into
+                    rear = max(free, 0.0) / vo
+                    min_rear = rear if min_rear is None else min(min_rear, rear)
+                    worst_rear = max(worst_rear, 1 - rear / horizon.rear)
+        margin_cost += (TTC * worst_ttc + HEADWAY * worst_hw + REAR * worst_rear) * DT
+    speeds = target_speeds(scene)
+    span = max(speeds[-1] - speeds[0], 1e-9)
+    mean_v = speed_sum / max(n, 1)
+    cost = margin_cost / horizon.seconds + SPEED * max(0.0, (speeds[-1] - mean_v) / span)
+    if crash_s is not None:
+        cost += CRASH * (1.0 + (horizon.seconds - crash_s) / horizon.seconds)
+    if lane1 != lane0:
+        cost += LANE_CHANGE
+    return Projection(action, crash_s, min_ttc, min_hw, min_rear, mean_v, cost)
+
+
+PREFERENCE = ("IDLE", "FASTER", "SLOWER", "LANE_LEFT", "LANE_RIGHT")  # ties, in this order
+
+
+def rank_projections(scene: Scene, horizon: Horizon = Horizon()) -> list[Projection]:
+    """The available actions' projections, best (lowest cost) first; ties keep ``PREFERENCE``."""
+    avail = [a for a in PREFERENCE if a in scene.available_actions]
+    projections = [project(scene, a, horizon) for a in avail]
+    return sorted(projections, key=lambda p: (round(p.cost, 9), PREFERENCE.index(p.action)))
