@@ -45,6 +45,8 @@ HEADWAY = 1.0
 REAR = 1.0
 SPEED = 0.5
 LANE_CHANGE = 0.05  # a lane change that gains nothing loses to keeping the lane
+TIGHT = 0.5  # a margin short by less than this share is tight, more is very tight
+LEVELS = ("clear", "tight", "very tight", "crash")
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,16 @@ class Projection:
     min_headway: float | None  # [s] smallest time headway (None: nobody ahead)
     min_rear_gap: float | None  # [s] smallest time gap of a car behind in an entered lane
     mean_speed: float  # [m/s]
-    cost: float
+    margin: float  # worst shortfall below a margin over the projection, 0 (none) to 1
+    cost: float  # the weighted sum (crash, margins integrated over time, speed lost)
+    lane_change: bool = False
+
+    @property
+    def level(self) -> int:
+        """0 clear, 1 tight (a margin short by under half), 2 very tight, 3 crash."""
+        if self.crash_s is not None:
+            return 3
+        return 0 if self.margin <= 0 else (1 if self.margin < TIGHT else 2)
 
     @property
     def crashes(self) -> bool:
@@ -123,7 +134,7 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
     obstacles = _obstacles(scene)
     v, x, t = scene.ego.speed, 0.0, 0.0
     crash_s = min_ttc = min_hw = min_rear = None
-    margin_cost = speed_sum = 0.0
+    margin_cost = speed_sum = worst = 0.0
     n = 0
     while t < horizon.seconds - 1e-9:
         v += KP_A * (v_target - v) * DT
@@ -164,6 +175,7 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
                     min_rear = rear if min_rear is None else min(min_rear, rear)
                     worst_rear = max(worst_rear, 1 - rear / horizon.rear)
         margin_cost += (TTC * worst_ttc + HEADWAY * worst_hw + REAR * worst_rear) * DT
+        worst = max(worst, worst_ttc, worst_hw, worst_rear)
     speeds = target_speeds(scene)
     span = max(speeds[-1] - speeds[0], 1e-9)
     mean_v = speed_sum / max(n, 1)
@@ -172,14 +184,31 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
         cost += CRASH * (1.0 + (horizon.seconds - crash_s) / horizon.seconds)
     if lane1 != lane0:
         cost += LANE_CHANGE
-    return Projection(action, crash_s, min_ttc, min_hw, min_rear, mean_v, cost)
+    return Projection(action, crash_s, min_ttc, min_hw, min_rear, mean_v, round(worst, 6),
+                      cost, lane1 != lane0)
 
 
-PREFERENCE = ("IDLE", "FASTER", "SLOWER", "LANE_LEFT", "LANE_RIGHT")  # ties, in this order
+PREFERENCE = ("FASTER", "IDLE", "LANE_LEFT", "LANE_RIGHT", "SLOWER")  # ties, in this order
+
+
+def _room(scene: Scene, lane: int) -> float:
+    lv = scene.lane(lane)
+    return lv.ahead.distance if lv is not None and lv.ahead is not None else 1e6
 
 
 def rank_projections(scene: Scene, horizon: Horizon = Horizon()) -> list[Projection]:
-    """The available actions' projections, best (lowest cost) first; ties keep ``PREFERENCE``."""
+    """The available actions' projections, best first.
+
+    Lexicographic, so that a text with each action's level (clear, tight, very tight, crash)
+    and which lane has most room carries the whole decision: the lowest level first (among
+    crashes, the latest), then the most speed kept, then keeping the lane, then the lane with
+    more free road ahead, then ``PREFERENCE``.
+    """
     avail = [a for a in PREFERENCE if a in scene.available_actions]
     projections = [project(scene, a, horizon) for a in avail]
-    return sorted(projections, key=lambda p: (round(p.cost, 9), PREFERENCE.index(p.action)))
+
+    def key(p: Projection) -> tuple:
+        return (p.level, -(p.crash_s or 0.0), -round(p.mean_speed, 1), p.lane_change,
+                -_room(scene, target_lane(scene, p.action)), PREFERENCE.index(p.action))
+
+    return sorted(projections, key=key)
