@@ -15,6 +15,7 @@ from offline_llmrl.actions import ACTION_TEXT
 from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import data_dir
+from offline_llmrl.projection import LEVELS, STYLE_HORIZONS, Horizon, rank_projections
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
     STYLE_HEADWAYS,
@@ -29,7 +30,7 @@ from offline_llmrl.scene import (
 
 PARTS = ("system", "rules", "cautions", "format_one", "format_two", "last_action", "examples")
 OPTIONAL_PARTS = {"examples"}  # worked examples in the cached prefix; most variants have none
-SCENE_FORMATS = ("paper", "compact")
+SCENE_FORMATS = ("paper", "compact", "lookahead")
 PLACEHOLDERS = {"last_action", "last_action_text"}
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
@@ -94,6 +95,18 @@ class PromptTemplate:
         """The style's headways: the compact scene marks each action's safety with them."""
         return STYLE_HEADWAYS.get(self.style, DEFAULT_HEADWAYS)
 
+    @property
+    def horizon(self) -> Horizon:
+        """The style's look-ahead: the ``lookahead`` scene marks each action with it."""
+        return STYLE_HORIZONS.get(self.style, Horizon())
+
+    def scene_text(self, scene: Scene) -> list[str]:
+        if self.scene_format == "paper":
+            return ["Here is the current scenario:\n" + describe(scene), available_actions_text(scene)]
+        if self.scene_format == "lookahead":
+            return [describe_lookahead(scene, self.horizon)]
+        return [describe_compact(scene, self.headways)]
+
     def fixed_prefix(self, mode: str) -> str:
         fmt = self.parts["format_two" if mode == "two" else "format_one"]
         fixed = [self.parts["system"], self.parts["rules"], self.parts["cautions"], fmt,
@@ -108,8 +121,7 @@ class PromptTemplate:
                 _fill(self.parts["last_action"],
                       {"last_action": last, "last_action_text": ACTION_TEXT[last]}),
             ]
-            + (["Here is the current scenario:\n" + describe(scene), available_actions_text(scene)]
-               if self.scene_format == "paper" else [describe_compact(scene, self.headways)])
+            + self.scene_text(scene)
         )
         messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
         return DecisionRequest(messages=messages, scene=scene, mode=mode, variant=self.name,
@@ -238,19 +250,7 @@ def describe_compact(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> str
     the rules decide on.
     """
     ego = scene.ego
-    lines = [f"Ego: lane_{ego.lane} of {len(scene.lanes)} lanes (lane_0 is leftmost), "
-             f"speed {int(5 * round(ego.speed / 5))} m/s."]
-    for label, idx in (("Own lane", ego.lane), ("Left lane", ego.lane - 1),
-                       ("Right lane", ego.lane + 1)):
-        lv = scene.lane(idx)
-        if lv is None:
-            continue
-        parts = [f"car {_gap(lv.ahead.distance)} ahead, {_relative(lv.ahead.speed, ego.speed)}"
-                 if lv.ahead else "no car ahead"]
-        if idx != ego.lane:
-            parts.append(f"car {_gap(lv.behind.distance)} behind, "
-                         f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind else "no car behind")
-        lines.append(f"{label}: {'; '.join(parts)}.")
+    lines = _compact_lanes(scene)
     safe = safe_actions(scene, safety_with(scene, headways))
     here = room(scene, ego.lane)
     freer = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in safe}
@@ -264,3 +264,39 @@ def describe_compact(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> str
         marks.append(f"{a} ({mark})")
     lines.append("Actions: " + ", ".join(marks) + ".")
     return "\n".join(lines)
+
+
+def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
+    """The compact lanes, then each action marked with what a projection ``horizon.seconds``
+    ahead shows (clear, tight, very tight, crash; see ``projection``), and the freer of two
+    lane changes marked "more room": the marks carry the whole of the look-ahead's decision."""
+    lines = _compact_lanes(scene)
+    ranked = {p.action: p for p in rank_projections(scene, horizon)}
+    changes = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in ranked}
+    marks = []
+    for a in scene.available_actions:
+        mark = LEVELS[ranked[a].level]
+        if len(changes) == 2 and a in changes and changes[a] > min(changes.values()):
+            mark += ", more room"
+        marks.append(f"{a} ({mark})")
+    lines.append(f"Actions, {horizon.seconds:g} s ahead: " + ", ".join(marks) + ".")
+    return "\n".join(lines)
+
+
+def _compact_lanes(scene: Scene) -> list[str]:
+    """The ego line and one line per lane next to it, in coarse words."""
+    ego = scene.ego
+    lines = [f"Ego: lane_{ego.lane} of {len(scene.lanes)} lanes (lane_0 is leftmost), "
+             f"speed {int(5 * round(ego.speed / 5))} m/s."]
+    for label, idx in (("Own lane", ego.lane), ("Left lane", ego.lane - 1),
+                       ("Right lane", ego.lane + 1)):
+        lv = scene.lane(idx)
+        if lv is None:
+            continue
+        parts = [f"car {_gap(lv.ahead.distance)} ahead, {_relative(lv.ahead.speed, ego.speed)}"
+                 if lv.ahead else "no car ahead"]
+        if idx != ego.lane:
+            parts.append(f"car {_gap(lv.behind.distance)} behind, "
+                         f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind else "no car behind")
+        lines.append(f"{label}: {'; '.join(parts)}.")
+    return lines

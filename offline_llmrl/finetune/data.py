@@ -29,6 +29,10 @@ STUDENT_VARIANTS: dict[str, str] = {
     "student-default": "default",
     "student-conservative": "conservative",
     "student-aggressive": "aggressive",
+    # the same styles with look-ahead marks (teacher: --teacher lookahead)
+    "student-lookahead-default": "default",
+    "student-lookahead-conservative": "conservative",
+    "student-lookahead-aggressive": "aggressive",
 }
 HOLDOUT_SEED = 7919  # fresh rollouts for the shipped adapter's check, disjoint from training seeds
 TEACHERS = tuple(REGISTRY)  # any backend that decides can teach
