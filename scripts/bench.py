@@ -7,6 +7,8 @@ reuse, free generation then a regex parse) against ours (fixed prefix kept in th
 pre-filled JSON, grammar-constrained action; decision cache off). Throughput: DQN training on
 highway-fast-v0 with the env reward, the rules backend and the llama backend (cache on); and
 the amortized reward (reward student, 5 % LLM budget, cold cache) against the env reward.
+Decision latency of the two rule backends (rules, lookahead) on the same scenes:
+``--rule-backends-only`` gives just those, in seconds and without a model.
 """
 
 from __future__ import annotations
@@ -136,6 +138,33 @@ def amortized_throughput(steps: int, seed: int, threads: int) -> dict:
     }
 
 
+def rule_backend_latency(n: int, seed: int) -> dict:
+    """Per-decision latency [ms] of the rules and look-ahead backends on ``n`` varied states,
+    each style, the same requests for both (a warm-up pass first)."""
+    from offline_llmrl.backends.lookahead import LookaheadBackend
+    from offline_llmrl.backends.rules import RulesBackend
+
+    template = PromptTemplate.load("default")
+    requests = [template.render(s, "IDLE", "two") for s in sample_states(n, seed)]
+    out: dict = {"rule_backend_states": n}
+    for style in ("default", "conservative", "aggressive"):
+        for cls in (RulesBackend, LookaheadBackend):
+            backend = cls(style)
+            for r in requests:
+                backend.decide(r)
+            times = []
+            for r in requests:
+                t0 = time.perf_counter()
+                backend.decide(r)
+                times.append(time.perf_counter() - t0)
+            key = f"{backend.name}_{style}"
+            out[f"{key}_latency_p50_ms"] = round(1000 * statistics.median(times), 4)
+            out[f"{key}_latency_p95_ms"] = round(1000 * pct(times, 0.95), 4)
+        out[f"lookahead_vs_rules_latency_{style}"] = round(
+            out[f"lookahead_{style}_latency_p50_ms"] / out[f"rules_{style}_latency_p50_ms"], 2)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
@@ -150,7 +179,16 @@ def main() -> None:
                     help="steps of the amortized-reward DQN and its env-reward twin (0: skip)")
     ap.add_argument("--amortized-only", action="store_true",
                     help="only the amortized-reward figures")
+    ap.add_argument("--rule-backends-only", action="store_true",
+                    help="only the rules and look-ahead decision latency")
+    ap.add_argument("--rule-states", type=int, default=400,
+                    help="states for the rule backends' latency")
     args = ap.parse_args()
+    if args.rule_backends_only:
+        res = rule_backend_latency(args.rule_states, args.seed)
+        res["machine"] = f"{platform.machine()} {os.cpu_count()} cores"
+        print(json.dumps(res, indent=2))
+        return
     if args.amortized_only:
         res = amortized_throughput(args.amortized_steps, args.seed, args.threads)
         res["machine"] = f"{platform.machine()} {os.cpu_count()} cores"
@@ -194,6 +232,10 @@ def main() -> None:
         from offline_llmrl.backends.rules import RulesBackend
 
         sps_rules, _ = train_throughput(config(backend="rules", reward="combined"), RulesBackend())
+        from offline_llmrl.backends.lookahead import LookaheadBackend
+
+        sps_look, _ = train_throughput(config(backend="lookahead", reward="combined"),
+                                       LookaheadBackend())
         cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
         cached = CachedBackend(tuned, cache)
         sps_llama, shares = train_throughput(
@@ -204,7 +246,9 @@ def main() -> None:
             "steps_per_s_env_torch_2_threads": round(sps_env_t2, 2),
             "steps_per_s_rules": round(sps_rules, 2),
             "steps_per_s_llama": round(sps_llama, 2),
+            "steps_per_s_lookahead": round(sps_look, 2),
             "rules_vs_env_throughput": round(sps_rules / sps_env, 3),
+            "lookahead_vs_env_throughput": round(sps_look / sps_env, 3),
             "llama_vs_env_throughput": round(sps_llama / sps_env, 3),
             "cache_hit_rate": round(cache.hit_rate, 4),
             "llama_step_time_share": shares,
@@ -237,6 +281,7 @@ def main() -> None:
         res["adapter_at_load_latency_p50_s"] = round(statistics.median(runtime_s), 4)
         res["adapter_at_load_vs_base_latency"] = round(
             statistics.median(runtime_s) / statistics.median(base_s), 3)
+    res.update(rule_backend_latency(args.rule_states, args.seed))
     res.update(train)
     if args.amortized_steps > 0 and not args.latency_only:
         res.update(amortized_throughput(args.amortized_steps, args.seed, args.threads))

@@ -17,6 +17,7 @@ from offline_llmrl.prompts import (
     available_actions_text,
     describe,
     describe_compact,
+    describe_lookahead,
     variants,
 )
 
@@ -57,6 +58,8 @@ def test_variants_differ():
 
 
 def _scene_text(t: PromptTemplate, scene) -> str:
+    if t.scene_format == "lookahead":
+        return describe_lookahead(scene, t.horizon)
     return describe(scene) if t.scene_format == "paper" else describe_compact(scene, t.headways)
 
 
