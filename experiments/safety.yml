@@ -6,8 +6,10 @@ title: "Safety: shaped rewards against the env reward at 20k steps"
 description: >
   DQN on the env reward against DQN on shaped rewards from the rules backend (the current
   headway only) and the look-ahead backend (each action projected a few seconds ahead), with
-  the combined reward's collision weight b and LLM weight c swept one at a time. Every agent
-  is evaluated on the unshaped env with fixed seeds.
+  the bundled model re-taught by the look-ahead (student-lookahead prompt, its own adapter),
+  and screening cells (first seed only) that move the combined reward's collision weight b and
+  LLM weight c one at a time and try the next-best shaping. Every agent is evaluated on the
+  unshaped env with fixed seeds.
 seeds: [0, 1, 2]
 episodes: 5
 eval_seed: 100
@@ -30,18 +32,29 @@ cells:
     label: "combined, look-ahead (a=b=c=1)"
     reward: {name: combined}
     llm: {backend: lookahead}
+  - name: llama-lookahead
+    label: "combined, bundled model re-taught by the look-ahead (amortized, a=b=c=1)"
+    reward: {name: combined}
+    llm:
+      backend: llama
+      prompt: student-lookahead-default
+      options: {adapter: models/adapters/highway-135m-lookahead.gguf}
+  # screening cells: the weights and the other shaping, on the first seed only
   - name: combined-lookahead-b4
-    label: "combined, look-ahead, collision weight b=4"
+    label: "combined, look-ahead, collision weight b=4 (screen, 1 seed)"
     reward: {name: combined, weights: {b: 4.0}}
     llm: {backend: lookahead}
+    max_seeds: 1
   - name: combined-lookahead-c3
-    label: "combined, look-ahead, LLM weight c=3"
+    label: "combined, look-ahead, LLM weight c=3 (screen, 1 seed)"
     reward: {name: combined, weights: {c: 3.0}}
     llm: {backend: lookahead}
+    max_seeds: 1
   - name: next-best-lookahead
-    label: "next-best, look-ahead"
+    label: "next-best, look-ahead (screen, 1 seed)"
     reward: {name: next-best}
     llm: {backend: lookahead}
+    max_seeds: 1
 tables:
   - title: "Safety: shaped rewards against the env reward"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

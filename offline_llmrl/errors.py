@@ -9,3 +9,8 @@ from __future__ import annotations
 
 class OfflineLLMRLError(Exception):
     """A problem the user can fix; the message names the fix in its first line."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill PID``), taken like Ctrl-C: a run saves its model and stops; a grid stops
+    its workers."""

@@ -230,6 +230,39 @@ def test_rq1_outputs_hold_numbers_and_tables_match_csv(rq1):
     assert all(r["eval_episodes"] == "1" for r in rows)
 
 
+def test_safety_grid_names_its_backends_and_screens_on_one_seed():
+    safety = X.load_grid("safety")
+    X.validate(safety)
+    cells = {c.name: c for c in safety.cells}
+    backend = {n: c.config["llm"]["backend"] for n, c in cells.items()}
+    assert backend["dqn-env"] == "none" and backend["combined-rules"] == "rules"
+    assert backend["combined-lookahead"] == "lookahead" and backend["llama-lookahead"] == "llama"
+    assert cells["llama-lookahead"].config["llm"]["prompt"] == "student-lookahead-default"
+    assert X.train_config(cells["dqn-env"], 0).timesteps == 20000 and safety.seeds == [0, 1, 2]
+    screens = {n for n, c in cells.items() if c.max_seeds == 1}
+    assert screens == {"combined-lookahead-b4", "combined-lookahead-c3", "next-best-lookahead"}
+    assert cells["combined-lookahead-b4"].config["reward"]["weights"] == {"b": 4.0}
+
+
+def test_a_screening_cell_runs_only_its_first_seeds(tmp_path):
+    """``max_seeds: 1``: one run of that cell, the others on every seed; the table says 1/1."""
+    grid = tmp_path / "screen.yml"
+    grid.write_text(yaml.safe_dump({
+        "name": "screen", "seeds": [0, 1], "episodes": 1, "video": False,
+        "defaults": {"timesteps": 30, "llm": {"backend": "rules"}},
+        "cells": [{"name": "full", "reward": {"name": "env"}, "llm": {"backend": "none"}},
+                  {"name": "screen", "reward": {"name": "combined"}, "max_seeds": 1}]}))
+    out = tmp_path / "out"
+    run_grid_cli(tmp_path, grid, "--out", out)
+    assert sorted(p.name for p in (out / "cells").iterdir()) == [
+        "full__seed0", "full__seed1", "screen__seed0"]
+    md = (out / "results.md").read_text()
+    assert "| screen | 1/1 |" in md and "| full | 2/2 |" in md
+    assert "3 of 3 runs finished" in md and "1 screening cells on their first 1 seed(s)" in md
+    with pytest.raises(X.ExperimentError, match="max_seeds must be a whole number"):
+        X.parse_grid({"cells": [{"name": "x", "max_seeds": 0}]}, "bad.yml")
+
+
 def test_rq2_sweeps_the_llm_weight(tmp_path):
     out = tmp_path / "out"
     run_grid_cli(tmp_path, "rq2", "--out", out, "--timesteps", "40", "--seeds", "0",

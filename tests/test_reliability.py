@@ -208,3 +208,63 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
     for env in envs.values():
         env.close()
     assert n >= 1000
+
+
+def test_sigterm_saves_the_model_and_exits_143(tmp_path, hp_file):
+    """``kill PID`` is taken like Ctrl-C: the model is saved and the run can be resumed."""
+    run = tmp_path / "run"
+    proc = _start(["train", "--backend", "rules", "--timesteps", "100000", "--checkpoint-every",
+                   "100", "--hyperparams", str(hp_file), "--no-progress", "--out", str(run)],
+                  tmp_path)
+    _wait_for(run / "checkpoints" / "model_100_steps.json", proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert (run / "model.zip").is_file() and "--resume" in err
+    assert json.loads((run / "summary.json").read_text())["interrupted"] is True
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigterm_to_a_grid_stops_its_workers(tmp_path, hp_file):
+    """A grid killed with SIGTERM while two cells train leaves no worker running."""
+    grid = tmp_path / "long.yml"
+    grid.write_text(yaml.safe_dump({
+        "name": "long", "seeds": [0], "episodes": 1,
+        "defaults": {"timesteps": 100000, "llm": {"backend": "rules"},
+                     "reward": {"name": "combined"}, "checkpoint_every": 0},
+        "hyperparams": TINY,
+        "cells": [{"name": "a"}, {"name": "b", "reward": {"name": "absolute"}}]}))
+    out = tmp_path / "out"
+    proc = _start(["experiment", str(grid), "--out", str(out), "--jobs", "2", "--no-video"],
+                  tmp_path)
+    for cell in ("a", "b"):
+        _wait_for(out / "cells" / f"{cell}__seed0" / "episodes.csv", proc)
+    workers = [p for p in _children(proc.pid) if _alive(p)]
+    assert len(workers) >= 2, workers
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    t0 = time.monotonic()
+    while any(_alive(p) for p in workers) and time.monotonic() - t0 < 30:
+        time.sleep(0.2)
+    assert not any(_alive(p) for p in workers), [p for p in workers if _alive(p)]

@@ -2,23 +2,34 @@
 
 ``app.py`` holds the Typer app; each command module adds its commands to it; ``options.py``
 holds what they share. ``main`` prints any ``OfflineLLMRLError`` as one line and exits 2 (bad
-input); 130 is an interrupted run (its model saved), 1 a run that failed.
+input); 130 is an interrupted run (its model saved), 143 the same after SIGTERM, 1 a run
+that failed.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import typer
 
 from offline_llmrl.cli.app import app
-from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.errors import OfflineLLMRLError, Terminated
 
 # each module adds its commands; this order is the order of `--help`
 from offline_llmrl.cli import runs, models, experiments, judge, finetune  # noqa: F401, E402  # isort: skip
 
 
+_signalled: list[int] = []  # SIGTERM seen: Typer turns the interrupt into exit 130, main makes it 143
+
+
+def _terminate(signum: int, frame: object) -> None:
+    _signalled.append(signum)
+    raise Terminated
+
+
 def main() -> None:
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         app()
     except OfflineLLMRLError as e:
@@ -26,4 +37,8 @@ def main() -> None:
         sys.exit(2)
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
-        sys.exit(130)
+        sys.exit(143 if _signalled else 130)
+    except SystemExit as e:
+        if _signalled and e.code == 130:
+            sys.exit(143)
+        raise

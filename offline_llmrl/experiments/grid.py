@@ -51,7 +51,7 @@ METRIC_ALIASES = {"llm_agreement": "rules_agreement"}
 
 _GRID_KEYS = {"name", "title", "description", "seeds", "episodes", "eval_seed", "defaults",
               "hyperparams", "cells", "tables", "figures", "video"}
-_CELL_META = {"name", "label", "sweep", "hyperparams"}
+_CELL_META = {"name", "label", "sweep", "hyperparams", "max_seeds"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -88,6 +88,10 @@ class Cell:
     name: str
     label: str
     config: dict[str, Any]
+    max_seeds: int | None = None  # run only the first N of the grid's seeds (a screening cell)
+
+    def seeds(self, grid_seeds: list[int]) -> list[int]:
+        return list(grid_seeds[: self.max_seeds] if self.max_seeds else grid_seeds)
 
 
 @dataclass
@@ -225,6 +229,11 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
         where = f"{source}: cells[{i}]"
         if not isinstance(raw, dict):
             raise ExperimentError(f"{where}: a cell is a mapping of TrainConfig fields")
+        max_seeds = raw.get("max_seeds")
+        if max_seeds is not None and (isinstance(max_seeds, bool) or not isinstance(max_seeds, int)
+                                      or max_seeds < 1):
+            raise ExperimentError(f"{where}: max_seeds must be a whole number of seeds, at least 1, "
+                                  f"got {max_seeds!r}")
         for name, label, cfg, hp in _expand(raw, where):
             full = _merge(defaults, _nest(cfg, f"{where} ({name})"))
             algo = str(full.get("algo", "dqn"))
@@ -232,7 +241,7 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
             full.setdefault("checkpoint_every", 0)
             if not _NAME.match(name):
                 raise ExperimentError(f"{where}: cell name {name!r} must be letters, digits, . _ -")
-            cells.append(Cell(name=name, label=label, config=full))
+            cells.append(Cell(name=name, label=label, config=full, max_seeds=max_seeds))
     names = [c.name for c in cells]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup:

@@ -49,7 +49,7 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
     """One row per finished cell and seed, in grid order."""
     rows = []
     for c in grid.cells:
-        for seed in grid.seeds:
+        for seed in c.seeds(grid.seeds):
             folder = RunFolder(run_dir(out, c.name, seed))
             if not folder.is_finished():
                 continue
@@ -124,7 +124,7 @@ def _tables(grid: Grid, rows: list[dict[str, Any]]) -> list[tuple[str, list[str]
         for c in grid.table_cells(t):
             s = summarize(rows, c.name)
             runs = sum(r["cell"] == c.name for r in rows)
-            body.append([c.label, c.name, f"{runs}/{len(grid.seeds)}",
+            body.append([c.label, c.name, f"{runs}/{len(c.seeds(grid.seeds))}",
                          *(format_stat(s[m]) for m in t.metrics)])
         out.append((t.title, header, body))
     return out
@@ -135,9 +135,12 @@ def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
     steps = sorted({c.timesteps for c in cfgs})
     backends = sorted({f"{c.llm.backend} ({c.llm.prompt})" if c.llm.backend != "none" else "none"
                        for c in cfgs})
-    total = len(grid.cells) * len(grid.seeds)
+    total = sum(len(c.seeds(grid.seeds)) for c in grid.cells)
+    fewer = [c for c in grid.cells if len(c.seeds(grid.seeds)) < len(grid.seeds)]
+    counts = "/".join(sorted({str(len(c.seeds(grid.seeds))) for c in fewer}))
+    screens = f"; {len(fewer)} screening cells on their first {counts} seed(s)" if fewer else ""
     return (f"{len(rows)} of {total} runs finished ({len(grid.cells)} cells x seeds "
-            f"{', '.join(map(str, grid.seeds))}); {'/'.join(map(str, steps))} training steps; "
+            f"{', '.join(map(str, grid.seeds))}{screens}); {'/'.join(map(str, steps))} training steps; "
             f"backends {', '.join(backends)}; evaluation: {grid.episodes} episodes on the unshaped "
             f"env from seed {grid.eval_seed}. Cells show mean ± std over seeds.")
 
@@ -203,7 +206,7 @@ def plot_learning_curves(grid: Grid, out: Path, path: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for i, c in enumerate(grid.cells):
-        curves = [_episodes(run_dir(out, c.name, s)) for s in grid.seeds
+        curves = [_episodes(run_dir(out, c.name, s)) for s in c.seeds(grid.seeds)
                   if RunFolder(run_dir(out, c.name, s)).is_finished()]
         curves = [cv for cv in curves if cv[0]]
         if not curves:
@@ -291,7 +294,8 @@ def cell_videos(grid: Grid, out: Path, render: bool,
     """One evaluation video per cell, from its first finished seed; rendered if missing."""
     videos = []
     for c in grid.cells:
-        seed = next((s for s in grid.seeds if RunFolder(run_dir(out, c.name, s)).is_finished()),
+        seed = next((s for s in c.seeds(grid.seeds)
+                     if RunFolder(run_dir(out, c.name, s)).is_finished()),
                     None)
         if seed is None:
             continue

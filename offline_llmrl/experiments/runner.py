@@ -119,6 +119,8 @@ def plan(grid: Grid, out: Path, argv: list[str] | None = None,
     tasks = []
     for seed in grid.seeds:
         for c in grid.cells:
+            if seed not in c.seeds(grid.seeds):
+                continue
             cfg = train_config(c, seed)
             tasks.append({"grid": grid.name, "cell": c.name, "label": c.label, "seed": seed,
                           "run": str(run_dir(out, c.name, seed)), "config": cfg.to_dict(),
@@ -169,6 +171,10 @@ def _run_local(tasks: list[dict[str, Any]], jobs: int, address: str | None, log:
                     failures.append(f"{t['cell']} seed {t['seed']}: {type(e).__name__}: {e}")
                     log(f"[{k}/{len(tasks)}] {failures[-1]}")
         except BaseException:
+            # Ctrl-C, SIGTERM or a grid error: no worker outlives the grid (a killed run's
+            # folder is retrained from scratch by the next call)
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
             pool.shutdown(wait=False, cancel_futures=True)
             raise
     return failures
