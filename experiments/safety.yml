@@ -8,7 +8,7 @@ description: >
   headway only) and the look-ahead backend (each action projected a few seconds ahead), with
   the bundled model re-taught by the look-ahead (student-lookahead prompt, its own adapter),
   and screening cells (first seed only) that move the combined reward's collision weight b and
-  LLM weight c one at a time and try the next-best shaping. Every agent is evaluated on the
+  LLM weight c one at a time. Every agent is evaluated on the
   unshaped env with fixed seeds.
 seeds: [0, 1, 2]
 episodes: 5
@@ -39,7 +39,7 @@ cells:
       backend: llama
       prompt: student-lookahead-default
       options: {adapter: models/adapters/highway-135m-lookahead.gguf}
-  # screening cells: the weights and the other shaping, on the first seed only
+  # screening cells: the weights one at a time, on the first seed only
   - name: combined-lookahead-b4
     label: "combined, look-ahead, collision weight b=4 (screen, 1 seed)"
     reward: {name: combined, weights: {b: 4.0}}
@@ -48,11 +48,6 @@ cells:
   - name: combined-lookahead-c3
     label: "combined, look-ahead, LLM weight c=3 (screen, 1 seed)"
     reward: {name: combined, weights: {c: 3.0}}
-    llm: {backend: lookahead}
-    max_seeds: 1
-  - name: next-best-lookahead
-    label: "next-best, look-ahead (screen, 1 seed)"
-    reward: {name: next-best}
     llm: {backend: lookahead}
     max_seeds: 1
 tables:

@@ -240,7 +240,7 @@ def test_safety_grid_names_its_backends_and_screens_on_one_seed():
     assert cells["llama-lookahead"].config["llm"]["prompt"] == "student-lookahead-default"
     assert X.train_config(cells["dqn-env"], 0).timesteps == 20000 and safety.seeds == [0, 1, 2]
     screens = {n for n, c in cells.items() if c.max_seeds == 1}
-    assert screens == {"combined-lookahead-b4", "combined-lookahead-c3", "next-best-lookahead"}
+    assert screens == {"combined-lookahead-b4", "combined-lookahead-c3"}
     assert cells["combined-lookahead-b4"].config["reward"]["weights"] == {"b": 4.0}
 
 
@@ -420,3 +420,16 @@ def test_ray_executor_on_a_local_ray(tmp_path):
         check_outputs(out, X.load_experiment(out), [0], videos=False)
     finally:
         ray.shutdown()
+
+
+def test_cells_option_runs_only_the_chosen_cells(tmp_path, capsys):
+    """``--cells`` runs the matching cells; the report lists every cell; no match is an error."""
+    grid = my_grid(tmp_path, [{"name": "env", "reward": "env", "backend": "none"},
+                              {"name": "llm-a", "reward": "combined"},
+                              {"name": "llm-b", "reward": "absolute"}])
+    out = tmp_path / "out"
+    run_grid_cli(tmp_path, grid, "--out", out, "--cells", "llm-*")
+    assert sorted(p.name for p in (out / "cells").iterdir()) == ["llm-a__seed0", "llm-b__seed0"]
+    assert "| env | 0/1 |" in (out / "results.md").read_text()
+    assert cli("experiment", grid, "--out", out, "--cells", "nope") == 2
+    assert "--cells nope matches no cell of mine; cells: env, llm-a, llm-b" in capsys.readouterr().err

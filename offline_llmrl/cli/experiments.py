@@ -27,6 +27,8 @@ def experiment(
     threads: int = typer.Option(None, help="CPU threads for llama"),
     video: bool = typer.Option(None, "--video/--no-video",
                                help="one evaluation video per agent (default: the grid's `video:`)"),
+    cells: str = typer.Option(None, help="run only these cells (comma-separated names or "
+                                         "patterns, e.g. 'combined-*'); the report covers all"),
 ):
     """Run a grid of cells x seeds (skipping finished runs) and write its report."""
     from offline_llmrl.experiments.grid import load_grid, override, parse_seeds
@@ -45,8 +47,9 @@ def experiment(
                  episodes=episodes,
                  hyperparams=read_yaml(hyperparams, "SB3 settings") if hyperparams else None,
                  backend_options=backend_options(model, threads), video=video)
+    only = [c.strip() for c in cells.split(",") if c.strip()] if cells is not None else None
     result = run_grid(g, out or Path("results") / g.name, jobs=jobs, executor=executor,
-                      address=address, log=typer.echo, argv=sys.argv)
+                      address=address, log=typer.echo, argv=sys.argv, cells=only)
     typer.echo(f"report: {result.report}")
     if result.failures:
         typer.echo(f"error: {len(result.failures)} of {result.tasks} runs failed; first: "

@@ -23,6 +23,7 @@ from offline_llmrl.experiments.grid import (
     ExperimentError,
     Grid,
     find_video,
+    match_cells,
     run_dir,
     train_config,
     validate,
@@ -230,8 +231,11 @@ class GridResult:
 
 def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
              address: str | None = None, log: Log = print,
-             argv: list[str] | None = None) -> GridResult:
-    """Run every unfinished cell x seed, then write the report from all finished ones."""
+             argv: list[str] | None = None, cells: list[str] | None = None) -> GridResult:
+    """Run every unfinished cell x seed, then write the report from all finished ones.
+
+    ``cells``: names or shell patterns; only those cells run (the report still covers all).
+    """
     if executor not in EXECUTORS:
         raise ExperimentError(f"unknown --executor {executor!r}; choose one of {', '.join(EXECUTORS)}")
     if jobs < 1:
@@ -244,6 +248,12 @@ def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
     # One torch thread per Ray task (each reserves one CPU); a share of the cores per local job.
     threads = 1 if executor == "ray" else (max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None)
     tasks = plan(grid, out, argv, threads)
+    if cells is not None:
+        chosen = {c.name for c in match_cells(grid.cells, cells)}
+        if not chosen:
+            raise ExperimentError(f"--cells {','.join(cells)} matches no cell of {grid.name}; "
+                                  f"cells: {', '.join(c.name for c in grid.cells)}")
+        tasks = [t for t in tasks if t["cell"] in chosen]
     todo = []
     for t in tasks:
         # run_status refuses stale results (another config in the same folder) before any work.
