@@ -1,0 +1,87 @@
+"""The rule backends as drivers: each drives highway-fast-v0 by its own first answer.
+
+    python scripts/teacher_drive.py --episodes 30 --seed 300 --json
+
+How safe a teacher is bounds how safe an agent shaped towards it can be. Same seeded episodes
+for every driver; the metrics are the evaluation's (env return, collisions, lane changes,
+speed), plus the time each decision took.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from offline_llmrl.actions import ACTION_INDEX  # noqa: E402
+from offline_llmrl.backends.lookahead import rank as lookahead_rank  # noqa: E402
+from offline_llmrl.backends.rules import rank as rules_rank  # noqa: E402
+from offline_llmrl.env import episode_steps, make_raw_env  # noqa: E402
+from offline_llmrl.projection import STYLE_HORIZONS  # noqa: E402
+from offline_llmrl.scene import STYLE_HEADWAYS, Scene, is_lane_change  # noqa: E402
+
+DRIVERS = {
+    "rules": lambda style: (lambda scene: rules_rank(scene, STYLE_HEADWAYS[style])),
+    "lookahead": lambda style: (lambda scene: lookahead_rank(scene, STYLE_HORIZONS[style])),
+}
+
+
+def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> dict:
+    env = make_raw_env(env_id)
+    returns, speeds, times = [], [], []
+    crashes = lane_changes = 0
+
+    def act(obs):
+        nonlocal lane_changes
+        scene = Scene.from_env(env)
+        t0 = time.perf_counter()
+        action = ranker(scene)[0]
+        times.append(time.perf_counter() - t0)
+        lane_changes += is_lane_change(action, scene)
+        return ACTION_INDEX[action]
+
+    try:
+        for ep in range(episodes):
+            total = 0.0
+            for _, r, *_ in episode_steps(env, act, seed + ep):
+                total += r
+                speeds.append(float(env.unwrapped.vehicle.speed))
+            crashes += bool(env.unwrapped.vehicle.crashed)
+            returns.append(total)
+    finally:
+        env.close()
+    return {"episodes": episodes, "mean_env_reward": round(statistics.fmean(returns), 3),
+            "collision_rate": round(crashes / episodes, 3),
+            "lane_changes_per_episode": round(lane_changes / episodes, 2),
+            "mean_speed": round(statistics.fmean(speeds), 2),
+            "decision_p50_ms": round(1000 * statistics.median(times), 4)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=300, help="first episode seed")
+    ap.add_argument("--styles", default="default,conservative,aggressive")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    res: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores",
+                 "env": "highway-fast-v0", "seed": args.seed, "drivers": {}}
+    for style in args.styles.split(","):
+        for name, make in DRIVERS.items():
+            res["drivers"][f"{name}-{style}"] = drive(make(style), args.episodes, args.seed)
+    if args.json:
+        print(json.dumps(res, indent=2))
+        return
+    for k, v in res["drivers"].items():
+        print(f"{k:24s} " + "  ".join(f"{m} {x}" for m, x in v.items()))
+
+
+if __name__ == "__main__":
+    main()
