@@ -39,9 +39,10 @@ STYLE_SPLIT_FLOOR = 0.75
 def test_student_variants_map_to_rules_styles():
     for variant, style in STUDENT_VARIANTS.items():
         assert teacher_style(variant) == style
-        assert variant_for(style) == variant
+        lookahead = variant.startswith("student-lookahead-")
+        assert variant_for(f"lookahead-{style}" if lookahead else style) == variant
         t = PromptTemplate.load(variant)
-        assert t.scene_format == "compact"
+        assert t.scene_format == ("lookahead" if lookahead else "compact")
         assert style in t.parts["rules"]
 
 
@@ -145,7 +146,7 @@ def test_a_model_teacher_reads_the_paper_prompt_of_its_style():
 
 
 def test_unknown_teacher_names_the_choices():
-    with pytest.raises(FinetuneError, match="rules, llama, openai, transformers"):
+    with pytest.raises(FinetuneError, match="rules, lookahead, llama, openai, transformers"):
         make_teachers(["student-default"], "gpt-9")
     with pytest.raises(FinetuneError, match="student, paper"):
         make_teachers(["student-default"], "llama", "long")
