@@ -353,7 +353,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         summary["reward_student"] = {**labeller.summary(), "warmup_total_s": round(warm_s, 2),
                                      "deferred_applied": deferred.applied,
                                      "deferred_expired": deferred.expired}
-    stats = getattr(unwrap(backend), "stats", None) or {}
+    inner = unwrap(backend)
+    stats = inner.summary() if callable(getattr(inner, "summary", None)) else (
+        getattr(inner, "stats", None) or {})
     summary.update({f"llm_{k}": v for k, v in stats.items()})
     run.summary_file.write_text(json.dumps(summary, indent=2))
     return summary

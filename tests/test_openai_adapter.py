@@ -152,16 +152,38 @@ def test_ask_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path)
 
 @needs_llama_server
 @pytest.mark.parametrize("mode", ["one", "two"])
+def test_llama_server_takes_the_schema_form_it_knows(llama_server: LlamaServer, mode: str,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Detection against the real server: llama-cpp-python's rejects OpenAI's ``json_schema``
+    form and takes ``json_object`` with a schema, whose enum holds the available actions."""
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    b = OpenAIBackend(base_url=llama_server.url)
+    req = _request(mode)
+    d = b.decide(req)
+    # only the schema makes a 135M model answer exactly this JSON, with available actions
+    assert _answer_regex(mode, req.allowed).fullmatch(d.raw), d.raw
+    assert d.valid and d.best in req.allowed
+    assert (d.second in req.allowed) if mode == "two" else d.second is None
+    assert b.constraint == "json_object" and b.summary()["constraint"] == "json_object"
+    assert b.stats["constraint_rejected"] == 1 and b.stats["grammar_rejected"] == 0
+    assert b.stats["failures"] == 0
+    b.decide(req)  # detected once: the next call goes straight to the form that works
+    assert b.stats["constraint_rejected"] == 1
+
+
+@needs_llama_server
+@pytest.mark.parametrize("mode", ["one", "two"])
 def test_grammar_reaches_llama_server(llama_server: LlamaServer, mode: str,
                                       monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
-    b = OpenAIBackend(base_url=llama_server.url)
+    b = OpenAIBackend(base_url=llama_server.url, constrain="grammar")
     req = _request(mode)
     d = b.decide(req)
     # only the grammar makes a 135M model answer exactly this JSON
     assert _answer_regex(mode, req.allowed).fullmatch(d.raw), d.raw
     assert d.valid and d.best in req.allowed
     assert (d.second in req.allowed) if mode == "two" else d.second is None
+    assert b.constraint == "grammar"
     assert b.stats["grammar_rejected"] == 0 and b.stats["failures"] == 0
 
 
@@ -179,6 +201,7 @@ def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Pat
     assert res.returncode == 0, res.stderr[-2000:]
     summary = json.loads((run / "summary.json").read_text())
     assert summary["timesteps"] == 40
+    assert summary["llm_constraint"] == "json_object"  # detected once, recorded for the run
     rows = _rows(run)
     assert rows and all(int(r["llm_invalid"]) == 0 for r in rows)
     assert (tmp_path / "cache.sqlite").exists()
@@ -269,6 +292,12 @@ class FakeServer:
                        headers={"Retry-After": "0"})
         elif b.startswith("say:"):
             self._send(h, 200, completion(b[len("say:"):]))
+        elif b == "noconstraint":  # takes neither a response format nor a grammar
+            if "grammar" in body or "response_format" in body:
+                self._send(h, 400, {"error": {"message": "Unrecognized request argument",
+                                              "type": "invalid_request_error"}})
+            else:
+                self._send(h, 200, completion('Final Answer: "decision": {"SLOWER"}'))
         elif b == "nogrammar":
             if "grammar" in body:
                 self._send(h, 400, {"error": {"message": "Unrecognized request argument: grammar",
@@ -389,14 +418,24 @@ def test_invalid_decisions_are_not_cached(fake: FakeServer, tmp_path: Path,
     assert len(cache) == 0
 
 
-@pytest.mark.parametrize("fake", ["nogrammar"], indirect=True)
+@pytest.mark.parametrize("fake", ["noconstraint"], indirect=True)
 def test_grammar_dropped_after_400(fake: FakeServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A server that rejects every constraint: each form is tried once, in order, then free
+    text and the parser from then on."""
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     b = OpenAIBackend(base_url=fake.url, **FAST_FAULTS)
     first, second = b.decide(_request()), b.decide(_request("two"))
     # the paper's answer form parses; the grammar was tried once, then never sent again
+
+    def form(body: dict[str, Any]) -> str:
+        if "response_format" in body:
+            return body["response_format"]["type"]
+        return "grammar" if "grammar" in body else "none"
+
     assert first.valid and first.best == "SLOWER" and second.valid
-    assert ["grammar" in body for body in fake.bodies] == [True, False, False]
+    assert [form(body) for body in fake.bodies] == [
+        "json_schema", "json_object", "grammar", "none", "none"]
+    assert b.constraint == "none" and b.stats["constraint_rejected"] == 3
     assert b.stats["grammar_rejected"] == 1 and b.stats["failures"] == 0
     assert fake.bodies[0]["messages"] == _request().messages
     assert fake.bodies[0]["temperature"] == 0.0
@@ -483,3 +522,39 @@ def test_proxy_training_with_a_server_judge(fake: FakeServer, tmp_path: Path) ->
     assert summary["episodes"] == len(rows) >= 1
     assert {float(r["shaped_return"]) for r in rows} == {1.0}
     assert fake.bodies and all(b["model"] == "local" for b in fake.bodies)
+
+
+@pytest.mark.parametrize("fake", ["nogrammar"], indirect=True)
+def test_a_server_that_takes_the_schema_gets_the_enum_of_available_actions(
+        fake: FakeServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    """vLLM's way: OpenAI's ``json_schema`` response format, ``decision`` an enum of the
+    scene's available actions, and no grammar field."""
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    b = OpenAIBackend(base_url=fake.url, **FAST_FAULTS)
+    req = _request("two")
+    b.decide(req)
+    body = fake.bodies[0]
+    assert "grammar" not in body and b.constraint == "json_schema"
+    schema = body["response_format"]["json_schema"]["schema"]
+    assert body["response_format"]["type"] == "json_schema"
+    assert schema["required"] == ["decision1", "decision2"]
+    assert schema["properties"]["decision1"]["enum"] == list(req.allowed)
+    assert schema["additionalProperties"] is False
+
+
+@pytest.mark.parametrize("fake", ['say:{"decision": "LANE_RIGHT"}'], indirect=True)
+def test_an_answer_the_scene_does_not_offer_is_invalid(fake: FakeServer,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    req = _request()
+    assert "LANE_RIGHT" not in req.allowed
+    b = OpenAIBackend(base_url=fake.url, on_error="zero", **FAST_FAULTS)
+    d = b.decide(req)
+    assert not d.valid and b.stats["invalid"] == 1
+    assert "LANE_RIGHT is not available here" in d.extra["error"]
+
+
+def test_unknown_constrain_names_the_choices(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    with pytest.raises(BackendError, match="choose one of auto, json_schema, json_object, grammar"):
+        OpenAIBackend(base_url="http://127.0.0.1:9/v1", constrain="xml")

@@ -3,7 +3,15 @@
 Faults never stop a training run: timeouts, connection errors, 408/409/429 and 5xx are retried
 with a bounded exponential backoff; after that ``on_error`` decides (``fallback``: the rules
 backend's decision, ``zero``: no LLM reward, ``fail``: raise ``BackendError``). An answer that
-names no action is handled the same way. ``stats`` counts what happened for the run summary.
+names no action (or one the scene does not offer) is handled the same way. ``stats`` counts
+what happened for the run summary.
+
+Constrained answers: once per server the backend finds what it takes, in this order, and keeps
+it (``constraint``, in the run summary as ``llm_constraint``): a JSON-schema response format
+whose ``decision`` is an enum of the scene's available actions (OpenAI's ``json_schema``, as
+vLLM and llama.cpp's own server take it), then ``json_object`` with a ``schema``
+(llama-cpp-python's server), then llama.cpp's ``grammar`` field, then free text read by the
+parser. A server that rejects a form (HTTP 400 or 422) is asked again with the next one.
 """
 
 from __future__ import annotations
@@ -30,6 +38,9 @@ log = logging.getLogger(__name__)
 
 NO_DECISION = "NONE"  # matches no action, so every reward strategy gives it 0
 _RETRY_STATUS = (408, 409, 429)
+_REJECTED = (400, 422)  # a request field the server does not take
+CONSTRAINTS = ("json_schema", "json_object", "grammar", "none")  # tried in this order
+CONSTRAIN = ("auto", *CONSTRAINTS)
 DUMMY_KEY = "sk-no-key-needed"
 
 
@@ -57,14 +68,17 @@ class OpenAIBackend:
     name = "openai"
     # no api_key: options are written to the run's config.yml
     options = ("model", "base_url", "timeout_s", "on_error", "max_retries", "backoff_s",
-               "backoff_max_s", "max_tokens", "grammar")
+               "backoff_max_s", "max_tokens", "grammar", "constrain")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str = "gpt-3.5-turbo-1106", base_url: str | None = None,
                  timeout_s: float = 30.0, on_error: str = "fallback", max_retries: int = 3,
                  backoff_s: float = 0.5, backoff_max_s: float = 8.0, max_tokens: int = 256,
-                 grammar: bool = True, style: str = "default", api_key: str | None = None) -> None:
+                 grammar: bool = True, style: str = "default", api_key: str | None = None,
+                 constrain: str = "auto") -> None:
         check_on_error(on_error)
+        if constrain not in CONSTRAIN:
+            raise BackendError(f"unknown constrain {constrain!r}; choose one of {', '.join(CONSTRAIN)}")
         try:
             import openai
         except ImportError:
@@ -88,13 +102,33 @@ class OpenAIBackend:
         self.backoff_s = backoff_s
         self.backoff_max_s = backoff_max_s
         self.max_tokens = max_tokens
-        # OpenAI's own API rejects unknown fields; other servers are tried once
-        self.send_grammar = bool(grammar) and base_url is not None
+        # the forms still to try, best first; OpenAI's own API takes no grammar field, and
+        # grammar=False (the older option) leaves it out too
+        if constrain != "auto":
+            candidates = [constrain]
+        else:
+            candidates = [c for c in CONSTRAINTS
+                          if not (c in ("json_object", "grammar") and base_url is None)
+                          and not (c == "grammar" and not grammar)]
+        self._candidates = candidates if candidates[-1] == "none" else [*candidates, "none"]
         self._rules = RulesBackend(style=style)
         self._warned: set[str] = set()
         self._grammars: dict[tuple[str, tuple[str, ...]], str] = {}
         self.stats: dict[str, int] = {"calls": 0, "requests": 0, "retries": 0, "errors": 0,
-                                      "invalid": 0, "failures": 0, "grammar_rejected": 0}
+                                      "invalid": 0, "failures": 0, "grammar_rejected": 0,
+                                      "constraint_rejected": 0}
+
+    @property
+    def constraint(self) -> str:
+        """The answer constraint in use: the first form this server has not rejected."""
+        return self._candidates[0]
+
+    @property
+    def send_grammar(self) -> bool:
+        return self.constraint == "grammar"
+
+    def summary(self) -> dict[str, Any]:
+        return {**self.stats, "constraint": self.constraint}
 
     def decide(self, request: DecisionRequest) -> Decision:
         t0 = time.perf_counter()
@@ -102,12 +136,16 @@ class OpenAIBackend:
         raw = ""
         try:
             raw = self._chat(request.messages, self._grammar(request.mode, request.allowed),
-                             self.max_tokens)
+                             self.max_tokens, schema=decision_schema(request.mode, request.allowed))
             try:
                 best, second = parse_answer(raw, request.mode)
             except ParseError as e:
                 self.stats["invalid"] += 1
                 raise _Fault(f"invalid answer: {e}", raw) from None
+            if best not in request.allowed or (second is not None and second not in request.allowed):
+                self.stats["invalid"] += 1
+                raise _Fault(f"invalid answer: {best if best not in request.allowed else second} "
+                             f"is not available here ({', '.join(request.allowed)})", raw)
         except _Fault as fault:
             return self._on_fault(request, fault, t0)
         return Decision(best=best, second=second if request.mode == "two" else None, raw=raw,
@@ -124,31 +162,37 @@ class OpenAIBackend:
             raise CompletionError(f"openai backend at {self.base_url or 'api.openai.com'}: "
                                   f"{fault}") from None
 
-    def _chat(self, messages: list[dict[str, str]], grammar: str | None, max_tokens: int) -> str:
+    def _chat(self, messages: list[dict[str, str]], grammar: str | None, max_tokens: int,
+              schema: dict[str, Any] | None = None) -> str:
         oa = self._openai
         delay = self.backoff_s
         attempt = 0
         while True:
-            extra: dict[str, Any] | None = None
-            if self.send_grammar and grammar is not None:
-                extra = {"grammar": grammar}
+            # a decision takes the server's constraint; a judge's completion has no schema and
+            # sends its grammar while the server has not rejected that field
+            form = self.constraint if schema is not None else (
+                "grammar" if "grammar" in self._candidates else "none")
+            extra = _constraint_body(form, grammar, schema)
             self.stats["requests"] += 1
             try:
                 resp = self._client.chat.completions.create(
                     model=self.model, messages=messages, temperature=0.0,
                     max_tokens=max_tokens, extra_body=extra)
-            except oa.BadRequestError as e:
-                if extra is not None:
-                    # the server does not take a grammar: remember, ask again without it
-                    self.send_grammar = False
-                    self.stats["grammar_rejected"] = 1
-                    log.warning("%s rejected the grammar field (%s); sending none from now on",
-                                self.base_url, _short(e))
-                    continue
-                self.stats["errors"] += 1
-                raise _Fault(f"HTTP 400: {_short(e)}") from None
             except (oa.APIConnectionError, oa.APIStatusError) as e:
+                if (extra is not None and form in self._candidates and len(self._candidates) > 1
+                        and _rejects(e, extra)):
+                    # the server does not take this form: remember, ask again with the next
+                    self._candidates.remove(form)
+                    self.stats["constraint_rejected"] += 1
+                    self.stats["grammar_rejected"] = int(form == "grammar")
+                    log.warning("%s rejected the %s answer constraint (%s); trying %s",
+                                self.base_url or "api.openai.com", form, _short(e),
+                                self.constraint)
+                    continue
                 status = getattr(e, "status_code", None)
+                if status in _REJECTED:
+                    self.stats["errors"] += 1
+                    raise _Fault(f"HTTP {status}: {_short(e)}") from None
                 transient = status is None or status in _RETRY_STATUS or status >= 500
                 if not transient or attempt >= self.max_retries:
                     self.stats["errors"] += 1
@@ -194,6 +238,37 @@ class OpenAIBackend:
         d.latency_s = time.perf_counter() - t0
         d.extra.update(error=reason, fallback=self._rules.model_id)
         return d
+
+
+def _rejects(error: Exception, extra: dict[str, Any]) -> bool:
+    """A server's "I do not take that field": HTTP 400/422, or an error that names the field
+    (llama-cpp-python's server answers 500 with a validation error for an unknown format)."""
+    status = getattr(error, "status_code", None)
+    if status in _REJECTED:
+        return True
+    return status is not None and status >= 500 and any(k in str(error) for k in extra)
+
+
+def decision_schema(mode: str, allowed: tuple[str, ...]) -> dict[str, Any]:
+    """The JSON schema of an answer: ``decision`` (or ``decision1``/``decision2``) an enum of the
+    scene's available actions, nothing else."""
+    keys = ("decision",) if mode == "one" else ("decision1", "decision2")
+    return {"type": "object", "properties": {k: {"type": "string", "enum": list(allowed)}
+                                             for k in keys},
+            "required": list(keys), "additionalProperties": False}
+
+
+def _constraint_body(constraint: str, grammar: str | None,
+                     schema: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The request fields of a constraint form; None where there is nothing to send."""
+    if constraint == "json_schema" and schema is not None:
+        return {"response_format": {"type": "json_schema", "json_schema": {
+            "name": "decision", "strict": True, "schema": schema}}}
+    if constraint == "json_object" and schema is not None:
+        return {"response_format": {"type": "json_object", "schema": schema}}
+    if constraint == "grammar" and grammar is not None:
+        return {"grammar": grammar}
+    return None
 
 
 def _wait(error: Exception, delay: float, cap: float) -> float:
