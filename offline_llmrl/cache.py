@@ -111,6 +111,7 @@ class CachedBackend:
         self.name = backend.name
         self.model_id = backend.model_id
         self.overlaps = getattr(backend, "overlaps", False)
+        self.parallel = getattr(backend, "parallel", False)
 
     def lookup(self, request: DecisionRequest) -> Decision | None:
         """The stored decision, without asking the model."""

@@ -101,8 +101,9 @@ class TrainConfig:
 
     env_id: str = "highway-fast-v0"  # highway-env id
     algo: str = "dqn"  # dqn | ppo
-    timesteps: int = 20000  # environment steps to train for
+    timesteps: int = 20000  # environment steps to train for (over all envs)
     seed: int = 0
+    n_envs: int = 1  # envs stepped together (SB3 DummyVecEnv); their LLM requests go out together
     env_config: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides
     hyperparams: dict[str, Any] = field(default_factory=dict)  # overrides of configs/<algo>.yml
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -175,6 +176,8 @@ class TrainConfig:
             raise RunError(f"--timesteps must be a positive number of steps, got {self.timesteps}")
         if self.seed < 0:
             raise RunError(f"--seed must be >= 0, got {self.seed}")
+        if isinstance(self.n_envs, bool) or not isinstance(self.n_envs, int) or self.n_envs < 1:
+            raise RunError(f"--n-envs must be a whole number of envs, at least 1, got {self.n_envs!r}")
         if self.checkpoint_every < 0 or self.torch_threads < 0:
             raise RunError("--checkpoint-every and torch_threads must be >= 0, got "
                            f"{self.checkpoint_every} and {self.torch_threads}")
@@ -196,6 +199,10 @@ class TrainConfig:
             raise RunError(f"the audit share must be in [0, 1], got {llm.audit}")
         if llm.warmup_labels < 0:
             raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
+        if self.n_envs > 1 and llm.amortized(spec):
+            raise RunError(f"--n-envs {self.n_envs} does not take the amortized reward yet (one "
+                           "reward student per run); pass --llm-budget 1 to ask the LLM every "
+                           "step, or --n-envs 1")
         if llm.student is not None and not (Path(llm.student) / STUDENT_FILE).is_file():
             raise RunError(f"--reward-student {llm.student}: no {STUDENT_FILE} there; give a run "
                            "folder trained with a reward student")

@@ -11,6 +11,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ import gymnasium as gym
 import yaml
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from offline_llmrl.backends import LLM_BACKENDS, Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
@@ -72,7 +74,9 @@ class Checkpoints(BaseCallback):
         self.run, self.every, self.log, self.replay = run, every, log, replay
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.every == 0:
+        # a vectorized run steps n envs per call: save when a multiple of ``every`` is crossed
+        n_envs = getattr(self.training_env, "num_envs", 1)
+        if self.num_timesteps // self.every > (self.num_timesteps - n_envs) // self.every:
             self.run.checkpoints.mkdir(parents=True, exist_ok=True)
             n = self.num_timesteps
             if self.replay and getattr(self.model, "replay_buffer", None) is not None:
@@ -114,14 +118,51 @@ def build_labeller(cfg: TrainConfig, backend: Backend | None,
 
 
 def build_env(cfg: TrainConfig, backend: Backend | None = None,
-              labeller: AmortizedLabeller | None = None) -> gym.Env:
-    """The training env of ``cfg``'s reward: per step with ``backend``, or per episode with a judge."""
+              labeller: AmortizedLabeller | None = None) -> gym.Env | VecEnv:
+    """The training env of ``cfg``'s reward: per step with ``backend``, or per episode with a judge.
+
+    ``n_envs`` above 1: that many, stepped together in one process (``DummyVecEnv``; SB3 seeds
+    env i with seed + i), sharing the backend through one worker pool so their LLM requests are
+    in flight together: one worker for an in-process model, which answers them as a queue, and
+    one per env for a server that answers requests in parallel.
+    """
+    if cfg.n_envs > 1:
+        pool = None
+        if backend is not None and cfg.llm.overlap and getattr(backend, "overlaps", False):
+            workers = cfg.n_envs if getattr(backend, "parallel", False) else 1
+            pool = ThreadPoolExecutor(workers, thread_name_prefix="llm")
+        venv = DummyVecEnv([lambda: _one_env(cfg, backend, labeller, pool)] * cfg.n_envs)
+        return _ClosingPool(venv, pool) if pool is not None else venv
+    return _one_env(cfg, backend, labeller)
+
+
+class _ClosingPool(VecEnvWrapper):
+    """A vectorized env that shuts its shared LLM worker pool down when it closes."""
+
+    def __init__(self, venv: VecEnv, pool: ThreadPoolExecutor) -> None:
+        super().__init__(venv)
+        self.pool = pool
+
+    def reset(self):  # noqa: ANN201
+        return self.venv.reset()
+
+    def step_wait(self):  # noqa: ANN201
+        return self.venv.step_wait()
+
+    def close(self) -> None:
+        self.venv.close()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _one_env(cfg: TrainConfig, backend: Backend | None, labeller: AmortizedLabeller | None,
+             pool: ThreadPoolExecutor | None = None) -> gym.Env:
     if cfg.reward.spec.per == "episode":
         objective = Objective.load(cfg.reward.objective)
         judge = make_judge(cfg.llm.backend, objective, cfg.llm.options, cache=cfg.llm.cache)
         return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective, cfg.reward.proxy_weights)
     return make_shaped_env(cfg.env_id, cfg.env_config, backend, cfg.reward.name, cfg.template,
-                           cfg.reward.weights or None, cfg.llm.overlap, labeller=labeller)
+                           cfg.reward.weights or None, cfg.llm.overlap, labeller=labeller,
+                           pool=pool)
 
 
 class DeferredRolloutBuffer(RolloutBuffer):

@@ -70,6 +70,7 @@ class OpenAIBackend:
     options = ("model", "base_url", "timeout_s", "on_error", "max_retries", "backoff_s",
                "backoff_max_s", "max_tokens", "grammar", "constrain")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
+    parallel = True  # a server answers several requests at once: one per env in flight
 
     def __init__(self, model: str = "gpt-3.5-turbo-1106", base_url: str | None = None,
                  timeout_s: float = 30.0, on_error: str = "fallback", max_retries: int = 3,

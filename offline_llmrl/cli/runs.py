@@ -118,6 +118,8 @@ def train(
     env: str = typer.Option(None, "--env", help="highway-env id (default: highway-fast-v0)"),
     timesteps: int = typer.Option(None, help="environment steps (default: 20000)"),
     seed: int = typer.Option(None, help="seed (default: 0)"),
+    n_envs: int = typer.Option(None, "--n-envs", help="envs stepped together, their LLM requests "
+                               "in flight together (default: 1)"),
     out: Path = typer.Option(None, help="run folder (default "
                              "runs/<env>__<algo>__<reward>__<backend>__<seed>)"),
     config: Path = ConfigOpt,
@@ -176,7 +178,7 @@ def train(
         proxy = {k: v for k, v in (("env", env_weight), ("proxy", proxy_weight)) if v is not None}
         name = backend or defaults.llm.backend
         given = {
-            "env_id": env, "algo": algo, "timesteps": timesteps, "seed": seed,
+            "env_id": env, "algo": algo, "timesteps": timesteps, "seed": seed, "n_envs": n_envs,
             "env_config": read_yaml(config), "hyperparams": read_yaml(hyperparams, "SB3 settings"),
             "checkpoint_every": checkpoint_every, "progress_bar": progress,
             "save_replay_buffer": save_replay_buffer,

@@ -27,14 +27,19 @@ from offline_llmrl.scene import Scene, is_lane_change
 class LLMRewardWrapper(gym.Wrapper):
     """Replaces the env reward by an LLM-shaped one; the raw reward stays in ``info``.
 
-    The decision for state s_t is requested before ``env.step(a_t)``; with ``overlap`` the
-    backend runs in a worker thread while the env steps (it reads only the frozen request).
+    The decision for state s_t depends on s_t and the previous action only, so with
+    ``overlap`` it is requested as soon as s_t is known (after reset or the previous step) and
+    runs in a worker thread while the agent picks a_t, learns and the env steps; it reads only
+    the frozen request. ``pool``: a worker pool shared by the envs of a vectorized run, so the
+    requests of all envs are in flight together (one worker for an in-process model, which
+    serves them as a queue; one per env for a server).
     """
 
     def __init__(self, env: gym.Env, backend: Any, reward: str = "combined",
                  prompt: PromptTemplate | None = None,
                  weights: CombinedWeights = CombinedWeights(), overlap: bool = True,
-                 labeller: AmortizedLabeller | None = None) -> None:
+                 labeller: AmortizedLabeller | None = None,
+                 pool: ThreadPoolExecutor | None = None) -> None:
         super().__init__(env)
         spec = reward_spec(reward)
         if spec.per != "step":
@@ -49,7 +54,10 @@ class LLMRewardWrapper(gym.Wrapper):
         # a worker thread pays only for backends that release the GIL while they wait (a model
         # or a server); for the rules backend the thread hand-off costs more than it hides
         pays = getattr(self.backend, "overlaps", False)
-        self._pool = ThreadPoolExecutor(1) if (overlap and pays and labeller is None) else None
+        threaded = overlap and pays and labeller is None and self.backend is not None
+        self._own_pool = pool is None and threaded
+        self._pool = (pool or ThreadPoolExecutor(1)) if threaded else None
+        self._prefetched: Future | None = None
         self.labeller = labeller if self.backend is not None else None
         self.t = 0  # steps taken by this env since it was made: the id of a deferred label
         self._open: dict[int, tuple[int, str, float, float, bool]] = {}  # ticket -> the step
@@ -64,11 +72,24 @@ class LLMRewardWrapper(gym.Wrapper):
         self._scene = Scene.from_env(self.env)
         self._last_action = None
         self.stats = EpisodeStats()
+        self._prefetch()
         return obs, info
+
+    def _prefetch(self) -> None:
+        """With a worker pool, ask for the decision on the scene just reached right away."""
+        if self._prefetched is not None:
+            self._prefetched.cancel()
+        self._prefetched = None
+        if self._pool is not None and self._scene is not None:
+            request = self.prompt.render(self._scene, self._last_action, self.mode)
+            self._prefetched = self._pool.submit(self.backend.decide, request)
 
     def _ask(self) -> Decision | Future | Label | None:
         if self.backend is None or self._scene is None:
             return None
+        if self._prefetched is not None:
+            pending, self._prefetched = self._prefetched, None
+            return pending
         request = self.prompt.render(self._scene, self._last_action, self.mode)
         if self.labeller is not None:
             return self.labeller.label(request)
@@ -158,12 +179,15 @@ class LLMRewardWrapper(gym.Wrapper):
         t4 = time.perf_counter()
         self._scene = None if done else Scene.from_env(self.env)
         tm["scene_s"] += time.perf_counter() - t4
+        self._prefetch()
         if done:
             info["episode_stats"] = st.summary()
         return obs, shaped, terminated, truncated, info
 
     def close(self):
-        if self._pool is not None:
+        if self._prefetched is not None:
+            self._prefetched.cancel()
+        if self._pool is not None and self._own_pool:
             self._pool.shutdown(wait=True)
         if self.labeller is not None:
             self.labeller.close()
@@ -185,7 +209,8 @@ def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: 
                     reward: str = "env", prompt: PromptTemplate | None = None,
                     weights: CombinedWeights | dict[str, float] | None = None,
                     overlap: bool = True, monitor: bool = True,
-                    labeller: AmortizedLabeller | None = None) -> gym.Env:
+                    labeller: AmortizedLabeller | None = None,
+                    pool: ThreadPoolExecutor | None = None) -> gym.Env:
     """The training env of a per-step reward: highway-env, a ``Monitor``, then the shaping.
 
     ``weights``: the combined reward's weights, or a dict of some of them (a, b, c, v_min, v_max).
@@ -195,4 +220,4 @@ def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: 
         env = Monitor(env)
     if not isinstance(weights, CombinedWeights):
         weights = combined_weights(env, weights)
-    return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap, labeller)
+    return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap, labeller, pool)
