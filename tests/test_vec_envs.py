@@ -1,0 +1,143 @@
+"""``--n-envs``: several envs stepped together, their LLM requests in flight together."""
+
+from __future__ import annotations
+
+import csv
+import json
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.models import default_model_path
+from offline_llmrl.train import train
+
+DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
+PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 16, "batch_size": 16, "n_epochs": 1}
+
+
+def _cfg(algo: str, backend: str, steps: int = 64, **llm: Any) -> TrainConfig:
+    return TrainConfig.from_dict({
+        "algo": algo, "timesteps": steps, "n_envs": 2, "checkpoint_every": 0,
+        "progress_bar": False, "hyperparams": DQN_TINY if algo == "dqn" else PPO_TINY,
+        "env_config": {"duration": 8},
+        "reward": {"name": "combined" if backend != "none" else "env"},
+        "llm": {"backend": backend, **llm}})
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / "episodes.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+OFFLINE = ["none", "rules", "lookahead", "llama"]
+
+
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+@pytest.mark.parametrize("backend", OFFLINE)
+def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
+    """Both envs' episodes land in one episodes.csv, each step has its decision, and
+    ``timesteps`` counts the steps of both envs."""
+    if backend == "llama" and not default_model_path().exists():
+        pytest.skip("bundled model not fetched")
+    llm = {"budget": 1.0, "prompt": "student-default"} if backend == "llama" else {}
+    summary = train(_cfg(algo, backend, **llm), tmp_path / "run")
+    assert summary["timesteps"] == 64
+    rows = _rows(tmp_path / "run")
+    # 8-step episodes from two envs: at least 4 finished between them in 64 steps
+    assert len(rows) >= 4 and [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
+    if backend != "none":
+        assert all(int(r["llm_calls"]) + int(r["from_cache"]) == int(r["length"]) for r in rows)
+        assert all(int(r["llm_invalid"]) == 0 for r in rows)
+    cfg = TrainConfig.from_dict(yaml.safe_load((tmp_path / "run" / "config.yml").read_text()))
+    assert cfg.n_envs == 2
+
+
+def test_a_two_env_run_resumes_and_checkpoints_on_crossing(tmp_path):
+    """Checkpoints fall where the step count crosses a multiple of --checkpoint-every (two
+    steps per call here), and --resume continues the same two envs."""
+    cfg = _cfg("dqn", "rules", steps=40)
+    cfg.checkpoint_every = 15
+    run = tmp_path / "run"
+    train(cfg, run)
+    names = sorted(p.name for p in (run / "checkpoints").glob("*.zip"))
+    assert names == ["model_16_steps.zip", "model_30_steps.zip"]
+    before = len(_rows(run))
+    again = TrainConfig.from_dict(yaml.safe_load((run / "config.yml").read_text()))
+    again.timesteps = 20
+    summary = train(again, run, resume=True)
+    assert summary["timesteps"] == 60 and len(_rows(run)) > before
+
+
+class _CountingServer:
+    """A chat endpoint that holds each answer ``delay_s`` and records the most in flight."""
+
+    def __init__(self, delay_s: float = 0.25) -> None:
+        self.peak = self.in_flight = 0
+        lock = threading.Lock()
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:  # noqa: N802
+                self.rfile.read(int(self.headers.get("Content-Length", 0)))
+                with lock:
+                    outer.in_flight += 1
+                    outer.peak = max(outer.peak, outer.in_flight)
+                time.sleep(delay_s)
+                with lock:
+                    outer.in_flight -= 1
+                body = json.dumps({"id": "x", "object": "chat.completion", "created": 0,
+                                   "model": "m", "choices": [{"index": 0, "finish_reason": "stop",
+                                   "message": {"role": "assistant",
+                                               "content": '{"decision": "IDLE"}'}}]}).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.httpd.daemon_threads = True
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+    def close(self) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, algo):
+    """Four envs on a server backend: four requests in flight together; with one env, one."""
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    server = _CountingServer()
+    try:
+        peaks = {}
+        for n in (1, 4):
+            server.peak = 0
+            cfg = _cfg(algo, "openai", steps=16 * n, budget=1.0, cache=False, prompt="compact",
+                       options={"base_url": server.url, "model": "m"})
+            cfg.n_envs = n
+            summary = train(cfg, tmp_path / f"run{n}")
+            assert summary["timesteps"] == 16 * n and summary["llm_failures"] == 0
+            peaks[n] = server.peak
+    finally:
+        server.close()
+    assert peaks == {1: 1, 4: 4}
+
+
+def test_n_envs_with_the_amortized_reward_is_refused_before_anything_is_written(tmp_path):
+    cfg = _cfg("dqn", "llama", prompt="student-default")
+    with pytest.raises(RunError, match="--n-envs 2 does not take the amortized reward yet"):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(RunError, match="--n-envs must be a whole number of envs"):
+        TrainConfig.from_dict({"n_envs": 0}).validate()
