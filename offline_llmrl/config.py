@@ -199,10 +199,6 @@ class TrainConfig:
             raise RunError(f"the audit share must be in [0, 1], got {llm.audit}")
         if llm.warmup_labels < 0:
             raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
-        if self.n_envs > 1 and llm.amortized(spec):
-            raise RunError(f"--n-envs {self.n_envs} does not take the amortized reward yet (one "
-                           "reward student per run); pass --llm-budget 1 to ask the LLM every "
-                           "step, or --n-envs 1")
         if llm.student is not None and not (Path(llm.student) / STUDENT_FILE).is_file():
             raise RunError(f"--reward-student {llm.student}: no {STUDENT_FILE} there; give a run "
                            "folder trained with a reward student")

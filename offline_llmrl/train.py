@@ -136,6 +136,13 @@ def build_env(cfg: TrainConfig, backend: Backend | None = None,
     return _one_env(cfg, backend, labeller)
 
 
+def shaped_envs(env: gym.Env | VecEnv) -> list[Any]:
+    """The per-env shaping wrappers of a training env, vectorized or not, in env order."""
+    while isinstance(env, VecEnvWrapper):
+        env = env.venv
+    return list(env.envs) if isinstance(env, DummyVecEnv) else [env]
+
+
 class _ClosingPool(VecEnvWrapper):
     """A vectorized env that shuts its shared LLM worker pool down when it closes."""
 
@@ -184,11 +191,11 @@ class DeferredLabels(BaseCallback):
     rollout is final before SB3 computes its advantages.
     """
 
-    def __init__(self, env: LLMRewardWrapper) -> None:
+    def __init__(self, envs: list[LLMRewardWrapper]) -> None:
         super().__init__()
-        self.env = env
-        self.where: dict[int, int] = {}  # step id -> buffer position
-        self.newest = 0  # the last step id stored
+        self.envs = envs  # env i fills column i of the buffer
+        self.where: dict[tuple[int, int], int] = {}  # (env, step id) -> buffer position
+        self.newest = [0] * len(envs)  # the last step id stored, per env
         self.applied = self.expired = 0
 
     def _init_callback(self) -> None:
@@ -206,27 +213,30 @@ class DeferredLabels(BaseCallback):
 
     def _on_step(self) -> bool:
         buffer = self._buffer()
-        for info in self.locals.get("infos", []):
+        for i, info in enumerate(self.locals.get("infos", [])):
             if "llm_step" in info:  # SB3 stores this step's transition at buffer.pos next
-                self.newest = info["llm_step"]
-                self.where[self.newest] = buffer.pos
+                self.newest[i] = info["llm_step"]
+                self.where[(i, self.newest[i])] = buffer.pos
         self._apply(buffer)
         return True
 
     def _apply(self, buffer: Any) -> None:
-        size, newest = buffer.buffer_size, self.newest
-        for step, reward in self.env.take_corrections():
-            pos = self.where.get(step)
-            if pos is None or newest - step >= size:
-                self.expired += 1  # overwritten (or from a rollout already learned from)
-                continue
-            buffer.rewards[pos, 0] = reward
-            self.applied += 1
-        if len(self.where) > 2 * size:
-            self.where = {k: v for k, v in self.where.items() if newest - k < size}
+        size = buffer.buffer_size  # positions per env column
+        for i, env in enumerate(self.envs):
+            for step, reward in env.take_corrections():
+                pos = self.where.get((i, step))
+                if pos is None or self.newest[i] - step >= size:
+                    self.expired += 1  # overwritten (or from a rollout already learned from)
+                    continue
+                buffer.rewards[pos, i] = reward
+                self.applied += 1
+        if len(self.where) > 2 * size * len(self.envs):
+            self.where = {(i, k): v for (i, k), v in self.where.items()
+                          if self.newest[i] - k < size}
 
     def finish_rollout(self) -> None:
-        self.env.collect_late(block=True)
+        for env in self.envs:
+            env.collect_late(block=True)
         self._apply(self.model.rollout_buffer)
 
 
@@ -361,7 +371,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     log = EpisodeLog(run.episodes_file)
     callbacks: list[BaseCallback] = [log]
     bar = ProgressBarCallback() if cfg.progress_bar else None
-    deferred = DeferredLabels(env) if labeller is not None else None
+    deferred = DeferredLabels(shaped_envs(env)) if labeller is not None else None
     if deferred is not None:
         callbacks += [deferred, LabelProgress(labeller, bar)]
     if bar is not None:

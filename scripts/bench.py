@@ -117,7 +117,7 @@ def amortized_throughput(steps: int, seed: int, threads: int) -> dict:
     backend = build_backend(cfg)
     labeller = build_labeller(cfg, backend)
     env = build_env(cfg, backend, labeller)
-    deferred = DeferredLabels(env)
+    deferred = DeferredLabels([env])
     DQN(env=env, seed=seed, verbose=0, **hyperparams("dqn", base["env_id"])).learn(
         steps, callback=deferred)
     env.close()  # waits for the answers still out

@@ -136,7 +136,7 @@ class _Watch(BaseCallback):
 def test_a_deferred_label_reaches_the_replay_buffer():
     env = _slow_env()
     model = DQN("MlpPolicy", env, seed=0, verbose=0, **DQN_TINY)
-    deferred = DeferredLabels(env)
+    deferred = DeferredLabels([env])
     watch = _Watch(deferred)
     model.learn(150, callback=[deferred, watch])
     env.close()
@@ -150,7 +150,7 @@ def test_ppo_rewards_are_final_before_its_advantages():
     env = _slow_env()
     model = PPO("MlpPolicy", env, seed=0, verbose=0, rollout_buffer_class=DeferredRolloutBuffer,
                 **PPO_TINY)
-    deferred = DeferredLabels(env)
+    deferred = DeferredLabels([env])
     watch = _Watch(deferred)
     model.learn(96, callback=[deferred, watch])
     env.close()

@@ -134,10 +134,23 @@ def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, a
     assert peaks == {1: 1, 4: 4}
 
 
-def test_n_envs_with_the_amortized_reward_is_refused_before_anything_is_written(tmp_path):
-    cfg = _cfg("dqn", "llama", prompt="student-default")
-    with pytest.raises(RunError, match="--n-envs 2 does not take the amortized reward yet"):
-        train(cfg, tmp_path / "run")
-    assert not (tmp_path / "run").exists()
+def test_two_envs_share_one_reward_student_and_late_answers_reach_their_own_column(tmp_path):
+    """The amortized reward with two envs: one student and one LLM budget over both envs'
+    steps; every late answer is written back into the replay buffer column of the env that
+    asked (DeferredLabels), none is lost."""
+    if not default_model_path().exists():
+        pytest.skip("bundled model not fetched")
+    cfg = _cfg("dqn", "llama", steps=160, prompt="student-default", budget=0.2)
+    cfg.hyperparams = {**DQN_TINY, "buffer_size": 1000}
+    summary = train(cfg, tmp_path / "run")
+    st = summary["reward_student"]
+    assert summary["timesteps"] == 160 and st["steps"] == 160
+    assert 0 < st["llm_calls"] <= 0.2 * 160 + 1
+    assert st["deferred_expired"] == 0
+    assert st["deferred_applied"] + st["from_llm"] + st["failed_calls"] >= st["llm_calls"] - 2
+    assert (tmp_path / "run" / "reward_student.pt").is_file()
+
+
+def test_bad_n_envs_is_one_line():
     with pytest.raises(RunError, match="--n-envs must be a whole number of envs"):
         TrainConfig.from_dict({"n_envs": 0}).validate()

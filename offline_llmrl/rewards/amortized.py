@@ -66,7 +66,9 @@ class AmortizedLabeller:
         self._rng = random.Random(seed)
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="llm-labels")
         self._pending: dict[int, _Pending] = {}
+        self._arrived: dict[int, Decision] = {}  # answered, not yet taken by the env that asked
         self._tickets = 0
+        self._closed = False
         self._unfit = 0
         self.steps = self.calls = self.audits = self.audit_agree = self.failed = 0
         self.sources: Counter[str] = Counter()
@@ -112,16 +114,19 @@ class AmortizedLabeller:
                                                  "confidence": round(guess.confidence, 4)})
         return Label(d, "student", ticket)
 
-    def collect(self, block: bool = False) -> dict[int, Decision]:
-        """The answers that arrived (all of them with ``block``); each one teaches the student."""
-        if block and self._pending:
-            wait([p.future for p in self._pending.values()])
+    def collect(self, block: bool = False, tickets: set[int] | None = None) -> dict[int, Decision]:
+        """The answers that arrived (all of them with ``block``); each one teaches the student
+        once. ``tickets``: only these are handed out (the asking env's own, when several envs
+        share the labeller); the others wait for the env that asked."""
+        if block:
+            waiting = [p.future for t, p in self._pending.items() if tickets is None or t in tickets]
+            if waiting:
+                wait(waiting)
         done = {t: p for t, p in self._pending.items() if p.future.done()}
-        out: dict[int, Decision] = {}
         for t, p in done.items():
             del self._pending[t]
             d = p.future.result()
-            out[t] = d
+            self._arrived[t] = d
             if not d.valid:
                 self.failed += 1
                 continue
@@ -129,7 +134,8 @@ class AmortizedLabeller:
                 self.audits += 1
                 self.audit_agree += p.guess == d.best
             self._learn(p.x, p.mask, d)
-        return out
+        mine = [t for t in self._arrived if tickets is None or t in tickets]
+        return {t: self._arrived.pop(t) for t in mine}
 
     def in_time(self) -> None:
         """The LLM's answer reached its own step: that step's reward came from the LLM."""
@@ -172,5 +178,8 @@ class AmortizedLabeller:
                 **{f"warmup_{k}": v for k, v in self.warmup.items()}}
 
     def close(self) -> None:
+        if self._closed:  # the envs of a vectorized run share one labeller
+            return
+        self._closed = True
         self.collect(block=True)
         self._pool.shutdown(wait=True)

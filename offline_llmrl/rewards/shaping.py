@@ -106,7 +106,10 @@ class LLMRewardWrapper(gym.Wrapper):
             return pending, "cache" if pending.cached else "llm"
         if self.labeller is None:
             return None, None
-        arrived = self.labeller.collect()
+        mine = set(self._open)
+        if pending is not None and pending.ticket is not None:
+            mine.add(pending.ticket)
+        arrived = self.labeller.collect(tickets=mine)
         decision, source = (pending.decision, pending.source) if pending else (None, None)
         if pending is not None and pending.ticket is not None:
             self.stats.llm_calls += 1
@@ -129,7 +132,7 @@ class LLMRewardWrapper(gym.Wrapper):
     def collect_late(self, block: bool = False) -> None:
         """Late answers that arrived between steps (all of them with ``block``) as corrections."""
         if self.labeller is not None:
-            self._correct(self.labeller.collect(block=block))
+            self._correct(self.labeller.collect(block=block, tickets=set(self._open)))
 
     def take_corrections(self) -> list[tuple[int, float]]:
         """The rewards of earlier steps that a late LLM answer changed, once each."""
