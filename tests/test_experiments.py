@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
 import re
@@ -433,3 +434,83 @@ def test_cells_option_runs_only_the_chosen_cells(tmp_path, capsys):
     assert "| env | 0/1 |" in (out / "results.md").read_text()
     assert cli("experiment", grid, "--out", out, "--cells", "nope") == 2
     assert "--cells nope matches no cell of mine; cells: env, llm-a, llm-b" in capsys.readouterr().err
+
+
+LLAMA_MODEL = Path(__file__).parents[1] / "models" / "SmolLM2-135M-Instruct.Q4_1.gguf"
+
+
+def _server_grid(tmp_path: Path, broken: bool = False) -> Path:
+    # one answer per step (mode one) in every cell, so the cells share their cache rows
+    cells = [{"name": "c1", "reward": {"name": "combined"}},
+             {"name": "c2", "reward": {"name": "absolute"}},
+             {"name": "c3", "reward": {"name": "combined", "weights": {"c": 2.0}}},
+             {"name": "c4", "reward": {"name": "combined", "weights": {"a": 2.0}}}]
+    if broken:  # fails when its model is built, after the grid has started
+        cells[1]["hyperparams"] = {"policy_kwargs": {"net_arch": "not-a-list"}}
+    grid = tmp_path / "served.yml"
+    grid.write_text(yaml.safe_dump({
+        "name": "served", "seeds": [0], "episodes": 1, "video": False,
+        "defaults": {"timesteps": 8, "env_config": {"duration": 4},
+                     "llm": {"backend": "llama", "prompt": "student-default", "budget": 1.0}},
+        "hyperparams": TINY, "cells": cells}))
+    return grid
+
+
+def _port_closed(url: str) -> bool:
+    import socket
+    from urllib.parse import urlparse
+
+    u = urlparse(url)
+    with socket.socket() as s:
+        s.settimeout(1)
+        return s.connect_ex((u.hostname, u.port)) != 0
+
+
+@pytest.mark.skipif(not LLAMA_MODEL.exists() or importlib.util.find_spec("uvicorn") is None,
+                    reason="needs the bundled model and the server extra")
+def test_one_llm_server_for_a_grid_loads_the_model_once_and_stops(tmp_path, capsys):
+    """Four llama cells on --llm-server auto: one model load in the server's log, decisions
+    of later cells answered by the shared cache, and the server gone afterwards."""
+    out = tmp_path / "out"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "decisions.sqlite"))
+        mp.delenv("OPENAI_API_KEY", raising=False)
+        assert cli("experiment", _server_grid(tmp_path), "--out", out, "--llm-server", "auto") == 0
+    said = capsys.readouterr().out
+    url = re.search(r"llama cells ask (\S+)", said).group(1)
+    log = (out / "llm-server.log").read_text(errors="replace")
+    assert log.count("llama_model_loader: loaded meta data") == 1, log[-2000:]
+    rows = read_csv(out / "results.csv")
+    assert {r["backend"] for r in rows} == {"openai"} and len(rows) == 4
+    cached = []
+    for cell in ("c1", "c2", "c3", "c4"):
+        eps = read_csv(out / "cells" / f"{cell}__seed0" / "episodes.csv")
+        cached.append(sum(int(e["from_cache"]) for e in eps))
+        summary = json.loads((out / "cells" / f"{cell}__seed0" / "summary.json").read_text())
+        # llama-cpp-python's server takes the json_object schema form (None: all from cache)
+        assert summary["llm_constraint"] in ("json_object", None) and summary["llm_failures"] == 0
+        assert cell != "c1" or summary["llm_constraint"] == "json_object"
+    assert cached[0] == 0 and all(n > 0 for n in cached[1:])  # same seed: same first scenes
+    assert _port_closed(url)
+
+
+@pytest.mark.skipif(not LLAMA_MODEL.exists() or importlib.util.find_spec("uvicorn") is None,
+                    reason="needs the bundled model and the server extra")
+def test_the_llm_server_stops_when_a_cell_fails(tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "decisions.sqlite"))
+        mp.delenv("OPENAI_API_KEY", raising=False)
+        code = cli("experiment", _server_grid(tmp_path, broken=True), "--out", out,
+                   "--llm-server", "auto", "--cells", "c1,c2")
+    captured = capsys.readouterr()
+    assert code == 1 and "1 of 2 runs failed; first: c2 seed 0" in captured.err
+    url = re.search(r"llama cells ask (\S+)", captured.out).group(1)
+    assert _port_closed(url)
+
+
+def test_llm_server_needs_a_llama_cell(tmp_path, capsys):
+    grid = my_grid(tmp_path, [{"name": "env", "reward": "env", "backend": "none"}])
+    assert cli("experiment", grid, "--out", tmp_path / "o", "--llm-server", "auto") == 2
+    assert "grid mine has no llama cell to serve" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

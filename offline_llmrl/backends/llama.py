@@ -146,6 +146,17 @@ def _common_prefix(a: list[int], b: list[int]) -> int:
     return n
 
 
+def resolve_model(model: str | Path | None = None, adapter: str | Path | None = None
+                  ) -> tuple[Path, Path | None]:
+    """What llama.cpp loads for ``model`` and ``adapter`` as the backend reads them: the merged
+    file where ``models merge`` built one (and no adapter), else the base and the adapter."""
+    path = Path(model) if model else default_model_path()
+    check_gguf(path)
+    lora = _resolve_adapter(adapter, path)
+    merged = find_merged(path, lora) if lora else None
+    return (merged, None) if merged else (path, lora)
+
+
 def _resolve_adapter(adapter: str | Path | None, model: Path) -> Path | None:
     """``None``: the shipped adapter when the model is the bundled base and it exists."""
     if adapter is not None and str(adapter) == "none":

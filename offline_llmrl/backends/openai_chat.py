@@ -112,6 +112,7 @@ class OpenAIBackend:
                           if not (c in ("json_object", "grammar") and base_url is None)
                           and not (c == "grammar" and not grammar)]
         self._candidates = candidates if candidates[-1] == "none" else [*candidates, "none"]
+        self._answered = False  # a decision came back under ``constraint``
         self._rules = RulesBackend(style=style)
         self._warned: set[str] = set()
         self._grammars: dict[tuple[str, tuple[str, ...]], str] = {}
@@ -129,7 +130,8 @@ class OpenAIBackend:
         return self.constraint == "grammar"
 
     def summary(self) -> dict[str, Any]:
-        return {**self.stats, "constraint": self.constraint}
+        """``stats`` and the constraint form the server answered (None: it was never asked)."""
+        return {**self.stats, "constraint": self.constraint if self._answered else None}
 
     def decide(self, request: DecisionRequest) -> Decision:
         t0 = time.perf_counter()
@@ -209,7 +211,9 @@ class OpenAIBackend:
                 self.stats["invalid"] += 1
                 raise _Fault(f"unreadable response: {_short(e)}") from None
             try:
-                return resp.choices[0].message.content or ""
+                text = resp.choices[0].message.content or ""
+                self._answered = self._answered or schema is not None
+                return text
             except (AttributeError, IndexError, TypeError):
                 self.stats["invalid"] += 1
                 raise _Fault(f"unreadable response: {str(resp)[:80]!r}") from None

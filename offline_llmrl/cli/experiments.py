@@ -29,6 +29,12 @@ def experiment(
                                help="one evaluation video per agent (default: the grid's `video:`)"),
     cells: str = typer.Option(None, help="run only these cells (comma-separated names or "
                                          "patterns, e.g. 'combined-*'); the report covers all"),
+    llm_server: str = typer.Option("none", "--llm-server",
+                                   help="auto: one llama.cpp server on loopback loads the llama "
+                                   "cells' model once and answers them all (pip install "
+                                   "'.[server]'); none: each cell loads its own"),
+    base_url: str = typer.Option(None, help="the llama cells ask this OpenAI-compatible server "
+                                            "instead (one already running)"),
 ):
     """Run a grid of cells x seeds (skipping finished runs) and write its report."""
     from offline_llmrl.experiments.grid import load_grid, override, parse_seeds
@@ -48,8 +54,42 @@ def experiment(
                  hyperparams=read_yaml(hyperparams, "SB3 settings") if hyperparams else None,
                  backend_options=backend_options(model, threads), video=video)
     only = [c.strip() for c in cells.split(",") if c.strip()] if cells is not None else None
-    result = run_grid(g, out or Path("results") / g.name, jobs=jobs, executor=executor,
+    if llm_server not in ("auto", "none"):
+        raise CliError(f"unknown --llm-server {llm_server!r}; choose auto or none")
+    if llm_server == "auto" and base_url:
+        raise CliError("--llm-server auto starts its own server; leave out --base-url (or use "
+                       "--base-url alone for a server that is already running)")
+    out_dir = out or Path("results") / g.name
+    if base_url or llm_server == "auto":
+        from offline_llmrl.experiments.grid import validate
+        from offline_llmrl.experiments.llm_server import (
+            SERVER_LOG,
+            LlamaServer,
+            serve_cells,
+            server_model,
+        )
+
+        model_file, adapter, n_threads = server_model(g)
+        validate(serve_cells(g, base_url or "http://127.0.0.1:1/v1"))  # before anything starts
+        if base_url:
+            g = serve_cells(g, base_url)
+        else:
+            server = LlamaServer(model_file, adapter, out_dir / SERVER_LOG, n_threads)
+            typer.echo(f"starting one llama.cpp server for {model_file.name} "
+                       f"(log: {out_dir / SERVER_LOG})")
+            with server:
+                typer.echo(f"llama cells ask {server.url}")
+                result = run_grid(serve_cells(g, server.url), out_dir, jobs=jobs,
+                                  executor=executor, address=address, log=typer.echo,
+                                  argv=sys.argv, cells=only)
+            _finish(result)
+            return
+    result = run_grid(g, out_dir, jobs=jobs, executor=executor,
                       address=address, log=typer.echo, argv=sys.argv, cells=only)
+    _finish(result)
+
+
+def _finish(result) -> None:  # noqa: ANN001
     typer.echo(f"report: {result.report}")
     if result.failures:
         typer.echo(f"error: {len(result.failures)} of {result.tasks} runs failed; first: "

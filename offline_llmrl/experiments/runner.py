@@ -44,13 +44,22 @@ def _leaves(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _no_url(options: Any) -> Any:
+    return {k: v for k, v in options.items() if k != "base_url"} if isinstance(options, dict) \
+        else options
+
+
 def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int) -> str:
     """``done`` (skip), ``eval`` (trained, evaluate again) or ``train`` (from scratch)."""
     folder = RunFolder(Path(run))
     if folder.is_run():
         saved = _leaves(folder.load_config().to_dict())
         want = _leaves(cfg.to_dict())
-        diff = [k for k in want if k != "progress_bar" and saved.get(k) != want[k]]
+        # where the server listens is not what was run (--llm-server auto picks a free port)
+        diff = [k for k in want if k not in ("progress_bar", "llm.options")
+                and saved.get(k) != want[k]]
+        if not diff and _no_url(saved.get("llm.options")) != _no_url(want.get("llm.options")):
+            diff = ["llm.options"]
         if diff:
             k = diff[0]
             raise ExperimentError(f"{folder.path} was run with {k}={saved.get(k)!r}, the grid "
