@@ -6,6 +6,7 @@ import csv
 import importlib.util
 import json
 import math
+import os
 import re
 import shutil
 import statistics
@@ -514,3 +515,48 @@ def test_llm_server_needs_a_llama_cell(tmp_path, capsys):
     assert cli("experiment", grid, "--out", tmp_path / "o", "--llm-server", "auto") == 2
     assert "grid mine has no llama cell to serve" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def _ray_cli(*args: str, timeout: int = 180) -> subprocess.CompletedProcess:
+    exe = Path(sys.executable).with_name("ray")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=timeout,
+                          env={k: v for k, v in os.environ.items()
+                               if k != "RAY_ADDRESS"})
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None
+                    or not Path(sys.executable).with_name("ray").exists(),
+                    reason="Ray is optional: pip install 'ray[default]'")
+def test_ray_cluster_of_two_processes_brings_results_back(tmp_path):
+    """``ray start --head`` plus a second ``ray start --address``: a tiny grid runs on the
+    cluster, each run in a folder local to its task, and the runs and report land in the
+    driver's output folder."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"127.0.0.1:{port}"
+    head = _ray_cli("start", "--head", f"--port={port}", "--node-ip-address=127.0.0.1",
+                    "--num-cpus=1", "--include-dashboard=false", "--disable-usage-stats")
+    try:
+        assert head.returncode == 0, head.stderr[-2000:]
+        worker = _ray_cli("start", f"--address={address}", "--node-ip-address=127.0.0.1",
+                          "--num-cpus=1", "--disable-usage-stats")
+        assert worker.returncode == 0, worker.stderr[-2000:]
+        status = _ray_cli("status", f"--address={address}")
+        assert status.stdout.count("node_") >= 2, status.stdout
+        grid = my_grid(tmp_path, [{"name": "env", "reward": "env", "backend": "none"},
+                                  {"name": "llm", "reward": "combined"}])
+        out = tmp_path / "out"
+        run_grid_cli(tmp_path, grid, "--out", out, "--executor", "ray", "--address", address)
+        rows = check_outputs(out, X.load_experiment(out), [0], videos=False)
+        assert {r["cell"] for r in rows} == {"env", "llm"}
+        for cell in ("env", "llm"):
+            summary = json.loads((out / "cells" / f"{cell}__seed0" / "summary.json").read_text())
+            # trained in the task's own folder, then brought back: no shared disk assumed
+            assert "offline-llmrl-cell-" in summary["run"], summary["run"]
+        # a rerun skips them: the driver's folder holds the finished runs
+        run_grid_cli(tmp_path, grid, "--out", out, "--executor", "ray", "--address", address)
+    finally:
+        _ray_cli("stop", "--force")

@@ -5,10 +5,14 @@ A rerun skips the finished runs, evaluates again the trained ones and trains the
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
+import socket
 import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -190,6 +194,44 @@ def _run_local(tasks: list[dict[str, Any]], jobs: int, address: str | None, log:
     return failures
 
 
+def pack_folder(folder: Path) -> bytes | None:
+    """A run folder as gzipped tar bytes (None if it does not exist), to travel with a task."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        tar.add(folder, arcname=".")
+    return buf.getvalue()
+
+
+def unpack_folder(data: bytes, folder: Path) -> None:
+    """Replace ``folder`` by the packed one, atomically from the reader's side (unpacked beside
+    it, then renamed into place)."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        tar.extractall(tmp, filter="data")
+    if folder.exists():
+        shutil.rmtree(folder)
+    tmp.rename(folder)
+
+
+def run_cell_shipped(task: dict[str, Any]) -> tuple[dict[str, Any], bytes | None]:
+    """``run_cell`` on a machine that may not see the driver's disk: the run folder travels in
+    ``task["packed"]`` (what the driver has of it), is run in a local temporary folder and comes
+    back packed with the result."""
+    with tempfile.TemporaryDirectory(prefix="offline-llmrl-cell-") as tmp:
+        local = Path(tmp) / Path(task["run"]).name
+        if task.get("packed"):
+            unpack_folder(task["packed"], local)
+        result = run_cell({**{k: v for k, v in task.items() if k != "packed"}, "run": str(local)})
+        result["run"] = task["run"]
+        result["node"] = socket.gethostname() + f":{os.getpid()}"
+        return result, pack_folder(local)
+
+
 def _import_ray() -> Any:
     try:
         import ray
@@ -206,15 +248,19 @@ def _run_ray(tasks: list[dict[str, Any]], jobs: int, address: str | None, log: L
         ray.init(address=address, log_to_driver=False, **opts)
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
-        refs = {remote.remote(t): t for t in tasks}
+        # no shared filesystem is assumed: each run folder travels to its task and back
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_cell_shipped)
+        refs = {remote.remote({**t, "packed": pack_folder(Path(t["run"]))}): t for t in tasks}
         pending, failures, k = list(refs), [], 0
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             k += 1
             t = refs[ready[0]]
             try:
-                log(_describe(ray.get(ready[0]), k, len(tasks)))
+                result, packed = ray.get(ready[0])
+                if packed is not None:
+                    unpack_folder(packed, Path(t["run"]))
+                log(_describe(result, k, len(tasks)))
             except Exception as e:  # noqa: BLE001  (one broken cell must not stop the others)
                 cause = getattr(e, "cause", None) or e
                 failures.append(f"{t['cell']} seed {t['seed']}: {type(cause).__name__}: {cause}")
