@@ -35,25 +35,41 @@ def _rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-OFFLINE = ["none", "rules", "lookahead", "llama"]
+OFFLINE = ["none", "rules", "lookahead", "llama", "transformers"]
+
+
+def _missing(backend: str) -> str | None:
+    import importlib.util
+
+    if backend in ("llama", "transformers") and not default_model_path().exists():
+        return "bundled model not fetched"
+    if backend == "transformers" and importlib.util.find_spec("transformers") is None:
+        return "transformers extra not installed"
+    return None
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
 @pytest.mark.parametrize("backend", OFFLINE)
 def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
-    """Both envs' episodes land in one episodes.csv, each step has its decision, and
-    ``timesteps`` counts the steps of both envs."""
-    if backend == "llama" and not default_model_path().exists():
-        pytest.skip("bundled model not fetched")
-    llm = {"budget": 1.0, "prompt": "student-default"} if backend == "llama" else {}
+    """Both envs' episodes land in one episodes.csv, every step of each has its decision, and
+    ``timesteps`` counts the steps of both envs. The model backends run amortized (their
+    default), one reward student for both envs."""
+    if _missing(backend):
+        pytest.skip(_missing(backend))
+    llm = {"prompt": "student-default"} if backend == "llama" else {}
+    if backend == "transformers":
+        llm = {"prompt": "compact", "options": {"model": str(default_model_path())}}
     summary = train(_cfg(algo, backend, **llm), tmp_path / "run")
     assert summary["timesteps"] == 64
     rows = _rows(tmp_path / "run")
     # 8-step episodes from two envs: at least 4 finished between them in 64 steps
     assert len(rows) >= 4 and [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
     if backend != "none":
-        assert all(int(r["llm_calls"]) + int(r["from_cache"]) == int(r["length"]) for r in rows)
+        answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student")) for r in rows]
+        assert answered == [int(r["length"]) for r in rows]
         assert all(int(r["llm_invalid"]) == 0 for r in rows)
+    if backend in ("llama", "transformers"):
+        assert summary["reward_student"]["steps"] == 64
     cfg = TrainConfig.from_dict(yaml.safe_load((tmp_path / "run" / "config.yml").read_text()))
     assert cfg.n_envs == 2
 
