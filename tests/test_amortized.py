@@ -109,12 +109,12 @@ class _Watch(BaseCallback):
         self.deferred, self.log, self.at_returns = deferred, [], []
 
     def _init_callback(self) -> None:
-        env, deferred = self.deferred.env, self.deferred
+        env, deferred = self.deferred.envs[0], self.deferred
         take = env.take_corrections
 
         def logged():
             out = take()
-            self.log += [(t, deferred.where.get(t), r) for t, r in out]
+            self.log += [(t, deferred.where.get((0, t)), r) for t, r in out]
             return out
 
         env.take_corrections = logged
