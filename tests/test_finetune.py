@@ -3,6 +3,8 @@ shipped adapter agrees with its teachers on fresh states."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -101,6 +103,25 @@ def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
     assert split["states_where_teachers_disagree"] >= 5
     assert split["student_answers_differ"] >= STYLE_SPLIT_FLOOR, split
     assert split["student_answers_differ_where_teachers_agree"] <= 0.2, split
+
+
+# the look-ahead adapter on the same 30 states, against the look-ahead teacher of each style:
+# measured 0.90, 0.93, 0.97; the floors sit a little below
+LOOKAHEAD_ADAPTER = Path(__file__).parents[1] / "models" / "adapters" / "highway-135m-lookahead.gguf"
+LOOKAHEAD_FLOOR = {"student-lookahead-default": 0.8, "student-lookahead-conservative": 0.85,
+                   "student-lookahead-aggressive": 0.85}
+
+
+def test_lookahead_adapter_agrees_with_the_lookahead_teacher():
+    if not LOOKAHEAD_ADAPTER.exists() or not default_model_path().exists():
+        pytest.skip("no look-ahead adapter or bundled model")
+    variants = list(LOOKAHEAD_FLOOR)
+    res = evaluate(sample_states(30, seed=HOLDOUT_SEED), variants, default_model_path(),
+                   LOOKAHEAD_ADAPTER, teachers=make_teachers(variants, "lookahead"))
+    for variant, floor in LOOKAHEAD_FLOOR.items():
+        r = res["styles"][variant]
+        assert r["agreement"] >= floor, (variant, r["agreement"])
+        assert r["unavailable_answers"] == 0 and r["teacher_actions_unused"] == []
 
 
 def test_a_model_teacher_labels_the_examples_with_its_own_answers():
