@@ -93,7 +93,7 @@ def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
     assert st["student_labels"] == st["llm_calls"] - st["failed_calls"]
 
 
-def _slow_env(delay_s: float = 0.03):
+def _slow_env(delay_s: float = 0.25):  # longer than an env step, even on a busy machine
     env = make_shaped_env("highway-fast-v0", {"duration": 20}, Slow(delay_s), "combined", TEMPLATE)
     env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.3,
                                      audit=0.05)
