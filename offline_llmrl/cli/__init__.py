@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 
 import typer
 
@@ -29,7 +30,17 @@ def _terminate(signum: int, frame: object) -> None:
 
 
 def main() -> None:
-    signal.signal(signal.SIGTERM, _terminate)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
+    try:
+        _main()
+    finally:
+        if in_main_thread:  # called in-process (tests, notebooks): leave SIGTERM as it was
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+            _signalled.clear()
+
+
+def _main() -> None:
     try:
         app()
     except OfflineLLMRLError as e:
