@@ -52,23 +52,21 @@ def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
     return [a for a in order if safe.get(a)] + [a for a in order if not safe.get(a)]
 
 
-class RulesBackend:
-    """Reads the same request as every backend; needs no model."""
+class RankingBackend:
+    """A backend that reads the scene, not the text: ``order(scene)`` ranks the available
+    actions, and the answer is its first (and second) in every backend's form. No model, no
+    cache, no reward student; it writes no text, so it does not judge."""
 
-    name = "rules"
+    name = "ranking"
     options: tuple[str, ...] = ()
     language_model = False
 
-    def __init__(self, style: str = "default") -> None:
-        if style not in STYLES:
-            style = "default"
-        self.style = style
-        self.headways = STYLES[style]
-        self.model_id = f"rules-{style}"
+    def order(self, scene: Scene) -> list[str]:
+        raise NotImplementedError
 
     def decide(self, request: DecisionRequest) -> Decision:
         t0 = time.perf_counter()
-        order = rank(request.scene, self.headways)
+        order = self.order(request.scene)
         second = order[1] if len(order) > 1 else order[0]
         return Decision(
             best=order[0],
@@ -78,5 +76,22 @@ class RulesBackend:
         )
 
     def complete(self, messages: list[dict[str, str]], grammar: str | None, max_tokens: int) -> str:
-        raise BackendError("the rules backend writes no text; judge episodes with the rules judge "
-                           "(--backend rules) or a model backend (llama, openai, transformers)")
+        raise BackendError(f"the {self.name} backend writes no text; judge episodes with the "
+                           "rules judge (--backend rules) or a model backend (llama, openai, "
+                           "transformers)")
+
+
+class RulesBackend(RankingBackend):
+    """Reads the same request as every backend; needs no model."""
+
+    name = "rules"
+
+    def __init__(self, style: str = "default") -> None:
+        if style not in STYLES:
+            style = "default"
+        self.style = style
+        self.headways = STYLES[style]
+        self.model_id = f"rules-{style}"
+
+    def order(self, scene: Scene) -> list[str]:
+        return rank(scene, self.headways)
