@@ -227,8 +227,10 @@ def test_server_stopped_mid_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
     finally:
         server.stop()
     assert summary["timesteps"] == 10
-    assert backend.stats["calls"] == 10 and backend.stats["failures"] == 8
-    assert backend.stats["errors"] == 8 and backend.stats["retries"] == 8
+    # 10 steps and the state the run stops in: each decision is asked as soon as its state is
+    # reached, before the run knows it ends there
+    assert backend.stats["calls"] == 11 and backend.stats["failures"] == 9
+    assert backend.stats["errors"] == 9 and backend.stats["retries"] == 9
     rows = _rows(tmp_path / "run")
     assert sum(int(r["llm_invalid"]) for r in rows) >= 1
     assert int(rows[0]["llm_invalid"]) < int(rows[0]["length"])  # the first calls were answered
@@ -372,11 +374,12 @@ def test_training_survives_faulty_server(fake: FakeServer, tmp_path: Path,
     backend, summary = _train(tmp_path, fake.url, "fallback", faults=fake.faults)
     assert summary["timesteps"] == 12 and summary["episodes"] >= 2
     st = backend.stats
-    assert st["calls"] == 12 and st["failures"] == 12
+    # 12 steps and the state the run stops in, asked when it was reached
+    assert st["calls"] == 13 and st["failures"] == 13
     if fake.behaviour in ("junk", "notjson"):
-        assert st["invalid"] == 12 and st["retries"] == 0
+        assert st["invalid"] == 13 and st["retries"] == 0
     else:
-        assert st["errors"] == 12 and st["retries"] == 12  # one retry each, then the fallback
+        assert st["errors"] == 13 and st["retries"] == 13  # one retry each, then the fallback
     rows = _rows(tmp_path / "run")
     # every step's decision failed: each finished episode counts all its steps as invalid
     assert all(int(r["llm_invalid"]) == int(r["length"]) for r in rows)
@@ -403,7 +406,7 @@ def test_on_error_zero_gives_no_llm_reward(fake: FakeServer, tmp_path: Path,
     rows = _rows(tmp_path / "run")
     assert rows and all(float(r["shaped_return"]) == 0.0 for r in rows)
     assert all(int(r["llm_invalid"]) == int(r["length"]) for r in rows)
-    assert backend.stats["failures"] == 12
+    assert backend.stats["failures"] == 13  # 12 steps and the state the run stops in
 
 
 @pytest.mark.parametrize("fake", ["500"], indirect=True)
