@@ -96,15 +96,18 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_with_its_replay_buffer(tm
     assert buffer.pos == steps - 1 + 50
 
 
-def test_ctrl_c_saves_the_model_and_exits_130(tmp_path, hp_file):
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                         ids=["ctrl_c", "sigterm"])
+def test_an_interrupt_saves_the_model_and_exits(tmp_path, hp_file, sig, code):
+    """Ctrl-C exits 130 and ``kill PID`` 143; either way the model is saved for --resume."""
     run = tmp_path / "run"
     proc = _start(["train", "--backend", "rules", "--timesteps", "100000", "--checkpoint-every",
                    "100", "--hyperparams", str(hp_file), "--no-progress", "--out", str(run)],
                   tmp_path)
     _wait_for(run / "checkpoints" / "model_100_steps.json", proc)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert (run / "model.zip").is_file() and "--resume" in err
     assert json.loads((run / "summary.json").read_text())["interrupted"] is True
 
@@ -215,20 +218,6 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
     for env in envs.values():
         env.close()
     assert n >= 1000
-
-
-def test_sigterm_saves_the_model_and_exits_143(tmp_path, hp_file):
-    """``kill PID`` is taken like Ctrl-C: the model is saved and the run can be resumed."""
-    run = tmp_path / "run"
-    proc = _start(["train", "--backend", "rules", "--timesteps", "100000", "--checkpoint-every",
-                   "100", "--hyperparams", str(hp_file), "--no-progress", "--out", str(run)],
-                  tmp_path)
-    _wait_for(run / "checkpoints" / "model_100_steps.json", proc)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 143, err
-    assert (run / "model.zip").is_file() and "--resume" in err
-    assert json.loads((run / "summary.json").read_text())["interrupted"] is True
 
 
 def _children(pid: int) -> list[int]:
