@@ -87,14 +87,14 @@ class LLMRewardWrapper(gym.Wrapper):
     def _ask(self) -> Decision | Future | Label | None:
         if self.backend is None or self._scene is None:
             return None
-        if self._prefetched is not None:
+        if self._pool is not None:  # asked when the scene was reached (``_prefetch``)
+            if self._prefetched is None:
+                self._prefetch()
             pending, self._prefetched = self._prefetched, None
             return pending
         request = self.prompt.render(self._scene, self._last_action, self.mode)
         if self.labeller is not None:
             return self.labeller.label(request)
-        if self._pool is not None:
-            return self._pool.submit(self.backend.decide, request)
         return self.backend.decide(request)
 
     def _answer(self, pending: Decision | Future | Label | None, step: tuple
