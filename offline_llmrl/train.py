@@ -128,7 +128,9 @@ def build_env(cfg: TrainConfig, backend: Backend | None = None,
     """
     if cfg.n_envs > 1:
         pool = None
-        if backend is not None and cfg.llm.overlap and getattr(backend, "overlaps", False):
+        # the wrappers' own test for a worker thread; an amortized run asks through its labeller
+        if (backend is not None and labeller is None and cfg.llm.overlap
+                and getattr(backend, "overlaps", False)):
             workers = cfg.n_envs if getattr(backend, "parallel", False) else 1
             pool = ThreadPoolExecutor(workers, thread_name_prefix="llm")
         venv = DummyVecEnv([lambda: _one_env(cfg, backend, labeller, pool)] * cfg.n_envs)
