@@ -12,8 +12,12 @@ from offline_llmrl.cli.app import app
 
 @app.command()
 def finetune(
-    teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules) | lookahead | "
-                                              "llama | openai | transformers"),
+    task: str = typer.Option("decide", help="decide (the per-step driving decision) | judge "
+                                            "(the episode verdict of the proxy reward)"),
+    episodes: int = typer.Option(1500, help="judge: episodes to record (train plus held out)"),
+    teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules, or the "
+                                              "objective's rule.yml) | lookahead | llama | "
+                                              "openai | transformers"),
     teacher_model: str = typer.Option(None, help="the teacher's GGUF file (llama), "
                                                  "checkpoint (transformers) or model name "
                                                  "(openai)"),
@@ -50,8 +54,15 @@ def finetune(
     from offline_llmrl.finetune.pipeline import finetune as run
     from offline_llmrl.models import check_gguf, default_model_path
 
-    if teacher not in TEACHERS:
-        raise typer.BadParameter(f"choose one of {', '.join(TEACHERS)}", param_hint="--teacher")
+    from offline_llmrl.rewards.judges import JUDGES
+
+    if task not in ("decide", "judge"):
+        raise typer.BadParameter("choose decide or judge", param_hint="--task")
+    allowed = TEACHERS if task == "decide" else JUDGES
+    if teacher not in allowed:
+        raise typer.BadParameter(f"choose one of {', '.join(allowed)}", param_hint="--teacher")
+    if task == "judge" and episodes < 10:
+        raise typer.BadParameter("need at least 10 episodes", param_hint="--episodes")
     options = {k: v for k, v in (("model", teacher_model), ("base_url", teacher_base_url))
                if v is not None}
     if states < 2:
@@ -60,6 +71,26 @@ def finetune(
     check_gguf(base)
     settings = TrainSettings(rank=rank, alpha=alpha, lr=lr, batch=batch, epochs=epochs,
                              max_steps=max_steps, seed=seed, threads=threads)
+    if task == "judge":
+        from offline_llmrl.finetune.pipeline import finetune_judge
+
+        if out == Path("models/adapters/highway-135m"):
+            out = Path("models/adapters/highway-135m-judge")
+        try:
+            res = finetune_judge(episodes, out, base, seed=seed, holdout=holdout,
+                                 settings=settings, report_path=report, log=typer.echo,
+                                 teacher=teacher, teacher_options=options)
+        except FinetuneError as e:
+            raise typer.BadParameter(str(e)) from None
+        if as_json:
+            typer.echo(json.dumps(res))
+            return
+        typer.echo(f"adapter {res['adapter']} ({res['adapter_bytes'] / 1e6:.1f} MB)")
+        for o, r in res.get("eval", {}).items():
+            typer.echo(f"{o:14s} agreement {r['agreement']:.3f} (base "
+                       f"{res['eval_base'][o]['agreement']:.3f}), Yes {r['judge_yes_share']:.2f} "
+                       f"(teacher {r['teacher_yes_share']:.2f}), {r['latency_mean_s']:.2f} s")
+        return
     try:
         res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
                   seed=seed, holdout=holdout, settings=settings, verify=verify,

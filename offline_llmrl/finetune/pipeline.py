@@ -80,3 +80,70 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         Path(report_path).parent.mkdir(parents=True, exist_ok=True)
         Path(report_path).write_text(json.dumps(report, indent=1))
     return report
+
+
+def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout: float = 0.15,
+                   settings: TrainSettings | None = None, progress: bool = True,
+                   report_path: Path | None = None, log: Any = print, teacher: str = "rules",
+                   teacher_options: dict[str, Any] | None = None,
+                   objectives: tuple[str, ...] | None = None,
+                   data_out: Path | None = None) -> dict[str, Any]:
+    """Record ``episodes`` from the training drivers, label each under every objective by
+    ``teacher``, train the LoRA on the ``student-<objective>`` prompts, export it and measure
+    it against the teacher on the held-out share; returns a report."""
+    from offline_llmrl.backends.llama import LlamaBackend
+    from offline_llmrl.finetune.judge import (
+        JUDGE_OBJECTIVES,
+        TRAIN_DRIVERS,
+        evaluate_judge,
+        judge_examples,
+        label_episodes,
+        llama_judge,
+        record_episodes,
+        save_episodes,
+        split_episodes,
+    )
+
+    settings = settings or TrainSettings(seed=seed)
+    objectives = tuple(objectives or JUDGE_OBJECTIVES)
+    out = Path(out)
+    gguf_out = out if out.suffix == ".gguf" else out.with_name(out.name + ".gguf")
+    t0 = time.perf_counter()
+    recorded = record_episodes(episodes, seed, TRAIN_DRIVERS)
+    data = label_episodes(recorded, teacher, objectives, teacher_options)
+    if not data:
+        raise FinetuneError(f"the {teacher} judge gave no valid verdict; check its backend")
+    if data_out:
+        save_episodes(data, Path(data_out))
+    train_eps, held = split_episodes(data, holdout, seed)
+    log(f"episodes: {len(train_eps)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
+    renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
+    examples = judge_examples(train_eps, renderer.format_chat, seed)
+    del renderer
+    targets = Counter((ex.variant, ex.action) for ex in examples)
+    log(f"examples: {dict(targets)}")
+    hf_model, tok = load_hf(model)
+    peft_model, result = train_lora(hf_model, tok, examples, settings, progress)
+    log(f"trained {result.steps} steps in {result.seconds:.0f} s "
+        f"({result.seconds_per_step:.2f} s/step)")
+    export_adapter(peft_model, model, gguf_out, settings.alpha)
+    report: dict[str, Any] = {
+        "task": "judge", "teacher": teacher, "objectives": list(objectives),
+        "episodes": len(data), "train_episodes": len(train_eps), "held_out_episodes": len(held),
+        "teacher_yes_share": {o: sum(d.verdicts[o] for d in data) / len(data) for o in objectives},
+        "examples": len(examples),
+        "targets": {f"{v}:{a}": c for (v, a), c in sorted(targets.items())},
+        "settings": asdict(settings),
+        "train": {k: v for k, v in asdict(result).items() if k != "losses"},
+        "final_loss": sum(result.losses[-20:]) / max(1, len(result.losses[-20:])),
+        "adapter": str(gguf_out), "adapter_bytes": gguf_out.stat().st_size,
+    }
+    if held:
+        report["eval"] = evaluate_judge(held, llama_judge(model, gguf_out, settings.threads),
+                                        objectives, seed)
+        report["eval_base"] = evaluate_judge(held, llama_judge(model, "none", settings.threads),
+                                             objectives, seed)
+    if report_path:
+        Path(report_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(report_path).write_text(json.dumps(report, indent=1))
+    return report

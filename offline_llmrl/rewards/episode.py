@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from offline_llmrl.scene import Scene, time_headway
@@ -100,6 +100,21 @@ class Episode:
     facts: list[StepFact] = field(default_factory=list)
     terminated: bool = False
     truncated: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON: the facts as rows, so a set of episodes can be stored and judged again."""
+        return {"dt": self.dt, "lanes_count": self.lanes_count, "start_lane": self.start_lane,
+                "start_speed": self.start_speed, "terminated": self.terminated,
+                "truncated": self.truncated,
+                "facts": [[getattr(f, k.name) for k in fields(StepFact)] for f in self.facts]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Episode:
+        names = [k.name for k in fields(StepFact)]
+        facts = [StepFact(**dict(zip(names, row, strict=True))) for row in data["facts"]]
+        return cls(dt=data["dt"], lanes_count=data["lanes_count"], start_lane=data["start_lane"],
+                   start_speed=data["start_speed"], facts=facts, terminated=data["terminated"],
+                   truncated=data["truncated"])
 
     @property
     def duration_s(self) -> float:

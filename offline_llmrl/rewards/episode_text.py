@@ -107,3 +107,30 @@ def _outcome(ep: Episode) -> str:
     tail = [f"{n} lane change{'' if n == 1 else 's'}", f"mean speed {mph(ep.mean_speed)} mph",
             "no car ahead" if h is None else f"min headway {tenths(h)} s"]
     return head + "; " + "; ".join(tail) + "."
+
+
+def describe_episode_compact(ep: Episode, headway_s: float = 1.0) -> str:
+    """rho3 short enough for the bundled judge: the events a verdict turns on, then the sums.
+
+    Only lane changes and a collision get a line; the summary gives what the timeline would
+    make a reader add up (lane changes per minute, mean speed, the longest run of steps under
+    ``headway_s`` of headway: the objective's own threshold).
+    """
+    lines = [f"Episode: {ep.duration_s:.0f} s, {ep.lanes_count} lanes, start "
+             f"{_lane_name(ep.start_lane, ep.lanes_count)} at {mph(ep.start_speed)} mph."]
+    for f in ep.facts:
+        if f.crashed:
+            lines.append(f"{clock(f.time_s)} collision")
+        elif f.lane_change is not None:
+            lines.append(f"{clock(f.time_s)} {'smooth' if f.change_safe else 'unsafe'} lane "
+                         f"change {f.lane_change.lower()}")
+    minutes = ep.duration_s / 60.0
+    rate = ep.lane_changes / minutes if minutes > 0 else 0.0
+    t = ep.collision_time_s
+    run = ep.longest_close_run(headway_s)
+    lines.append(
+        f"Summary: {'collision at ' + clock(t) if t is not None else 'no collision'}; "
+        f"{ep.lane_changes} lane change{'' if ep.lane_changes == 1 else 's'} ({rate:.1f} per "
+        f"minute); mean speed {mph(ep.mean_speed)} mph; headway under {headway_s:g} s for "
+        f"{run} step{'' if run == 1 else 's'} in a row at most.")
+    return "\n".join(lines)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -13,9 +14,13 @@ import yaml
 from offline_llmrl.decision import check_grammar
 from offline_llmrl.paths import data_dir
 from offline_llmrl.prompts import PromptError
+from offline_llmrl.rewards.episode import Episode
+from offline_llmrl.rewards.episode_text import describe_episode, describe_episode_compact
 
 OBJECTIVE_FILES = ("task", "objective", "question")
 GRAMMAR_FILE = "yes_no.gbnf"
+EPISODE_FORMATS = ("timeline", "compact")  # rho3: the paper's timeline, or the bundled judge's
+STUDENT_PREFIX = "student-"  # prompts/proxy/student-<objective>: what the bundled judge learned
 
 
 class ProxyError(PromptError):
@@ -72,18 +77,27 @@ class Objective:
     question: str
     rule: RuleThresholds | None  # None: the folder has no rule.yml
 
+    episode_format: str = "timeline"  # how rho3 is written (objective.yml ``episode:``)
+
     @classmethod
     def load(cls, name_or_dir: str | Path = "conservative") -> Objective:
-        """A named objective under ``prompts/proxy/``, or a folder with the same files."""
-        path = Path(name_or_dir)
-        if not path.is_dir():
-            if str(name_or_dir) not in objectives():
-                raise ProxyError(f"unknown objective {str(name_or_dir)!r}; choose one of "
-                                 f"{', '.join(objectives())} or give a folder")
-            path = data_dir("prompts") / "proxy" / str(name_or_dir)
+        """A named objective under ``prompts/proxy/``, or a folder with the same files.
+
+        An optional ``objective.yml`` names the rho3 format (``episode: timeline | compact``) and
+        another objective (``extends: NAME``) whose files fill in the ones this folder lacks.
+        """
+        path = _objective_dir(name_or_dir)
+        meta = _read_meta(path)
+        parent = meta.get("extends")
+        if parent is not None:
+            if str(parent) == path.name:
+                raise ProxyError(f"{path / 'objective.yml'}: extends itself")
+            base_dir = _objective_dir(parent)
         parts = {}
         for part in OBJECTIVE_FILES:
             f = path / f"{part}.txt"
+            if not f.exists() and parent is not None:
+                f = base_dir / f"{part}.txt"
             if not f.exists():
                 raise ProxyError(f"{f}: missing; an objective folder needs "
                                  f"{', '.join(p + '.txt' for p in OBJECTIVE_FILES)}")
@@ -92,13 +106,64 @@ class Objective:
                 raise ProxyError(f"{f}:1: empty prompt file")
             parts[part] = text
         rule_file = path / "rule.yml"
+        if not rule_file.exists() and parent is not None:
+            rule_file = base_dir / "rule.yml"
         rule = RuleThresholds.from_yaml(rule_file) if rule_file.exists() else None
-        return cls(name=path.name, rule=rule, **parts)
+        if rule is not None:  # {min_headway_s} and the like: the thresholds, never a copy
+            parts = {k: _fill(v, rule) for k, v in parts.items()}
+        fmt = str(meta.get("episode", "timeline"))
+        if fmt not in EPISODE_FORMATS:
+            raise ProxyError(f"{path / 'objective.yml'}: episode must be one of "
+                             f"{', '.join(EPISODE_FORMATS)}, got {fmt!r}")
+        return cls(name=path.name, rule=rule, episode_format=fmt, **parts)
+
+    def student(self) -> Objective:
+        """The shipped ``student-<name>`` version of this objective, else this one itself."""
+        name = STUDENT_PREFIX + self.name
+        return self if self.name.startswith(STUDENT_PREFIX) or name not in objectives() \
+            else Objective.load(name)
+
+    def episode_text(self, episode: Episode) -> str:
+        """rho3 in this objective's format; ``compact`` counts close steps at its own headway."""
+        if self.episode_format == "compact":
+            return describe_episode_compact(
+                episode, self.rule.min_headway_s if self.rule is not None else 1.0)
+        return describe_episode(episode)
 
     def messages(self, episode_text: str) -> list[dict[str, str]]:
         """The chat: fixed rho1 + rho2 first, so a local model reuses its KV cache across calls."""
         return [{"role": "system", "content": f"{self.task}\n\n{self.objective}"},
                 {"role": "user", "content": f"{episode_text}\n\n{self.question}"}]
+
+
+def _fill(text: str, rule: RuleThresholds) -> str:
+    values = {f.name: getattr(rule, f.name) for f in fields(rule)}
+    return re.sub(r"\{(\w+)\}", lambda m: f"{values[m.group(1)]:g}" if m.group(1) in values
+                  and not isinstance(values[m.group(1)], bool) else m.group(0), text)
+
+
+def _objective_dir(name_or_dir: str | Path) -> Path:
+    path = Path(name_or_dir)
+    if path.is_dir():
+        return path
+    if str(name_or_dir) not in objectives():
+        raise ProxyError(f"unknown objective {str(name_or_dir)!r}; choose one of "
+                         f"{', '.join(objectives())} or give a folder")
+    return data_dir("prompts") / "proxy" / str(name_or_dir)
+
+
+def _read_meta(path: Path) -> dict[str, Any]:
+    f = path / "objective.yml"
+    if not f.exists():
+        return {}
+    try:
+        data = yaml.safe_load(f.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError:
+        raise ProxyError(f"{f}:1: not valid YAML") from None
+    unknown = sorted(set(data) - {"extends", "episode"}) if isinstance(data, dict) else ["?"]
+    if unknown:
+        raise ProxyError(f"{f}: unknown key {unknown[0]!r} (known: extends, episode)")
+    return data
 
 
 def read_yes_no_grammar(folder: Path | None = None) -> str:

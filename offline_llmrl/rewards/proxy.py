@@ -15,7 +15,6 @@ from stable_baselines3.common.monitor import Monitor
 from offline_llmrl.actions import ACTION_NAMES
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.rewards.episode import Episode, EpisodeStats, StepFact
-from offline_llmrl.rewards.episode_text import describe_episode
 from offline_llmrl.rewards.judges import Judge, Verdict
 from offline_llmrl.rewards.objectives import Objective, ProxyError
 from offline_llmrl.scene import Scene, is_lane_change
@@ -89,7 +88,7 @@ class ProxyRewardWrapper(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
     def verdict(self, ep: Episode) -> tuple[Verdict, str]:
-        text = describe_episode(ep)
+        text = self.objective.episode_text(ep)
         v = self.judge.judge(ep, self.objective.messages(text))
         self.last_verdict, self.last_text = v, text
         return v, text
