@@ -22,7 +22,7 @@ from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
 from offline_llmrl.rewards.amortized import DEFAULT_BUDGET
 from offline_llmrl.rewards.objectives import Objective
-from offline_llmrl.rewards.proxy import proxy_weights
+from offline_llmrl.rewards.proxy import DEFAULT_CREDIT, check_credit, proxy_weights
 
 ALGO_NAMES = ("dqn", "ppo")
 STUDENT_FILE = "reward_student.pt"  # in the run folder
@@ -40,6 +40,7 @@ class RewardConfig:
     weights: dict[str, float] = field(default_factory=dict)  # combined: a, b, c, v_min, v_max
     objective: str = "conservative"  # proxy: prompts/proxy/<objective>/ or a folder
     proxy_weights: dict[str, float] = field(default_factory=dict)  # proxy: env, proxy
+    credit: str = DEFAULT_CREDIT  # proxy: spread (every step of the episode) | last (its last)
 
     @property
     def spec(self) -> RewardSpec:
@@ -205,5 +206,6 @@ class TrainConfig:
         if spec.per == "episode":
             Objective.load(self.reward.objective)
             proxy_weights(self.reward.proxy_weights)
+            check_credit(self.reward.credit)
         self.template  # noqa: B018  (loads and checks the prompt files)
         make_raw_env(self.env_id, self.env_config).close()

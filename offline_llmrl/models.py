@@ -110,15 +110,25 @@ def check_gguf(path: Path) -> None:
                          f"{FETCH_HINT} to restore the bundled one")
 
 
-ADAPTER_FILE = "highway-135m.gguf"
+ADAPTER_FILE = "highway-135m.gguf"  # the driving decision (student-* prompts)
+JUDGE_ADAPTER_FILE = "highway-135m-judge.gguf"  # the episode verdict (proxy/student-* prompts)
 
 
-def default_adapter_path() -> Path | None:
+def default_adapter_path(file: str = ADAPTER_FILE) -> Path | None:
     """The LoRA adapter shipped for the bundled model, if this installation has one."""
     from offline_llmrl.paths import data_dir
 
     try:
-        path = data_dir("models") / "adapters" / ADAPTER_FILE
+        path = data_dir("models") / "adapters" / file
     except FileNotFoundError:
         return None
     return path if path.exists() else None
+
+
+def default_judge_adapter_path() -> Path | None:
+    """The shipped adapter that taught the bundled model to judge episodes, if there is one."""
+    return default_adapter_path(JUDGE_ADAPTER_FILE)
+
+
+def shipped_adapters() -> list[Path]:
+    return [p for p in (default_adapter_path(), default_judge_adapter_path()) if p is not None]

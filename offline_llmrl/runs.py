@@ -123,7 +123,11 @@ class RunFolder:
             raise RunError(f"{self.config_file}: not valid YAML; the run folder is damaged") from None
 
     def load_config(self) -> TrainConfig:
-        return TrainConfig.from_dict(self.saved_config(), where=str(self.config_file))
+        data = self.saved_config()
+        reward = data.get("reward")
+        if isinstance(reward, dict) and "credit" not in reward:
+            reward["credit"] = "last"  # written before proxy credit had a choice
+        return TrainConfig.from_dict(data, where=str(self.config_file))
 
     def load_model(self, cfg: TrainConfig | None = None, **kwargs: Any) -> BaseAlgorithm:
         cfg = cfg or self.load_config()

@@ -29,7 +29,7 @@ from offline_llmrl.probe import sample_states
 from offline_llmrl.rewards.amortized import AmortizedLabeller, student_identity
 from offline_llmrl.rewards.judges import make_judge
 from offline_llmrl.rewards.objectives import Objective
-from offline_llmrl.rewards.proxy import make_proxy_env
+from offline_llmrl.rewards.proxy import ProxyRewardWrapper, make_proxy_env
 from offline_llmrl.rewards.shaping import LLMRewardWrapper, make_shaped_env
 from offline_llmrl.rewards.student import RewardStudent
 from offline_llmrl.runs import ALGOS, RunFolder
@@ -168,7 +168,12 @@ def _one_env(cfg: TrainConfig, backend: Backend | None, labeller: AmortizedLabel
     if cfg.reward.spec.per == "episode":
         objective = Objective.load(cfg.reward.objective)
         judge = make_judge(cfg.llm.backend, objective, cfg.llm.options, cache=cfg.llm.cache)
-        return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective, cfg.reward.proxy_weights)
+        objective = getattr(judge, "objective", None) or objective  # the bundled judge's prompt
+        # a model judge answers in a worker while the next episode runs (spread credit only)
+        worker = cfg.llm.backend in LLM_BACKENDS and cfg.llm.overlap
+        return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective,
+                              cfg.reward.proxy_weights, credit=cfg.reward.credit,
+                              judge_worker=worker)
     return make_shaped_env(cfg.env_id, cfg.env_config, backend, cfg.reward.name, cfg.template,
                            cfg.reward.weights or None, cfg.llm.overlap, labeller=labeller,
                            pool=pool)
@@ -186,14 +191,15 @@ class DeferredRolloutBuffer(RolloutBuffer):
 
 
 class DeferredLabels(BaseCallback):
-    """Writes a late LLM answer's reward into the stored transition of its step.
+    """Writes a late LLM answer's reward (or an episode verdict's) into the stored transition
+    of its step; the envs give ``info["llm_step"]``, ``take_corrections`` and ``collect_late``.
 
     DQN: into the replay buffer, while the transition is still there. PPO: into the rollout
     buffer; at the rollout's end it waits for the answers still out, so every reward of the
     rollout is final before SB3 computes its advantages.
     """
 
-    def __init__(self, envs: list[LLMRewardWrapper]) -> None:
+    def __init__(self, envs: list[LLMRewardWrapper | ProxyRewardWrapper]) -> None:
         super().__init__()
         self.envs = envs  # env i fills column i of the buffer
         self.where: dict[tuple[int, int], int] = {}  # (env, step id) -> buffer position
@@ -279,21 +285,27 @@ class EpisodeLog(BaseCallback):
 
     def _on_step(self) -> bool:
         for info in self.locals.get("infos", []):
+            for st in info.get("late_episode_stats", ()):
+                self.write(st)
             st = info.get("episode_stats")
-            if st is None:
-                continue
-            self.episodes += 1
-            row = {"episode": self.episodes, "timesteps": self.num_timesteps,
-                   "wall_s": round(time.perf_counter() - self.t0, 3), **st}
-            self._w.writerow({k: row.get(k) for k in CSV_FIELDS})
-            self._fh.flush()
+            if st is not None:
+                self.write(st)
+        return True
+
+    def write(self, st: dict[str, Any]) -> None:
+        """One finished episode's row (a proxy episode's once its verdict is in)."""
+        self.episodes += 1
+        row = {"episode": self.episodes, "timesteps": self.num_timesteps,
+               "wall_s": round(time.perf_counter() - self.t0, 3), **st}
+        self._w.writerow({k: row.get(k) for k in CSV_FIELDS})
+        self._fh.flush()
+        if self.logger is not None:
             self.logger.record("episode/env_return", st["env_return"])
             self.logger.record("episode/shaped_return", st["shaped_return"])
             if not math.isnan(st["llm_agreement"]):
                 self.logger.record("episode/llm_agreement", st["llm_agreement"])
-        return True
 
-    def _on_training_end(self) -> None:
+    def close(self) -> None:
         self._fh.close()
 
 
@@ -346,7 +358,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     warm_s = time.perf_counter() - t_warm
     env = build_env(cfg, backend, labeller)
     algo = ALGOS[cfg.algo]
-    deferred_buffer = labeller is not None and cfg.algo == "ppo"
+    # rewards written after their step: late LLM answers, or a verdict spread over its episode
+    spread = cfg.reward.spec.per == "episode" and cfg.reward.credit == "spread"
+    deferred_buffer = (labeller is not None or spread) and cfg.algo == "ppo"
     try:
         run.path.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -373,9 +387,11 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     log = EpisodeLog(run.episodes_file)
     callbacks: list[BaseCallback] = [log]
     bar = ProgressBarCallback() if cfg.progress_bar else None
-    deferred = DeferredLabels(shaped_envs(env)) if labeller is not None else None
+    deferred = DeferredLabels(shaped_envs(env)) if labeller is not None or spread else None
     if deferred is not None:
-        callbacks += [deferred, LabelProgress(labeller, bar)]
+        callbacks.append(deferred)
+    if labeller is not None:
+        callbacks.append(LabelProgress(labeller, bar))
     if bar is not None:
         callbacks.append(bar)
     if cfg.checkpoint_every > 0:
@@ -388,6 +404,10 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        for e in shaped_envs(env):  # proxy episodes still being judged: their rows
+            for st in e.finish() if isinstance(e, ProxyRewardWrapper) else ():
+                log.write(st)
+        log.close()
         _save_atomic(model.save, run.model_file)
         if cfg.save_replay_buffer and getattr(model, "replay_buffer", None) is not None:
             _save_atomic(model.save_replay_buffer, run.replay_buffer_file)

@@ -114,6 +114,10 @@ def train(
                                   "(default: conservative)"),
     proxy_weight: float = typer.Option(None, help="proxy reward: weight of the episode verdict (1)"),
     env_weight: float = typer.Option(None, help="proxy reward: weight of the env reward per step (0)"),
+    proxy_credit: str = typer.Option(None, "--proxy-credit",
+                                     help="proxy reward: spread (every step of the episode is "
+                                     "paid the verdict, written back; default) | last (its last "
+                                     "step only, the paper's way)"),
     algo: str = typer.Option(None, help="dqn | ppo (default: dqn)"),
     env: str = typer.Option(None, "--env", help="highway-env id (default: highway-fast-v0)"),
     timesteps: int = typer.Option(None, help="environment steps (default: 20000)"),
@@ -183,7 +187,8 @@ def train(
             "checkpoint_every": checkpoint_every, "progress_bar": progress,
             "save_replay_buffer": save_replay_buffer,
             "reward": {k: v for k, v in (("name", reward), ("objective", objective),
-                                         ("weights", weights), ("proxy_weights", proxy)) if v},
+                                         ("weights", weights), ("proxy_weights", proxy),
+                                         ("credit", proxy_credit)) if v},
             "llm": {"backend": name, "prompt": default_prompt(prompt, name, model, adapter),
                     "scene": scene, "cache": not no_cache, "overlap": not no_overlap,
                     "budget": llm_budget, "warmup_labels": warmup_labels,

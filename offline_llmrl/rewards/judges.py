@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -21,6 +22,7 @@ from offline_llmrl.backends import (
     make_backend,
 )
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
+from offline_llmrl.models import default_judge_adapter_path, default_model_path
 from offline_llmrl.paths import cache_path
 from offline_llmrl.rewards.episode import Episode
 from offline_llmrl.rewards.episode_text import MPS_TO_MPH, clock
@@ -127,8 +129,10 @@ class LLMJudge:
 
     name = "llm"
 
-    def __init__(self, backend: Backend, fallback: RulesJudge | None = None) -> None:
+    def __init__(self, backend: Backend, fallback: RulesJudge | None = None,
+                 objective: Objective | None = None) -> None:
         self.backend = backend
+        self.objective = objective  # the prompt this judge must read (None: the caller's)
         self.on_error = getattr(unwrap(backend), "on_error", "fail")
         self.fallback = fallback
         self.model_id = backend.model_id
@@ -171,10 +175,17 @@ def make_judge(kind: str, objective: Objective, options: dict[str, Any] | None =
     if kind not in JUDGES:
         raise BackendError(f"--reward proxy judges with {', '.join(JUDGES)}; got backend {kind!r}")
     opts = dict(options or {})
-    if "adapter" in backend_class(kind).options:
-        # the shipped adapter was taught driving decisions, not verdicts: off unless asked for
-        opts.setdefault("adapter", "none")
+    reads = None
+    if "adapter" in backend_class(kind).options and opts.get("adapter") is None:
+        # the bundled model judges with the adapter taught to judge, on the prompt it learned
+        # (prompts/proxy/student-<objective>); any other model reads the objective as given
+        bundled = opts.get("model") is None or \
+            Path(opts["model"]).resolve() == default_model_path().resolve()
+        taught = default_judge_adapter_path() if bundled else None
+        opts["adapter"] = str(taught) if taught is not None else "none"
+        if taught is not None:
+            reads = objective.student()
     backend = make_backend(kind, **opts)
     if cache:
         backend = CachedBackend(backend, DecisionCache(cache_path()))
-    return LLMJudge(backend, fallback=rules)
+    return LLMJudge(backend, fallback=rules, objective=reads)

@@ -2,11 +2,22 @@
 
 A judge reads rho = rho1 + rho2 + rho3 + rho4: the task, the user's objective with labelled
 examples, the episode as text (parser f, ``describe_episode``) and the question, and answers
-Yes or No (parser g, ``parse_yes_no``). The verdict is the reward of the episode's last step.
+Yes or No (parser g, ``parse_yes_no``).
+
+Where the verdict is paid (``credit``):
+
+- ``last``: the reward of the episode's last step (the paper's framing); discounted by gamma,
+  it reaches the first steps of a 30-step episode as gamma ** 29.
+- ``spread``: every transition of the episode is paid the verdict once it is known. The
+  wrapper tells the trainer each step's id (``info["llm_step"]``) and hands it the rewritten
+  rewards (``take_corrections``), which ``train.DeferredLabels`` writes into DQN's replay buffer
+  or PPO's rollout before its advantages. The verdict need not be known when the episode ends,
+  so a model judge answers in a worker thread while the agent drives on.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
@@ -20,6 +31,16 @@ from offline_llmrl.rewards.objectives import Objective, ProxyError
 from offline_llmrl.scene import Scene, is_lane_change
 
 
+CREDITS = ("spread", "last")
+DEFAULT_CREDIT = "spread"
+
+
+def check_credit(credit: str) -> str:
+    if credit not in CREDITS:
+        raise ProxyError(f"unknown proxy credit {credit!r}; choose one of {', '.join(CREDITS)}")
+    return credit
+
+
 def proxy_weights(weights: dict[str, float] | None) -> tuple[float, float]:
     """(w_env, w_proxy) from ``{"env": ..., "proxy": ...}``; proxy reward only by default."""
     w = dict(weights or {})
@@ -30,23 +51,35 @@ def proxy_weights(weights: dict[str, float] | None) -> tuple[float, float]:
 
 
 class ProxyRewardWrapper(gym.Wrapper):
-    """Records each step's facts; at the last step a judge's Yes/No becomes the reward.
+    """Records each step's facts; when the episode ends a judge's Yes/No becomes reward.
 
-    Step reward: ``w_env * env_reward``, plus ``w_proxy * verdict`` on the episode's last step.
+    Step reward: ``w_env * env_reward``, plus ``w_proxy * verdict`` on the last step
+    (``credit="last"``) or on every step of the episode (``credit="spread"``, written back).
+    ``pool``: a worker that runs the judge (``spread`` only), so the next episode starts before
+    the verdict is in; its episode row (``info["late_episode_stats"]``) and rewards follow.
     """
 
     def __init__(self, env: gym.Env, judge: Judge, objective: Objective,
-                 w_env: float = 0.0, w_proxy: float = 1.0) -> None:
+                 w_env: float = 0.0, w_proxy: float = 1.0, credit: str = "last",
+                 pool: Executor | None = None) -> None:
         super().__init__(env)
         self.judge = judge
         self.objective = objective
         self.w_env, self.w_proxy = w_env, w_proxy
+        self.credit = check_credit(credit)
+        self.pool = pool if credit == "spread" else None
         self.dt = 1.0 / float(env.unwrapped.config.get("policy_frequency", 1))
         self._scene: Scene | None = None
         self.episode: Episode | None = None
         self.stats = EpisodeStats()
         self.last_verdict: Verdict | None = None
         self.last_text = ""
+        self.t = 0  # step id over the wrapper's life (``info["llm_step"]``)
+        self._ids: list[int] = []  # the running episode's step ids
+        self.corrections: list[tuple[int, float]] = []
+        self._pending: list[tuple[Future, Episode, list[int], EpisodeStats]] = []
+        self.late_stats: list[dict[str, Any]] = []  # rows of episodes judged after they ended
+        self.owns_pool = False  # close() shuts the pool down
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -54,11 +87,13 @@ class ProxyRewardWrapper(gym.Wrapper):
         self.episode = Episode(dt=self.dt, lanes_count=len(self._scene.lanes),
                                start_lane=self._scene.ego.lane, start_speed=self._scene.ego.speed)
         self.stats = EpisodeStats()
+        self._ids = []
         return obs, info
 
     def step(self, action):
         if self._scene is None or self.episode is None:
             raise gym.error.ResetNeeded("call reset() before step()")
+        self.collect_late()
         a = ACTION_NAMES[int(action)]
         before = self._scene
         obs, env_reward, terminated, truncated, info = self.env.step(action)
@@ -67,25 +102,79 @@ class ProxyRewardWrapper(gym.Wrapper):
         fact = StepFact.from_scenes(len(ep.facts), self.dt, a, before, after, float(env_reward))
         ep.facts.append(fact)
         self._scene = after
+        self.t += 1
+        self._ids.append(self.t)
+        info["llm_step"] = self.t
         reward = self.w_env * float(env_reward)
         done = terminated or truncated
-        verdict = None
+        st = self.stats
         if done:
             ep.terminated, ep.truncated = bool(terminated), bool(truncated)
-            verdict, text = self.verdict(ep)
-            reward += self.w_proxy * verdict.reward
-            info["proxy"] = {"verdict": verdict.answer, "reward": verdict.reward,
-                             "valid": verdict.valid, "raw": verdict.raw, "judge": verdict.judge,
-                             "latency_s": round(verdict.latency_s, 6), "text": text}
-        st = self.stats
+            if self.pool is not None:
+                future = self.pool.submit(self.verdict, ep)
+                self._pending.append((future, ep, self._ids, st))
+            else:
+                verdict, text = self.verdict(ep)
+                reward += self.w_proxy * verdict.reward
+                self._spread(ep, self._ids, verdict)
+                info["proxy"] = self._info(verdict, text)
         st.add(a, is_lane_change(a, before), float(env_reward), reward, fact.speed, fact.crashed)
+        if "proxy" in info and self.credit == "spread":  # the earlier steps, as rewritten
+            st.shaped_return += self.w_proxy * self.last_verdict.reward * (len(self._ids) - 1)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = reward
-        if verdict is not None:
-            st.invalid = int(not verdict.valid)  # agreement stays nan: no per-step decisions
-            info["episode_stats"] = {**st.summary(), "proxy_verdict": verdict.reward}
+        if done:
+            if "proxy" in info:
+                info["episode_stats"] = self._row(st, self.last_verdict)
             self._scene = None
+        if self.late_stats:
+            info["late_episode_stats"], self.late_stats = self.late_stats, []
         return obs, reward, terminated, truncated, info
+
+    def _info(self, verdict: Verdict, text: str) -> dict[str, Any]:
+        return {"verdict": verdict.answer, "reward": verdict.reward, "valid": verdict.valid,
+                "raw": verdict.raw, "judge": verdict.judge,
+                "latency_s": round(verdict.latency_s, 6), "text": text}
+
+    def _row(self, st: EpisodeStats, verdict: Verdict | None) -> dict[str, Any]:
+        assert verdict is not None
+        st.invalid = int(not verdict.valid)  # agreement stays nan: no per-step decisions
+        return {**st.summary(), "proxy_verdict": verdict.reward}
+
+    def _spread(self, ep: Episode, ids: list[int], verdict: Verdict) -> None:
+        """``spread``: every step's rewritten reward, the last step's included (it is returned
+        with the verdict when that is known in time, and corrected when it is not)."""
+        if self.credit != "spread":
+            return
+        bonus = self.w_proxy * verdict.reward
+        self.corrections += [(i, self.w_env * f.env_reward + bonus)
+                             for i, f in zip(ids, ep.facts, strict=True)]
+
+    def collect_late(self, block: bool = False) -> None:
+        """Verdicts the worker has given (all of them with ``block``): their corrections and
+        their episodes' rows."""
+        keep = []
+        for future, ep, ids, st in self._pending:
+            if not (block or future.done()):
+                keep.append((future, ep, ids, st))
+                continue
+            verdict, _text = future.result()
+            self._spread(ep, ids, verdict)
+            bonus = self.w_proxy * verdict.reward
+            st.shaped_return += bonus * len(ids)
+            self.late_stats.append(self._row(st, verdict))
+        self._pending = keep
+
+    def take_corrections(self) -> list[tuple[int, float]]:
+        """The rewards of earlier steps that a verdict changed, once each."""
+        out, self.corrections = self.corrections, []
+        return out
+
+    def finish(self) -> list[dict[str, Any]]:
+        """Waits for the verdicts still out; the rows of their episodes."""
+        self.collect_late(block=True)
+        out, self.late_stats = self.late_stats, []
+        return out
 
     def verdict(self, ep: Episode) -> tuple[Verdict, str]:
         text = self.objective.episode_text(ep)
@@ -94,6 +183,10 @@ class ProxyRewardWrapper(gym.Wrapper):
         return v, text
 
     def close(self):
+        for future, *_ in self._pending:
+            future.cancel()
+        if self.owns_pool and self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
         closer = getattr(self.judge, "close", None)
         if closer is not None:
             closer()
@@ -102,10 +195,18 @@ class ProxyRewardWrapper(gym.Wrapper):
 
 def make_proxy_env(env_id: str, env_config: dict[str, Any] | None, judge: Judge,
                    objective: Objective, weights: dict[str, float] | None = None,
-                   monitor: bool = True) -> ProxyRewardWrapper:
-    """The ``--reward proxy`` training env: highway-env, a ``Monitor``, then the verdict."""
+                   monitor: bool = True, credit: str = "last",
+                   judge_worker: bool = False) -> ProxyRewardWrapper:
+    """The ``--reward proxy`` training env: highway-env, a ``Monitor``, then the verdict.
+
+    ``judge_worker``: with ``spread`` credit, the judge answers in a worker thread of its own.
+    """
     w_env, w_proxy = proxy_weights(weights)
     env = make_raw_env(env_id, env_config)
     if monitor:
         env = Monitor(env)
-    return ProxyRewardWrapper(env, judge, objective, w_env, w_proxy)
+    pool = (ThreadPoolExecutor(1, thread_name_prefix="judge")
+            if judge_worker and credit == "spread" else None)
+    wrapper = ProxyRewardWrapper(env, judge, objective, w_env, w_proxy, credit, pool)
+    wrapper.owns_pool = pool is not None
+    return wrapper
