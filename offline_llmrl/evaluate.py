@@ -84,6 +84,52 @@ def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
     }
 
 
+def judged_episodes(policy: Policy, env_id: str, env_config: dict[str, Any] | None,
+                    episodes: int, seed: int, objective: str, judges: list[str],
+                    options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Each judge's verdicts on the same seeded episodes of ``policy`` (each driven once), and
+    the behaviour the objective talks about: ``yes_rate_<judge>``, collision rate, lane
+    changes per minute, mean time headway, mean speed."""
+    obj = Objective.load(objective)
+    rules = make_judge("rules", obj)
+    others = {k: make_judge(k, obj, options) for k in judges if k != "rules"}
+    env = ProxyRewardWrapper(make_raw_env(env_id, env_config), rules, obj)
+    rows, minutes, changes, headways, speeds, crashes = [], 0.0, 0, [], [], 0
+    try:
+        for i in range(episodes):
+            for _ in episode_steps(env, policy, seed + i):
+                pass
+            ep = env.episode
+            assert ep is not None and env.last_verdict is not None
+            row: dict[str, Any] = {"seed": seed + i, "rules": env.last_verdict.yes,
+                                   "reasons": list(env.last_verdict.reasons)}
+            for k, judge in others.items():
+                reads = getattr(judge, "objective", None) or obj
+                v = judge.judge(ep, reads.messages(reads.episode_text(ep)))
+                row[k] = v.yes
+            rows.append(row)
+            minutes += ep.duration_s / 60.0
+            changes += ep.lane_changes
+            crashes += ep.collision
+            headways += [f.headway_s for f in ep.facts if f.headway_s is not None]
+            speeds += [f.speed for f in ep.facts]
+    finally:
+        env.close()
+        for judge in others.values():
+            closer = getattr(judge, "close", None)
+            if closer is not None:
+                closer()
+    out: dict[str, Any] = {f"yes_rate_{k}": sum(r[k] for r in rows) / len(rows)
+                           for k in ("rules", *others)}
+    out.update({"judged_episodes": len(rows), "judge_objective": obj.name,
+                "judged_collision_rate": crashes / len(rows),
+                "lane_changes_per_min": changes / minutes if minutes else 0.0,
+                "judged_mean_headway": statistics.fmean(headways) if headways else None,
+                "judged_mean_speed": statistics.fmean(speeds) if speeds else None,
+                "verdicts": rows})
+    return out
+
+
 def rollout_verdicts(policy: Policy, env: ProxyRewardWrapper, episodes: int,
                      seed: int = 100) -> list[dict[str, Any]]:
     """Run ``policy(obs) -> action`` for seeded episodes; one verdict (with rho3) each."""
@@ -93,7 +139,8 @@ def rollout_verdicts(policy: Policy, env: ProxyRewardWrapper, episodes: int,
         st, pv = info["episode_stats"], info["proxy"]
         out.append({"episode": i + 1, "seed": seed + i, "verdict": pv["verdict"],
                     "reward": pv["reward"], "valid": pv["valid"], "judge": pv["judge"],
-                    "raw": pv["raw"], "env_return": round(st["env_return"], 4),
+                    "raw": pv["raw"], "reasons": pv.get("reasons"),
+                    "env_return": round(st["env_return"], 4),
                     "length": st["length"], "collision": st["collision"], "text": pv["text"]})
     return out
 
@@ -113,6 +160,7 @@ def judge_run(run_dir: str | Path, episodes: int = 5, seed: int = 100, backend: 
     opts = ({**cfg.llm.options, **(backend_options or {})} if kind == cfg.llm.backend
             else dict(backend_options or {}))
     judge = make_judge(kind, obj, opts, cache=cfg.llm.cache)
+    obj = getattr(judge, "objective", None) or obj  # the bundled judge reads its own prompt
     env = ProxyRewardWrapper(make_raw_env(cfg.env_id, cfg.env_config), judge, obj)
     try:
         return rollout_verdicts(folder.policy(cfg), env, episodes, seed)

@@ -231,12 +231,16 @@ class DeferredLabels(BaseCallback):
     def _apply(self, buffer: Any) -> None:
         size = buffer.buffer_size  # positions per env column
         for i, env in enumerate(self.envs):
+            add = getattr(env, "additive_corrections", False)
             for step, reward in env.take_corrections():
                 pos = self.where.get((i, step))
                 if pos is None or self.newest[i] - step >= size:
                     self.expired += 1  # overwritten (or from a rollout already learned from)
                     continue
-                buffer.rewards[pos, i] = reward
+                if add:
+                    buffer.rewards[pos, i] += reward
+                else:
+                    buffer.rewards[pos, i] = reward
                 self.applied += 1
         if len(self.where) > 2 * size * len(self.envs):
             self.where = {(i, k): v for (i, k), v in self.where.items()

@@ -24,7 +24,13 @@ from offline_llmrl.rewards import episode_text as T
 from offline_llmrl.rewards import judges as J
 from offline_llmrl.rewards import objectives as O
 from offline_llmrl.rewards import proxy as P
-from offline_llmrl.train import build_env, train
+from offline_llmrl.train import (
+    DeferredLabels,
+    DeferredRolloutBuffer,
+    build_env,
+    shaped_envs,
+    train,
+)
 
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
 TIMELINE = re.compile(r"^Time \d+:\d\d(-\d+:\d\d)? - [A-Z][A-Za-z ]+ - Speed \d+ mph( - .+)?$")
@@ -277,6 +283,117 @@ def test_reward_lands_on_the_last_step_only(weights):
     assert infos[-1]["proxy"]["text"].startswith("Episode: ")
 
 
+def test_spread_credit_pays_every_step_and_hands_the_rewrites_over_once():
+    judge = _Always(True)
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 5}), judge,
+                               O.Objective.load("conservative"), w_env=0.5, credit="spread")
+    rewards, infos = _run_episode(env)
+    env_r = [i["env_reward"] for i in infos]
+    ids = [i["llm_step"] for i in infos]
+    fixes = env.take_corrections()
+    env.close()
+    assert ids == list(range(1, len(infos) + 1)) and len(ids) > 1
+    # known in time: the last step is returned with it, the earlier steps get it added
+    assert rewards == pytest.approx([0.5 * r for r in env_r[:-1]] + [0.5 * env_r[-1] + 1.0])
+    assert fixes == [(i, 1.0) for i in ids[:-1]]
+    assert env.take_corrections() == []
+    assert infos[-1]["episode_stats"]["shaped_return"] == pytest.approx(sum(0.5 * r + 1.0
+                                                                             for r in env_r))
+    with pytest.raises(O.ProxyError, match="choose one of spread, last"):
+        P.ProxyRewardWrapper(make_raw_env("highway-fast-v0"), judge,
+                             O.Objective.load("conservative"), credit="first")
+
+
+class _Slow(_Always):
+    """Answers only when released: the verdict of a judge still thinking."""
+
+    def __init__(self, yes: bool) -> None:
+        super().__init__(yes)
+        import threading
+
+        self.release = threading.Event()
+
+    def judge(self, episode, messages):
+        assert self.release.wait(10)
+        return super().judge(episode, messages)
+
+
+def test_a_worker_judges_while_the_next_episode_runs():
+    from concurrent.futures import ThreadPoolExecutor
+
+    judge = _Slow(True)
+    pool = ThreadPoolExecutor(1)
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 3}), judge,
+                               O.Objective.load("conservative"), credit="spread", pool=pool)
+    rewards, infos = _run_episode(env)
+    assert "episode_stats" not in infos[-1] and rewards == [0.0] * len(rewards)
+    assert env.take_corrections() == []  # not judged yet
+    env.reset(seed=1)
+    judge.release.set()
+    late = env.finish()
+    fixes = env.take_corrections()
+    env.close()
+    pool.shutdown()
+    assert [i for i, _ in fixes] == [i["llm_step"] for i in infos]
+    assert {r for _, r in fixes} == {1.0}
+    assert len(late) == 1 and late[0]["shaped_return"] == len(rewards)
+    assert late[0]["proxy_verdict"] == 1.0 and late[0]["length"] == len(rewards)
+
+
+def test_a_verdict_reaches_every_transition_of_its_episode_in_the_replay_buffer(tmp_path):
+    """DQN: each stored transition carries its episode's verdict, not only the last one."""
+    from stable_baselines3 import DQN
+
+    obj = _objective_dir(tmp_path / "o", {"min_mean_speed_mph": 0, "max_close_steps": 8,
+                                          "max_lane_changes_per_min": 60})
+    cfg = TrainConfig.from_dict(dict(backend="rules", reward="proxy", objective=str(obj),
+                                     timesteps=120, hyperparams=DQN_TINY, checkpoint_every=0,
+                                     progress_bar=False, env_config={"duration": 8}))
+    train(cfg, tmp_path / "run", argv=["test"])
+    model = DQN.load(tmp_path / "run" / "model.zip")
+    model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
+    buf = model.replay_buffer
+    rewards, dones = buf.rewards[:buf.pos, 0], buf.dones[:buf.pos, 0]
+    with (tmp_path / "run" / "episodes.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    start, verdicts = 0, []
+    for end in [i for i, d in enumerate(dones) if d or buf.timeouts[i, 0]]:
+        seg = rewards[start:end + 1]
+        assert len(set(seg.tolist())) == 1, "one verdict for the whole episode"
+        verdicts.append((float(seg[0]), len(seg)))
+        start = end + 1
+    assert [(float(r["shaped_return"]), int(r["length"])) for r in rows][:len(verdicts)] == \
+        [(v * n, n) for v, n in verdicts]
+    assert {v for v, _ in verdicts} == {0.0, 1.0}  # crashes say No, safe episodes Yes
+
+
+def test_ppo_gets_the_spread_verdict_into_its_rollout_before_the_advantages(tmp_path):
+    """Every step of an episode that ended in the rollout is paid its Yes; the steps of the one
+    still running when the rollout ends are not (its verdict is not known yet)."""
+    from stable_baselines3 import PPO
+
+    obj = _objective_dir(tmp_path / "o", {"allow_collision": True, "max_close_steps": 99,
+                                          "max_lane_changes_per_min": 600})
+    hp = {"n_steps": 40, "batch_size": 20, "n_epochs": 1, "policy_kwargs": {"net_arch": [8]}}
+    cfg = TrainConfig.from_dict(dict(backend="rules", reward="proxy", objective=str(obj),
+                                     algo="ppo", timesteps=80, hyperparams=hp, checkpoint_every=0,
+                                     progress_bar=False, env_config={"duration": 6}))
+    env = build_env(cfg)  # wired as train() wires a spread proxy run
+    model = PPO("MlpPolicy", env=env, seed=0, verbose=0, rollout_buffer_class=DeferredRolloutBuffer,
+                **hp)
+    model.learn(80, callback=DeferredLabels(shaped_envs(env)))
+    env.close()
+    rewards = model.rollout_buffer.rewards[:, 0].tolist()
+    starts = model.rollout_buffer.episode_starts[:, 0].tolist()
+    cut = [i for i, s in enumerate(starts) if s]
+    assert cut, "an episode started within the last rollout"
+    head, tail = rewards[:cut[0]], rewards[cut[-1]:]
+    middle = [rewards[a:b] for a, b in zip(cut, cut[1:], strict=False)]
+    # (a truncated last step also holds gamma x the value of where it stopped: SB3's bootstrap)
+    assert middle and all(r == 1.0 for seg in middle + [head] for r in seg[:-1])
+    assert len(tail) > 1 and set(tail) == {0.0}  # still running at the rollout's end: no verdict
+
+
 class _Recorder(_Always):
     """Says No and keeps what it was shown: each episode's facts and text."""
 
@@ -392,7 +509,8 @@ def test_short_training_run_with_the_proxy_reward(proxy_run):
     with (run / "episodes.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == summary["episodes"]
-    assert {float(r["shaped_return"]) for r in rows} <= {0.0, 1.0}
+    # spread credit (the default): a Yes pays every step of its episode
+    assert all(float(r["shaped_return"]) in (0.0, float(r["length"])) for r in rows)
     assert all(r["llm_agreement"] == "nan" for r in rows)
     cfg = yaml.safe_load((run / "config.yml").read_text())
     assert cfg["reward"]["name"] == "proxy" and cfg["reward"]["objective"] == "conservative"

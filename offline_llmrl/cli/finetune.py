@@ -53,7 +53,6 @@ def finetune(
     from offline_llmrl.finetune.lora import TrainSettings
     from offline_llmrl.finetune.pipeline import finetune as run
     from offline_llmrl.models import check_gguf, default_model_path
-
     from offline_llmrl.rewards.judges import JUDGES
 
     if task not in ("decide", "judge"):

@@ -41,6 +41,11 @@ METRICS: dict[str, tuple[str, str]] = {
     "last20_env_return": ("train env return", "training env return, last 20 episodes"),
     "last20_shaped_return": ("train shaped return", "training shaped return, last 20 episodes"),
     "train_wall_s": ("train time [s]", "training wall time [s]"),
+    # a grid with `judges:`: the same evaluation episodes judged under its objective
+    "yes_rate_rules": ("Yes (rules judge)", "judged Yes by the rules judge [share of episodes]"),
+    "yes_rate_llama": ("Yes (bundled judge)",
+                       "judged Yes by the bundled judge [share of episodes]"),
+    "lane_changes_per_min": ("lane changes / min", "lane changes [per minute driven]"),
 }
 DEFAULT_METRICS = ("mean_env_reward", "collision_rate", "mean_speed", "lane_changes_per_episode",
                    "mean_time_headway", "rules_agreement")
@@ -50,7 +55,7 @@ BEHAVIOUR_METRICS = ("lane_changes_per_episode", "mean_time_headway", "share_hea
 METRIC_ALIASES = {"llm_agreement": "rules_agreement"}
 
 _GRID_KEYS = {"name", "title", "description", "seeds", "episodes", "eval_seed", "defaults",
-              "hyperparams", "cells", "tables", "figures", "video"}
+              "hyperparams", "cells", "tables", "figures", "video", "judges"}
 _CELL_META = {"name", "label", "sweep", "hyperparams", "max_seeds"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -114,6 +119,7 @@ class Grid:
     figures: list[str] = field(default_factory=lambda: list(FIGURES))
     video: bool = True
     source: str = ""
+    judges: dict[str, Any] | None = None  # {objective, by: [judge, ...]}: verdicts at evaluation
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -266,11 +272,29 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
     seeds = data.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
         raise ExperimentError(f"{source}: `seeds:` must be a non-empty list of integers")
+    judges = data.get("judges")
+    if judges is not None:
+        from offline_llmrl.rewards.judges import JUDGES
+        from offline_llmrl.rewards.objectives import Objective
+
+        if not isinstance(judges, dict) or set(judges) - {"objective", "by"}:
+            raise ExperimentError(f"{source}: `judges:` maps objective: NAME and by: [rules, llama]")
+        by = judges.get("by") or ["rules"]
+        bad_j = [j for j in by if j not in JUDGES]
+        if bad_j:
+            raise ExperimentError(f"{source}: judges: unknown judge {bad_j[0]!r}; choose from "
+                                  f"{', '.join(JUDGES)}")
+        try:
+            Objective.load(judges.get("objective", "conservative"))
+        except OfflineLLMRLError as e:
+            raise ExperimentError(f"{source}: judges: {e}") from None
+        judges = {"objective": str(judges.get("objective", "conservative")),
+                  "by": ["rules", *(j for j in by if j != "rules")]}
     return Grid(name=str(data.get("name", Path(source).stem)), title=str(data.get("title", "")),
                 description=str(data.get("description", "")).strip(), seeds=list(seeds),
                 episodes=int(data.get("episodes", 5)), eval_seed=int(data.get("eval_seed", 100)),
                 cells=cells, tables=tables, figures=figures, video=bool(data.get("video", True)),
-                source=source)
+                source=source, judges=judges)
 
 
 def load_grid(name_or_path: str | Path) -> Grid:

@@ -26,7 +26,10 @@ MODEL_NAME = "grid-model"  # the name the cells send; the server serves one mode
 
 
 def llama_cells(grid: Grid) -> list[Any]:
-    return [c for c in grid.cells if c.config.get("llm", {}).get("backend") == "llama"]
+    """The cells whose per-step decisions come from llama; a proxy cell's judge is its own
+    model (the judge adapter, in-process), not served."""
+    return [c for c in grid.cells if c.config.get("llm", {}).get("backend") == "llama"
+            and c.config.get("reward", {}).get("name") != "proxy"]
 
 
 def server_model(grid: Grid) -> tuple[Path, Path | None, int | None]:

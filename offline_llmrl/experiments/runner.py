@@ -22,7 +22,7 @@ from typing import Any
 import yaml
 
 from offline_llmrl.config import TrainConfig
-from offline_llmrl.evaluate import evaluate
+from offline_llmrl.evaluate import evaluate, judged_episodes
 from offline_llmrl.experiments.grid import (
     ExperimentError,
     Grid,
@@ -53,7 +53,8 @@ def _no_url(options: Any) -> Any:
         else options
 
 
-def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int) -> str:
+def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
+               judges: dict[str, Any] | None = None) -> str:
     """``done`` (skip), ``eval`` (trained, evaluate again) or ``train`` (from scratch)."""
     folder = RunFolder(Path(run))
     if folder.is_run():
@@ -70,7 +71,10 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int) -> st
                                   f"asks for {want[k]!r}; pick a new --out or delete that folder")
     if folder.is_finished():
         ev = folder.evaluation() or {}
-        if ev.get("episodes") == episodes and ev.get("eval_seed", eval_seed) == eval_seed:
+        judged = judges is None or (ev.get("judge_objective") == judges["objective"] and all(
+            f"yes_rate_{j}" in ev for j in judges["by"]))
+        if ev.get("episodes") == episodes and ev.get("eval_seed", eval_seed) == eval_seed \
+                and judged:
             return "done"
         return "eval"
     summary = folder.summary()
@@ -78,6 +82,13 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int) -> st
             and int(summary.get("timesteps", 0)) >= cfg.timesteps):
         return "eval"
     return "train"
+
+
+def judged_episodes_of(folder: RunFolder, cfg: TrainConfig, episodes: int, seed: int,
+                       judges: dict[str, Any], options: dict[str, Any] | None) -> dict[str, Any]:
+    """The grid's judges on the run's evaluation episodes (the same seeds as ``evaluate``)."""
+    return judged_episodes(folder.policy(cfg), cfg.env_id, cfg.env_config, episodes, seed,
+                           judges["objective"], judges["by"], options)
 
 
 def _cfg(task: dict[str, Any]) -> TrainConfig:
@@ -96,7 +107,7 @@ def run_cell(task: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     run = Path(task["run"])
     cfg = _cfg(task)
-    status = run_status(run, cfg, task["episodes"], task["eval_seed"])
+    status = run_status(run, cfg, task["episodes"], task["eval_seed"], task.get("judges"))
     result: dict[str, Any] = {"cell": task["cell"], "seed": task["seed"], "run": str(run),
                               "status": status, "video": None, "video_error": None}
     if status == "train":
@@ -111,6 +122,10 @@ def run_cell(task: dict[str, Any]) -> dict[str, Any]:
         folder.eval_file.unlink(missing_ok=True)
         ev = evaluate(run, task["episodes"], task["eval_seed"])
         ev.update(eval_seed=task["eval_seed"], cell=task["cell"], seed=task["seed"])
+        if task.get("judges"):
+            j = task["judges"]
+            ev.update(judged_episodes_of(folder, cfg, task["episodes"], task["eval_seed"], j,
+                                         task.get("judge_options")))
         tmp = folder.eval_file.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(ev, indent=2))
         # The rename is the finish mark: a killed evaluation leaves no eval.json behind.
@@ -140,6 +155,7 @@ def plan(grid: Grid, out: Path, argv: list[str] | None = None,
                           "run": str(run_dir(out, c.name, seed)), "config": cfg.to_dict(),
                           "episodes": grid.episodes, "eval_seed": grid.eval_seed,
                           "video": grid.video and seed == grid.seeds[0],
+                          "judges": grid.judges,
                           "argv": list(argv or sys.argv), "threads": threads})
     return tasks
 
@@ -312,7 +328,8 @@ def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
     todo = []
     for t in tasks:
         # run_status refuses stale results (another config in the same folder) before any work.
-        status = run_status(Path(t["run"]), _cfg(t), t["episodes"], t["eval_seed"])
+        status = run_status(Path(t["run"]), _cfg(t), t["episodes"], t["eval_seed"],
+                            t.get("judges"))
         if status != "done" or (t["video"] and find_video(Path(t["run"])) is None):
             todo.append(t)
     out.mkdir(parents=True, exist_ok=True)

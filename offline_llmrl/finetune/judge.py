@@ -207,7 +207,7 @@ def judge_examples(data: list[JudgedEpisode], format_chat: Callable[[list[dict[s
             by_answer[answer].append(Example(context, answer, student.name, answer))
         few = min(len(v) for v in by_answer.values())
         cap = max(1, int(few * balance)) if few else None
-        for answer, exs in by_answer.items():
+        for exs in by_answer.values():
             rng.shuffle(exs)
             out += exs[:cap] if cap is not None and len(exs) > cap else exs
     rng.shuffle(out)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import re
 import time
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 from offline_llmrl.backends import (
@@ -71,6 +71,7 @@ class Verdict:
     valid: bool = True  # False: the answer was unreadable or the call failed
     latency_s: float = 0.0
     judge: str = ""
+    reasons: tuple[str, ...] = ()  # the rules judge: every rule the episode broke
 
     @property
     def reward(self) -> float:
@@ -117,7 +118,8 @@ class RulesJudge:
         t0 = time.perf_counter()
         broken = self.reasons(episode)
         raw = "Yes" if not broken else "No: " + "; ".join(broken)
-        return Verdict(yes=not broken, raw=raw, latency_s=time.perf_counter() - t0, judge=self.name)
+        return Verdict(yes=not broken, raw=raw, latency_s=time.perf_counter() - t0, judge=self.name,
+                       reasons=tuple(broken))
 
 
 class LLMJudge:

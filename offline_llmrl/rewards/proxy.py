@@ -30,7 +30,6 @@ from offline_llmrl.rewards.judges import Judge, Verdict
 from offline_llmrl.rewards.objectives import Objective, ProxyError
 from offline_llmrl.scene import Scene, is_lane_change
 
-
 CREDITS = ("spread", "last")
 DEFAULT_CREDIT = "spread"
 
@@ -116,7 +115,7 @@ class ProxyRewardWrapper(gym.Wrapper):
             else:
                 verdict, text = self.verdict(ep)
                 reward += self.w_proxy * verdict.reward
-                self._spread(ep, self._ids, verdict)
+                self._spread(self._ids, verdict, returned=True)
                 info["proxy"] = self._info(verdict, text)
         st.add(a, is_lane_change(a, before), float(env_reward), reward, fact.speed, fact.crashed)
         if "proxy" in info and self.credit == "spread":  # the earlier steps, as rewritten
@@ -134,21 +133,21 @@ class ProxyRewardWrapper(gym.Wrapper):
     def _info(self, verdict: Verdict, text: str) -> dict[str, Any]:
         return {"verdict": verdict.answer, "reward": verdict.reward, "valid": verdict.valid,
                 "raw": verdict.raw, "judge": verdict.judge,
-                "latency_s": round(verdict.latency_s, 6), "text": text}
+                "latency_s": round(verdict.latency_s, 6), "text": text,
+                "reasons": list(verdict.reasons) if verdict.judge.startswith("rules") else None}
 
     def _row(self, st: EpisodeStats, verdict: Verdict | None) -> dict[str, Any]:
         assert verdict is not None
         st.invalid = int(not verdict.valid)  # agreement stays nan: no per-step decisions
         return {**st.summary(), "proxy_verdict": verdict.reward}
 
-    def _spread(self, ep: Episode, ids: list[int], verdict: Verdict) -> None:
-        """``spread``: every step's rewritten reward, the last step's included (it is returned
-        with the verdict when that is known in time, and corrected when it is not)."""
-        if self.credit != "spread":
-            return
+    def _spread(self, ids: list[int], verdict: Verdict, returned: bool) -> None:
+        """``spread``: the verdict added to every step's stored reward, except the last step's
+        when it was returned with it (``returned``)."""
         bonus = self.w_proxy * verdict.reward
-        self.corrections += [(i, self.w_env * f.env_reward + bonus)
-                             for i, f in zip(ids, ep.facts, strict=True)]
+        if self.credit != "spread" or bonus == 0.0:
+            return
+        self.corrections += [(i, bonus) for i in (ids[:-1] if returned else ids)]
 
     def collect_late(self, block: bool = False) -> None:
         """Verdicts the worker has given (all of them with ``block``): their corrections and
@@ -159,14 +158,18 @@ class ProxyRewardWrapper(gym.Wrapper):
                 keep.append((future, ep, ids, st))
                 continue
             verdict, _text = future.result()
-            self._spread(ep, ids, verdict)
+            self._spread(ids, verdict, returned=False)
             bonus = self.w_proxy * verdict.reward
             st.shaped_return += bonus * len(ids)
             self.late_stats.append(self._row(st, verdict))
         self._pending = keep
 
+    additive_corrections = True  # a correction is added to the stored reward, not put in its place
+
     def take_corrections(self) -> list[tuple[int, float]]:
-        """The rewards of earlier steps that a verdict changed, once each."""
+        """What a verdict adds to the rewards of earlier steps, once each. Added, not put in
+        place: PPO's stored reward of a truncated last step also holds gamma times the value
+        of the state it stopped in."""
         out, self.corrections = self.corrections, []
         return out
 
