@@ -265,6 +265,41 @@ def test_a_screening_cell_runs_only_its_first_seeds(tmp_path):
         X.parse_grid({"cells": [{"name": "x", "max_seeds": 0}]}, "bad.yml")
 
 
+def test_proxy_grid_judges_the_same_evaluation_episodes_by_each_judge(tmp_path):
+    proxy = X.load_grid("proxy")
+    cfg = {c.name: X.train_config(c, 0) for c in proxy.cells}
+    assert {n: (c.reward.name, c.llm.backend) for n, c in cfg.items()} == {
+        "dqn-env": ("env", "none"), "proxy-rules": ("proxy", "rules"),
+        "proxy-llama": ("proxy", "llama")}
+    assert proxy.judges == {"objective": "conservative", "by": ["rules", "llama"]}
+    assert cfg["proxy-rules"].timesteps == 5000 and len(proxy.seeds) == 3
+    assert cfg["proxy-rules"].reward.credit == "spread"
+    X.validate(proxy)
+
+    grid = tmp_path / "judged.yml"
+    grid.write_text(yaml.safe_dump({
+        "name": "judged", "seeds": [0], "episodes": 2, "video": False,
+        "judges": {"objective": "aggressive", "by": ["rules"]},
+        "defaults": {"timesteps": 40, "env_config": {"duration": 5}},
+        "cells": [{"name": "env", "reward": {"name": "env"}, "llm": {"backend": "none"}},
+                  {"name": "proxy", "reward": {"name": "proxy", "objective": "aggressive"},
+                   "llm": {"backend": "rules"}}],
+        "tables": [{"title": "t", "metrics": ["yes_rate_rules", "lane_changes_per_min",
+                                              "collision_rate"]}]}))
+    out = tmp_path / "out"
+    run_grid_cli(tmp_path, grid, "--out", out)
+    for cell in ("env", "proxy"):
+        ev = json.loads((out / "cells" / f"{cell}__seed0" / "eval.json").read_text())
+        assert ev["judge_objective"] == "aggressive" and ev["judged_episodes"] == 2
+        assert [v["seed"] for v in ev["verdicts"]] == [100, 101]
+        assert ev["judged_collision_rate"] == ev["collision_rate"]  # the same episodes
+        assert ev["yes_rate_rules"] == sum(v["rules"] for v in ev["verdicts"]) / 2
+        assert all(v["rules"] == (not v["reasons"]) for v in ev["verdicts"])
+    assert "Yes (rules judge)" in (out / "results.md").read_text()
+    with pytest.raises(X.ExperimentError, match="unknown judge 'gpt'"):
+        X.parse_grid({"cells": [{"name": "x"}], "judges": {"by": ["gpt"]}}, "bad.yml")
+
+
 def test_rq2_sweeps_the_llm_weight(tmp_path):
     out = tmp_path / "out"
     run_grid_cli(tmp_path, "rq2", "--out", out, "--timesteps", "40", "--seeds", "0",

@@ -167,6 +167,61 @@ def test_grammar_lint_names_a_broken_file(tmp_path):
 
 
 
+def test_compact_rho3_keeps_the_events_and_sums_a_verdict_turns_on(scene_factory):
+    s = scene_factory
+    close = {0: {"ahead": (12.0, 22.0)}}
+    crashed = dataclasses.replace(s(ego_lane=0, speed=12.0, n_lanes=2, vehicles=close), crashed=True)
+    steps = [("IDLE", s(ego_lane=1, n_lanes=2)), ("LANE_LEFT", s(ego_lane=0, n_lanes=2, vehicles=close)),
+             ("IDLE", s(ego_lane=0, n_lanes=2, vehicles=close)),
+             ("IDLE", s(ego_lane=0, n_lanes=2, vehicles=close)), ("IDLE", crashed)]
+    ep = _episode(s, steps, lanes=2, truncated=False)
+    lines = T.describe_episode_compact(ep, headway_s=1.0).splitlines()
+    assert lines[0] == "Episode: 4 s, 2 lanes, start lane 2 of 2 (rightmost) at 56 mph."
+    assert lines[1:3] == ["0:00 smooth lane change left", "0:03 collision"]
+    assert lines[3] == ("Summary: collision at 0:03; 1 lane change (15.0 per minute); mean speed "
+                        "49 mph; headway under 1 s for 3 steps in a row at most.")
+    # the run under the threshold is counted at the objective's own headway
+    assert "under 0.4 s for 0 steps" in T.describe_episode_compact(ep, headway_s=0.4)
+    assert ep.longest_close_run(1.0) == 3
+
+
+def test_student_objectives_extend_the_shipped_ones_and_read_the_compact_text(tmp_path):
+    for name in ("conservative", "aggressive"):
+        full, student = O.Objective.load(name), O.Objective.load(name).student()
+        assert student.name == f"student-{name}" and student.episode_format == "compact"
+        assert student.rule == full.rule and student.question == full.question
+        assert student.student() is student and len(student.objective) < len(full.objective) / 3
+        # the thresholds are written from rule.yml, never copied
+        r = full.rule
+        for value in (r.min_headway_s, r.max_close_steps, r.max_lane_changes_per_min,
+                      r.min_mean_speed_mph):
+            assert f"{value:g}" in student.objective
+        assert "{" not in student.objective
+    d = _objective_dir(tmp_path / "o")
+    assert O.Objective.load(d).student().name == "o"  # no student version: itself
+    (d / "objective.yml").write_text("episode: short\n")
+    with pytest.raises(O.ProxyError, match="episode must be one of timeline, compact"):
+        O.Objective.load(d)
+    (d / "objective.yml").write_text("extend: conservative\n")
+    with pytest.raises(O.ProxyError, match="unknown key 'extend'"):
+        O.Objective.load(d)
+    (d / "objective.yml").unlink()
+    kid = tmp_path / "kid"
+    kid.mkdir()
+    (kid / "objective.yml").write_text(f"extends: {d}\nepisode: compact\n")
+    (kid / "objective.txt").write_text("At most {max_lane_changes_per_min} changes a minute.\n")
+    obj = O.Objective.load(kid)
+    assert obj.task == "A car drives on a highway." and obj.rule == O.Objective.load(d).rule
+    assert obj.objective == f"At most {obj.rule.max_lane_changes_per_min:g} changes a minute."
+
+
+def test_episodes_round_trip_through_json(scene_factory):
+    s = scene_factory
+    ep = _episode(s, [("IDLE", s(ego_lane=1, n_lanes=3)), ("LANE_LEFT", s(ego_lane=0, n_lanes=3))])
+    back = E.Episode.from_dict(json.loads(json.dumps(ep.to_dict())))
+    assert back == ep and T.describe_episode(back) == T.describe_episode(ep)
+
+
 @pytest.mark.parametrize("name", ["conservative", "aggressive"])
 def test_shipped_objectives_load_and_their_examples_use_the_rho3_format(name):
     obj = O.Objective.load(name)
@@ -474,21 +529,54 @@ def test_llama_judge_answers_only_yes_or_no(llama_judge):
 
 @pytest.mark.llama
 @needs_llama
-def test_proxy_training_with_the_llama_judge(tmp_path):
+def test_proxy_training_with_the_llama_judge(tmp_path, monkeypatch):
+    """The bundled judge answers in its worker while DQN drives on; every episode's row and
+    verdict arrive, also those still being judged when training stops."""
     from stable_baselines3 import DQN
 
-    cfg = TrainConfig.from_dict(dict(backend="llama", reward="proxy",
-                                     objective=str(_objective_dir(tmp_path / "o")),
-                                     env_config={"duration": 3}))
-    env = build_env(cfg)
-    model = DQN(env=env, seed=0, verbose=0, policy="MlpPolicy", **DQN_TINY)
-    model.learn(6)
-    v = env.last_verdict
-    env.close()
-    assert v is not None and v.valid and v.raw in ("Yes", "No")
-    assert v.judge.startswith("llama-SmolLM2")
+    monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "decisions.sqlite"))
+    cfg = TrainConfig.from_dict(dict(backend="llama", reward="proxy", objective="conservative",
+                                     env_config={"duration": 4}, timesteps=24,
+                                     hyperparams=DQN_TINY, checkpoint_every=0,
+                                     progress_bar=False))
+    summary = train(cfg, tmp_path / "run", argv=["test"])
+    with (tmp_path / "run" / "episodes.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert summary["episodes"] == len(rows) >= 6
+    assert sum(int(r["length"]) for r in rows) == 24  # the last episode ended at step 24
+    assert all(float(r["shaped_return"]) in (0.0, float(r["length"])) for r in rows)
+    assert all(r["llm_invalid"] == "0" for r in rows)
+    model = DQN.load(tmp_path / "run" / "model.zip")
+    model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
+    stored = model.replay_buffer.rewards[:24, 0]
+    # what arrived before the end reached the buffer; the rows hold every verdict
+    assert stored.sum() <= sum(float(r["shaped_return"]) for r in rows)
 
 
+@pytest.mark.llama
+@needs_llama
+def test_the_verdict_cache_answers_without_calling_the_model(tmp_path):
+    from offline_llmrl.cache import unwrap
+
+    obj = O.Objective.load("conservative")
+    cache = tmp_path / "decisions.sqlite"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(cache))
+        judge = J.make_judge("llama", obj)
+        env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 3}), judge,
+                                   judge.objective or obj)
+        rng = random.Random(0)
+        first = EV.rollout_verdicts(lambda _o: rng.randrange(5), env, 2, seed=3)
+        model = unwrap(judge.backend)
+        calls = model.stats["calls"]
+        assert calls == 2
+        rng = random.Random(0)
+        again = EV.rollout_verdicts(lambda _o: rng.randrange(5), env, 2, seed=3)
+        env.close()
+    assert model.stats["calls"] == calls  # both answered from the cache
+    assert [v["verdict"] for v in again] == [v["verdict"] for v in first]
+    assert [v["text"] for v in again] == [v["text"] for v in first]
+    assert judge.backend.cache.hits >= 2
 
 
 @pytest.fixture(scope="module")
@@ -534,6 +622,9 @@ def test_judge_run_and_the_judge_command(proxy_run):
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     assert out["verdicts"] == verdicts and out["yes_rate"] == EV.yes_rate(verdicts)
+    for v in out["verdicts"]:  # the rules judge's reasons: every rule broken, none for a Yes
+        assert (v["verdict"] == "Yes") == (v["reasons"] == [])
+        assert all(r in v["raw"] for r in v["reasons"])
     res = runner.invoke(app, ["judge", str(run), "--episodes", "1", "--objective", "aggressive"])
     assert res.exit_code == 0 and "episode 1 (seed 100):" in res.output and "Time 0:00" in res.output
     res = runner.invoke(app, ["judge", str(run), "--episodes", "0"])
