@@ -5,8 +5,10 @@
 Options (each a DQN with configs/dqn.yml, the same seed, the conservative objective):
   last        the verdict on the episode's last step (the paper's way), gamma 0.8
   last-g097   the same with gamma 0.97, fit for a 30-step episode (0.97^29 = 0.41)
-  last-env    the verdict on the last step plus 0.1 x the env reward every step
+  last-env0.1 the verdict on the last step plus 0.1 x the env reward every step
+  last-env1   the same with the env reward at full weight
   spread      every step of the episode paid the verdict, written back into the replay buffer
+  spread-env1 spread, plus the env reward every step (--env-weight 1)
   env         the env reward alone (the reference)
 Every agent is judged by the rules judge on the same held-out episodes (seeds from
 --eval-seed). A finished run folder is kept and only judged again. Prints one JSON object.
@@ -30,8 +32,10 @@ from offline_llmrl.train import train
 OPTIONS: dict[str, dict[str, Any]] = {
     "last": {"reward": {"credit": "last"}},
     "last-g097": {"reward": {"credit": "last"}, "hyperparams": {"gamma": 0.97}},
-    "last-env": {"reward": {"credit": "last", "proxy_weights": {"env": 0.1}}},
+    "last-env0.1": {"reward": {"credit": "last", "proxy_weights": {"env": 0.1}}},
+    "last-env1": {"reward": {"credit": "last", "proxy_weights": {"env": 1.0}}},
     "spread": {"reward": {"credit": "spread"}},
+    "spread-env1": {"reward": {"credit": "spread", "proxy_weights": {"env": 1.0}}},
     "env": {"reward": {"name": "env"}, "llm": {"backend": "none"}},
 }
 
