@@ -9,6 +9,7 @@ Options (each a DQN with configs/dqn.yml, the same seed, the conservative object
   last-env1   the same with the env reward at full weight
   spread      every step of the episode paid the verdict, written back into the replay buffer
   spread-env1 spread, plus the env reward every step (--env-weight 1)
+  spread-g097 spread with gamma 0.97
   env         the env reward alone (the reference)
 Every agent is judged by the rules judge on the same held-out episodes (seeds from
 --eval-seed). A finished run folder is kept and only judged again. Prints one JSON object.
@@ -36,6 +37,7 @@ OPTIONS: dict[str, dict[str, Any]] = {
     "last-env1": {"reward": {"credit": "last", "proxy_weights": {"env": 1.0}}},
     "spread": {"reward": {"credit": "spread"}},
     "spread-env1": {"reward": {"credit": "spread", "proxy_weights": {"env": 1.0}}},
+    "spread-g097": {"reward": {"credit": "spread"}, "hyperparams": {"gamma": 0.97}},
     "env": {"reward": {"name": "env"}, "llm": {"backend": "none"}},
 }
 
