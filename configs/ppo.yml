@@ -12,3 +12,7 @@ default:
   ent_coef: 0.0
 highway-fast-v0: {}
 highway-v0: {}
+# a per-episode reward (the proxy verdict on the last step): a discount fit for a 30-step
+# episode, 0.97 ** 29 = 0.41 (gamma 0.8 gives 0.0015); scripts/proxy_credit.py measures it
+proxy:
+  gamma: 0.97

@@ -39,12 +39,15 @@ CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "
               "from_cache", "from_student", "wall_s")
 
 
-def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """``configs/<algo>.yml`` for ``env_id`` with ``overrides``; a key SB3 does not take is an
-    error naming the closest one it does."""
+def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None,
+                per_episode: bool = False) -> dict[str, Any]:
+    """``configs/<algo>.yml`` for ``env_id`` (and its ``proxy`` entry for a per-episode
+    reward) with ``overrides``; a key SB3 does not take is an error naming the closest one."""
     table = yaml.safe_load((data_dir("configs") / f"{algo}.yml").read_text())
     hp = dict(table.get("default", {}))
     hp.update(table.get(env_id) or {})
+    if per_episode:
+        hp.update(table.get("proxy") or {})
     hp.update(overrides or {})
     takes = set(inspect.signature(ALGOS[algo].__init__).parameters) - {"self", "env", "seed",
                                                                         "tensorboard_log", "verbose"}
@@ -169,7 +172,7 @@ def _one_env(cfg: TrainConfig, backend: Backend | None, labeller: AmortizedLabel
         objective = Objective.load(cfg.reward.objective)
         judge = make_judge(cfg.llm.backend, objective, cfg.llm.options, cache=cfg.llm.cache)
         objective = getattr(judge, "objective", None) or objective  # the bundled judge's prompt
-        # a model judge answers in a worker while the next episode runs (spread credit only)
+        # a model judge answers in a worker while the next episode runs
         worker = cfg.llm.backend in LLM_BACKENDS and cfg.llm.overlap
         return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective,
                               cfg.reward.proxy_weights, credit=cfg.reward.credit,
@@ -348,7 +351,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     elif run.holds_other_files():
         raise RunError(f"{run.path} already holds files; pick a new --out or pass --resume {run.path}")
     cfg.validate()
-    hp = hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams)
+    hp = hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams, cfg.reward.spec.per == "episode")
     if cfg.torch_threads > 0:
         import torch
 
@@ -362,9 +365,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     warm_s = time.perf_counter() - t_warm
     env = build_env(cfg, backend, labeller)
     algo = ALGOS[cfg.algo]
-    # rewards written after their step: late LLM answers, or a verdict spread over its episode
-    spread = cfg.reward.spec.per == "episode" and cfg.reward.credit == "spread"
-    deferred_buffer = (labeller is not None or spread) and cfg.algo == "ppo"
+    # rewards written after their step: late LLM answers, or an episode's verdict
+    proxy = cfg.reward.spec.per == "episode"
+    deferred_buffer = (labeller is not None or proxy) and cfg.algo == "ppo"
     try:
         run.path.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -391,7 +394,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     log = EpisodeLog(run.episodes_file)
     callbacks: list[BaseCallback] = [log]
     bar = ProgressBarCallback() if cfg.progress_bar else None
-    deferred = DeferredLabels(shaped_envs(env)) if labeller is not None or spread else None
+    deferred = DeferredLabels(shaped_envs(env)) if labeller is not None or proxy else None
     if deferred is not None:
         callbacks.append(deferred)
     if labeller is not None:

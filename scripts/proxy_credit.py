@@ -4,7 +4,7 @@
 
 Options (each a DQN with configs/dqn.yml, the same seed, the conservative objective):
   last        the verdict on the episode's last step (the paper's way), gamma 0.8
-  last-g097   the same with gamma 0.97, fit for a 30-step episode (0.97^29 = 0.41)
+  last-g097   the same with gamma 0.97, fit for a 30-step episode (0.97^29 = 0.41): the default
   last-env0.1 the verdict on the last step plus 0.1 x the env reward every step
   last-env1   the same with the env reward at full weight
   spread      every step of the episode paid the verdict, written back into the replay buffer
@@ -30,14 +30,17 @@ from offline_llmrl.evaluate import judge_run, yes_rate
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.train import train
 
+G08, G097 = {"gamma": 0.8}, {"gamma": 0.97}  # configs/dqn.yml's, and its proxy entry's
 OPTIONS: dict[str, dict[str, Any]] = {
-    "last": {"reward": {"credit": "last"}},
-    "last-g097": {"reward": {"credit": "last"}, "hyperparams": {"gamma": 0.97}},
-    "last-env0.1": {"reward": {"credit": "last", "proxy_weights": {"env": 0.1}}},
-    "last-env1": {"reward": {"credit": "last", "proxy_weights": {"env": 1.0}}},
-    "spread": {"reward": {"credit": "spread"}},
-    "spread-env1": {"reward": {"credit": "spread", "proxy_weights": {"env": 1.0}}},
-    "spread-g097": {"reward": {"credit": "spread"}, "hyperparams": {"gamma": 0.97}},
+    "last": {"reward": {"credit": "last"}, "hyperparams": G08},
+    "last-g097": {"reward": {"credit": "last"}, "hyperparams": G097},
+    "last-env0.1": {"reward": {"credit": "last", "proxy_weights": {"env": 0.1}},
+                    "hyperparams": G08},
+    "last-env1": {"reward": {"credit": "last", "proxy_weights": {"env": 1.0}}, "hyperparams": G08},
+    "spread": {"reward": {"credit": "spread"}, "hyperparams": G08},
+    "spread-env1": {"reward": {"credit": "spread", "proxy_weights": {"env": 1.0}},
+                    "hyperparams": G08},
+    "spread-g097": {"reward": {"credit": "spread"}, "hyperparams": G097},
     "env": {"reward": {"name": "env"}, "llm": {"backend": "none"}},
 }
 

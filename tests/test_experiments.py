@@ -273,7 +273,7 @@ def test_proxy_grid_judges_the_same_evaluation_episodes_by_each_judge(tmp_path):
         "proxy-llama": ("proxy", "llama")}
     assert proxy.judges == {"objective": "conservative", "by": ["rules", "llama"]}
     assert cfg["proxy-rules"].timesteps == 5000 and len(proxy.seeds) == 3
-    assert cfg["proxy-rules"].reward.credit == "spread"
+    assert cfg["proxy-rules"].reward.credit == "last"
     X.validate(proxy)
 
     grid = tmp_path / "judged.yml"

@@ -354,7 +354,7 @@ def test_spread_credit_pays_every_step_and_hands_the_rewrites_over_once():
     assert env.take_corrections() == []
     assert infos[-1]["episode_stats"]["shaped_return"] == pytest.approx(sum(0.5 * r + 1.0
                                                                              for r in env_r))
-    with pytest.raises(O.ProxyError, match="choose one of spread, last"):
+    with pytest.raises(O.ProxyError, match="choose one of last, spread"):
         P.ProxyRewardWrapper(make_raw_env("highway-fast-v0"), judge,
                              O.Objective.load("conservative"), credit="first")
 
@@ -395,15 +395,41 @@ def test_a_worker_judges_while_the_next_episode_runs():
     assert late[0]["proxy_verdict"] == 1.0 and late[0]["length"] == len(rewards)
 
 
+def test_a_late_verdict_with_last_credit_is_added_to_the_last_step_only():
+    from concurrent.futures import ThreadPoolExecutor
+
+    judge = _Slow(True)
+    judge.release.set()
+    pool = ThreadPoolExecutor(1)
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 3}), judge,
+                               O.Objective.load("conservative"), credit="last", pool=pool)
+    _rewards, infos = _run_episode(env)
+    late = env.finish()
+    fixes = env.take_corrections()
+    env.close()
+    pool.shutdown()
+    assert fixes == [(infos[-1]["llm_step"], 1.0)]
+    assert late[0]["shaped_return"] == 1.0
+
+
+def test_proxy_runs_train_with_the_discount_fit_for_an_episode():
+    from offline_llmrl.train import hyperparams
+
+    assert hyperparams("dqn", "highway-fast-v0")["gamma"] == 0.8
+    assert hyperparams("dqn", "highway-fast-v0", per_episode=True)["gamma"] == 0.97
+    assert hyperparams("ppo", "highway-fast-v0", {"gamma": 0.9}, per_episode=True)["gamma"] == 0.9
+
+
 def test_a_verdict_reaches_every_transition_of_its_episode_in_the_replay_buffer(tmp_path):
     """DQN: each stored transition carries its episode's verdict, not only the last one."""
     from stable_baselines3 import DQN
 
     obj = _objective_dir(tmp_path / "o", {"min_mean_speed_mph": 0, "max_close_steps": 8,
                                           "max_lane_changes_per_min": 60})
-    cfg = TrainConfig.from_dict(dict(backend="rules", reward="proxy", objective=str(obj),
-                                     timesteps=120, hyperparams=DQN_TINY, checkpoint_every=0,
-                                     progress_bar=False, env_config={"duration": 8}))
+    cfg = TrainConfig.from_dict(dict(
+        backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": "spread"},
+        timesteps=120, hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False,
+        env_config={"duration": 8}))
     train(cfg, tmp_path / "run", argv=["test"])
     model = DQN.load(tmp_path / "run" / "model.zip")
     model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
@@ -430,9 +456,10 @@ def test_ppo_gets_the_spread_verdict_into_its_rollout_before_the_advantages(tmp_
     obj = _objective_dir(tmp_path / "o", {"allow_collision": True, "max_close_steps": 99,
                                           "max_lane_changes_per_min": 600})
     hp = {"n_steps": 40, "batch_size": 20, "n_epochs": 1, "policy_kwargs": {"net_arch": [8]}}
-    cfg = TrainConfig.from_dict(dict(backend="rules", reward="proxy", objective=str(obj),
-                                     algo="ppo", timesteps=80, hyperparams=hp, checkpoint_every=0,
-                                     progress_bar=False, env_config={"duration": 6}))
+    cfg = TrainConfig.from_dict(dict(
+        backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": "spread"},
+        algo="ppo", timesteps=80, hyperparams=hp, checkpoint_every=0, progress_bar=False,
+        env_config={"duration": 6}))
     env = build_env(cfg)  # wired as train() wires a spread proxy run
     model = PPO("MlpPolicy", env=env, seed=0, verbose=0, rollout_buffer_class=DeferredRolloutBuffer,
                 **hp)
@@ -544,7 +571,7 @@ def test_proxy_training_with_the_llama_judge(tmp_path, monkeypatch):
         rows = list(csv.DictReader(fh))
     assert summary["episodes"] == len(rows) >= 6
     assert sum(int(r["length"]) for r in rows) == 24  # the last episode ended at step 24
-    assert all(float(r["shaped_return"]) in (0.0, float(r["length"])) for r in rows)
+    assert {float(r["shaped_return"]) for r in rows} <= {0.0, 1.0}
     assert all(r["llm_invalid"] == "0" for r in rows)
     model = DQN.load(tmp_path / "run" / "model.zip")
     model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
@@ -597,8 +624,7 @@ def test_short_training_run_with_the_proxy_reward(proxy_run):
     with (run / "episodes.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == summary["episodes"]
-    # spread credit (the default): a Yes pays every step of its episode
-    assert all(float(r["shaped_return"]) in (0.0, float(r["length"])) for r in rows)
+    assert {float(r["shaped_return"]) for r in rows} <= {0.0, 1.0}  # on the last step
     assert all(r["llm_agreement"] == "nan" for r in rows)
     cfg = yaml.safe_load((run / "config.yml").read_text())
     assert cfg["reward"]["name"] == "proxy" and cfg["reward"]["objective"] == "conservative"

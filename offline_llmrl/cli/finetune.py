@@ -15,6 +15,11 @@ def finetune(
     task: str = typer.Option("decide", help="decide (the per-step driving decision) | judge "
                                             "(the episode verdict of the proxy reward)"),
     episodes: int = typer.Option(1500, help="judge: episodes to record (train plus held out)"),
+    episodes_file: list[Path] = typer.Option(None, "--episodes-file",
+                                             help="judge: learn from these saved judged episodes "
+                                             "instead of recording (repeatable)"),
+    save_episodes: Path = typer.Option(None, "--save-episodes",
+                                       help="judge: write the judged episodes here (JSON)"),
     teacher: str = typer.Option("rules", help="teacher backend: rules (the style's rules, or the "
                                               "objective's rule.yml) | lookahead | llama | "
                                               "openai | transformers"),
@@ -78,7 +83,8 @@ def finetune(
         try:
             res = finetune_judge(episodes, out, base, seed=seed, holdout=holdout,
                                  settings=settings, report_path=report, log=typer.echo,
-                                 teacher=teacher, teacher_options=options)
+                                 teacher=teacher, teacher_options=options,
+                                 data_out=save_episodes, episodes_files=episodes_file or None)
         except FinetuneError as e:
             raise typer.BadParameter(str(e)) from None
         if as_json:

@@ -87,7 +87,8 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
                    report_path: Path | None = None, log: Any = print, teacher: str = "rules",
                    teacher_options: dict[str, Any] | None = None,
                    objectives: tuple[str, ...] | None = None,
-                   data_out: Path | None = None) -> dict[str, Any]:
+                   data_out: Path | None = None,
+                   episodes_files: list[Path] | None = None) -> dict[str, Any]:
     """Record ``episodes`` from the training drivers, label each under every objective by
     ``teacher``, train the LoRA on the ``student-<objective>`` prompts, export it and measure
     it against the teacher on the held-out share; returns a report."""
@@ -99,6 +100,7 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
         judge_examples,
         label_episodes,
         llama_judge,
+        load_episodes,
         record_episodes,
         save_episodes,
         split_episodes,
@@ -109,8 +111,14 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
     out = Path(out)
     gguf_out = out if out.suffix == ".gguf" else out.with_name(out.name + ".gguf")
     t0 = time.perf_counter()
-    recorded = record_episodes(episodes, seed, TRAIN_DRIVERS)
-    data = label_episodes(recorded, teacher, objectives, teacher_options)
+    if episodes_files:  # judged episodes saved by an earlier run (--save-episodes)
+        data = [d for f in episodes_files for d in load_episodes(Path(f))]
+        if any(set(objectives) - set(d.verdicts) for d in data):
+            raise FinetuneError(f"{episodes_files[0]}: its verdicts do not cover the objectives "
+                                f"{', '.join(objectives)}")
+    else:
+        recorded = record_episodes(episodes, seed, TRAIN_DRIVERS)
+        data = label_episodes(recorded, teacher, objectives, teacher_options)
     if not data:
         raise FinetuneError(f"the {teacher} judge gave no valid verdict; check its backend")
     if data_out:
@@ -129,6 +137,7 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
     export_adapter(peft_model, model, gguf_out, settings.alpha)
     report: dict[str, Any] = {
         "task": "judge", "teacher": teacher, "objectives": list(objectives),
+        "episodes_files": [str(f) for f in episodes_files or []],
         "episodes": len(data), "train_episodes": len(train_eps), "held_out_episodes": len(held),
         "teacher_yes_share": {o: sum(d.verdicts[o] for d in data) / len(data) for o in objectives},
         "examples": len(examples),

@@ -134,3 +134,29 @@ def describe_episode_compact(ep: Episode, headway_s: float = 1.0) -> str:
         f"minute); mean speed {mph(ep.mean_speed)} mph; headway under {headway_s:g} s for "
         f"{run} step{'' if run == 1 else 's'} in a row at most.")
     return "\n".join(lines)
+
+
+def describe_episode_marked(ep: Episode, min_headway_s: float = 1.0, max_close_steps: int = 2,
+                            max_lane_changes_per_min: float = 4.0, min_mean_speed_mph: float = 0.0,
+                            allow_collision: bool = False) -> str:
+    """The compact rho3 with each sum set against the objective's own limit, marked ``ok`` or
+    ``over``/``under``: what the bundled judge reads (as the student decision prompts mark each
+    action safe or unsafe by the style's headways)."""
+    head = describe_episode_compact(ep, min_headway_s).splitlines()[:-1]
+    minutes = ep.duration_s / 60.0
+    rate = ep.lane_changes / minutes if minutes > 0 else 0.0
+    run = ep.longest_close_run(min_headway_s)
+    speed = mph(ep.mean_speed)
+    t = ep.collision_time_s
+    crash = "none (ok)" if t is None else \
+        f"at {clock(t)} ({'allowed' if allow_collision else 'not allowed'})"
+    checks = [
+        f"collision {crash}",
+        f"lane changes {rate:.1f} per minute, limit {max_lane_changes_per_min:g} "
+        f"({'ok' if rate <= max_lane_changes_per_min else 'over'})",
+        f"mean speed {speed} mph, minimum {min_mean_speed_mph:g} "
+        f"({'ok' if ep.mean_speed * MPS_TO_MPH >= min_mean_speed_mph else 'under'})",
+        f"headway under {min_headway_s:g} s for {run} step{'' if run == 1 else 's'} in a row, "
+        f"limit {max_close_steps} ({'ok' if run <= max_close_steps else 'over'})",
+    ]
+    return "\n".join([*head, "Checks: " + "; ".join(checks) + "."])

@@ -15,11 +15,16 @@ from offline_llmrl.decision import check_grammar
 from offline_llmrl.paths import data_dir
 from offline_llmrl.prompts import PromptError
 from offline_llmrl.rewards.episode import Episode
-from offline_llmrl.rewards.episode_text import describe_episode, describe_episode_compact
+from offline_llmrl.rewards.episode_text import (
+    describe_episode,
+    describe_episode_compact,
+    describe_episode_marked,
+)
 
 OBJECTIVE_FILES = ("task", "objective", "question")
 GRAMMAR_FILE = "yes_no.gbnf"
-EPISODE_FORMATS = ("timeline", "compact")  # rho3: the paper's timeline, or the bundled judge's
+# rho3: the paper's timeline; the short one; the short one with each sum set against its limit
+EPISODE_FORMATS = ("timeline", "compact", "marked")
 STUDENT_PREFIX = "student-"  # prompts/proxy/student-<objective>: what the bundled judge learned
 
 
@@ -125,9 +130,12 @@ class Objective:
 
     def episode_text(self, episode: Episode) -> str:
         """rho3 in this objective's format; ``compact`` counts close steps at its own headway."""
+        rule = self.rule or RuleThresholds()
         if self.episode_format == "compact":
-            return describe_episode_compact(
-                episode, self.rule.min_headway_s if self.rule is not None else 1.0)
+            return describe_episode_compact(episode, rule.min_headway_s)
+        if self.episode_format == "marked":
+            return describe_episode_marked(episode, **{f.name: getattr(rule, f.name)
+                                                       for f in fields(rule)})
         return describe_episode(episode)
 
     def messages(self, episode_text: str) -> list[dict[str, str]]:

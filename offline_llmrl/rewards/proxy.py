@@ -6,13 +6,16 @@ Yes or No (parser g, ``parse_yes_no``).
 
 Where the verdict is paid (``credit``):
 
-- ``last``: the reward of the episode's last step (the paper's framing); discounted by gamma,
-  it reaches the first steps of a 30-step episode as gamma ** 29.
-- ``spread``: every transition of the episode is paid the verdict once it is known. The
-  wrapper tells the trainer each step's id (``info["llm_step"]``) and hands it the rewritten
-  rewards (``take_corrections``), which ``train.DeferredLabels`` writes into DQN's replay buffer
-  or PPO's rollout before its advantages. The verdict need not be known when the episode ends,
-  so a model judge answers in a worker thread while the agent drives on.
+- ``last`` (default): the reward of the episode's last step (the paper's framing); discounted
+  by gamma, it reaches the first steps of a 30-step episode as gamma ** 29, so proxy runs
+  train with gamma 0.97 (0.41 there; 0.8 ** 29 is 0.0015), from ``configs/<algo>.yml``.
+- ``spread``: every transition of the episode is paid the verdict once it is known.
+
+Either way the verdict may come after the episode: the wrapper tells the trainer each step's id
+(``info["llm_step"]``) and hands it what the verdict adds to each stored reward
+(``take_corrections``), which ``train.DeferredLabels`` writes into DQN's replay buffer or PPO's
+rollout before its advantages; so a model judge answers in a worker thread while the agent
+drives on.
 """
 
 from __future__ import annotations
@@ -30,8 +33,8 @@ from offline_llmrl.rewards.judges import Judge, Verdict
 from offline_llmrl.rewards.objectives import Objective, ProxyError
 from offline_llmrl.scene import Scene, is_lane_change
 
-CREDITS = ("spread", "last")
-DEFAULT_CREDIT = "spread"
+CREDITS = ("last", "spread")
+DEFAULT_CREDIT = "last"  # with gamma 0.97 for proxy runs (configs/<algo>.yml ``proxy:``)
 
 
 def check_credit(credit: str) -> str:
@@ -54,8 +57,9 @@ class ProxyRewardWrapper(gym.Wrapper):
 
     Step reward: ``w_env * env_reward``, plus ``w_proxy * verdict`` on the last step
     (``credit="last"``) or on every step of the episode (``credit="spread"``, written back).
-    ``pool``: a worker that runs the judge (``spread`` only), so the next episode starts before
-    the verdict is in; its episode row (``info["late_episode_stats"]``) and rewards follow.
+    ``pool``: a worker that runs the judge, so the next episode starts before the verdict is
+    in; its episode row (``info["late_episode_stats"]``) and what it adds to the stored rewards
+    (``take_corrections``) follow.
     """
 
     def __init__(self, env: gym.Env, judge: Judge, objective: Objective,
@@ -66,7 +70,7 @@ class ProxyRewardWrapper(gym.Wrapper):
         self.objective = objective
         self.w_env, self.w_proxy = w_env, w_proxy
         self.credit = check_credit(credit)
-        self.pool = pool if credit == "spread" else None
+        self.pool = pool
         self.dt = 1.0 / float(env.unwrapped.config.get("policy_frequency", 1))
         self._scene: Scene | None = None
         self.episode: Episode | None = None
@@ -115,10 +119,10 @@ class ProxyRewardWrapper(gym.Wrapper):
             else:
                 verdict, text = self.verdict(ep)
                 reward += self.w_proxy * verdict.reward
-                self._spread(self._ids, verdict, returned=True)
+                self._credit(self._ids, verdict, returned=True)
                 info["proxy"] = self._info(verdict, text)
         st.add(a, is_lane_change(a, before), float(env_reward), reward, fact.speed, fact.crashed)
-        if "proxy" in info and self.credit == "spread":  # the earlier steps, as rewritten
+        if "proxy" in info and self.credit == "spread":  # the earlier steps, as added to
             st.shaped_return += self.w_proxy * self.last_verdict.reward * (len(self._ids) - 1)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = reward
@@ -141,13 +145,14 @@ class ProxyRewardWrapper(gym.Wrapper):
         st.invalid = int(not verdict.valid)  # agreement stays nan: no per-step decisions
         return {**st.summary(), "proxy_verdict": verdict.reward}
 
-    def _spread(self, ids: list[int], verdict: Verdict, returned: bool) -> None:
-        """``spread``: the verdict added to every step's stored reward, except the last step's
-        when it was returned with it (``returned``)."""
+    def _credit(self, ids: list[int], verdict: Verdict, returned: bool) -> None:
+        """What the verdict adds to the stored rewards: every step's (``spread``) or the last
+        step's (``last``), except the last step's when it was returned with it (``returned``)."""
         bonus = self.w_proxy * verdict.reward
-        if self.credit != "spread" or bonus == 0.0:
+        if bonus == 0.0:
             return
-        self.corrections += [(i, bonus) for i in (ids[:-1] if returned else ids)]
+        paid = ids if self.credit == "spread" else ids[-1:]
+        self.corrections += [(i, bonus) for i in paid if not (returned and i == ids[-1])]
 
     def collect_late(self, block: bool = False) -> None:
         """Verdicts the worker has given (all of them with ``block``): their corrections and
@@ -158,9 +163,9 @@ class ProxyRewardWrapper(gym.Wrapper):
                 keep.append((future, ep, ids, st))
                 continue
             verdict, _text = future.result()
-            self._spread(ids, verdict, returned=False)
+            self._credit(ids, verdict, returned=False)
             bonus = self.w_proxy * verdict.reward
-            st.shaped_return += bonus * len(ids)
+            st.shaped_return += bonus * (len(ids) if self.credit == "spread" else 1)
             self.late_stats.append(self._row(st, verdict))
         self._pending = keep
 
@@ -202,14 +207,13 @@ def make_proxy_env(env_id: str, env_config: dict[str, Any] | None, judge: Judge,
                    judge_worker: bool = False) -> ProxyRewardWrapper:
     """The ``--reward proxy`` training env: highway-env, a ``Monitor``, then the verdict.
 
-    ``judge_worker``: with ``spread`` credit, the judge answers in a worker thread of its own.
+    ``judge_worker``: the judge answers in a worker thread of its own.
     """
     w_env, w_proxy = proxy_weights(weights)
     env = make_raw_env(env_id, env_config)
     if monitor:
         env = Monitor(env)
-    pool = (ThreadPoolExecutor(1, thread_name_prefix="judge")
-            if judge_worker and credit == "spread" else None)
+    pool = ThreadPoolExecutor(1, thread_name_prefix="judge") if judge_worker else None
     wrapper = ProxyRewardWrapper(env, judge, objective, w_env, w_proxy, credit, pool)
     wrapper.owns_pool = pool is not None
     return wrapper
