@@ -171,3 +171,41 @@ def test_unknown_teacher_names_the_choices():
         make_teachers(["student-default"], "gpt-9")
     with pytest.raises(FinetuneError, match="student, paper"):
         make_teachers(["student-default"], "llama", "long")
+
+
+# the shipped judge adapter on tests/data/judge_heldout.json: episodes of drivers and trained
+# agents outside its training data (scripts/judge_heldout.py --fixture), 8 the rules judge says
+# Yes to and 8 it says No to, per objective; measured JUDGE_MEASURED, the floors sit below
+JUDGE_HELDOUT = Path(__file__).parent / "data" / "judge_heldout.json"
+JUDGE_FLOOR = {"conservative": 0.8, "aggressive": 0.8}
+JUDGE_ANSWER_FLOOR = 0.25  # each verdict's share of the bundled judge's answers
+
+
+def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
+    from offline_llmrl.finetune.judge import evaluate_judge, load_episodes
+    from offline_llmrl.models import default_judge_adapter_path
+    from offline_llmrl.rewards.judges import make_judge
+    from offline_llmrl.rewards.objectives import Objective
+
+    if default_judge_adapter_path() is None or not default_model_path().exists():
+        pytest.skip("no shipped judge adapter or bundled model")
+    data = load_episodes(JUDGE_HELDOUT)
+    judges = {}
+
+    def bundled(obj: Objective):
+        # the judge a proxy run gets: the bundled model, its judge adapter, no cache
+        name = obj.name.removeprefix("student-")
+        judges[name] = make_judge("llama", Objective.load(name), cache=False)
+        assert judges[name].objective.name == obj.name
+        return judges[name]
+
+    res = evaluate_judge(data, bundled)
+    for name, floor in JUDGE_FLOOR.items():
+        r = res[name]
+        bal = r["balanced"]  # as many teacher Yes as No
+        assert bal["episodes"] >= 16, r
+        assert r["agreement"] >= floor and bal["agreement"] >= floor, (name, r)
+        assert JUDGE_ANSWER_FLOOR <= bal["judge_yes_share"] <= 1 - JUDGE_ANSWER_FLOOR, (name, r)
+        assert r["invalid"] == 0
+    for j in judges.values():
+        j.close()

@@ -183,12 +183,25 @@ def test_compact_rho3_keeps_the_events_and_sums_a_verdict_turns_on(scene_factory
     # the run under the threshold is counted at the objective's own headway
     assert "under 0.4 s for 0 steps" in T.describe_episode_compact(ep, headway_s=0.4)
     assert ep.longest_close_run(1.0) == 3
+    # marked: each sum against the objective's limit, as the rules judge weighs it
+    marked = T.describe_episode_marked(ep, min_headway_s=1.0, max_close_steps=3,
+                                       max_lane_changes_per_min=20, min_mean_speed_mph=50)
+    assert marked.splitlines()[:3] == lines[:3]
+    assert marked.splitlines()[3] == (
+        "Checks: collision at 0:03 (not allowed); lane changes 15.0 per minute, limit 20 (ok); "
+        "mean speed 49 mph, minimum 50 (under); headway under 1 s for 3 steps in a row, limit 3 "
+        "(ok).")
+    rule = O.RuleThresholds(allow_collision=True, min_headway_s=1.0, max_close_steps=3,
+                            max_lane_changes_per_min=20, min_mean_speed_mph=40)
+    obj = dataclasses.replace(O.Objective.load("student-conservative"), rule=rule)
+    assert "(not allowed)" not in obj.episode_text(ep) and "(under)" not in obj.episode_text(ep)
+    assert J.RulesJudge(rule).judge(ep).yes
 
 
-def test_student_objectives_extend_the_shipped_ones_and_read_the_compact_text(tmp_path):
+def test_student_objectives_extend_the_shipped_ones_and_read_the_marked_text(tmp_path):
     for name in ("conservative", "aggressive"):
         full, student = O.Objective.load(name), O.Objective.load(name).student()
-        assert student.name == f"student-{name}" and student.episode_format == "compact"
+        assert student.name == f"student-{name}" and student.episode_format == "marked"
         assert student.rule == full.rule and student.question == full.question
         assert student.student() is student and len(student.objective) < len(full.objective) / 3
         # the thresholds are written from rule.yml, never copied
@@ -200,7 +213,7 @@ def test_student_objectives_extend_the_shipped_ones_and_read_the_compact_text(tm
     d = _objective_dir(tmp_path / "o")
     assert O.Objective.load(d).student().name == "o"  # no student version: itself
     (d / "objective.yml").write_text("episode: short\n")
-    with pytest.raises(O.ProxyError, match="episode must be one of timeline, compact"):
+    with pytest.raises(O.ProxyError, match="episode must be one of timeline, compact, marked"):
         O.Objective.load(d)
     (d / "objective.yml").write_text("extend: conservative\n")
     with pytest.raises(O.ProxyError, match="unknown key 'extend'"):
@@ -208,7 +221,7 @@ def test_student_objectives_extend_the_shipped_ones_and_read_the_compact_text(tm
     (d / "objective.yml").unlink()
     kid = tmp_path / "kid"
     kid.mkdir()
-    (kid / "objective.yml").write_text(f"extends: {d}\nepisode: compact\n")
+    (kid / "objective.yml").write_text(f"extends: {d}\nepisode: marked\n")
     (kid / "objective.txt").write_text("At most {max_lane_changes_per_min} changes a minute.\n")
     obj = O.Objective.load(kid)
     assert obj.task == "A car drives on a highway." and obj.rule == O.Objective.load(d).rule

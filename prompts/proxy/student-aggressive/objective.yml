@@ -1,2 +1,2 @@
 extends: aggressive  # rule.yml (the teacher's thresholds) and question.txt from there
-episode: compact
+episode: marked
