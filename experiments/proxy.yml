@@ -6,9 +6,10 @@ title: "Proxy reward: DQN on the env reward against DQN on a judge's episode ver
 description: >
   DQN on the env reward against DQN paid the conservative objective's episode verdict, by the
   rules judge (prompts/proxy/conservative/rule.yml) and by the bundled model taught to judge
-  (its judge adapter, on the compact student-conservative prompt). The verdict is spread over
-  the episode's transitions (the default credit). Every agent is evaluated on the unshaped env
-  with fixed seeds, and the same evaluation episodes are judged by both judges.
+  (its judge adapter, on the marked student-conservative prompt). The verdict is paid on the
+  episode's last step with gamma 0.97 (the defaults for a proxy run). Every agent is evaluated
+  on the unshaped env with fixed seeds, and the same evaluation episodes are judged by both
+  judges.
 seeds: [0, 1, 2]
 episodes: 20
 eval_seed: 100
