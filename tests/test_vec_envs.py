@@ -48,8 +48,12 @@ def _missing(backend: str) -> str | None:
     return None
 
 
-@pytest.mark.parametrize("algo", ["dqn", "ppo"])
-@pytest.mark.parametrize("backend", OFFLINE)
+# every backend under DQN; PPO (whose buffer the same deferred labels reach) with one rule and
+# one model backend, which keeps the matrix's time down
+CASES = [("dqn", b) for b in OFFLINE] + [("ppo", b) for b in OFFLINE if b in ("rules", "llama")]
+
+
+@pytest.mark.parametrize(("algo", "backend"), CASES)
 def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
     """Both envs' episodes land in one episodes.csv, every step of each has its decision, and
     ``timesteps`` counts the steps of both envs. The model backends run amortized (their
