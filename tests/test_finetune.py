@@ -173,9 +173,10 @@ def test_unknown_teacher_names_the_choices():
         make_teachers(["student-default"], "llama", "long")
 
 
-# the shipped judge adapter on tests/data/judge_heldout.json: episodes of drivers and trained
+# the shipped judge adapter on tests/data/judge_heldout.json: 30 episodes of drivers and trained
 # agents outside its training data (scripts/judge_heldout.py --fixture), 8 the rules judge says
-# Yes to and 8 it says No to, per objective; measured JUDGE_MEASURED, the floors sit below
+# Yes to and 8 it says No to per objective (some serve both). Measured: agreement 0.87 / 0.90
+# (balanced 0.91 / 0.89), Yes on 0.59 / 0.61 of the balanced sets; the floors sit below
 JUDGE_HELDOUT = Path(__file__).parent / "data" / "judge_heldout.json"
 JUDGE_FLOOR = {"conservative": 0.8, "aggressive": 0.8}
 JUDGE_ANSWER_FLOOR = 0.25  # each verdict's share of the bundled judge's answers
