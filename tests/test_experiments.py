@@ -579,7 +579,15 @@ def test_ray_cluster_of_two_processes_brings_results_back(tmp_path):
         worker = _ray_cli("start", f"--address={address}", "--node-ip-address=127.0.0.1",
                           "--num-cpus=1", "--disable-usage-stats")
         assert worker.returncode == 0, worker.stderr[-2000:]
-        status = _ray_cli("status", f"--address={address}")
+        # the second node registers with the head within seconds; on a loaded machine, later
+        import time
+
+        deadline = time.monotonic() + 90
+        while True:
+            status = _ray_cli("status", f"--address={address}")
+            if status.stdout.count("node_") >= 2 or time.monotonic() > deadline:
+                break
+            time.sleep(2)
         assert status.stdout.count("node_") >= 2, status.stdout
         grid = my_grid(tmp_path, [{"name": "env", "reward": "env", "backend": "none"},
                                   {"name": "llm", "reward": "combined"}])
