@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import random
 import statistics
-import time
 from collections import Counter
 from collections.abc import Callable
 from contextlib import closing
@@ -123,8 +122,10 @@ def record_episodes(n: int, seed: int, drivers: tuple[str, ...] | list[str],
     rng = random.Random(seed)
     specs = list(drivers) + [f"agent:{a}" for a in agents or {}]
     out: list[tuple[str, int, Episode]] = []
+    # any judge will do while recording: the verdicts are given afterwards (label_episodes)
     objective = Objective.load(JUDGE_OBJECTIVES[0])
-    recorder_judge = RulesJudge(objective.rule or _no_rule(), objective.name)
+    assert objective.rule is not None
+    recorder_judge = RulesJudge(objective.rule, objective.name)
     plain = ProxyRewardWrapper(make_raw_env(env_id), recorder_judge, objective)
     try:
         with closing(varied_episodes(rng, env_id)) as envs:
@@ -146,10 +147,6 @@ def record_episodes(n: int, seed: int, drivers: tuple[str, ...] | list[str],
     finally:
         plain.close()
     return out
-
-
-def _no_rule() -> Any:
-    raise FinetuneError("the recording objective needs a rule.yml")
 
 
 def label_episodes(recorded: list[tuple[str, int, Episode]], teacher: str = "rules",
@@ -285,8 +282,3 @@ def save_episodes(data: list[JudgedEpisode], path: Path) -> None:
 
 def load_episodes(path: Path) -> list[JudgedEpisode]:
     return [JudgedEpisode.from_dict(d) for d in json.loads(Path(path).read_text())]
-
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    return fn(), time.perf_counter() - t0
