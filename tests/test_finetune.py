@@ -210,3 +210,36 @@ def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
         assert r["invalid"] == 0
     for j in judges.values():
         j.close()
+
+
+def test_judge_examples_come_from_recorded_drivers_and_the_rules_verdicts():
+    from offline_llmrl.finetune.judge import (
+        TRAIN_DRIVERS,
+        judge_examples,
+        label_episodes,
+        make_driver,
+        record_episodes,
+    )
+    from offline_llmrl.rewards.judges import RulesJudge
+    from offline_llmrl.rewards.objectives import Objective
+
+    recorded = record_episodes(8, seed=3, drivers=TRAIN_DRIVERS[:8])
+    assert [d for d, _, _ in recorded] == list(TRAIN_DRIVERS[:8])
+    data = label_episodes(recorded)
+    for d in data:
+        for name, yes in d.verdicts.items():
+            obj = Objective.load(name)
+            assert yes == RulesJudge(obj.rule).judge(d.episode).yes
+    renderer = LlamaBackend(default_model_path(), adapter="none")
+    examples = judge_examples(data, renderer.format_chat, balance=1.0)
+    for ex in examples:
+        assert ex.answer in ("Yes", "No") and ex.variant.startswith("student-")
+        assert ex.context.endswith("<|im_start|>assistant\n") and "Checks: " in ex.context
+    for v in ("student-conservative", "student-aggressive"):
+        mine = [ex.answer for ex in examples if ex.variant == v]
+        if "Yes" in mine:  # capped at the rarer verdict's count (balance 1.0)
+            assert mine.count("Yes") == mine.count("No")
+    with pytest.raises(FinetuneError, match="unknown driver 'taxi'"):
+        make_driver("taxi", None, None)
+    with pytest.raises(FinetuneError, match="style must be one of"):
+        make_driver("rules-sleepy", None, None)
