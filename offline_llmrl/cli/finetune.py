@@ -75,39 +75,34 @@ def finetune(
     check_gguf(base)
     settings = TrainSettings(rank=rank, alpha=alpha, lr=lr, batch=batch, epochs=epochs,
                              max_steps=max_steps, seed=seed, threads=threads)
-    if task == "judge":
-        from offline_llmrl.finetune.pipeline import finetune_judge
+    from offline_llmrl.finetune.pipeline import finetune_judge
 
-        if out == Path("models/adapters/highway-135m"):
-            out = Path("models/adapters/highway-135m-judge")
-        try:
+    if task == "judge" and out == Path("models/adapters/highway-135m"):
+        out = Path("models/adapters/highway-135m-judge")
+    try:
+        if task == "judge":
             res = finetune_judge(episodes, out, base, seed=seed, holdout=holdout,
                                  settings=settings, report_path=report, log=typer.echo,
                                  teacher=teacher, teacher_options=options,
                                  data_out=save_episodes, episodes_files=episodes_file or None)
-        except FinetuneError as e:
-            raise typer.BadParameter(str(e)) from None
-        if as_json:
-            typer.echo(json.dumps(res))
-            return
-        typer.echo(f"adapter {res['adapter']} ({res['adapter_bytes'] / 1e6:.1f} MB)")
-        for o, r in res.get("eval", {}).items():
-            typer.echo(f"{o:14s} agreement {r['agreement']:.3f} (base "
-                       f"{res['eval_base'][o]['agreement']:.3f}), Yes {r['judge_yes_share']:.2f} "
-                       f"(teacher {r['teacher_yes_share']:.2f}), {r['latency_mean_s']:.2f} s")
-        return
-    try:
-        res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
-                  seed=seed, holdout=holdout, settings=settings, verify=verify,
-                  eval_states=eval_states, report_path=report, log=typer.echo,
-                  teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
-                  hf_out=hf_out)
+        else:
+            res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
+                      seed=seed, holdout=holdout, settings=settings, verify=verify,
+                      eval_states=eval_states, report_path=report, log=typer.echo,
+                      teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
+                      hf_out=hf_out)
     except FinetuneError as e:
         raise typer.BadParameter(str(e)) from None
     if as_json:
         typer.echo(json.dumps(res))
         return
     typer.echo(f"adapter {res['adapter']} ({res['adapter_bytes'] / 1e6:.1f} MB)")
+    if task == "judge":
+        for o, r in res.get("eval", {}).items():
+            typer.echo(f"{o:14s} agreement {r['agreement']:.3f} (base "
+                       f"{res['eval_base'][o]['agreement']:.3f}), Yes {r['judge_yes_share']:.2f} "
+                       f"(teacher {r['teacher_yes_share']:.2f}), {r['latency_mean_s']:.2f} s")
+        return
     for v, r in res.get("eval", {}).get("styles", {}).items():
         base_r = res["eval_base"]["styles"][v]
         typer.echo(f"{v:22s} agreement {r['agreement']:.3f} (base {base_r['agreement']:.3f})")

@@ -23,6 +23,17 @@ from offline_llmrl.finetune.export import export_adapter, export_hf
 from offline_llmrl.finetune.lora import TrainSettings, load_hf, train_lora
 
 
+def _train_and_export(examples: list[Any], model: Path, gguf_out: Path, settings: TrainSettings,
+                      progress: bool, log: Any) -> tuple[Any, Any, Any]:
+    """LoRA on ``examples`` over the HF copy of ``model``, exported to ``gguf_out``."""
+    hf_model, tok = load_hf(model)
+    peft_model, result = train_lora(hf_model, tok, examples, settings, progress)
+    log(f"trained {result.steps} steps in {result.seconds:.0f} s "
+        f"({result.seconds_per_step:.2f} s/step)")
+    export_adapter(peft_model, model, gguf_out, settings.alpha)
+    return peft_model, tok, result
+
+
 def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int = 0,
              holdout: float = 0.1, settings: TrainSettings | None = None, verify: int = 4,
              eval_states: int | None = None, progress: bool = True, report_path: Path | None = None,
@@ -48,11 +59,7 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
     del renderer
     targets = Counter((ex.variant, ex.action) for ex in examples)
-    hf_model, tok = load_hf(model)
-    peft_model, result = train_lora(hf_model, tok, examples, settings, progress)
-    log(f"trained {result.steps} steps in {result.seconds:.0f} s "
-        f"({result.seconds_per_step:.2f} s/step)")
-    export_adapter(peft_model, model, gguf_out, settings.alpha)
+    peft_model, tok, result = _train_and_export(examples, model, gguf_out, settings, progress, log)
     report: dict[str, Any] = {
         "teacher": {v: t.model_id for v, t in teachers.items()},
         "styles": {v: teacher_style(v) for v in variants},
@@ -130,11 +137,7 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
     del renderer
     targets = Counter((ex.variant, ex.action) for ex in examples)
     log(f"examples: {dict(targets)}")
-    hf_model, tok = load_hf(model)
-    peft_model, result = train_lora(hf_model, tok, examples, settings, progress)
-    log(f"trained {result.steps} steps in {result.seconds:.0f} s "
-        f"({result.seconds_per_step:.2f} s/step)")
-    export_adapter(peft_model, model, gguf_out, settings.alpha)
+    peft_model, tok, result = _train_and_export(examples, model, gguf_out, settings, progress, log)
     report: dict[str, Any] = {
         "task": "judge", "teacher": teacher, "objectives": list(objectives),
         "episodes_files": [str(f) for f in episodes_files or []],
