@@ -84,13 +84,6 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
     return "train"
 
 
-def judged_episodes_of(folder: RunFolder, cfg: TrainConfig, episodes: int, seed: int,
-                       judges: dict[str, Any], options: dict[str, Any] | None) -> dict[str, Any]:
-    """The grid's judges on the run's evaluation episodes (the same seeds as ``evaluate``)."""
-    return judged_episodes(folder.policy(cfg), cfg.env_id, cfg.env_config, episodes, seed,
-                           judges["objective"], judges["by"], options)
-
-
 def _cfg(task: dict[str, Any]) -> TrainConfig:
     return TrainConfig.from_dict(task["config"])
 
@@ -122,10 +115,10 @@ def run_cell(task: dict[str, Any]) -> dict[str, Any]:
         folder.eval_file.unlink(missing_ok=True)
         ev = evaluate(run, task["episodes"], task["eval_seed"])
         ev.update(eval_seed=task["eval_seed"], cell=task["cell"], seed=task["seed"])
-        if task.get("judges"):
+        if task.get("judges"):  # the grid's judges on the same evaluation episodes
             j = task["judges"]
-            ev.update(judged_episodes_of(folder, cfg, task["episodes"], task["eval_seed"], j,
-                                         task.get("judge_options")))
+            ev.update(judged_episodes(folder.policy(cfg), cfg.env_id, cfg.env_config,
+                                      task["episodes"], task["eval_seed"], j["objective"], j["by"]))
         tmp = folder.eval_file.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(ev, indent=2))
         # The rename is the finish mark: a killed evaluation leaves no eval.json behind.

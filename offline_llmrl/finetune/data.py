@@ -10,7 +10,7 @@ from __future__ import annotations
 import random
 from contextlib import closing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from offline_llmrl.actions import ACTION_INDEX, ACTIONS
 from offline_llmrl.backends import REGISTRY, RULE_BACKENDS, backend_class, make_backend
@@ -37,6 +37,9 @@ STUDENT_VARIANTS: dict[str, str] = {
 HOLDOUT_SEED = 7919  # fresh rollouts for the shipped adapter's check, disjoint from training seeds
 TEACHERS = tuple(REGISTRY)  # any backend that decides can teach
 TEACHER_PROMPTS = ("student", "paper")
+
+
+T = TypeVar("T")  # a state, or a judged episode: what a split keeps whole
 
 
 class FinetuneError(OfflineLLMRLError):
@@ -91,8 +94,7 @@ def collect_states(n: int, seed: int = 0) -> list[Scene]:
     return sample_states(half, seed) + rules_rollout_states(n - half, seed + 1)
 
 
-def split_states(scenes: list[Scene], holdout: float, seed: int = 0
-                 ) -> tuple[list[Scene], list[Scene]]:
+def split_states(scenes: list[T], holdout: float, seed: int = 0) -> tuple[list[T], list[T]]:
     """``(train, held_out)`` by state: every style's copy of a state falls on the same side."""
     idx = list(range(len(scenes)))
     random.Random(seed).shuffle(idx)

@@ -173,14 +173,6 @@ def label_episodes(recorded: list[tuple[str, int, Episode]], teacher: str = "rul
     return out
 
 
-def split_episodes(data: list[JudgedEpisode], holdout: float, seed: int = 0
-                   ) -> tuple[list[JudgedEpisode], list[JudgedEpisode]]:
-    idx = list(range(len(data)))
-    random.Random(seed).shuffle(idx)
-    k = int(round(holdout * len(data)))
-    return [data[i] for i in idx[k:]], [data[i] for i in idx[:k]]
-
-
 def judge_examples(data: list[JudgedEpisode], format_chat: Callable[[list[dict[str, str]]], str],
                    seed: int = 0, balance: float = BALANCE) -> list[Example]:
     """One example per episode and objective on the ``student-<objective>`` prompt, the

@@ -110,7 +110,6 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
         load_episodes,
         record_episodes,
         save_episodes,
-        split_episodes,
     )
 
     settings = settings or TrainSettings(seed=seed)
@@ -130,7 +129,7 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
         raise FinetuneError(f"the {teacher} judge gave no valid verdict; check its backend")
     if data_out:
         save_episodes(data, Path(data_out))
-    train_eps, held = split_episodes(data, holdout, seed)
+    train_eps, held = split_states(data, holdout, seed)  # by episode
     log(f"episodes: {len(train_eps)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
     renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
     examples = judge_examples(train_eps, renderer.format_chat, seed)
