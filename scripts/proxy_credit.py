@@ -10,6 +10,10 @@ Options (each a DQN with configs/dqn.yml, the same seed, the conservative object
   spread      every step of the episode paid the verdict, written back into the replay buffer
   spread-env1 spread, plus the env reward every step (--env-weight 1)
   spread-g097 spread with gamma 0.97
+  g097-n5     last-g097 with 5-step returns (SB3's NStepReplayBuffer, which reads the rewards when
+              it samples, so a verdict written back late is in every return that spans it)
+  g097-n10    the same with 10-step returns
+  g097-n10-x03  10-step returns, exploration over 30 % of the run instead of 70 %
   env         the env reward alone (the reference)
 Every agent is judged by the rules judge on the same held-out episodes (seeds from
 --eval-seed). A finished run folder is kept and only judged again. Prints one JSON object.
@@ -41,6 +45,10 @@ OPTIONS: dict[str, dict[str, Any]] = {
     "spread-env1": {"reward": {"credit": "spread", "proxy_weights": {"env": 1.0}},
                     "hyperparams": G08},
     "spread-g097": {"reward": {"credit": "spread"}, "hyperparams": G097},
+    "g097-n5": {"reward": {"credit": "last"}, "hyperparams": {**G097, "n_steps": 5}},
+    "g097-n10": {"reward": {"credit": "last"}, "hyperparams": {**G097, "n_steps": 10}},
+    "g097-n10-x03": {"reward": {"credit": "last"},
+                     "hyperparams": {**G097, "n_steps": 10, "exploration_fraction": 0.3}},
     "env": {"reward": {"name": "env"}, "llm": {"backend": "none"}},
 }
 
