@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,14 @@ from offline_llmrl.config import STUDENT_FILE, RunError, TrainConfig
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"dqn": DQN, "ppo": PPO}
 Policy = Callable[[Any], int]
+
+
+def load_algo(algo: str, path: Path, **kwargs: Any) -> BaseAlgorithm:
+    """``ALGOS[algo].load``; a DQN saved with n-step returns keeps them (its saved replay
+    buffer class and kwargs), so SB3's warning that ``n_steps`` is ignored on load is noise."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+        return ALGOS[algo].load(path, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -131,7 +140,7 @@ class RunFolder:
 
     def load_model(self, cfg: TrainConfig | None = None, **kwargs: Any) -> BaseAlgorithm:
         cfg = cfg or self.load_config()
-        return ALGOS[cfg.algo].load(self.model_file, **kwargs)
+        return load_algo(cfg.algo, self.model_file, **kwargs)
 
     def policy(self, cfg: TrainConfig | None = None) -> Policy:
         """The trained agent as ``obs -> action``, deterministic, on the CPU."""

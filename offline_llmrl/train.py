@@ -32,7 +32,7 @@ from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper, make_proxy_env
 from offline_llmrl.rewards.shaping import LLMRewardWrapper, make_shaped_env
 from offline_llmrl.rewards.student import RewardStudent
-from offline_llmrl.runs import ALGOS, RunFolder
+from offline_llmrl.runs import ALGOS, RunFolder, load_algo
 
 CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
               "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
@@ -378,7 +378,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         note = _restore(run)
         if note and log_line is not None:
             log_line(note)
-        model = algo.load(run.model_file, env=env, tensorboard_log=str(run.tb))
+        model = load_algo(cfg.algo, run.model_file, env=env, tensorboard_log=str(run.tb))
         if deferred_buffer:
             model.rollout_buffer.__class__ = DeferredRolloutBuffer  # adds a hook, no state
         if (cfg.save_replay_buffer and run.replay_buffer_file.is_file()

@@ -243,3 +243,39 @@ def test_judge_examples_come_from_recorded_drivers_and_the_rules_verdicts():
         make_driver("taxi", None, None)
     with pytest.raises(FinetuneError, match="style must be one of"):
         make_driver("rules-sleepy", None, None)
+
+
+def test_judge_examples_keep_the_rare_near_misses_when_the_commoner_verdict_is_capped(
+        scene_factory):
+    """Thirty crashes, three episodes whose only fault is a speed just under the minimum, six
+    clean ones: capped to six No, the three near misses are all kept (a random six of the 33
+    would keep all three about 2 % of the time)."""
+    import dataclasses
+
+    from offline_llmrl.finetune.judge import JudgedEpisode, judge_examples
+    from offline_llmrl.rewards import episode as E
+
+    def drive(speed: float, crash_at: int | None = None) -> E.Episode:
+        scene = scene_factory(ego_lane=1, speed=speed, n_lanes=3)
+        ep = E.Episode(dt=1.0, lanes_count=3, start_lane=1, start_speed=speed)
+        for i in range(30 if crash_at is None else crash_at):
+            after = scene if i + 1 != crash_at else dataclasses.replace(scene, crashed=True)
+            ep.facts.append(E.StepFact.from_scenes(i, 1.0, "IDLE", scene, after))
+        ep.truncated, ep.terminated = crash_at is None, crash_at is not None
+        return ep
+
+    def judged(ep: E.Episode, yes: bool) -> JudgedEpisode:
+        return JudgedEpisode("test", 0, ep, {"conservative": yes})
+
+    data = ([judged(drive(22.0 + 0.5 * i), True) for i in range(6)]
+            + [judged(drive(25.0, crash_at=k), False) for k in range(1, 31)]
+            + [judged(drive(v), False) for v in (20.0, 20.2, 20.4)])  # 44.7-45.6 mph, min 46
+
+    def flat(messages: list[dict[str, str]]) -> str:
+        return "\n".join(m["content"] for m in messages)
+
+    examples = judge_examples(data, flat, seed=0, balance=1.0)
+    no = [ex.context for ex in examples if ex.answer == "No"]
+    assert len(no) == 6 and sum(ex.answer == "Yes" for ex in examples) == 6
+    near = [c for c in no if "collision none (ok)" in c]
+    assert len(near) == 3 and all("minimum 46 (under)" in c for c in near)

@@ -189,7 +189,7 @@ def test_compact_rho3_keeps_the_events_and_sums_a_verdict_turns_on(scene_factory
     assert marked.splitlines()[:3] == lines[:3]
     assert marked.splitlines()[3] == (
         "Checks: collision at 0:03 (not allowed); lane changes 15.0 per minute, limit 20 (ok); "
-        "mean speed 49 mph, minimum 50 (under); headway under 1 s for 3 steps in a row, limit 3 "
+        "mean speed 48.7 mph, minimum 50 (under); headway under 1 s for 3 steps in a row, limit 3 "
         "(ok).")
     rule = O.RuleThresholds(allow_collision=True, min_headway_s=1.0, max_close_steps=3,
                             max_lane_changes_per_min=20, min_mean_speed_mph=40)
@@ -287,7 +287,13 @@ def test_rules_judge_is_transparent(scene_factory):
     assert "lane changes in 30 s" in judge.judge(_episode(s, weave)).raw
 
     slow = s(ego_lane=1, speed=20.0, n_lanes=3)
-    assert "mean speed 45 mph (at least 50)" in judge.judge(_episode(s, [("IDLE", slow)] * 31)).raw
+    assert "mean speed 44.7 mph (at least 50)" in judge.judge(_episode(s, [("IDLE", slow)] * 31)).raw
+    # just under the minimum: the number says so too (45.9, not a rounded 46 against 46)
+    near_min = J.RulesJudge(dataclasses.replace(rule, min_mean_speed_mph=46))
+    ep = _episode(s, [("IDLE", s(ego_lane=1, speed=20.5, n_lanes=3))] * 31)
+    assert "mean speed 45.9 mph (at least 46)" in near_min.judge(ep).raw
+    assert "mean speed 45.9 mph, minimum 46 (under)" in T.describe_episode_marked(
+        ep, min_mean_speed_mph=46)
 
     crash = dataclasses.replace(free, crashed=True)
     assert judge.judge(_episode(s, [("IDLE", free), ("IDLE", crash)], truncated=False)).raw.startswith(

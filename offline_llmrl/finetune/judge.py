@@ -177,13 +177,20 @@ def judge_examples(data: list[JudgedEpisode], format_chat: Callable[[list[dict[s
                    seed: int = 0, balance: float = BALANCE) -> list[Example]:
     """One example per episode and objective on the ``student-<objective>`` prompt, the
     teacher's Yes or No as the target; repeats dropped, the commoner verdict capped at
-    ``balance`` times the other, per objective."""
+    ``balance`` times the other, per objective.
+
+    The capped verdict keeps its episodes spread over which rules they break (by the
+    objective's rule thresholds, whoever the teacher): a rare near miss, such as an episode
+    whose only fault is a mean speed just under the minimum, is kept before the hundredth
+    crash, so the judge learns every check and not the commonest one."""
     rng = random.Random(seed)
     out: list[Example] = []
     names = sorted({n for d in data for n in d.verdicts})
     for name in names:
-        student = Objective.load(name).student()
-        by_answer: dict[str, list[Example]] = {"Yes": [], "No": []}
+        objective = Objective.load(name)
+        student = objective.student()
+        rules = RulesJudge(objective.rule) if objective.rule is not None else None
+        by_answer: dict[str, dict[tuple[str, ...], list[Example]]] = {"Yes": {}, "No": {}}
         seen: set[str] = set()
         for d in data:
             if name not in d.verdicts:
@@ -193,14 +200,35 @@ def judge_examples(data: list[JudgedEpisode], format_chat: Callable[[list[dict[s
                 continue
             seen.add(context)
             answer = "Yes" if d.verdicts[name] else "No"
-            by_answer[answer].append(Example(context, answer, student.name, answer))
-        few = min(len(v) for v in by_answer.values())
+            kind = tuple(sorted(k for k, _ in rules.broken(d.episode))) if rules else ()
+            by_answer[answer].setdefault(kind, []).append(
+                Example(context, answer, student.name, answer))
+        sizes = [sum(map(len, groups.values())) for groups in by_answer.values()]
+        few = min(sizes)
         cap = max(1, int(few * balance)) if few else None
-        for exs in by_answer.values():
-            rng.shuffle(exs)
-            out += exs[:cap] if cap is not None and len(exs) > cap else exs
+        for groups in by_answer.values():
+            out += _spread(groups, cap, rng)
     rng.shuffle(out)
     return out
+
+
+def _spread(groups: dict[tuple[str, ...], list[Example]], cap: int | None,
+            rng: random.Random) -> list[Example]:
+    """Up to ``cap`` examples taken from the groups in turn (all of them without a cap)."""
+    pools = [groups[k] for k in sorted(groups)]
+    for pool in pools:
+        rng.shuffle(pool)
+    total = sum(map(len, pools))
+    if cap is None or total <= cap:
+        return [ex for pool in pools for ex in pool]
+    taken: list[Example] = []
+    depth = 0
+    while len(taken) < cap:
+        for pool in pools:
+            if depth < len(pool) and len(taken) < cap:
+                taken.append(pool[depth])
+        depth += 1
+    return taken
 
 
 def evaluate_judge(data: list[JudgedEpisode], judge_for: Callable[[Objective], Judge],

@@ -146,7 +146,7 @@ def describe_episode_marked(ep: Episode, min_headway_s: float = 1.0, max_close_s
     minutes = ep.duration_s / 60.0
     rate = ep.lane_changes / minutes if minutes > 0 else 0.0
     run = ep.longest_close_run(min_headway_s)
-    speed = mph(ep.mean_speed)
+    speed = ep.mean_speed * MPS_TO_MPH  # one decimal: 45.6 is under a minimum of 46
     t = ep.collision_time_s
     crash = "none (ok)" if t is None else \
         f"at {clock(t)} ({'allowed' if allow_collision else 'not allowed'})"
@@ -154,8 +154,8 @@ def describe_episode_marked(ep: Episode, min_headway_s: float = 1.0, max_close_s
         f"collision {crash}",
         f"lane changes {rate:.1f} per minute, limit {max_lane_changes_per_min:g} "
         f"({'ok' if rate <= max_lane_changes_per_min else 'over'})",
-        f"mean speed {speed} mph, minimum {min_mean_speed_mph:g} "
-        f"({'ok' if ep.mean_speed * MPS_TO_MPH >= min_mean_speed_mph else 'under'})",
+        f"mean speed {speed:.1f} mph, minimum {min_mean_speed_mph:g} "
+        f"({'ok' if speed >= min_mean_speed_mph else 'under'})",
         f"headway under {min_headway_s:g} s for {run} step{'' if run == 1 else 's'} in a row, "
         f"limit {max_close_steps} ({'ok' if run <= max_close_steps else 'over'})",
     ]

@@ -95,24 +95,30 @@ class RulesJudge:
         self.rule = rule
         self.name = f"rules-{objective}" if objective else "rules"
 
-    def reasons(self, ep: Episode) -> list[str]:
-        """Every rule the episode broke, in words; empty means Yes."""
+    def broken(self, ep: Episode) -> list[tuple[str, str]]:
+        """Every rule the episode broke: its name (collision, headway, lane_changes, speed)
+        and the words for it; empty means Yes."""
         r, out = self.rule, []
         if ep.collision and not r.allow_collision:
-            out.append(f"collision at {clock(ep.collision_time_s or 0.0)}")
+            out.append(("collision", f"collision at {clock(ep.collision_time_s or 0.0)}"))
         run = ep.longest_close_run(r.min_headway_s)
         if run > r.max_close_steps:
-            out.append(f"headway under {r.min_headway_s:g} s for {run} steps in a row "
-                       f"(at most {r.max_close_steps})")
+            out.append(("headway", f"headway under {r.min_headway_s:g} s for {run} steps in a row "
+                                   f"(at most {r.max_close_steps})"))
         minutes = ep.duration_s / 60.0
         rate = ep.lane_changes / minutes if minutes > 0 else 0.0
         if rate > r.max_lane_changes_per_min:
-            out.append(f"{ep.lane_changes} lane changes in {ep.duration_s:.0f} s = {rate:.1f}/min "
-                       f"(at most {r.max_lane_changes_per_min:g}/min)")
+            out.append(("lane_changes", f"{ep.lane_changes} lane changes in {ep.duration_s:.0f} s "
+                                        f"= {rate:.1f}/min (at most "
+                                        f"{r.max_lane_changes_per_min:g}/min)"))
         mph = ep.mean_speed * MPS_TO_MPH
         if mph < r.min_mean_speed_mph:
-            out.append(f"mean speed {mph:.0f} mph (at least {r.min_mean_speed_mph:g})")
+            out.append(("speed", f"mean speed {mph:.1f} mph (at least {r.min_mean_speed_mph:g})"))
         return out
+
+    def reasons(self, ep: Episode) -> list[str]:
+        """Every rule the episode broke, in words; empty means Yes."""
+        return [words for _, words in self.broken(ep)]
 
     def judge(self, episode: Episode, messages: list[dict[str, str]] | None = None) -> Verdict:
         t0 = time.perf_counter()
