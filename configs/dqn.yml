@@ -17,6 +17,10 @@ highway-fast-v0:
 highway-v0:
   learning_starts: 200
 # a per-episode reward (the proxy verdict on the last step): a discount fit for a 30-step
-# episode, 0.97 ** 29 = 0.41 (gamma 0.8 gives 0.0015); scripts/proxy_credit.py measures it
+# episode, 0.97 ** 29 = 0.41 (gamma 0.8 gives 0.0015), and 10-step returns, so one update
+# carries the verdict 10 steps back (SB3's NStepReplayBuffer sums the stored rewards when it
+# samples, so a verdict written back late is in every return that spans it);
+# scripts/proxy_credit.py measures both
 proxy:
   gamma: 0.97
+  n_steps: 10

@@ -1,5 +1,5 @@
 # The episode-level proxy reward (Kwon et al.): is an agent trained on a judge's Yes/No judged
-# Yes more often than one trained on the env reward? 5k steps x 3 seeds; about 3-5 minutes a
+# Yes more often than one trained on the env reward? 5k steps x 3 seeds; about 2-4 minutes a
 # run on 2 cores. The cells name their judges: do not pass --backend to this grid.
 name: proxy
 title: "Proxy reward: DQN on the env reward against DQN on a judge's episode verdict"
@@ -7,11 +7,11 @@ description: >
   DQN on the env reward against DQN paid the conservative objective's episode verdict, by the
   rules judge (prompts/proxy/conservative/rule.yml) and by the bundled model taught to judge
   (its judge adapter, on the marked student-conservative prompt). The verdict is paid on the
-  episode's last step with gamma 0.97 (the defaults for a proxy run). Every agent is evaluated
-  on the unshaped env with fixed seeds, and the same evaluation episodes are judged by both
-  judges.
+  episode's last step with gamma 0.97 and 10-step returns (the defaults for a proxy DQN run).
+  Every agent is evaluated on the unshaped env with fixed seeds, and the same evaluation
+  episodes are judged by both judges.
 seeds: [0, 1, 2]
-episodes: 20
+episodes: 40
 eval_seed: 100
 video: false
 judges:

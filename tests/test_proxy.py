@@ -437,6 +437,41 @@ def test_proxy_runs_train_with_the_discount_fit_for_an_episode():
     assert hyperparams("dqn", "highway-fast-v0")["gamma"] == 0.8
     assert hyperparams("dqn", "highway-fast-v0", per_episode=True)["gamma"] == 0.97
     assert hyperparams("ppo", "highway-fast-v0", {"gamma": 0.9}, per_episode=True)["gamma"] == 0.9
+    assert hyperparams("dqn", "highway-fast-v0", per_episode=True)["n_steps"] == 10
+    assert "n_steps" not in hyperparams("dqn", "highway-fast-v0")
+    # PPO's n_steps is its rollout length: the proxy entry of configs/ppo.yml leaves it alone
+    assert hyperparams("ppo", "highway-fast-v0", per_episode=True)["n_steps"] == \
+        hyperparams("ppo", "highway-fast-v0")["n_steps"]
+
+
+def test_a_proxy_dqn_learns_the_last_steps_verdict_from_the_episodes_first_step(tmp_path):
+    """10-step returns: a sample from the first transition of a Yes episode of 8 steps carries
+    the verdict paid on its last step, discounted; a crashed episode's carry nothing."""
+    import numpy as np
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    obj = _objective_dir(tmp_path / "o", {"min_mean_speed_mph": 0, "max_close_steps": 8,
+                                          "max_lane_changes_per_min": 60})
+    cfg = TrainConfig.from_dict(dict(
+        backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": "last"},
+        timesteps=120, hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False,
+        env_config={"duration": 8}))
+    train(cfg, tmp_path / "run", argv=["test"])
+    model = DQN.load(tmp_path / "run" / "model.zip")
+    model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
+    buf = model.replay_buffer
+    assert isinstance(buf, NStepReplayBuffer) and (buf.n_steps, buf.gamma) == (10, 0.97)
+    rewards, dones = buf.rewards[:buf.pos, 0], buf.dones[:buf.pos, 0]
+    start, seen = 0, set()
+    for end in [i for i, d in enumerate(dones) if d or buf.timeouts[i, 0]]:
+        verdict, n = float(rewards[end]), end + 1 - start
+        assert not rewards[start:end].any(), "paid on the last step only"
+        first = buf._get_samples(np.array([start]))
+        assert float(first.rewards[0, 0]) == pytest.approx(verdict * 0.97 ** (n - 1), rel=1e-5)
+        seen.add(verdict)
+        start = end + 1
+    assert seen == {0.0, 1.0}
 
 
 def test_a_verdict_reaches_every_transition_of_its_episode_in_the_replay_buffer(tmp_path):
