@@ -1,10 +1,10 @@
 """Where the proxy verdict is paid, measured: DQN on the rules judge's verdict under each credit.
 
-    python scripts/proxy_credit.py --timesteps 5000 --seeds 0 1 --episodes 20 --out results/proxy-credit
+    python scripts/proxy_credit.py --timesteps 5000 --seeds 0 1 2 --episodes 40 --out results/proxy-credit
 
 Options (each a DQN with configs/dqn.yml, the same seed, the conservative objective):
   last        the verdict on the episode's last step (the paper's way), gamma 0.8
-  last-g097   the same with gamma 0.97, fit for a 30-step episode (0.97^29 = 0.41): the default
+  last-g097   the same with gamma 0.97, fit for a 30-step episode (0.97^29 = 0.41)
   last-env0.1 the verdict on the last step plus 0.1 x the env reward every step
   last-env1   the same with the env reward at full weight
   spread      every step of the episode paid the verdict, written back into the replay buffer
@@ -12,7 +12,7 @@ Options (each a DQN with configs/dqn.yml, the same seed, the conservative object
   spread-g097 spread with gamma 0.97
   g097-n5     last-g097 with 5-step returns (SB3's NStepReplayBuffer, which reads the rewards when
               it samples, so a verdict written back late is in every return that spans it)
-  g097-n10    the same with 10-step returns
+  g097-n10    the same with 10-step returns: the default of a proxy DQN run (configs/dqn.yml)
   g097-n10-x03  10-step returns, exploration over 30 % of the run instead of 70 %
   env         the env reward alone (the reference)
 Every agent is judged by the rules judge on the same held-out episodes (seeds from
@@ -34,7 +34,8 @@ from offline_llmrl.evaluate import judge_run, yes_rate
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.train import train
 
-G08, G097 = {"gamma": 0.8}, {"gamma": 0.97}  # configs/dqn.yml's, and its proxy entry's
+# configs/dqn.yml's gamma, and its proxy entry's; one-step returns unless an option says so
+G08, G097 = {"gamma": 0.8, "n_steps": 1}, {"gamma": 0.97, "n_steps": 1}
 OPTIONS: dict[str, dict[str, Any]] = {
     "last": {"reward": {"credit": "last"}, "hyperparams": G08},
     "last-g097": {"reward": {"credit": "last"}, "hyperparams": G097},
