@@ -13,6 +13,7 @@ Options (each a DQN with configs/dqn.yml, the same seed, the conservative object
   g097-n5     last-g097 with 5-step returns (SB3's NStepReplayBuffer, which reads the rewards when
               it samples, so a verdict written back late is in every return that spans it)
   g097-n10    the same with 10-step returns: the default of a proxy DQN run (configs/dqn.yml)
+  g097-n20    20-step returns (most of a 30-step episode)
   g097-n10-x03  10-step returns, exploration over 30 % of the run instead of 70 %
   env         the env reward alone (the reference)
 Every agent is judged by the rules judge on the same held-out episodes (seeds from
@@ -48,6 +49,7 @@ OPTIONS: dict[str, dict[str, Any]] = {
     "spread-g097": {"reward": {"credit": "spread"}, "hyperparams": G097},
     "g097-n5": {"reward": {"credit": "last"}, "hyperparams": {**G097, "n_steps": 5}},
     "g097-n10": {"reward": {"credit": "last"}, "hyperparams": {**G097, "n_steps": 10}},
+    "g097-n20": {"reward": {"credit": "last"}, "hyperparams": {**G097, "n_steps": 20}},
     "g097-n10-x03": {"reward": {"credit": "last"},
                      "hyperparams": {**G097, "n_steps": 10, "exploration_fraction": 0.3}},
     "env": {"reward": {"name": "env"}, "llm": {"backend": "none"}},
