@@ -55,8 +55,8 @@ def main() -> None:
     ap.add_argument("--agents", nargs="*", default=[], help="trained run folders that drive too")
     ap.add_argument("--seed", type=int, default=HELD_OUT_SEED)
     ap.add_argument("--adapter", default=None, help="judge adapter (default: the shipped one)")
-    ap.add_argument("--episodes-file", type=Path, default=None,
-                    help="judge these recorded episodes instead of recording new ones")
+    ap.add_argument("--episodes-file", type=Path, nargs="+", default=None,
+                    help="judge these recorded episodes (one or more files) instead of recording")
     ap.add_argument("--out", type=Path, default=None, help="write the report here too")
     ap.add_argument("--fixture", type=Path, default=None)
     ap.add_argument("--fixture-per-verdict", type=int, default=8)
@@ -65,7 +65,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     if args.episodes_file:
-        data = load_episodes(args.episodes_file)
+        data = [d for f in args.episodes_file for d in load_episodes(f)]
     else:
         agents = {Path(a).name: RunFolder(Path(a)).require().policy() for a in args.agents}
         recorded = record_episodes(args.episodes, args.seed, HELD_OUT_DRIVERS, agents=agents)
@@ -76,7 +76,8 @@ def main() -> None:
         raise SystemExit("no judge adapter shipped here; pass --adapter FILE")
     model = default_model_path()
     report = {"episodes": len(data), "seed": args.seed, "drivers": list(HELD_OUT_DRIVERS),
-              "agents": args.agents, "record_s": round(record_s, 1), "adapter": str(adapter),
+              "agents": args.agents, "episodes_files": [str(f) for f in args.episodes_file or []],
+              "record_s": round(record_s, 1), "adapter": str(adapter),
               "tuned": evaluate_judge(data, llama_judge(model, adapter))}
     if not args.no_base:
         report["base"] = evaluate_judge(data, llama_judge(model, "none"))
