@@ -173,19 +173,20 @@ def test_unknown_teacher_names_the_choices():
         make_teachers(["student-default"], "llama", "long")
 
 
-# the shipped judge adapter on tests/data/judge_heldout.json: 30 episodes of drivers and trained
-# agents outside its training data (scripts/judge_heldout.py --fixture), 8 the rules judge says
-# Yes to and 8 it says No to per objective (some serve both). Measured: agreement 0.87 / 0.90
-# (balanced 0.91 / 0.89), Yes on 0.59 / 0.61 of the balanced sets; the floors sit below
+# the shipped judge adapter on tests/data/judge_heldout.json: 32 episodes of drivers and trained
+# agents outside its training data (scripts/judge_heldout.py --fixture over both held-out files
+# of results/reported/proxy/), 8 the rules judge says Yes to and 8 it says No to per objective
+# (some serve both), five of them conservative near misses whose only fault is a mean speed under
+# the minimum. Measured: agreement 1.00 on both; the floors sit below
 JUDGE_HELDOUT = Path(__file__).parent / "data" / "judge_heldout.json"
-JUDGE_FLOOR = {"conservative": 0.8, "aggressive": 0.8}
+JUDGE_FLOOR = {"conservative": 0.9, "aggressive": 0.9}
 JUDGE_ANSWER_FLOOR = 0.25  # each verdict's share of the bundled judge's answers
 
 
 def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
     from offline_llmrl.finetune.judge import evaluate_judge, load_episodes
     from offline_llmrl.models import default_judge_adapter_path
-    from offline_llmrl.rewards.judges import make_judge
+    from offline_llmrl.rewards.judges import RulesJudge, make_judge
     from offline_llmrl.rewards.objectives import Objective
 
     if default_judge_adapter_path() is None or not default_model_path().exists():
@@ -208,6 +209,14 @@ def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
         assert r["agreement"] >= floor and bal["agreement"] >= floor, (name, r)
         assert JUDGE_ANSWER_FLOOR <= bal["judge_yes_share"] <= 1 - JUDGE_ANSWER_FLOOR, (name, r)
         assert r["invalid"] == 0
+    # the fault the first adapter missed: fine but for a mean speed just under 46 mph
+    rule = Objective.load("conservative").rule
+    slow = [d.episode for d in data if [k for k, _ in RulesJudge(rule).broken(d.episode)] ==
+            ["speed"]]
+    obj = judges["conservative"].objective
+    assert len(slow) >= 3
+    assert not any(judges["conservative"].judge(ep, obj.messages(obj.episode_text(ep))).yes
+                   for ep in slow)
     for j in judges.values():
         j.close()
 
