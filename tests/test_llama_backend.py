@@ -166,3 +166,29 @@ def test_short_llama_training_logs_agreement(tmp_path):
     agreement = [float(r["llm_agreement"]) for r in rows]
     assert all(0.0 <= a <= 1.0 for a in agreement)
     assert Path(tmp_path / "run" / "model.zip").exists()
+
+
+def test_a_retrained_adapter_of_the_same_name_and_size_is_not_answered_from_the_old_cache(
+        tmp_path, scenes):
+    """The cache keys an adapter by its content: LoRA files of one rank have one size, and a
+    retrained adapter written over the old file must ask its own model."""
+    from offline_llmrl.models import default_judge_adapter_path
+
+    shipped = default_judge_adapter_path()
+    if shipped is None:
+        pytest.skip("no shipped judge adapter")
+    old, new = tmp_path / "old" / "judge.gguf", tmp_path / "new" / "judge.gguf"
+    for p in (old, new):
+        p.parent.mkdir()
+        p.write_bytes(shipped.read_bytes())
+    data = bytearray(new.read_bytes())
+    data[-2:] = bytes(b ^ 1 for b in data[-2:])  # one weight's low bits: same name, same size
+    new.write_bytes(bytes(data))
+    a = LlamaBackend(n_threads=2, adapter=old, merged=False)
+    b = LlamaBackend(n_threads=2, adapter=new, merged=False)
+    assert old.stat().st_size == new.stat().st_size and a.model_id != b.model_id
+    cache = DecisionCache(tmp_path / "cache.sqlite")
+    req = PromptTemplate.load("compact").render(scenes[0], "IDLE")
+    CachedBackend(a, cache).decide(req)
+    assert CachedBackend(a, cache).lookup(req) is not None
+    assert CachedBackend(b, cache).lookup(req) is None

@@ -16,7 +16,13 @@ from typing import Any
 from offline_llmrl.backends.base import BackendError, CompletionError
 from offline_llmrl.decision import Decision, DecisionRequest, answer_grammar, parse_answer
 from offline_llmrl.merge import find_merged
-from offline_llmrl.models import ModelError, check_gguf, default_adapter_path, default_model_path
+from offline_llmrl.models import (
+    ModelError,
+    check_gguf,
+    default_adapter_path,
+    default_model_path,
+    sha256_file,
+)
 
 
 class LlamaBackend:
@@ -65,8 +71,10 @@ class LlamaBackend:
             eos_token=self.llm.detokenize([self.llm.token_eos()]).decode(errors="ignore"),
             bos_token=self.llm.detokenize([self.llm.token_bos()]).decode(errors="ignore"),
         )
+        # the adapter by its content: a retrained adapter of the same rank has the same name and
+        # size, and must not be answered from the cache of the one it replaced
         self.model_id = f"{path.name}:{path.stat().st_size}" + (
-            f"+{lora.name}:{lora.stat().st_size}" if lora else "") + (
+            f"+{lora.name}:{sha256_file(lora)[:12]}" if lora else "") + (
             "+merged" if self.merged_path else "") + (
             f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
         self._grammars: dict[tuple[str, tuple[str, ...]], tuple[str, Any]] = {}
