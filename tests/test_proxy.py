@@ -724,3 +724,34 @@ def test_judge_run_on_a_combined_reward_run(trained_run):
     ev = EV.evaluate(trained_run, episodes=3, seed=100)
     assert sum(v["collision"] for v in verdicts) / 3 == ev["collision_rate"]
     assert sum(v["length"] for v in verdicts) / 3 == ev["mean_episode_length"]
+
+
+def test_a_slow_judge_holds_the_driving_back_to_a_bounded_lag():
+    """At most ``max_pending`` episodes wait for a verdict: the next episode's end waits for
+    the oldest one, whose row and correction then come with that step."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    judge = _Slow(True)
+    pool = ThreadPoolExecutor(1)
+    env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 2}), judge,
+                               O.Objective.load("conservative"), credit="last", pool=pool,
+                               max_pending=1)
+    _run_episode(env, seed=0)
+    assert len(env._pending) == 1  # one may wait: the next episode drives on
+    ended = threading.Event()
+    infos: list = []
+    runner = threading.Thread(target=lambda: (infos.extend(_run_episode(env, seed=1)[1]),
+                                              ended.set()))
+    runner.start()
+    assert not ended.wait(1.0), "a second pending verdict must wait for the first"
+    judge.release.set()
+    assert ended.wait(10)
+    runner.join()
+    late = infos[-1]["late_episode_stats"]  # the first episode's row, at least, came with it
+    assert late and [row["proxy_verdict"] for row in late + env.finish()] == [1.0, 1.0]
+    env.close()
+    pool.shutdown()
+    with pytest.raises(O.ProxyError, match="max_pending must be at least 1"):
+        P.ProxyRewardWrapper(make_raw_env("highway-fast-v0"), judge,
+                             O.Objective.load("conservative"), max_pending=0)

@@ -20,7 +20,7 @@ drives on.
 
 from __future__ import annotations
 
-from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor, wait
 from typing import Any
 
 import gymnasium as gym
@@ -52,6 +52,9 @@ def proxy_weights(weights: dict[str, float] | None) -> tuple[float, float]:
     return float(w.get("env", 0.0)), float(w.get("proxy", 1.0))
 
 
+MAX_PENDING = 2  # episodes that may wait for their verdict while the next one is driven
+
+
 class ProxyRewardWrapper(gym.Wrapper):
     """Records each step's facts; when the episode ends a judge's Yes/No becomes reward.
 
@@ -59,13 +62,19 @@ class ProxyRewardWrapper(gym.Wrapper):
     (``credit="last"``) or on every step of the episode (``credit="spread"``, written back).
     ``pool``: a worker that runs the judge, so the next episode starts before the verdict is
     in; its episode row (``info["late_episode_stats"]``) and what it adds to the stored rewards
-    (``take_corrections``) follow.
+    (``take_corrections``) follow. At most ``max_pending`` episodes wait for their verdict: when
+    the judge is slower than the driving, an episode's end waits for the oldest verdict, so
+    the rewards the agent learns from are never more than a few episodes old (unbounded, the
+    bundled judge fell 2,400-2,800 steps behind mid-run on 2 shared cores).
     """
 
     def __init__(self, env: gym.Env, judge: Judge, objective: Objective,
                  w_env: float = 0.0, w_proxy: float = 1.0, credit: str = "last",
-                 pool: Executor | None = None) -> None:
+                 pool: Executor | None = None, max_pending: int = MAX_PENDING) -> None:
         super().__init__(env)
+        if max_pending < 1:
+            raise ProxyError(f"max_pending must be at least 1, got {max_pending}")
+        self.max_pending = max_pending
         self.judge = judge
         self.objective = objective
         self.w_env, self.w_proxy = w_env, w_proxy
@@ -116,6 +125,9 @@ class ProxyRewardWrapper(gym.Wrapper):
             if self.pool is not None:
                 future = self.pool.submit(self.verdict, ep)
                 self._pending.append((future, ep, self._ids, st))
+                if len(self._pending) > self.max_pending:  # bounded lag: wait for the oldest
+                    wait([self._pending[0][0]])
+                    self.collect_late()
             else:
                 verdict, text = self.verdict(ep)
                 reward += self.w_proxy * verdict.reward
@@ -204,7 +216,8 @@ class ProxyRewardWrapper(gym.Wrapper):
 def make_proxy_env(env_id: str, env_config: dict[str, Any] | None, judge: Judge,
                    objective: Objective, weights: dict[str, float] | None = None,
                    monitor: bool = True, credit: str = "last",
-                   judge_worker: bool = False) -> ProxyRewardWrapper:
+                   judge_worker: bool = False, max_pending: int = MAX_PENDING
+                   ) -> ProxyRewardWrapper:
     """The ``--reward proxy`` training env: highway-env, a ``Monitor``, then the verdict.
 
     ``judge_worker``: the judge answers in a worker thread of its own.
@@ -214,6 +227,6 @@ def make_proxy_env(env_id: str, env_config: dict[str, Any] | None, judge: Judge,
     if monitor:
         env = Monitor(env)
     pool = ThreadPoolExecutor(1, thread_name_prefix="judge") if judge_worker else None
-    wrapper = ProxyRewardWrapper(env, judge, objective, w_env, w_proxy, credit, pool)
+    wrapper = ProxyRewardWrapper(env, judge, objective, w_env, w_proxy, credit, pool, max_pending)
     wrapper.owns_pool = pool is not None
     return wrapper
