@@ -444,23 +444,30 @@ def test_proxy_runs_train_with_the_discount_fit_for_an_episode():
         hyperparams("ppo", "highway-fast-v0")["n_steps"]
 
 
-def test_a_proxy_dqn_learns_the_last_steps_verdict_from_the_episodes_first_step(tmp_path):
-    """10-step returns: a sample from the first transition of a Yes episode of 8 steps carries
-    the verdict paid on its last step, discounted; a crashed episode's carry nothing."""
-    import numpy as np
+def _tiny_proxy_dqn_buffer(tmp_path, credit: str):
+    """The replay buffer of a 120-step proxy DQN (rules judge, 8-step episodes, a lenient
+    objective, so crashes say No and safe episodes Yes), as saved with its run."""
     from stable_baselines3 import DQN
-    from stable_baselines3.common.buffers import NStepReplayBuffer
 
     obj = _objective_dir(tmp_path / "o", {"min_mean_speed_mph": 0, "max_close_steps": 8,
                                           "max_lane_changes_per_min": 60})
     cfg = TrainConfig.from_dict(dict(
-        backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": "last"},
+        backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": credit},
         timesteps=120, hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False,
         env_config={"duration": 8}))
     train(cfg, tmp_path / "run", argv=["test"])
     model = DQN.load(tmp_path / "run" / "model.zip")
     model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
-    buf = model.replay_buffer
+    return model.replay_buffer
+
+
+def test_a_proxy_dqn_learns_the_last_steps_verdict_from_the_episodes_first_step(tmp_path):
+    """10-step returns: a sample from the first transition of a Yes episode of 8 steps carries
+    the verdict paid on its last step, discounted; a crashed episode's carry nothing."""
+    import numpy as np
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    buf = _tiny_proxy_dqn_buffer(tmp_path, "last")
     assert isinstance(buf, NStepReplayBuffer) and (buf.n_steps, buf.gamma) == (10, 0.97)
     rewards, dones = buf.rewards[:buf.pos, 0], buf.dones[:buf.pos, 0]
     start, seen = 0, set()
@@ -476,18 +483,7 @@ def test_a_proxy_dqn_learns_the_last_steps_verdict_from_the_episodes_first_step(
 
 def test_a_verdict_reaches_every_transition_of_its_episode_in_the_replay_buffer(tmp_path):
     """DQN: each stored transition carries its episode's verdict, not only the last one."""
-    from stable_baselines3 import DQN
-
-    obj = _objective_dir(tmp_path / "o", {"min_mean_speed_mph": 0, "max_close_steps": 8,
-                                          "max_lane_changes_per_min": 60})
-    cfg = TrainConfig.from_dict(dict(
-        backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": "spread"},
-        timesteps=120, hyperparams=DQN_TINY, checkpoint_every=0, progress_bar=False,
-        env_config={"duration": 8}))
-    train(cfg, tmp_path / "run", argv=["test"])
-    model = DQN.load(tmp_path / "run" / "model.zip")
-    model.load_replay_buffer(tmp_path / "run" / "replay_buffer.pkl")
-    buf = model.replay_buffer
+    buf = _tiny_proxy_dqn_buffer(tmp_path, "spread")
     rewards, dones = buf.rewards[:buf.pos, 0], buf.dones[:buf.pos, 0]
     with (tmp_path / "run" / "episodes.csv").open() as fh:
         rows = list(csv.DictReader(fh))
