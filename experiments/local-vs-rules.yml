@@ -9,8 +9,9 @@ description: >
   shipped adapter) against the rules backend. Every agent is evaluated on the unshaped env with
   fixed seeds.
 seeds: [0, 1, 2]
-episodes: 5
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: dqn-rules
 defaults:
   env_id: highway-fast-v0
   timesteps: 1500
@@ -30,4 +31,4 @@ tables:
   - title: "The bundled model's reward against its rules teacher's"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
               mean_time_headway, share_headway_under_1s, rules_agreement]
-figures: [learning_curves, eval_reward, behaviour]
+figures: [learning_curves, eval_reward, behaviour, intervals]

@@ -11,8 +11,9 @@ description: >
   Every agent is evaluated on the unshaped env with fixed seeds, and the same evaluation
   episodes are judged by both judges.
 seeds: [0, 1, 2]
-episodes: 40
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: dqn-env
 video: false
 judges:
   objective: conservative
@@ -40,4 +41,4 @@ tables:
   - title: "Judged on the same evaluation episodes (conservative objective)"
     metrics: [yes_rate_rules, yes_rate_llama, collision_rate, lane_changes_per_min,
               mean_time_headway, mean_speed, mean_env_reward]
-figures: [learning_curves, eval_reward]
+figures: [learning_curves, eval_reward, intervals]

@@ -6,8 +6,9 @@ description: >
   DQN and PPO trained on the env reward against DQN trained on the combined (sigmoid) reward
   with the LLM term. Every agent is evaluated on the unshaped env with fixed seeds.
 seeds: [0, 1, 2]
-episodes: 5          # evaluation episodes per run; --episodes for more
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: dqn-env
 defaults:
   env_id: highway-fast-v0
   timesteps: 1000
@@ -33,4 +34,4 @@ tables:
   - title: "RQ1: does LLM reward help?"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
               mean_time_headway, rules_agreement, last20_env_return, last20_shaped_return]
-figures: [learning_curves, eval_reward, behaviour]
+figures: [learning_curves, eval_reward, behaviour, intervals]

@@ -7,8 +7,9 @@ description: >
   its second answer) and on the combined sigmoid reward, whose LLM weight c is swept against
   the env weights a (speed) and b (collision), both 1.
 seeds: [0, 1]
-episodes: 5
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: next-best
 defaults:
   env_id: highway-fast-v0
   timesteps: 1000
@@ -37,4 +38,4 @@ tables:
     cells: ["combined-c*"]
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
               rules_agreement, last20_shaped_return]
-figures: [learning_curves, eval_reward, behaviour]
+figures: [learning_curves, eval_reward, behaviour, intervals]

@@ -10,8 +10,9 @@ description: >
   headway (mean, and share of time under 1 s), speed, collisions, agreement with the rules
   ranking, and the env reward on the unshaped env.
 seeds: [0]
-episodes: 5
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: student-default
 defaults:
   env_id: highway-fast-v0
   timesteps: 1500
@@ -29,4 +30,4 @@ tables:
   - title: "RQ3 on the bundled model: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,
               collision_rate, rules_agreement, mean_env_reward]
-figures: [learning_curves, eval_reward, behaviour]
+figures: [learning_curves, eval_reward, behaviour, intervals]

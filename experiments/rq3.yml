@@ -7,8 +7,9 @@ description: >
   changes per episode, time headway (mean, and share of time under 1 s), speed, collisions
   and agreement with the rules ranking.
 seeds: [0, 1]
-episodes: 5
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: default
 defaults:
   env_id: highway-fast-v0
   timesteps: 1000
@@ -26,4 +27,4 @@ tables:
   - title: "RQ3: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,
               collision_rate, rules_agreement, mean_env_reward]
-figures: [learning_curves, eval_reward, behaviour]
+figures: [learning_curves, eval_reward, behaviour, intervals]

@@ -11,8 +11,9 @@ description: >
   LLM weight c one at a time. Every agent is evaluated on the
   unshaped env with fixed seeds.
 seeds: [0, 1, 2]
-episodes: 5
-eval_seed: 100
+episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: dqn-env
 defaults:
   env_id: highway-fast-v0
   timesteps: 20000
@@ -54,4 +55,4 @@ tables:
   - title: "Safety: shaped rewards against the env reward"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,
               mean_time_headway, share_headway_under_1s, rules_agreement, train_wall_s]
-figures: [learning_curves, eval_reward, behaviour]
+figures: [learning_curves, eval_reward, behaviour, intervals]

@@ -1,4 +1,12 @@
-"""Evaluation on the unshaped env with fixed seeds, the behaviour metrics, and judging a run."""
+"""Evaluation on the unshaped env with fixed seeds, the behaviour metrics, and judging a run.
+
+The evaluation protocol, in one place: ``evaluate``, the ``evaluate`` command and every grid
+play ``EVAL_EPISODES`` episodes, episode ``i`` reset with seed ``EVAL_SEED + i``. A training
+run resets its env with its own seed once (env ``k`` of ``n_envs``: seed + k) and draws every
+later episode from that env's random stream, so its seeds stay far below ``EVAL_SEED``; a run
+or grid whose training seeds fall in the evaluation range is refused (``check_held_out``).
+``eval.json`` keeps every episode (``per_episode``), so any statistic can be recomputed.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +20,7 @@ import gymnasium as gym
 from offline_llmrl.actions import ACTION_NAMES
 from offline_llmrl.backends.rules import rank
 from offline_llmrl.env import episode_steps, make_raw_env
+from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.rewards.judges import JUDGES, make_judge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
@@ -25,11 +34,36 @@ from offline_llmrl.scene import (
     time_headway,
 )
 
+EVAL_SEED = 10_000  # seed of the first evaluation episode; training seeds stay below it
+EVAL_EPISODES = 50  # evaluation episodes per run (the paper's 5: --episodes 5)
 
-def evaluate(run: Path, episodes: int = 5, seed: int = 100,
+
+class EvalError(OfflineLLMRLError):
+    """An evaluation that would replay a training run's own episodes."""
+
+
+def eval_seeds(seed: int, episodes: int) -> str:
+    """The evaluation seed range as text, ``10000-10049``."""
+    return f"{seed}-{seed + episodes - 1}" if episodes > 1 else str(seed)
+
+
+def check_held_out(train_seed: int, n_envs: int, seed: int, episodes: int,
+                   what: str = "the run") -> None:
+    """Refuse training seeds (``train_seed`` .. ``+ n_envs - 1``) inside the evaluation range
+    ``seed`` .. ``seed + episodes - 1``: those episodes would not be held out."""
+    lo, hi = train_seed, train_seed + max(1, n_envs) - 1
+    if lo <= seed + episodes - 1 and seed <= hi:
+        raise EvalError(f"the evaluation seeds {eval_seeds(seed, episodes)} include training seed "
+                        f"{train_seed} of {what}; evaluate from another first seed or train on "
+                        f"seeds below {seed - max(1, n_envs) + 1} (evaluation starts at "
+                        f"EVAL_SEED = {EVAL_SEED}, above every training seed)")
+
+
+def evaluate(run: Path, episodes: int = EVAL_EPISODES, seed: int = EVAL_SEED,
              env_config: dict[str, Any] | None = None) -> dict[str, Any]:
     folder = RunFolder(run).require()
     cfg = folder.load_config()
+    check_held_out(cfg.seed, cfg.n_envs, seed, episodes, what=str(folder.path))
     env = make_raw_env(cfg.env_id, {**cfg.env_config, **(env_config or {})})
     try:
         return evaluate_policy(folder.policy(cfg), env, episodes, seed,
@@ -38,15 +72,22 @@ def evaluate(run: Path, episodes: int = 5, seed: int = 100,
         env.close()
 
 
+def _mean(xs: list[float]) -> float | None:
+    return statistics.fmean(xs) if xs else None
+
+
 def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
                     headways: Headways = DEFAULT_HEADWAYS) -> dict[str, Any]:
     """Run ``policy(obs) -> action`` for ``episodes`` seeded episodes and measure behaviour.
 
     ``rules_agreement``: the share of steps on which the agent did what the rules driver with
-    ``headways`` (the run's prompt style) ranks first.
+    ``headways`` (the run's prompt style) ranks first. ``per_episode``: one record per episode
+    (its seed, return, crash, length, lane changes, mean speed, headway, agreement); the
+    summary figures are those records pooled.
     """
-    returns, lengths, speeds, headway_s = [], [], [], []
-    collisions = lane_changes = agree = steps = 0
+    records: list[dict[str, Any]] = []
+    speeds, headway_s = [], []
+    agree = steps = 0
     scenes: list[Scene] = []
 
     def act(obs: Any) -> int:
@@ -54,34 +95,76 @@ def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
         return policy(obs)
 
     for ep in range(episodes):
-        total, n = 0.0, 0
+        total, n, changes, ep_agree = 0.0, 0, 0, 0
+        ep_speeds: list[float] = []
+        ep_headways: list[float] = []
         for action, r, _, _, _ in episode_steps(env, act, seed + ep):
             scene, name = scenes[-1], ACTION_NAMES[action]
-            agree += name == rank(scene, headways)[0]
-            lane_changes += is_lane_change(name, scene)
+            ep_agree += name == rank(scene, headways)[0]
+            changes += is_lane_change(name, scene)
             h = time_headway(scene)
             if h is not None:
-                headway_s.append(h)
+                ep_headways.append(h)
             total += r
-            speeds.append(float(env.unwrapped.vehicle.speed))
+            ep_speeds.append(float(env.unwrapped.vehicle.speed))
             n += 1
-        collisions += bool(env.unwrapped.vehicle.crashed)
-        returns.append(total)
-        lengths.append(n)
+        scenes.clear()
+        records.append({
+            "seed": seed + ep, "return": total, "crashed": bool(env.unwrapped.vehicle.crashed),
+            "length": n, "lane_changes": changes, "mean_speed": _mean(ep_speeds),
+            "mean_time_headway": _mean(ep_headways),
+            "share_headway_under_1s": (sum(h < 1.0 for h in ep_headways) / len(ep_headways)
+                                       if ep_headways else 0.0),
+            "rules_agreement": ep_agree / n if n else 0.0})
+        speeds += ep_speeds
+        headway_s += ep_headways
+        agree += ep_agree
         steps += n
+    returns = [r["return"] for r in records]
     return {
         "episodes": episodes,
+        "eval_seed": seed,
+        "eval_seeds": eval_seeds(seed, episodes),
         "mean_env_reward": statistics.fmean(returns),
         "std_env_reward": statistics.pstdev(returns),
-        "collision_rate": collisions / episodes,
+        "collision_rate": sum(r["crashed"] for r in records) / episodes,
         "mean_speed": statistics.fmean(speeds),
-        "lane_changes_per_episode": lane_changes / episodes,
-        "mean_time_headway": statistics.fmean(headway_s) if headway_s else None,
+        "lane_changes_per_episode": sum(r["lane_changes"] for r in records) / episodes,
+        "mean_time_headway": _mean(headway_s),
         "share_headway_under_1s": (sum(h < 1.0 for h in headway_s) / len(headway_s)
                                    if headway_s else 0.0),
-        "mean_episode_length": statistics.fmean(lengths),
+        "mean_episode_length": statistics.fmean(r["length"] for r in records),
         "rules_agreement": agree / steps if steps else 0.0,
+        "per_episode": records,
     }
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) \
+            or not isinstance(b, (int, float)):
+        return a == b
+    return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-9)
+
+
+def compare_evaluations(saved: dict[str, Any], fresh: dict[str, Any]) -> list[str]:
+    """Where ``fresh`` (an ``evaluate`` result) differs from a saved ``eval.json``: one line per
+    figure (per-episode records by episode); figures ``saved`` lacks are not compared."""
+    out = []
+    for k, v in fresh.items():
+        if k not in saved:
+            continue
+        if k == "per_episode":
+            old = saved[k] or []
+            if len(old) != len(v):
+                out.append(f"per_episode: {len(old)} records, now {len(v)}")
+                continue
+            for i, (a, b) in enumerate(zip(old, v, strict=True)):
+                bad = [f for f in b if f in a and not _same(a[f], b[f])]
+                if bad:
+                    out.append(f"episode {i} {bad[0]}: {a[bad[0]]!r}, now {b[bad[0]]!r}")
+        elif not _same(saved[k], v):
+            out.append(f"{k}: {saved[k]!r}, now {v!r}")
+    return out
 
 
 def judged_episodes(policy: Policy, env_id: str, env_config: dict[str, Any] | None,

@@ -25,6 +25,17 @@ TINY = {"policy_kwargs": {"net_arch": [8]},
         "dqn": {"learning_starts": 16, "buffer_size": 500, "batch_size": 8},
         "ppo": {"n_steps": 32, "batch_size": 16, "n_epochs": 1}}
 HEADER_TO_METRIC = {header: key for key, (header, _) in X.METRICS.items()}
+INTERVAL = re.compile(r"^(-?\d+\.\d{3})(?: \[(-?\d+\.\d{3}), (-?\d+\.\d{3})\])?$")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _fewer_resamples():
+    """The reports of these tiny grids bootstrap with 200 resamples, not 2000."""
+    from offline_llmrl.experiments import stats
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stats, "REPS", 200)
+        yield
 
 
 def cli(*args: str) -> int:
@@ -82,15 +93,26 @@ def md_tables(text: str) -> dict[str, list[dict[str, str]]]:
 
 
 def expected(values: list[str]) -> str:
+    """The mean over seeds as a table prints its point estimate."""
     xs = [float(v) for v in values if v not in ("", "nan")]
-    if not xs:
-        return "–"
-    mean = statistics.fmean(xs)
-    return f"{mean:.3f}" if len(xs) == 1 else f"{mean:.3f} ± {statistics.stdev(xs):.3f}"
+    return f"{statistics.fmean(xs):.3f}" if xs else "–"
+
+
+def point(text: str) -> str:
+    """A table cell's point estimate; the cell is ``value [low, high]`` around it (or the
+    value alone for one run, or ``–``)."""
+    if text == "–":
+        return text
+    m = INTERVAL.match(text)
+    assert m, text
+    if m.group(2) is not None:
+        assert float(m.group(2)) - 1e-3 <= float(m.group(1)) <= float(m.group(3)) + 1e-3, text
+    return m.group(1)
 
 
 def check_outputs(out: Path, grid: X.Grid, seeds: list[int], videos: bool) -> list[dict[str, str]]:
-    """Every output exists and holds numbers; every table cell is the mean ± std of the CSV."""
+    """Every output exists and holds numbers; every table cell is the mean over seeds of the
+    CSV with its interval."""
     rows = read_csv(out / "results.csv")
     assert len(rows) == len(grid.cells) * len(seeds)
     want = {(c.name, s) for c in grid.cells for s in seeds}
@@ -112,7 +134,8 @@ def check_outputs(out: Path, grid: X.Grid, seeds: list[int], videos: bool) -> li
             assert b["runs"] == f"{len(mine)}/{len(seeds)}"
             for header, text in b.items():
                 if header in HEADER_TO_METRIC:
-                    assert text == expected([r[HEADER_TO_METRIC[header]] for r in mine]), (b, header)
+                    assert point(text) == expected([r[HEADER_TO_METRIC[header]] for r in mine]), \
+                        (b, header)
             assert b[X.METRICS[t.metrics[0]][0]] != "–"
     for name in grid.figures:
         png = out / "figures" / f"{name}.png"
@@ -139,7 +162,7 @@ def test_named_grids_are_shipped_and_parse():
         ("dqn", "env", "none")
     assert (cfg["ppo-env"].algo, cfg["ppo-env"].llm.backend) == ("ppo", "none")
     assert (cfg["dqn-llm"].reward.name, cfg["dqn-llm"].llm.backend) == ("combined", "rules")
-    assert len(rq1.seeds) >= 3 and rq1.episodes == 5
+    assert len(rq1.seeds) >= 3 and rq1.episodes == 50 and rq1.eval_seed == 10_000
     rewards = {c.name: c.config["reward"]["name"] for c in rq2.cells}
     assert rewards["absolute"] == "absolute" and rewards["next-best"] == "next-best"
     sweep = sorted(c.config["reward"]["weights"]["c"] for c in rq2.cells
@@ -291,7 +314,7 @@ def test_proxy_grid_judges_the_same_evaluation_episodes_by_each_judge(tmp_path):
     for cell in ("env", "proxy"):
         ev = json.loads((out / "cells" / f"{cell}__seed0" / "eval.json").read_text())
         assert ev["judge_objective"] == "aggressive" and ev["judged_episodes"] == 2
-        assert [v["seed"] for v in ev["verdicts"]] == [100, 101]
+        assert [v["seed"] for v in ev["verdicts"]] == [10_000, 10_001]
         assert ev["judged_collision_rate"] == ev["collision_rate"]  # the same episodes
         assert ev["yes_rate_rules"] == sum(v["rules"] for v in ev["verdicts"]) / 2
         assert all(v["rules"] == (not v["reasons"]) for v in ev["verdicts"])
@@ -407,7 +430,8 @@ def test_report_command_rebuilds_from_finished_cells(rq1, tmp_path):
     table = next(iter(md_tables((out / "results.md").read_text()).values()))
     ppo = next(b for b in table if b["cell"] == "ppo-env")
     assert ppo["runs"] == "1/2"
-    assert ppo["eval return"] == expected([r["mean_env_reward"] for r in rows if r["cell"] == "ppo-env"])
+    assert point(ppo["eval return"]) == expected(
+        [r["mean_env_reward"] for r in rows if r["cell"] == "ppo-env"])
     assert all((out / "figures" / f"{f}.png").is_file() for f in X.FIGURES)
 
 

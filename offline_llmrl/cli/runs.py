@@ -211,14 +211,28 @@ def train(
 
 @app.command()
 def evaluate(
-    run: Path = typer.Argument(..., help="a run folder made by `train`"),
-    episodes: int = typer.Option(5, help="evaluation episodes"),
-    seed: int = typer.Option(100, help="seed of the first episode"),
+    run: Path = typer.Argument(..., help="a run folder made by `train` or `experiment`"),
+    episodes: int = typer.Option(None, help="evaluation episodes (default: 50, as the grids)"),
+    seed: int = typer.Option(None, help="seed of the first episode (default: 10000, the held-out "
+                             "evaluation seeds of the grids)"),
+    check: bool = typer.Option(False, "--check", help="evaluate as the folder's eval.json says "
+                               "(its episodes and seed) and exit 1 unless every figure matches"),
     as_json: bool = JsonOpt,
 ):
-    """Evaluate a trained agent on the unshaped env with fixed seeds."""
+    """Evaluate a trained agent on the unshaped env with fixed, held-out seeds."""
+    from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, compare_evaluations
     from offline_llmrl.evaluate import evaluate as run_eval
+    from offline_llmrl.runs import RunFolder
 
+    saved = None
+    if check:
+        saved = RunFolder(run).require().evaluation()
+        if saved is None or "episodes" not in saved:
+            raise CliError(f"--check: {run} has no eval.json to check against")
+    if episodes is None:
+        episodes = int(saved["episodes"]) if saved else EVAL_EPISODES
+    if seed is None:
+        seed = int(saved.get("eval_seed", 100)) if saved else EVAL_SEED
     positive(episodes, "--episodes")
     non_negative(seed, "--seed")
     res = run_eval(run, episodes, seed)
@@ -226,7 +240,17 @@ def evaluate(
         typer.echo(json.dumps(res))
     else:
         for k, v in res.items():
-            typer.echo(f"{k:26s} {v:.4f}" if isinstance(v, float) else f"{k:26s} {v}")
+            if k == "per_episode":
+                typer.echo(f"{k:26s} {len(v)} records (--json prints them)")
+            else:
+                typer.echo(f"{k:26s} {v:.4f}" if isinstance(v, float) else f"{k:26s} {v}")
+    if saved is not None:
+        diff = compare_evaluations(saved, res)
+        if diff:
+            typer.echo(f"differs from {run / 'eval.json'}: {'; '.join(diff[:5])}", err=True)
+            raise typer.Exit(1)
+        typer.echo(f"matches {run / 'eval.json'} ({episodes} episodes from seed {seed})",
+                   err=as_json)
 
 
 @app.command()

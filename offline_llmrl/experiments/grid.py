@@ -3,7 +3,10 @@
 A grid is a YAML file (the named ones ship in ``experiments/``). Each cell is a set of
 ``TrainConfig`` fields; a cell's ``sweep`` expands it into one cell per value combination.
 Every cell runs once per seed into ``<out>/cells/<cell>__seed<k>/``; a run folder with
-``model.zip`` and ``eval.json`` is finished and skipped by a rerun.
+``model.zip`` and ``eval.json`` is finished and skipped by a rerun. Each run is evaluated on
+``episodes:`` episodes from ``eval_seed:`` (default: the protocol of ``offline_llmrl.evaluate``,
+50 episodes from ``EVAL_SEED``); ``reference:`` names the cell every other is compared with
+(probability of improvement; default: the first cell).
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ import yaml
 from offline_llmrl.backends import LLM_BACKENDS, NONE
 from offline_llmrl.config import LLMConfig, TrainConfig, default_prompt
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, check_held_out
 from offline_llmrl.paths import data_dir
 
 GRID_SUFFIXES = (".yml", ".yaml")
-FIGURES = ("learning_curves", "eval_reward", "behaviour")
+FIGURES = ("learning_curves", "eval_reward", "behaviour", "intervals")
 ALGO_NAMES = ("dqn", "ppo")
 VIDEO_STEM = "eval_video"
 # Metric -> (table header, axis label with unit).
@@ -55,7 +59,7 @@ BEHAVIOUR_METRICS = ("lane_changes_per_episode", "mean_time_headway", "share_hea
 METRIC_ALIASES = {"llm_agreement": "rules_agreement"}
 
 _GRID_KEYS = {"name", "title", "description", "seeds", "episodes", "eval_seed", "defaults",
-              "hyperparams", "cells", "tables", "figures", "video", "judges"}
+              "hyperparams", "cells", "tables", "figures", "video", "judges", "reference"}
 _CELL_META = {"name", "label", "sweep", "hyperparams", "max_seeds"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -120,6 +124,11 @@ class Grid:
     video: bool = True
     source: str = ""
     judges: dict[str, Any] | None = None  # {objective, by: [judge, ...]}: verdicts at evaluation
+    reference: str | None = None  # the cell the others are compared with; None: the first
+
+    @property
+    def reference_cell(self) -> Cell:
+        return next((c for c in self.cells if c.name == self.reference), self.cells[0])
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -245,6 +254,8 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
             algo = str(full.get("algo", "dqn"))
             full["hyperparams"] = {**split_hyperparams(grid_hp, algo), **split_hyperparams(hp, algo)}
             full.setdefault("checkpoint_every", 0)
+            # a killed grid run trains again from scratch: no replay buffer to resume from
+            full.setdefault("save_replay_buffer", False)
             if not _NAME.match(name):
                 raise ExperimentError(f"{where}: cell name {name!r} must be letters, digits, . _ -")
             cells.append(Cell(name=name, label=label, config=full, max_seeds=max_seeds))
@@ -290,11 +301,20 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
             raise ExperimentError(f"{source}: judges: {e}") from None
         judges = {"objective": str(judges.get("objective", "conservative")),
                   "by": ["rules", *(j for j in by if j != "rules")]}
+    reference = data.get("reference")
+    if reference is not None and reference not in names:
+        raise ExperimentError(f"{source}: reference: no cell is named {reference!r}; "
+                              f"cells: {', '.join(names)}")
+    episodes, eval_seed = data.get("episodes", EVAL_EPISODES), data.get("eval_seed", EVAL_SEED)
+    for key, v, least in (("episodes", episodes, 1), ("eval_seed", eval_seed, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < least:
+            raise ExperimentError(f"{source}: `{key}:` must be a whole number, at least {least}, "
+                                  f"got {v!r}")
     return Grid(name=str(data.get("name", Path(source).stem)), title=str(data.get("title", "")),
                 description=str(data.get("description", "")).strip(), seeds=list(seeds),
-                episodes=int(data.get("episodes", 5)), eval_seed=int(data.get("eval_seed", 100)),
+                episodes=episodes, eval_seed=eval_seed,
                 cells=cells, tables=tables, figures=figures, video=bool(data.get("video", True)),
-                source=source, judges=judges)
+                source=source, judges=judges, reference=reference)
 
 
 def load_grid(name_or_path: str | Path) -> Grid:
@@ -371,10 +391,14 @@ def train_config(cell: Cell, seed: int) -> TrainConfig:
 
 
 def validate(grid: Grid) -> None:
-    """Every cell's config is valid (algo, backend, reward, prompt, env) before anything runs."""
+    """Every cell's config is valid (algo, backend, reward, prompt, env) and trains on seeds
+    outside the evaluation seeds, before anything runs."""
     for c in grid.cells:
         try:
-            train_config(c, grid.seeds[0]).validate()
+            cfg = train_config(c, grid.seeds[0])
+            cfg.validate()
+            for seed in c.seeds(grid.seeds):
+                check_held_out(seed, cfg.n_envs, grid.eval_seed, grid.episodes, what="the grid")
         except OfflineLLMRLError as e:
             raise ExperimentError(f"{grid.source}: cell {c.name}: {str(e).splitlines()[0]}") from None
 

@@ -1,4 +1,10 @@
-"""An experiment folder's report from its finished runs: CSV, Markdown tables, figures, HTML."""
+"""An experiment folder's report from its finished runs: CSV, Markdown tables, figures, HTML.
+
+Every table cell is a point estimate over the cell's runs with its 95 % stratified bootstrap
+interval (``stats``, from rliable), printed ``value [low, high]``: the mean over runs of each
+run's figure; for the evaluation return also the IQM and the probability of improvement over
+the grid's reference cell; the collision rate over all evaluation episodes of all runs.
+"""
 
 from __future__ import annotations
 
@@ -6,18 +12,20 @@ import csv
 import html
 import math
 import os
-import statistics
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
 from offline_llmrl.config import TrainConfig
+from offline_llmrl.evaluate import eval_seeds
+from offline_llmrl.experiments import stats
 from offline_llmrl.experiments.grid import (
     BEHAVIOUR_METRICS,
     METRIC_ALIASES,
     METRICS,
     VIDEO_STEM,
+    Cell,
     ExperimentError,
     Grid,
     find_video,
@@ -28,10 +36,15 @@ from offline_llmrl.experiments.grid import (
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.video import record_episode
 
-CSV_COLUMNS = ("grid", "cell", "label", "seed", "algo", "reward", "backend", "prompt",
+CSV_COLUMNS = ("grid", "cell", "label", "env_id", "seed", "algo", "reward", "backend", "prompt",
                "weight_a", "weight_b", "weight_c", "timesteps", "train_timesteps",
-               "train_episodes", "eval_episodes", "eval_seed", *METRICS, "std_env_reward", "run")
-Stat = tuple[float | None, float | None, int]  # mean, sample std (None for one seed), n
+               "train_episodes", "eval_episodes", "eval_seed", "eval_seeds", *METRICS,
+               "std_env_reward", "run")
+# stats.csv: one row per cell; each estimate as <name>, <name>_low, <name>_high
+STATS_ESTIMATES = ("return_iqm", "return_mean", "collision_rate", "prob_improvement")
+STATS_COLUMNS = ("grid", "cell", "label", "env_id", "runs", "eval_episodes", "eval_seeds",
+                 "reference", *(f"{k}{s}" for k in STATS_ESTIMATES for s in ("", "_low", "_high")),
+                 "collision_episodes")
 
 
 def require_matplotlib() -> None:
@@ -58,14 +71,19 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
             summary, ev = folder.summary() or {}, folder.evaluation() or {}
             combined = cfg.reward.name == "combined"
             weights = cfg.reward.weights
+            episodes, first = ev.get("episodes"), ev.get("eval_seed")
             row: dict[str, Any] = {
-                "grid": grid.name, "cell": c.name, "label": c.label, "seed": seed,
+                "grid": grid.name, "cell": c.name, "label": c.label, "env_id": cfg.env_id,
+                "seed": seed,
                 "algo": cfg.algo, "reward": cfg.reward.name, "backend": cfg.llm.backend,
                 "prompt": cfg.llm.prompt,
                 **{f"weight_{k}": (float(weights.get(k, 1.0)) if combined else None) for k in "abc"},
                 "timesteps": cfg.timesteps, "train_timesteps": summary.get("timesteps"),
                 "train_episodes": summary.get("episodes"), "eval_episodes": ev.get("episodes"),
-                "eval_seed": ev.get("eval_seed"), "train_wall_s": summary.get("wall_s"),
+                "eval_seed": first,
+                "eval_seeds": ev.get("eval_seeds") or (eval_seeds(first, episodes)
+                                                       if first is not None and episodes else None),
+                "train_wall_s": summary.get("wall_s"),
                 "run": os.path.relpath(folder.path, out),
             }
             for m in (*METRICS, "std_env_reward"):
@@ -86,25 +104,100 @@ def _num(v: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def stat(values: list[Any]) -> Stat:
-    """Mean and sample std over seeds of the finite values."""
-    xs = [x for x in (_num(v) for v in values) if x is not None]
-    if not xs:
-        return None, None, 0
-    return statistics.fmean(xs), (statistics.stdev(xs) if len(xs) > 1 else None), len(xs)
+RETURN_IQM = "eval return IQM"
 
 
-def format_stat(s: Stat) -> str:
-    """``mean ± std`` with three decimals; one seed gives the mean alone, none gives ``–``."""
-    mean, std, _ = s
-    if mean is None:
-        return "–"
-    return f"{mean:.3f}" if std is None else f"{mean:.3f} ± {std:.3f}"
+def poi_header(grid: Grid) -> str:
+    return f"P(eval return > {grid.reference_cell.name})"
 
 
-def summarize(rows: list[dict[str, Any]], cell: str) -> dict[str, Stat]:
-    mine = [r for r in rows if r["cell"] == cell]
-    return {m: stat([r[m] for r in mine]) for m in METRICS}
+class Estimates:
+    """The interval estimates of a grid's cells from their finished runs, each computed once."""
+
+    def __init__(self, grid: Grid, out: Path, rows: list[dict[str, Any]]) -> None:
+        self.grid, self.out = grid, Path(out)
+        self.rows = {c.name: [r for r in rows if r["cell"] == c.name] for c in grid.cells}
+        self._memo: dict[tuple[str, str], Any] = {}
+
+    def _once(self, key: tuple[str, str], make: Callable[[], Any]) -> Any:
+        if key not in self._memo:
+            self._memo[key] = make()
+        return self._memo[key]
+
+    def values(self, cell: str, metric: str) -> list[float]:
+        """The finite per-run values of ``metric`` (one per seed)."""
+        return [x for x in (_num(r.get(metric)) for r in self.rows.get(cell, [])) if x is not None]
+
+    def crashes(self, cell: str) -> list[list[float]] | None:
+        """Runs x evaluation episodes, 1 for a crash; None if a run's eval.json has no
+        per-episode records (written before they were kept)."""
+        matrix = []
+        for r in self.rows.get(cell, []):
+            ev = RunFolder(self.out / r["run"]).evaluation() or {}
+            eps = ev.get("per_episode")
+            if not eps:
+                return None
+            matrix.append([float(bool(e.get("crashed"))) for e in eps])
+        return matrix or None
+
+    def metric(self, cell: str, metric: str) -> stats.Interval | None:
+        """The mean over runs; the collision rate over all episodes of all runs."""
+        if metric == "collision_rate":
+            matrix = self.crashes(cell)
+            if matrix is not None:
+                return self._once((cell, metric), lambda: stats.rate(matrix))
+        return self._once((cell, metric), lambda: stats.mean(self.values(cell, metric)))
+
+    def iqm(self, cell: str) -> stats.Interval | None:
+        def make() -> stats.Interval | None:
+            both = stats.iqm_and_mean(self.values(cell, "mean_env_reward"))
+            return both[0] if both else None
+        return self._once((cell, "iqm"), make)
+
+    def improvement(self, cell: str) -> stats.Interval | None:
+        """P(a run of ``cell`` returns more than a run of the reference cell)."""
+        ref = self.grid.reference_cell.name
+        return self._once((cell, "poi"), lambda: stats.probability_of_improvement(
+            self.values(cell, "mean_env_reward"), self.values(ref, "mean_env_reward")))
+
+    def columns(self, metrics: list[str]) -> list[tuple[str, Callable[[str], Any]]]:
+        """(header, cell -> interval) per table column; the evaluation return brings its IQM
+        and the probability of improvement over the reference cell with it."""
+        cols: list[tuple[str, Callable[[str], Any]]] = []
+        for m in metrics:
+            if m == "mean_env_reward":
+                cols.append((RETURN_IQM, self.iqm))
+            cols.append((METRICS[m][0], lambda c, m=m: self.metric(c, m)))
+            if m == "mean_env_reward":
+                cols.append((poi_header(self.grid), self.improvement))
+        return cols
+
+    def stats_row(self, cell: Cell) -> dict[str, Any]:
+        mine = self.rows.get(cell.name, [])
+        row: dict[str, Any] = {
+            "grid": self.grid.name, "cell": cell.name, "label": cell.label,
+            "env_id": mine[0]["env_id"] if mine else None, "runs": len(mine),
+            "eval_episodes": "/".join(sorted({str(r["eval_episodes"]) for r in mine})) or None,
+            "eval_seeds": "/".join(sorted({str(r["eval_seeds"]) for r in mine})) or None,
+            "reference": self.grid.reference_cell.name}
+        crashes = self.crashes(cell.name)
+        row["collision_episodes"] = sum(map(len, crashes)) if crashes else None
+        for key, iv in (("return_iqm", self.iqm(cell.name)),
+                        ("return_mean", self.metric(cell.name, "mean_env_reward")),
+                        ("collision_rate", self.metric(cell.name, "collision_rate")),
+                        ("prob_improvement", self.improvement(cell.name))):
+            row[key], row[f"{key}_low"], row[f"{key}_high"] = (
+                (iv.value, iv.low, iv.high) if iv is not None else (None, None, None))
+        return row
+
+
+def write_stats_csv(est: Estimates, path: Path) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=STATS_COLUMNS)
+        w.writeheader()
+        for c in est.grid.cells:
+            r = est.stats_row(c)
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in STATS_COLUMNS})
 
 
 def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
@@ -115,17 +208,17 @@ def write_csv(rows: list[dict[str, Any]], path: Path) -> None:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in CSV_COLUMNS})
 
 
-def _tables(grid: Grid, rows: list[dict[str, Any]]) -> list[tuple[str, list[str], list[list[str]]]]:
+def _tables(grid: Grid, est: Estimates) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, body) per research-question table."""
     out = []
     for t in grid.tables:
-        header = ["agent", "cell", "runs", *(METRICS[m][0] for m in t.metrics)]
+        cols = est.columns(t.metrics)
+        header = ["agent", "cell", "runs", *(h for h, _ in cols)]
         body = []
         for c in grid.table_cells(t):
-            s = summarize(rows, c.name)
-            runs = sum(r["cell"] == c.name for r in rows)
+            runs = len(est.rows.get(c.name, []))
             body.append([c.label, c.name, f"{runs}/{len(c.seeds(grid.seeds))}",
-                         *(format_stat(s[m]) for m in t.metrics)])
+                         *(stats.format_interval(get(c.name)) for _, get in cols)])
         out.append((t.title, header, body))
     return out
 
@@ -141,16 +234,23 @@ def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
     screens = f"; {len(fewer)} screening cells on their first {counts} seed(s)" if fewer else ""
     return (f"{len(rows)} of {total} runs finished ({len(grid.cells)} cells x seeds "
             f"{', '.join(map(str, grid.seeds))}{screens}); {'/'.join(map(str, steps))} training steps; "
-            f"backends {', '.join(backends)}; evaluation: {grid.episodes} episodes on the unshaped "
-            f"env from seed {grid.eval_seed}. Cells show mean ± std over seeds.")
+            f"backends {', '.join(backends)}; evaluation: {grid.episodes} episodes per run on the "
+            f"unshaped env, seeds {eval_seeds(grid.eval_seed, grid.episodes)} (held out: no "
+            f"training run resets with them). Cells show the estimate over runs with its "
+            f"{stats.CONFIDENCE:.0%} stratified bootstrap interval (rliable, {stats.REPS} "
+            f"resamples), value [low, high]: the mean over runs; {RETURN_IQM}: the interquartile "
+            f"mean of the runs' mean returns; collision rate: over all episodes of all runs; "
+            f"{poi_header(grid)}: the probability that a run of the cell returns more than a "
+            f"run of the reference cell {grid.reference_cell.name} (0.5: no difference). "
+            f"One run: the value alone.")
 
 
-def write_markdown(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None:
+def write_markdown(grid: Grid, rows: list[dict[str, Any]], est: Estimates, path: Path) -> None:
     lines = [f"# {grid.title or grid.name}", ""]
     if grid.description:
         lines += [grid.description, ""]
     lines += [_setup_line(grid, rows), ""]
-    for title, header, body in _tables(grid, rows):
+    for title, header, body in _tables(grid, est):
         lines += [f"## {title}", "", "| " + " | ".join(header) + " |",
                   "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(b.replace("|", "\\|") for b in row) + " |" for row in body]
@@ -184,15 +284,16 @@ def _name(grid: Grid) -> str:
     return grid.title or grid.name
 
 
-def _bars(ax, grid: Grid, rows: list[dict[str, Any]], metric: str) -> None:
-    labels, means, stds = [], [], []
-    for c in grid.cells:
-        mean, std, _ = summarize(rows, c.name)[metric]
+def _bars(ax, est: Estimates, metric: str) -> None:
+    labels, means, below, above = [], [], [], []
+    for c in est.grid.cells:
+        iv = est.metric(c.name, metric)
         labels.append(c.label)
-        means.append(mean if mean is not None else 0.0)
-        stds.append(std or 0.0)
+        means.append(iv.value if iv is not None else 0.0)
+        below.append(max(0.0, iv.value - iv.low) if iv is not None else 0.0)
+        above.append(max(0.0, iv.high - iv.value) if iv is not None else 0.0)
     xs = range(len(labels))
-    ax.bar(xs, means, yerr=stds, capsize=3, color=[f"C{i % 10}" for i in xs])
+    ax.bar(xs, means, yerr=[below, above], capsize=3, color=[f"C{i % 10}" for i in xs])
     ax.set_xticks(list(xs))
     ax.set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel(METRICS[metric][1], fontsize=8)
@@ -237,32 +338,66 @@ def plot_learning_curves(grid: Grid, out: Path, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_eval_reward(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None:
+def plot_eval_reward(grid: Grid, est: Estimates, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(grid.cells) + 2), 4.2))
-    _bars(ax, grid, rows, "mean_env_reward")
+    _bars(ax, est, "mean_env_reward")
     ax.set_title(f"{_name(grid)}\nevaluation return on the unshaped env\n({grid.episodes} "
-                 "episodes per run, mean ± std over seeds)", fontsize=10)
+                 f"episodes per run; mean over seeds, {stats.CONFIDENCE:.0%} bootstrap interval)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def plot_behaviour(grid: Grid, rows: list[dict[str, Any]], path: Path) -> None:
+def plot_behaviour(grid: Grid, est: Estimates, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 3, figsize=(max(10, 0.9 * len(grid.cells) * 3), 7))
     for ax, m in zip(axes.flat, BEHAVIOUR_METRICS, strict=True):
-        _bars(ax, grid, rows, m)
+        _bars(ax, est, m)
         ax.set_title(METRICS[m][0], fontsize=10)
-    fig.suptitle(f"{_name(grid)} — driving behaviour in evaluation, mean ± std over seeds")
+    fig.suptitle(f"{_name(grid)} — driving behaviour in evaluation, mean over seeds with its "
+                 f"{stats.CONFIDENCE:.0%} bootstrap interval (collision rate: over all episodes)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def make_figures(grid: Grid, rows: list[dict[str, Any]], out: Path) -> list[tuple[Path, str]]:
+def plot_intervals(grid: Grid, est: Estimates, path: Path) -> None:
+    """rliable's interval-estimates plot: IQM and mean return, collision rate, and probability
+    of improvement over the reference cell, one row per cell with runs."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from rliable import plot_utils
+
+    cells = [c for c in grid.cells if est.rows.get(c.name)]
+    names = [RETURN_IQM, "eval return (mean)", "collision rate", poi_header(grid)]
+    point, interval = {}, {}
+    for c in cells:
+        ivs = [est.iqm(c.name), est.metric(c.name, "mean_env_reward"),
+               est.metric(c.name, "collision_rate"), est.improvement(c.name)]
+        point[c.label] = np.array([iv.value if iv else np.nan for iv in ivs])
+        interval[c.label] = np.array([[iv.low if iv else np.nan for iv in ivs],
+                                      [iv.high if iv else np.nan for iv in ivs]])
+    fig, axes = plot_utils.plot_interval_estimates(
+        point, interval, metric_names=names, algorithms=[c.label for c in cells],
+        colors={c.label: f"C{i % 10}" for i, c in enumerate(cells)},
+        subfigure_width=3.6, row_height=max(0.5, 1.8 / max(1, len(cells))), xlabel="")
+    for ax in np.atleast_1d(axes):
+        ax.title.set_fontsize("medium")
+        ax.tick_params(labelsize="small")
+    np.atleast_1d(axes)[0].tick_params(axis="y", labelsize="medium")
+    fig.suptitle(f"{_name(grid)}: {grid.episodes} evaluation episodes per run, seeds "
+                 f"{eval_seeds(grid.eval_seed, grid.episodes)}; point estimate (line) and its "
+                 f"{stats.CONFIDENCE:.0%} stratified bootstrap interval (bar)",
+                 y=1.0 + 0.25 / max(1, len(cells)), fontsize="medium")
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def make_figures(grid: Grid, est: Estimates, out: Path) -> list[tuple[Path, str]]:
     """The grid's figures as PNG under ``figures/``; (path, caption) each."""
     import matplotlib
 
@@ -275,11 +410,17 @@ def make_figures(grid: Grid, rows: list[dict[str, Any]], out: Path) -> list[tupl
         made.append((folder / "learning_curves.png",
                      "Raw (env) and shaped return per training episode against training steps."))
     if "eval_reward" in grid.figures:
-        plot_eval_reward(grid, rows, folder / "eval_reward.png")
+        plot_eval_reward(grid, est, folder / "eval_reward.png")
         made.append((folder / "eval_reward.png", "Evaluation return per agent on the unshaped env."))
     if "behaviour" in grid.figures:
-        plot_behaviour(grid, rows, folder / "behaviour.png")
+        plot_behaviour(grid, est, folder / "behaviour.png")
         made.append((folder / "behaviour.png", "Behaviour metrics per agent in evaluation."))
+    if "intervals" in grid.figures:
+        plot_intervals(grid, est, folder / "intervals.png")
+        made.append((folder / "intervals.png",
+                     f"Interval estimates per agent (rliable): IQM and mean evaluation return, "
+                     f"collision rate over all episodes, probability of improvement over "
+                     f"{grid.reference_cell.name}."))
     return made
 
 
@@ -354,8 +495,9 @@ figcaption { font-size: 0.85rem; color: #555; }
 </style>"""
 
 
-def write_html(grid: Grid, rows: list[dict[str, Any]], figures: list[tuple[Path, str]],
-               videos: list[tuple[Path, str]], out: Path, path: Path) -> None:
+def write_html(grid: Grid, rows: list[dict[str, Any]], est: Estimates,
+               figures: list[tuple[Path, str]], videos: list[tuple[Path, str]], out: Path,
+               path: Path) -> None:
     e = html.escape
     parts = ["<!doctype html>", '<html lang="en"><head><meta charset="utf-8">',
              f"<title>{e(grid.title or grid.name)}</title>", _STYLE, "</head><body>",
@@ -363,7 +505,7 @@ def write_html(grid: Grid, rows: list[dict[str, Any]], figures: list[tuple[Path,
     if grid.description:
         parts.append(f"<p>{e(grid.description)}</p>")
     parts.append(f"<p>{e(_setup_line(grid, rows))}</p>")
-    for title, header, body in _tables(grid, rows):
+    for title, header, body in _tables(grid, est):
         parts.append(f"<h2>{e(title)}</h2><table><thead><tr>"
                      + "".join(f"<th>{e(h)}</th>" for h in header) + "</tr></thead><tbody>")
         parts += ["<tr>" + "".join(f"<td>{e(v)}</td>" for v in row) + "</tr>" for row in body]
@@ -383,20 +525,25 @@ def write_html(grid: Grid, rows: list[dict[str, Any]], figures: list[tuple[Path,
             parts.append(f"<figure>{media}<figcaption>{e(caption)}</figcaption></figure>")
         parts.append("</div>")
     parts.append('<p>Data: <a href="results.csv">results.csv</a> (one row per cell and seed), '
-                 '<a href="results.md">results.md</a>, <a href="grid.yml">grid.yml</a>.</p>')
+                 '<a href="stats.csv">stats.csv</a> (one row per cell: estimates and intervals), '
+                 '<a href="results.md">results.md</a>, <a href="grid.yml">grid.yml</a>; every '
+                 "evaluation episode is in its run's eval.json.</p>")
     parts += [_LOAD_CHECK, "</body></html>"]
     path.write_text("\n".join(parts))
 
 
 def build_report(out: Path, video: bool = True, log: Callable[[str], None] = print) -> Path:
-    """results.csv, results.md, figures/ and report.html from the finished runs in ``out``."""
+    """results.csv, stats.csv, results.md, figures/ and report.html from the finished runs in
+    ``out``."""
     out = Path(out)
     grid = load_experiment(out)
     require_matplotlib()
     rows = collect_rows(grid, out)
+    est = Estimates(grid, out, rows)
     write_csv(rows, out / "results.csv")
-    write_markdown(grid, rows, out / "results.md")
-    figures = make_figures(grid, rows, out) if rows else []
+    write_stats_csv(est, out / "stats.csv")
+    write_markdown(grid, rows, est, out / "results.md")
+    figures = make_figures(grid, est, out) if rows else []
     videos = cell_videos(grid, out, video, log)
-    write_html(grid, rows, figures, videos, out, out / "report.html")
+    write_html(grid, rows, est, figures, videos, out, out / "report.html")
     return out / "report.html"

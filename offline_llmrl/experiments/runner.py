@@ -55,13 +55,15 @@ def _no_url(options: Any) -> Any:
 
 def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
                judges: dict[str, Any] | None = None) -> str:
-    """``done`` (skip), ``eval`` (trained, evaluate again) or ``train`` (from scratch)."""
+    """``done`` (skip), ``eval`` (trained, evaluate again: another number of episodes, another
+    first seed, no per-episode records or missing verdicts) or ``train`` (from scratch)."""
     folder = RunFolder(Path(run))
     if folder.is_run():
         saved = _leaves(folder.load_config().to_dict())
         want = _leaves(cfg.to_dict())
-        # where the server listens is not what was run (--llm-server auto picks a free port)
-        diff = [k for k in want if k not in ("progress_bar", "llm.options")
+        # where the server listens is not what was run (--llm-server auto picks a free port);
+        # whether the replay buffer was kept does not change what was trained
+        diff = [k for k in want if k not in ("progress_bar", "llm.options", "save_replay_buffer")
                 and saved.get(k) != want[k]]
         if not diff and _no_url(saved.get("llm.options")) != _no_url(want.get("llm.options")):
             diff = ["llm.options"]
@@ -74,7 +76,7 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
         judged = judges is None or (ev.get("judge_objective") == judges["objective"] and all(
             f"yes_rate_{j}" in ev for j in judges["by"]))
         if ev.get("episodes") == episodes and ev.get("eval_seed", eval_seed) == eval_seed \
-                and judged:
+                and "per_episode" in ev and judged:
             return "done"
         return "eval"
     summary = folder.summary()
