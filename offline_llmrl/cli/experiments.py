@@ -1,4 +1,5 @@
-"""``experiment``, ``report`` and ``video``: grids of runs, their report, and agent videos."""
+"""``experiment``, ``report``, ``release`` and ``video``: grids of runs, their report, their
+agents for release, and agent videos."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ def experiment(
     backend: str = typer.Option(None, help="backend of the LLM cells: rules | llama | openai | ..."),
     timesteps: int = typer.Option(None, help="training steps of every cell"),
     seeds: str = typer.Option(None, help="seeds, e.g. 0,1,2 or 0-4"),
-    episodes: int = typer.Option(None, help="evaluation episodes per run (grid default 5)"),
+    episodes: int = typer.Option(None, help="evaluation episodes per run (default: the grid's "
+                                 "`episodes:`, 50 where it sets none)"),
     hyperparams: Path = typer.Option(None, help="YAML of SB3 overrides; dqn:/ppo: keys per algo"),
     model: Path = typer.Option(None, help="GGUF file (llama) or model name (openai)"),
     threads: int = typer.Option(None, help="CPU threads for llama"),
@@ -109,16 +111,39 @@ def report(
 
 
 @app.command()
+def release(
+    out: Path = typer.Argument(..., help="an experiment folder made by `experiment`"),
+    dest: Path = typer.Argument(..., help="release folder, e.g. results/reported/<grid>"),
+    max_mb: float = typer.Option(30.0, "--max-mb", help="refuse a release of run files heavier "
+                                 "than this (0: no limit)"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="only measure what would be copied"),
+):
+    """Copy each finished run's model.zip, config.yml, summary.json, eval.json and episodes.csv
+    (no replay buffer, checkpoints or logs) and the grid to DEST, and build its report there."""
+    from offline_llmrl.experiments.release import folder_bytes, mb
+    from offline_llmrl.experiments.release import release as run_release
+
+    rel = run_release(out, dest, max_mb=max_mb, dry_run=dry_run, log=typer.echo)
+    if dry_run:
+        typer.echo(f"would release {rel.runs} runs to {dest}: {mb(rel.bytes)} of run files")
+    else:
+        typer.echo(f"released {rel.runs} runs to {dest}: {mb(folder_bytes(dest))} in all")
+
+
+@app.command()
 def video(
     run: Path = typer.Argument(..., help="a run folder made by `train` or `experiment`"),
     episodes: int = typer.Option(1, help="evaluation episodes to record"),
-    seed: int = typer.Option(100, help="seed of the first episode"),
+    seed: int = typer.Option(None, help="seed of the first episode (default: 10000, the first "
+                             "evaluation episode)"),
     out: Path = typer.Option(Path("videos"), help="folder for the videos"),
     fmt: str = typer.Option("auto", "--format", help="auto (mp4 if ffmpeg, else gif) | mp4 | gif"),
 ):
     """Record evaluation episodes of a trained agent as videos (offscreen rendering)."""
+    from offline_llmrl.evaluate import EVAL_SEED
     from offline_llmrl.video import FORMATS, record_run
 
+    seed = EVAL_SEED if seed is None else seed
     if fmt not in FORMATS:
         raise CliError(f"unknown --format {fmt!r}; choose one of {', '.join(FORMATS)}")
     positive(episodes, "--episodes")

@@ -1,0 +1,89 @@
+"""A grid's trained agents for release: each finished run's small files, no replay buffers,
+checkpoints, TensorBoard logs or videos, in the experiment folder layout, so that
+``offline-llmrl evaluate <dest>/cells/<cell>__seed<k>`` reproduces its eval.json and
+``offline-llmrl report <dest>`` rebuilds the tables (as rl-baselines3-zoo publishes agents).
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from offline_llmrl.experiments.grid import ExperimentError, load_experiment, run_dir
+from offline_llmrl.experiments.report import build_report
+from offline_llmrl.runs import RunFolder
+
+RELEASE_FILES = ("model.zip", "config.yml", "summary.json", "eval.json", "episodes.csv")
+MAX_MB = 30.0  # what a release may weigh before it is refused (--max-mb 0: no limit)
+
+
+@dataclass
+class Release:
+    dest: Path
+    runs: int
+    files: list[tuple[Path, Path]]  # (source, destination)
+    bytes: int  # the run files copied
+    total_bytes: int | None = None  # the whole release folder, report included (after writing)
+
+    def by_file(self) -> dict[str, int]:
+        sizes: dict[str, int] = {}
+        for src, _ in self.files:
+            sizes[src.name] = sizes.get(src.name, 0) + src.stat().st_size
+        return sizes
+
+
+def mb(n: int) -> str:
+    return f"{n / 1e6:.2f} MB"
+
+
+def plan_release(out: Path, dest: Path) -> Release:
+    """The files of every finished run of the experiment folder ``out`` and where they go."""
+    out, dest = Path(out), Path(dest)
+    grid = load_experiment(out)
+    if dest.resolve() == out.resolve():
+        raise ExperimentError(f"release into {dest}: that is the experiment folder itself; "
+                              "pick another destination")
+    if (dest / "grid.yml").is_file() and load_experiment(dest).name != grid.name:
+        raise ExperimentError(f"{dest} holds the release of grid {load_experiment(dest).name!r}, "
+                              f"not {grid.name!r}; pick another destination")
+    files, runs = [], 0
+    for c in grid.cells:
+        for seed in c.seeds(grid.seeds):
+            folder = RunFolder(run_dir(out, c.name, seed))
+            if not folder.is_finished():
+                continue
+            runs += 1
+            target = run_dir(dest, c.name, seed)
+            files += [(folder.path / name, target / name) for name in RELEASE_FILES
+                      if (folder.path / name).is_file()]
+    if not runs:
+        raise ExperimentError(f"{out} has no finished run to release; run the grid first")
+    return Release(dest=dest, runs=runs, files=files, bytes=sum(s.stat().st_size for s, _ in files))
+
+
+def folder_bytes(path: Path) -> int:
+    return sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
+
+
+def release(out: Path, dest: Path, max_mb: float = MAX_MB, dry_run: bool = False,
+            log: Callable[[str], None] = print) -> Release:
+    """Copy the release files of ``out``'s finished runs and its grid.yml to ``dest`` and build
+    the report there from them (no videos). Refused, before anything is written, when the run
+    files weigh more than ``max_mb`` (0: no limit); ``dry_run`` only measures."""
+    rel = plan_release(out, dest)
+    sizes = ", ".join(f"{k} {mb(v)}" for k, v in sorted(rel.by_file().items()))
+    log(f"{rel.runs} runs, {len(rel.files)} files, {mb(rel.bytes)} ({sizes})")
+    if max_mb and rel.bytes > max_mb * 1e6:
+        raise ExperimentError(f"the release of {out} weighs {mb(rel.bytes)}, over --max-mb "
+                              f"{max_mb:g}; release fewer cells or raise --max-mb")
+    if dry_run:
+        return rel
+    for src, dst in rel.files:
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, dst)
+    shutil.copy2(Path(out) / "grid.yml", Path(dest) / "grid.yml")
+    build_report(dest, video=False, log=log)
+    rel.total_bytes = folder_bytes(dest)
+    return rel

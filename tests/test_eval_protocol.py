@@ -1,0 +1,289 @@
+"""The evaluation protocol on tiny runs: held-out seeds, every episode kept, rliable intervals,
+the reference cell, and a grid released without its replay buffers."""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import math
+import shutil
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offline_llmrl import evaluate as EV
+from offline_llmrl.experiments import grid as X
+from offline_llmrl.experiments import stats
+from offline_llmrl.experiments.release import RELEASE_FILES, release
+from offline_llmrl.experiments.runner import run_grid, run_status
+
+TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 16, "buffer_size": 500,
+        "batch_size": 8}
+EPISODES = 3
+SEEDS = [0, 1]
+EPISODE_FIELDS = {"seed", "return", "crashed", "length", "lane_changes", "mean_speed",
+                  "mean_time_headway", "share_headway_under_1s", "rules_agreement"}
+
+
+FULL_REPS = stats.REPS
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _fewer_resamples():
+    """The reports of the tiny grid bootstrap with 200 resamples; the statistics test with all."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stats, "REPS", 200)
+        yield
+
+
+def cli(*args: object) -> int:
+    """``offline-llmrl ARGS`` in this process; its exit code."""
+    from offline_llmrl.cli import main
+
+    argv = sys.argv
+    sys.argv = ["offline-llmrl", *map(str, args)]
+    try:
+        main()
+    except SystemExit as e:
+        return int(e.code or 0)
+    finally:
+        sys.argv = argv
+    return 0
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def tiny_grid(**top) -> X.Grid:
+    return X.parse_grid({
+        "name": "protocol", "seeds": SEEDS, "episodes": EPISODES, "video": False,
+        "defaults": {"timesteps": 120, "env_config": {"duration": 8}, "hyperparams": TINY},
+        "cells": [{"name": "dqn-env", "label": "DQN, env", "reward": {"name": "env"},
+                   "llm": {"backend": "none"}},
+                  {"name": "combined", "label": "DQN, combined (rules)",
+                   "reward": {"name": "combined"}, "llm": {"backend": "rules"}}],
+        **top}, "protocol.yml")
+
+
+@pytest.fixture(scope="module")
+def grid_out(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("protocol")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(root / "decisions.sqlite"))
+        result = run_grid(tiny_grid(), root / "out", log=lambda _: None)
+    assert not result.failures
+    return root / "out"
+
+
+def test_defaults_are_fifty_episodes_from_the_held_out_seed(monkeypatch, trained_run, capsys):
+    assert (EV.EVAL_EPISODES, EV.EVAL_SEED) == (50, 10_000)
+    params = inspect.signature(EV.evaluate).parameters
+    assert (params["episodes"].default, params["seed"].default) == (50, 10_000)
+    g = X.parse_grid({"cells": [{"name": "a"}, {"name": "b"}]}, "bare.yml")
+    assert (g.episodes, g.eval_seed, g.reference_cell.name) == (50, 10_000, "a")
+    for name in X.grid_names():
+        shipped = X.load_grid(name)
+        assert (shipped.episodes, shipped.eval_seed) == (50, EV.EVAL_SEED), name
+        assert shipped.reference in {c.name for c in shipped.cells}, name
+        assert "intervals" in shipped.figures, name
+        assert all(s < EV.EVAL_SEED for s in shipped.seeds), name
+        for c in shipped.cells:  # a killed grid run trains again: no buffer to keep
+            assert X.train_config(c, 0).save_replay_buffer is False
+
+    calls = []
+
+    def fake(run, episodes, seed):
+        calls.append((episodes, seed))
+        return {"episodes": episodes, "eval_seed": seed, "per_episode": []}
+
+    monkeypatch.setattr(EV, "evaluate", fake)
+    assert cli("evaluate", trained_run) == 0
+    assert cli("evaluate", trained_run, "--episodes", "5", "--seed", "300") == 0
+    assert calls == [(50, 10_000), (5, 300)]
+
+
+def test_training_seeds_in_the_evaluation_range_are_refused(trained_run, capsys):
+    EV.check_held_out(0, 1, EV.EVAL_SEED, 50)
+    EV.check_held_out(9_999, 1, EV.EVAL_SEED, 50)
+    for seed, n_envs in ((10_000, 1), (10_049, 1), (9_999, 2)):
+        with pytest.raises(EV.EvalError, match="10000-10049"):
+            EV.check_held_out(seed, n_envs, EV.EVAL_SEED, 50)
+    EV.check_held_out(10_050, 1, EV.EVAL_SEED, 50)
+    with pytest.raises(X.ExperimentError, match="cell dqn-env: the evaluation seeds"):
+        X.validate(X.override(tiny_grid(), seeds=[0, 10_001]))
+    with pytest.raises(EV.EvalError, match="training seed 0"):
+        EV.evaluate(trained_run, episodes=2, seed=0)
+    capsys.readouterr()
+    assert cli("evaluate", trained_run, "--seed", "0", "--episodes", "2") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: the evaluation seeds 0-1 include training seed 0") and "\n" not in err
+
+
+def test_eval_json_keeps_every_episode(grid_out):
+    for c in ("dqn-env", "combined"):
+        for s in SEEDS:
+            ev = json.loads((X.run_dir(grid_out, c, s) / "eval.json").read_text())
+            eps = ev["per_episode"]
+            assert [e["seed"] for e in eps] == [10_000, 10_001, 10_002]
+            assert ev["eval_seed"] == 10_000 and ev["eval_seeds"] == "10000-10002"
+            assert all(set(e) == EPISODE_FIELDS for e in eps)
+            # every summary figure is recomputed from the records
+            assert math.isclose(ev["mean_env_reward"], statistics.fmean(e["return"] for e in eps))
+            assert ev["collision_rate"] == sum(e["crashed"] for e in eps) / EPISODES
+            assert ev["lane_changes_per_episode"] == sum(e["lane_changes"] for e in eps) / EPISODES
+            assert ev["mean_episode_length"] == statistics.fmean(e["length"] for e in eps)
+            assert all(1 <= e["length"] <= 8 * 15 and e["mean_speed"] > 0 for e in eps)
+
+
+def test_results_csv_carries_env_and_seed_range_and_stats_csv_the_intervals(grid_out):
+    rows = read_csv(grid_out / "results.csv")
+    assert {"env_id", "eval_seed", "eval_seeds"} <= set(rows[0])
+    assert {r["env_id"] for r in rows} == {"highway-fast-v0"}
+    assert {r["eval_seeds"] for r in rows} == {"10000-10002"}
+    st = {r["cell"]: r for r in read_csv(grid_out / "stats.csv")}
+    assert set(st) == {"dqn-env", "combined"}
+    for cell, r in st.items():
+        mine = [float(x["mean_env_reward"]) for x in rows if x["cell"] == cell]
+        assert math.isclose(float(r["return_mean"]), statistics.fmean(mine))
+        crashes = [float(x["collision_rate"]) for x in rows if x["cell"] == cell]
+        assert math.isclose(float(r["collision_rate"]), statistics.fmean(crashes))
+        assert r["collision_episodes"] == str(EPISODES * len(SEEDS)) and r["runs"] == "2"
+        for k in stats_keys():
+            lo, v, hi = (float(r[f"{k}_low"]), float(r[k]), float(r[f"{k}_high"]))
+            assert lo - 1e-9 <= v <= hi + 1e-9, (cell, k)
+        assert r["reference"] == "dqn-env"
+    assert float(st["dqn-env"]["prob_improvement"]) == 0.5  # the reference against itself
+
+
+def stats_keys() -> tuple[str, ...]:
+    from offline_llmrl.experiments.report import STATS_ESTIMATES
+
+    return STATS_ESTIMATES
+
+
+def test_tables_print_value_and_interval_with_the_reference_row(grid_out):
+    md = (grid_out / "results.md").read_text()
+    header = next(line for line in md.splitlines() if line.startswith("| agent"))
+    cols = [c.strip() for c in header.strip("|").split("|")]
+    assert {"eval return IQM", "eval return", "P(eval return > dqn-env)", "collision rate"} <= set(cols)
+    ref = next(line for line in md.splitlines() if line.startswith("| DQN, env |"))
+    cells = dict(zip(cols, (c.strip() for c in ref.strip("|").split("|")), strict=True))
+    assert cells["P(eval return > dqn-env)"].startswith("0.500 [")
+    for k in ("eval return IQM", "eval return", "collision rate", "speed [m/s]"):
+        value, _, rest = cells[k].partition(" [")
+        low, high = (float(x) for x in rest.rstrip("]").split(", "))
+        assert low - 1e-3 <= float(value) <= high + 1e-3, (k, cells[k])
+    assert "stratified bootstrap" in md and "10000-10002" in md
+    html = (grid_out / "report.html").read_text()
+    assert "P(eval return &gt; dqn-env)" in html and "figures/intervals.png" in html
+    png = grid_out / "figures" / "intervals.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+
+
+def test_intervals_contain_the_estimate_and_shrink_with_more_data(monkeypatch):
+    monkeypatch.setattr(stats, "REPS", FULL_REPS)
+    rng = np.random.RandomState(7)
+    few, many = rng.normal(20, 3, size=5), rng.normal(20, 3, size=60)
+    state = np.random.get_state()
+    iqm_few, mean_few = stats.iqm_and_mean(few)
+    iqm_many, mean_many = stats.iqm_and_mean(many)
+    after = np.random.get_state()  # NumPy's global generator is the caller's again
+    assert np.array_equal(state[1], after[1]) and state[2] == after[2]
+    for iv, xs in ((mean_few, few), (mean_many, many)):
+        assert math.isclose(iv.value, float(np.mean(xs))) and iv.contains(iv.value)
+        assert iv.width > 0 and iv.n == len(xs)
+    assert iqm_few.contains(iqm_few.value) and iqm_many.contains(iqm_many.value)
+    assert mean_many.width < mean_few.width / 2 and iqm_many.width < iqm_few.width
+    assert stats.mean(few) == mean_few  # the same resamples each time: a report rebuilds alike
+
+    crashes = lambda runs, eps: (rng.rand(runs, eps) < 0.3).astype(float)  # noqa: E731
+    small, large = stats.rate(crashes(3, 5)), stats.rate(crashes(5, 100))
+    assert small.contains(small.value) and large.contains(large.value)
+    assert large.width < small.width / 2 and large.n == 500
+    one_run = stats.rate(crashes(1, 20))
+    assert one_run.width > 0  # one seed: still an interval over its episodes
+    assert stats.rate([[0.0] * 10, [0.0] * 10]) == stats.Interval(0.0, 0.0, 0.0, 20)
+
+    same = stats.probability_of_improvement(few, few)
+    assert same.value == 0.5 and same.contains(0.5) and same.low < 0.5 < same.high
+    better = stats.probability_of_improvement(few + 100, few)
+    assert (better.value, better.low, better.high) == (1.0, 1.0, 1.0)
+    assert stats.probability_of_improvement(few, []) is None and stats.mean([]) is None
+    assert stats.format_interval(mean_few) == \
+        f"{mean_few.value:.3f} [{mean_few.low:.3f}, {mean_few.high:.3f}]"
+    assert stats.format_interval(stats.mean([2.0])) == "2.000"
+    assert stats.format_interval(None) == "–"
+
+
+def test_reference_key_names_a_cell():
+    assert tiny_grid(reference="combined").reference_cell.name == "combined"
+    with pytest.raises(X.ExperimentError, match="reference: no cell is named 'dqn'"):
+        tiny_grid(reference="dqn")
+    old = tiny_grid().to_dict()
+    del old["reference"]  # grid.yml of an older version
+    assert X.Grid.from_dict(old).reference_cell.name == "dqn-env"
+
+
+def test_rerun_evaluates_again_when_the_protocol_changes(grid_out, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(grid_out, out)
+    g = tiny_grid()
+    run = X.run_dir(out, "combined", 0)
+    cfg = X.train_config(g.cells[1], 0)
+    assert run_status(run, cfg, EPISODES, 10_000) == "done"
+    assert run_status(run, cfg, 50, 10_000) == "eval"
+    assert run_status(run, cfg, EPISODES, 100) == "eval"
+    cfg.save_replay_buffer = True  # kept or not, the same training
+    assert run_status(run, cfg, EPISODES, 10_000) == "done"
+    ev = json.loads((run / "eval.json").read_text())
+    del ev["per_episode"]  # written before every episode was kept
+    (run / "eval.json").write_text(json.dumps(ev))
+    assert run_status(run, cfg, EPISODES, 10_000) == "eval"
+    assert not list(out.rglob("replay_buffer.pkl"))
+
+
+def test_a_released_cell_reproduces_its_row_and_the_report_rebuilds(grid_out, tmp_path, capsys):
+    dest = tmp_path / "reported" / "protocol"
+    rel = release(grid_out, dest, log=lambda _: None)
+    assert rel.runs == len(SEEDS) * 2 and rel.total_bytes is not None
+    for c in ("dqn-env", "combined"):
+        for s in SEEDS:
+            names = {p.name for p in X.run_dir(dest, c, s).iterdir()}
+            assert names == set(RELEASE_FILES), names
+    assert not [p for p in dest.rglob("*") if p.suffix == ".pkl" or p.name == "checkpoints"]
+    assert sum(p.stat().st_size for p in dest.rglob("*") if p.is_file()) == rel.total_bytes
+
+    # `evaluate` of a released cell with the grid's episodes and seed gives its eval.json again
+    cell = X.run_dir(dest, "combined", 1)
+    saved = json.loads((cell / "eval.json").read_text())
+    capsys.readouterr()
+    assert cli("evaluate", cell, "--episodes", EPISODES, "--json") == 0
+    fresh = json.loads(capsys.readouterr().out)
+    assert EV.compare_evaluations(saved, fresh) == []
+    assert fresh["per_episode"] == saved["per_episode"]
+    assert cli("evaluate", cell, "--check") == 0
+    assert "matches" in capsys.readouterr().out
+    saved["per_episode"][0]["return"] += 1.0
+    (cell / "eval.json").write_text(json.dumps(saved))
+    assert cli("evaluate", cell, "--check") == 1
+    assert "episode 0 return" in capsys.readouterr().err
+
+    # `report` on the release rebuilds the tables from the released folders alone
+    (cell / "eval.json").write_text((X.run_dir(grid_out, "combined", 1) / "eval.json").read_text())
+    for name in ("results.csv", "stats.csv", "results.md"):
+        (dest / name).unlink()
+    assert cli("report", dest, "--no-video") == 0
+    assert read_csv(dest / "results.csv") == read_csv(grid_out / "results.csv")
+    assert read_csv(dest / "stats.csv") == read_csv(grid_out / "stats.csv")
+    assert (dest / "results.md").read_text() == (grid_out / "results.md").read_text()
+
+    assert cli("release", grid_out, tmp_path / "small", "--max-mb", "0.001") == 2
+    assert "over --max-mb" in capsys.readouterr().err and not (tmp_path / "small").exists()
+    assert cli("release", grid_out, tmp_path / "dry", "--dry-run") == 0
+    assert "would release 4 runs" in capsys.readouterr().out and not (tmp_path / "dry").exists()
