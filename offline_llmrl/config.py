@@ -17,15 +17,17 @@ from typing import Any
 from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.hyperparams import check_hyperparams
 from offline_llmrl.models import default_adapter_path, default_model_path
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
-from offline_llmrl.rewards.amortized import DEFAULT_BUDGET
+from offline_llmrl.rewards.amortized import COLD, DEFAULT_BUDGET
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import DEFAULT_CREDIT, check_credit, proxy_weights
 
 ALGO_NAMES = ("dqn", "ppo")
 STUDENT_FILE = "reward_student.pt"  # in the run folder
+FRESH = "fresh"  # ``llm.student``: an untrained student, not the one shipped for the model
 
 
 class RunError(OfflineLLMRLError):
@@ -61,7 +63,10 @@ class LLMConfig:
     # model backend, every step for the rules backend; 1.0: the paper's way, every step
     audit: float = 0.01  # share of steps asked whatever the student says, to score it
     warmup_labels: int = 0  # states labelled from random rollouts before training
-    student: str | None = None  # a run folder whose reward student to start from
+    student: str | None = None  # a run folder whose reward student to start from; None: the
+    # one shipped for the backend's model and prompt where there is one; "fresh": an untrained one
+    cold: str = "rules"  # paid while the student is untrained: rules (the prompt's deterministic
+    # twin) | none (no LLM term); never the untrained student's guess
 
     def amortized(self, reward: RewardSpec) -> bool:
         """The reward student answers most steps: a model backend under a budget below 1."""
@@ -200,12 +205,15 @@ class TrainConfig:
             raise RunError(f"the audit share must be in [0, 1], got {llm.audit}")
         if llm.warmup_labels < 0:
             raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
-        if llm.student is not None and not (Path(llm.student) / STUDENT_FILE).is_file():
+        if llm.cold not in COLD:
+            raise RunError(f"unknown --cold-start {llm.cold!r}; choose one of {', '.join(COLD)}")
+        if llm.student not in (None, FRESH) and not (Path(llm.student) / STUDENT_FILE).is_file():
             raise RunError(f"--reward-student {llm.student}: no {STUDENT_FILE} there; give a run "
                            "folder trained with a reward student")
         if spec.per == "episode":
             Objective.load(self.reward.objective)
             proxy_weights(self.reward.proxy_weights)
             check_credit(self.reward.credit)
+        check_hyperparams(self.hyperparams)
         self.template  # noqa: B018  (loads and checks the prompt files)
         make_raw_env(self.env_id, self.env_config).close()

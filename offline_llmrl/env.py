@@ -38,10 +38,45 @@ def _kind(value: Any) -> str:
     return {str: "a string", list: "a list", dict: "a mapping"}.get(type(value), "")
 
 
-def check_config(env_id: str, config: dict[str, Any]) -> None:
-    """Every key is one of the env's own, with a value of its default's kind.
+# (lowest, highest, whole number) of highway-env's numeric settings; None: no bound
+RANGES: dict[str, tuple[float | None, float | None, bool]] = {
+    "lanes_count": (1, 10, True),
+    "vehicles_count": (0, 500, True),
+    "controlled_vehicles": (1, 10, True),
+    "duration": (1, 100_000, False),
+    "vehicles_density": (0.01, 10.0, False),
+    "ego_spacing": (0.01, 100.0, False),
+    "simulation_frequency": (1, 1000, True),
+    "policy_frequency": (1, 1000, True),
+    "initial_lane_id": (0, 9, True),
+    "screen_width": (1, 10_000, True),
+    "screen_height": (1, 10_000, True),
+    "scaling": (0.01, 1000.0, False),
+    "collision_reward": (-100.0, 100.0, False),
+    "right_lane_reward": (-100.0, 100.0, False),
+    "high_speed_reward": (-100.0, 100.0, False),
+    "lane_change_reward": (-100.0, 100.0, False),
+    "merging_speed_reward": (-100.0, 100.0, False),
+    "arrived_reward": (-100.0, 100.0, False),
+}
+_YAML_NUMBER = "; YAML reads a number without a dot (1e9) as a string: write 1.0e+9"
 
-    highway-env drops an unknown key without a word, so a typo would train on the default road.
+
+def _in_range(env_id: str, key: str, value: Any) -> None:
+    lo, hi, whole = RANGES[key]
+    ok = (not whole or float(value).is_integer()) and (lo is None or value >= lo) \
+        and (hi is None or value <= hi)
+    if not ok:
+        kind = "a whole number" if whole else "a number"
+        raise EnvError(f"{env_id} config {key}={value!r} is not allowed; {key} must be {kind} "
+                       f"from {lo} to {hi}")
+
+
+def check_config(env_id: str, config: dict[str, Any]) -> None:
+    """Every key is one of the env's own, with a value of its default's kind and in a sane range.
+
+    highway-env drops an unknown key without a word, so a typo would train on the default road,
+    and takes ``duration: 0`` or ``vehicles_count: -5`` as they are.
     """
     defaults = default_config(env_id)
     for key, value in config.items():
@@ -50,11 +85,22 @@ def check_config(env_id: str, config: dict[str, Any]) -> None:
             hint = f"; did you mean {near[0]!r}?" if near else ""
             raise EnvError(f"{env_id} has no config key {key!r}{hint}")
         want, got = _kind(defaults[key]), _kind(value)
+        numeric = want == "a number" or (key in RANGES and defaults[key] is None)
+        if isinstance(value, str) and numeric:
+            raise EnvError(f"{env_id} config {key}: expected a number (default "
+                           f"{defaults[key]!r}), got the string {value!r}{_YAML_NUMBER}")
         if defaults[key] is not None and want and got != want:
             raise EnvError(f"{env_id} config {key}: expected {want} (default "
                            f"{defaults[key]!r}), got {value!r}")
         if got == "a number" and not math.isfinite(value):
             raise EnvError(f"{env_id} config {key}: expected a finite number, got {value!r}")
+        if got == "a number" and key in RANGES:
+            _in_range(env_id, key, value)
+        if key == "reward_speed_range" and not (
+                len(value) == 2 and all(_kind(v) == "a number" for v in value)
+                and value[0] < value[1]):
+            raise EnvError(f"{env_id} config reward_speed_range={value!r} is not allowed; it "
+                           "must be [low, high] in m/s with low below high")
 
 
 def make_raw_env(env_id: str, config: dict[str, Any] | None = None,

@@ -70,6 +70,11 @@ class RunFolder:
         return self.path / STUDENT_FILE
 
     @property
+    def labels_file(self) -> Path:
+        """The reward student's counters and budget, beside ``reward_student.pt``."""
+        return self.path / "reward_student.json"
+
+    @property
     def checkpoints(self) -> Path:
         return self.path / "checkpoints"
 
@@ -89,6 +94,12 @@ class RunFolder:
 
     def checkpoint_meta(self, steps: int) -> Path:
         return self.checkpoints / f"model_{steps}_steps.json"
+
+    def checkpoint_student(self, steps: int) -> Path:
+        return self.checkpoints / f"reward_student_{steps}_steps.pt"
+
+    def checkpoint_labels(self, steps: int) -> Path:
+        return self.checkpoints / f"reward_student_{steps}_steps.json"
 
     def newest_checkpoint(self) -> int | None:
         """The step of the newest complete checkpoint (its model and its record are there)."""

@@ -23,7 +23,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from offline_llmrl.backends import LLM_BACKENDS, Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
-from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.config import FRESH, RunError, TrainConfig
+from offline_llmrl.hyperparams import check_hyperparams
 from offline_llmrl.paths import cache_path, data_dir
 from offline_llmrl.probe import sample_states
 from offline_llmrl.rewards.amortized import AmortizedLabeller, student_identity
@@ -31,12 +32,12 @@ from offline_llmrl.rewards.judges import make_judge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper, make_proxy_env
 from offline_llmrl.rewards.shaping import LLMRewardWrapper, make_shaped_env
-from offline_llmrl.rewards.student import RewardStudent
+from offline_llmrl.rewards.student import RewardStudent, shipped_student
 from offline_llmrl.runs import ALGOS, RunFolder, load_algo
 
 CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
               "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
-              "from_cache", "from_student", "wall_s")
+              "from_cache", "from_student", "from_cold", "wall_s")
 
 
 def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None,
@@ -56,7 +57,7 @@ def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None,
             near = difflib.get_close_matches(key, sorted(takes), n=1)
             raise RunError(f"--hyperparams: {algo.upper()} takes no {key!r}"
                            + (f"; did you mean {near[0]!r}?" if near else ""))
-    return hp
+    return check_hyperparams(hp)
 
 
 def _save_atomic(save: Callable[[Path], None], path: Path) -> None:
@@ -72,9 +73,11 @@ class Checkpoints(BaseCallback):
     ``checkpoints/model_<steps>_steps.zip`` is written last, so it marks a complete checkpoint.
     """
 
-    def __init__(self, run: RunFolder, every: int, log: EpisodeLog, replay: bool) -> None:
+    def __init__(self, run: RunFolder, every: int, log: EpisodeLog, replay: bool,
+                 labels: Callable[[Path, Path], None] | None = None) -> None:
         super().__init__()
         self.run, self.every, self.log, self.replay = run, every, log, replay
+        self.labels = labels  # saves the reward student and its counters, if the run has one
 
     def _on_step(self) -> bool:
         # a vectorized run steps n envs per call: save when a multiple of ``every`` is crossed
@@ -84,6 +87,8 @@ class Checkpoints(BaseCallback):
             n = self.num_timesteps
             if self.replay and getattr(self.model, "replay_buffer", None) is not None:
                 _save_atomic(self.model.save_replay_buffer, self.run.checkpoint_buffer(n))
+            if self.labels is not None:
+                self.labels(self.run.checkpoint_student(n), self.run.checkpoint_labels(n))
             self.run.checkpoint_meta(n).write_text(json.dumps({"timesteps": n,
                                                                "episodes": self.log.episodes}))
             _save_atomic(self.model.save, self.run.checkpoint_model(n))
@@ -100,21 +105,26 @@ def build_backend(cfg: TrainConfig) -> Backend | None:
 
 
 def build_labeller(cfg: TrainConfig, backend: Backend | None,
-                   start_from: Path | None = None) -> AmortizedLabeller | None:
+                   start_from: Path | None = None, resumed: bool = False
+                   ) -> AmortizedLabeller | None:
     """The reward student and its LLM budget, for a model backend under a budget below 1.
 
     ``start_from``: a ``reward_student.pt`` to continue (the run's own on resume, or
-    ``--reward-student``); it must have learned the same backend, model and prompt.
+    ``--reward-student``); it must have learned the same backend, model and prompt. Without
+    one, the student shipped for this identity (``models/students/``), else a fresh one.
+    ``resumed``: the run's own student, so no warm-up.
     """
     if backend is None or not cfg.llm.amortized(cfg.reward.spec):
         return None
     mode = cfg.reward.spec.mode
     identity = student_identity(backend, cfg.template, mode)
+    if start_from is None and cfg.llm.student != FRESH:
+        start_from = shipped_student(identity)  # pre-fit for the bundled model and its prompt
     student = (RewardStudent.load(start_from, identity) if start_from is not None
                else RewardStudent(identity, seed=cfg.seed))
     labeller = AmortizedLabeller(backend, student, cfg.template, budget=cfg.llm.share,
-                                 audit=cfg.llm.audit, seed=cfg.seed)
-    if cfg.llm.warmup_labels:
+                                 audit=cfg.llm.audit, seed=cfg.seed, cold=cfg.llm.cold)
+    if cfg.llm.warmup_labels and not resumed:
         scenes = sample_states(cfg.llm.warmup_labels, seed=cfg.seed, env_id=cfg.env_id)
         labeller.warm_up([cfg.template.render(sc, None, mode) for sc in scenes])
     return labeller
@@ -194,12 +204,17 @@ class DeferredRolloutBuffer(RolloutBuffer):
 
 
 class DeferredLabels(BaseCallback):
-    """Writes a late LLM answer's reward (or an episode verdict's) into the stored transition
-    of its step; the envs give ``info["llm_step"]``, ``take_corrections`` and ``collect_late``.
+    """Adds what a late LLM answer (or an episode verdict) changes to the stored transition of
+    its step; the envs give ``info["llm_step"]``, ``take_corrections`` and ``collect_late``.
 
-    DQN: into the replay buffer, while the transition is still there. PPO: into the rollout
-    buffer; at the rollout's end it waits for the answers still out, so every reward of the
-    rollout is final before SB3 computes its advantages.
+    A correction is added, never put in place: PPO's stored reward of a truncated step also holds
+    SB3's ``gamma * V(s_T)``. DQN: into the replay buffer, while the transition is still there.
+    PPO: into the rollout buffer; at the rollout's end it waits for the answers still out, so
+    every reward of the rollout is final before SB3 computes its advantages.
+
+    Every correction lands in one count: ``applied``, ``expired`` (its transition was gone) or
+    ``unused`` (it came after training stopped and no buffer that is learned from again holds
+    its step).
     """
 
     def __init__(self, envs: list[LLMRewardWrapper | ProxyRewardWrapper]) -> None:
@@ -207,12 +222,16 @@ class DeferredLabels(BaseCallback):
         self.envs = envs  # env i fills column i of the buffer
         self.where: dict[tuple[int, int], int] = {}  # (env, step id) -> buffer position
         self.newest = [0] * len(envs)  # the last step id stored, per env
-        self.applied = self.expired = 0
+        self.applied = self.expired = self.unused = 0
 
     def _init_callback(self) -> None:
         buffer = getattr(self.model, "rollout_buffer", None)
         if isinstance(buffer, DeferredRolloutBuffer):
             buffer.before_returns = self.finish_rollout
+        replay = getattr(self.model, "replay_buffer", None)
+        for env in self.envs:
+            if replay is not None and hasattr(env, "horizon"):
+                env.horizon = replay.buffer_size  # later than this, the transition is gone
 
     def _buffer(self) -> Any:
         replay = getattr(self.model, "replay_buffer", None)
@@ -234,16 +253,12 @@ class DeferredLabels(BaseCallback):
     def _apply(self, buffer: Any) -> None:
         size = buffer.buffer_size  # positions per env column
         for i, env in enumerate(self.envs):
-            add = getattr(env, "additive_corrections", False)
-            for step, reward in env.take_corrections():
+            for step, delta in env.take_corrections():
                 pos = self.where.get((i, step))
                 if pos is None or self.newest[i] - step >= size:
                     self.expired += 1  # overwritten (or from a rollout already learned from)
                     continue
-                if add:
-                    buffer.rewards[pos, i] += reward
-                else:
-                    buffer.rewards[pos, i] = reward
+                buffer.rewards[pos, i] += delta
                 self.applied += 1
         if len(self.where) > 2 * size * len(self.envs):
             self.where = {(i, k): v for (i, k), v in self.where.items()
@@ -253,6 +268,29 @@ class DeferredLabels(BaseCallback):
         for env in self.envs:
             env.collect_late(block=True)
         self._apply(self.model.rollout_buffer)
+
+    def finish(self) -> list[dict[str, Any]]:
+        """After training: waits for the answers still out. DQN's replay buffer takes them (it
+        is saved and a resumed run learns from it); PPO's last rollout was learned from, so
+        there they are unused. Returns the rows of the episodes they complete."""
+        rows = [r for env in self.envs for r in env.finish()]
+        replay = getattr(self.model, "replay_buffer", None)
+        if replay is not None:
+            self._apply(replay)
+        else:
+            for env in self.envs:
+                self.unused += len(env.take_corrections())
+        return rows
+
+    def counters(self) -> dict[str, int]:
+        expired = self.expired + sum(getattr(env, "expired", 0) for env in self.envs)
+        return {"deferred_applied": self.applied, "deferred_expired": expired,
+                "deferred_unused": self.unused}
+
+    def restore(self, counters: dict[str, Any]) -> None:
+        self.applied = int(counters.get("deferred_applied", 0))
+        self.expired = int(counters.get("deferred_expired", 0))
+        self.unused = int(counters.get("deferred_unused", 0))
 
 
 class LabelProgress(BaseCallback):
@@ -325,9 +363,11 @@ def _restore(run: RunFolder) -> str | None:
     if steps is None:
         return None
     shutil.copyfile(run.checkpoint_model(steps), run.model_file)
-    buffer = run.checkpoint_buffer(steps)
-    if buffer.is_file():
-        shutil.copyfile(buffer, run.replay_buffer_file)
+    for src, dst in ((run.checkpoint_buffer(steps), run.replay_buffer_file),
+                     (run.checkpoint_student(steps), run.student_file),
+                     (run.checkpoint_labels(steps), run.labels_file)):
+        if src.is_file():
+            shutil.copyfile(src, dst)
     meta = json.loads(run.checkpoint_meta(steps).read_text())
     if run.episodes_file.is_file():
         lines = run.episodes_file.read_text().splitlines(keepends=True)
@@ -358,11 +398,20 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         torch.set_num_threads(cfg.torch_threads)
     # the proxy reward builds its own episode judge; no per-step backend
     backend = None if cfg.reward.spec.per == "episode" else build_backend(cfg)
+    if resume:
+        note = _restore(run)  # only copies files inside a folder that exists already
+        if note and log_line is not None:
+            log_line(note)
     own = run.student_file if resume and run.student_file.is_file() else None
-    given = RunFolder(Path(cfg.llm.student)).student_file if cfg.llm.student else None
+    given = (RunFolder(Path(cfg.llm.student)).student_file
+             if cfg.llm.student not in (None, FRESH) else None)
     t_warm = time.perf_counter()
-    labeller = build_labeller(cfg, backend, own or given)
+    labeller = build_labeller(cfg, backend, own or given, resumed=own is not None)
     warm_s = time.perf_counter() - t_warm
+    counters = (json.loads(run.labels_file.read_text())
+                if own is not None and run.labels_file.is_file() else {})
+    if labeller is not None and counters:
+        labeller.restore(counters)
     env = build_env(cfg, backend, labeller)
     algo = ALGOS[cfg.algo]
     # rewards written after their step: late LLM answers, or an episode's verdict
@@ -375,9 +424,6 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         raise RunError(f"cannot make the run folder {run.path}: {e.strerror}; "
                        "pick another --out") from None
     if resume:
-        note = _restore(run)
-        if note and log_line is not None:
-            log_line(note)
         model = load_algo(cfg.algo, run.model_file, env=env, tensorboard_log=str(run.tb))
         if deferred_buffer:
             model.rollout_buffer.__class__ = DeferredRolloutBuffer  # adds a hook, no state
@@ -396,13 +442,22 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     bar = ProgressBarCallback() if cfg.progress_bar else None
     deferred = DeferredLabels(shaped_envs(env)) if labeller is not None or proxy else None
     if deferred is not None:
+        deferred.restore(counters)
         callbacks.append(deferred)
+
+    def save_labels(student_file: Path, labels_file: Path) -> None:
+        """The reward student and its counters, each written atomically."""
+        assert labeller is not None and deferred is not None
+        labeller.student.save(student_file)
+        state = {**labeller.counters(), **deferred.counters()}
+        _save_atomic(lambda tmp: tmp.write_text(json.dumps(state)), labels_file)
     if labeller is not None:
         callbacks.append(LabelProgress(labeller, bar))
     if bar is not None:
         callbacks.append(bar)
     if cfg.checkpoint_every > 0:
-        callbacks.append(Checkpoints(run, cfg.checkpoint_every, log, cfg.save_replay_buffer))
+        callbacks.append(Checkpoints(run, cfg.checkpoint_every, log, cfg.save_replay_buffer,
+                                     save_labels if labeller is not None else None))
     interrupted = False
     t0 = time.perf_counter()
     try:
@@ -411,16 +466,17 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        for e in shaped_envs(env):  # proxy episodes still being judged: their rows
-            for st in e.finish() if isinstance(e, ProxyRewardWrapper) else ():
-                log.write(st)
+        # the answers and verdicts still out: into the replay buffer before it is saved, and the
+        # rows of the episodes they complete
+        for st in deferred.finish() if deferred is not None else ():
+            log.write(st)
         log.close()
         _save_atomic(model.save, run.model_file)
         if cfg.save_replay_buffer and getattr(model, "replay_buffer", None) is not None:
             _save_atomic(model.save_replay_buffer, run.replay_buffer_file)
         env.close()
         if labeller is not None:
-            labeller.student.save(run.student_file)
+            save_labels(run.student_file, run.labels_file)
     summary = {
         "run": str(run.path),
         "timesteps": int(model.num_timesteps),
@@ -431,8 +487,9 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     summary.update(run.episodes_summary())
     if labeller is not None:
         summary["reward_student"] = {**labeller.summary(), "warmup_total_s": round(warm_s, 2),
-                                     "deferred_applied": deferred.applied,
-                                     "deferred_expired": deferred.expired}
+                                     **deferred.counters()}
+    elif deferred is not None:
+        summary["verdicts"] = deferred.counters()
     inner = unwrap(backend)
     stats = inner.summary() if callable(getattr(inner, "summary", None)) else (
         getattr(inner, "stats", None) or {})

@@ -83,7 +83,7 @@ def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
     for _ in range(400):
         _, _, term, trunc, info = env.step(rng.randrange(5))
         assert labeller.calls <= 0.1 * labeller.steps
-        assert info["llm_source"] in ("llm", "student")
+        assert info["llm_source"] in ("llm", "student", "cold")
         if term or trunc:
             env.reset(seed=rng.randrange(1 << 20))
     env.close()
@@ -114,7 +114,11 @@ class _Watch(BaseCallback):
 
         def logged():
             out = take()
-            self.log += [(t, deferred.where.get((0, t)), r) for t, r in out]
+            buf = getattr(self.model, "replay_buffer", None)
+            for t, r in out:
+                pos = deferred.where.get((0, t))
+                before = None if buf is None or pos is None else float(buf.rewards[pos, 0])
+                self.log.append((t, pos, before, r))
             return out
 
         env.take_corrections = logged
@@ -142,8 +146,8 @@ def test_a_deferred_label_reaches_the_replay_buffer():
     env.close()
     assert deferred.applied > 0 and len(watch.log) == deferred.applied + deferred.expired
     buf = model.replay_buffer
-    for _step, pos, reward in watch.log:
-        assert pos is not None and buf.rewards[pos, 0] == pytest.approx(reward)
+    for _step, pos, before, delta in watch.log:  # added to what was stored, never put in place
+        assert pos is not None and buf.rewards[pos, 0] == pytest.approx(before + delta)
 
 
 def test_ppo_rewards_are_final_before_its_advantages():
@@ -204,22 +208,30 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     cfg = TrainConfig.from_dict({
         "timesteps": 120, "hyperparams": DQN_TINY, "checkpoint_every": 0, "progress_bar": False,
         "env_config": {"duration": 10}, "reward": {"name": "combined"},
-        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2}})
+        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
+                "student": "fresh"}})
     run = tmp_path / "run"
     summary = train(cfg, run, argv=["test"])
     st = summary["reward_student"]
     assert (run / "reward_student.pt").is_file()
-    assert 0 < st["llm_calls"] <= 0.2 * 120 and st["from_student"] + st["from_cache"] == 120
+    assert 0 < st["llm_calls"] <= 0.2 * 120
+    assert sum(st[f"from_{s}"] for s in ("llm", "cache", "student", "cold")) == 120
+    # fewer labels than the student needs: paid the rules twin, never the untrained guess
+    assert st["student_labels"] < 32 and st["from_student"] == 0 and st["from_cold"] > 0
     labels = st["student_labels"]
     rows = (run / "episodes.csv").read_text().splitlines()
-    assert "from_student" in rows[0]
+    assert "from_student" in rows[0] and "from_cold" in rows[0]
 
     cfg.timesteps = 60
     again = train(cfg, run, resume=True, argv=["test", "--resume"])
     assert again["timesteps"] == 180
-    assert again["reward_student"]["student_labels"] >= labels
+    ast = again["reward_student"]
+    assert ast["student_labels"] >= labels
+    # the bookkeeping goes on from the first segment: the budget's steps, calls, sources
+    assert ast["steps"] == 180 and ast["llm_calls"] >= st["llm_calls"]
+    assert sum(ast[f"from_{s}"] for s in ("llm", "cache", "student", "cold")) == 180
     saved = json.loads((run / "summary.json").read_text())
-    assert saved["reward_student"]["student_labels"] == again["reward_student"]["student_labels"]
+    assert saved["reward_student"]["student_labels"] == ast["student_labels"]
 
 
 def test_warm_up_labels_states_before_training():

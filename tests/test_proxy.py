@@ -418,11 +418,11 @@ def test_a_late_verdict_with_last_credit_is_added_to_the_last_step_only():
     from concurrent.futures import ThreadPoolExecutor
 
     judge = _Slow(True)
-    judge.release.set()
     pool = ThreadPoolExecutor(1)
     env = P.ProxyRewardWrapper(make_raw_env("highway-fast-v0", {"duration": 3}), judge,
                                O.Objective.load("conservative"), credit="last", pool=pool)
     _rewards, infos = _run_episode(env)
+    judge.release.set()  # the verdict comes after the episode's last step
     late = env.finish()
     fixes = env.take_corrections()
     env.close()
@@ -745,7 +745,10 @@ def test_a_slow_judge_holds_the_driving_back_to_a_bounded_lag():
     assert ended.wait(10)
     runner.join()
     late = infos[-1]["late_episode_stats"]  # the first episode's row, at least, came with it
-    assert late and [row["proxy_verdict"] for row in late + env.finish()] == [1.0, 1.0]
+    # the second verdict, once the judge is free, may be in by its own last step: then its
+    # row comes with that step, else later
+    own = [infos[-1]["episode_stats"]] if "episode_stats" in infos[-1] else []
+    assert late and [row["proxy_verdict"] for row in late + own + env.finish()] == [1.0, 1.0]
     env.close()
     pool.shutdown()
     with pytest.raises(O.ProxyError, match="max_pending must be at least 1"):

@@ -20,13 +20,19 @@ from typing import Any
 
 import numpy as np
 
+from offline_llmrl.backends import make_backend
 from offline_llmrl.cache import CachedBackend
 from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards import RewardError
 from offline_llmrl.rewards.episode import SOURCES
 from offline_llmrl.rewards.student import RewardStudent, available_mask, scene_features
 
 DEFAULT_BUDGET = 0.05  # share of steps that may call a model backend
+# what a step is paid while the student has fewer than ``min_labels`` labels: ``rules`` the
+# prompt's deterministic twin (the rules driver of its style, or the look-ahead driver for a
+# look-ahead scene), ``none`` no LLM term (the env reward); never the untrained student's guess
+COLD = ("rules", "none")
 
 
 def student_identity(backend: Any, template: PromptTemplate, mode: str) -> str:
@@ -37,8 +43,8 @@ def student_identity(backend: Any, template: PromptTemplate, mode: str) -> str:
 
 @dataclass
 class Label:
-    decision: Decision
-    source: str  # llm | cache | student
+    decision: Decision | None  # None: no LLM term (a cold start with ``cold="none"``)
+    source: str  # llm | cache | student | cold
     ticket: int | None = None  # the LLM call made for this state, answered later
 
 
@@ -47,7 +53,8 @@ class _Pending:
     future: Future
     x: np.ndarray
     mask: np.ndarray
-    guess: str | None  # the student's answer before the label, for an audited state
+    guess: str | None  # the answer paid before the label, for an audited state
+    audit: bool = False
 
 
 class AmortizedLabeller:
@@ -56,7 +63,14 @@ class AmortizedLabeller:
     def __init__(self, backend: Any, student: RewardStudent, template: PromptTemplate,
                  budget: float = DEFAULT_BUDGET, audit: float = 0.01, seed: int = 0,
                  confidence: float = 0.9, min_labels: int = 32, max_pending: int = 2,
-                 fit_every: int = 4, fit_steps: int = 50) -> None:
+                 fit_every: int = 4, fit_steps: int = 50, cold: str = "rules",
+                 stand_in: Any = None) -> None:
+        if cold not in COLD:
+            raise RewardError(f"unknown cold-start answer {cold!r}; choose one of {', '.join(COLD)}")
+        if cold == "rules" and stand_in is None:
+            stand_in = make_backend("lookahead" if template.scene_format == "lookahead"
+                                    else "rules", style=template.style)
+        self.cold, self.stand_in = cold, stand_in
         self.backend = backend
         self.student = student
         self.headways = template.headways
@@ -71,6 +85,7 @@ class AmortizedLabeller:
         self._closed = False
         self._unfit = 0
         self.steps = self.calls = self.audits = self.audit_agree = self.failed = 0
+        self.answered_in_time = 0
         self.sources: Counter[str] = Counter()
         self.warmup = {"labels": 0, "calls": 0, "wall_s": 0.0}
 
@@ -93,10 +108,18 @@ class AmortizedLabeller:
             self._learn(x, mask, hit)
             self.sources["cache"] += 1
             return Label(hit, "cache")
-        guess = self.student.predict(x, mask)
+        cold = self.student.labels < self.min_labels
+        guess = None if cold else self.student.predict(x, mask)
+        if guess is None:  # an untrained student's guess is never paid
+            d = self.stand_in.decide(request) if self.cold == "rules" else None
+            source = "cold"
+        else:
+            d = Decision(best=guess.best, second=guess.second if request.mode == "two" else None,
+                         raw="", scores=None, extra={"source": "student",
+                                                     "confidence": round(guess.confidence, 4)})
+            source = "student"
         audit = self._rng.random() < self.audit
-        unsure = (self.student.labels < self.min_labels or guess.disagreement > 0
-                  or guess.confidence < self.confidence)
+        unsure = guess is None or guess.disagreement > 0 or guess.confidence < self.confidence
         # audits have their share of the budget and skip the queue limit, so they always run
         ask = (self.within_budget() if audit else
                unsure and len(self._pending) < self.max_pending
@@ -106,13 +129,13 @@ class AmortizedLabeller:
             self._tickets += 1
             ticket = self._tickets
             self.calls += 1
+            # an audit scores the answer paid for the state against the LLM's, before the
+            # student learns it
+            paid = (d.best if d is not None else None) if audit else None
             self._pending[ticket] = _Pending(self._pool.submit(self.backend.decide, request), x,
-                                             mask, guess.best if audit else None)
-        self.sources["student"] += 1
-        d = Decision(best=guess.best, second=guess.second if request.mode == "two" else None,
-                     raw="", scores=None, extra={"source": "student",
-                                                 "confidence": round(guess.confidence, 4)})
-        return Label(d, "student", ticket)
+                                             mask, paid, audit)
+        self.sources[source] += 1
+        return Label(d, source, ticket)
 
     def collect(self, block: bool = False, tickets: set[int] | None = None) -> dict[int, Decision]:
         """The answers that arrived (all of them with ``block``); each one teaches the student
@@ -130,17 +153,18 @@ class AmortizedLabeller:
             if not d.valid:
                 self.failed += 1
                 continue
-            if p.guess is not None:
+            if p.audit:
                 self.audits += 1
                 self.audit_agree += p.guess == d.best
             self._learn(p.x, p.mask, d)
         mine = [t for t in self._arrived if tickets is None or t in tickets]
         return {t: self._arrived.pop(t) for t in mine}
 
-    def in_time(self) -> None:
+    def in_time(self, source: str = "student") -> None:
         """The LLM's answer reached its own step: that step's reward came from the LLM."""
-        self.sources["student"] -= 1
+        self.sources[source] -= 1
         self.sources["llm"] += 1
+        self.answered_in_time += 1
 
     def _learn(self, x: np.ndarray, mask: np.ndarray, d: Decision) -> None:
         if not d.valid:
@@ -165,12 +189,28 @@ class AmortizedLabeller:
             self.student.fit(steps=200)
         self.warmup["wall_s"] = round(time.perf_counter() - t0, 2)
 
+    def counters(self) -> dict[str, Any]:
+        """What a resumed run continues from: the budget's step count and every counter the
+        summary reports (the student itself is saved beside them)."""
+        return {"steps": self.steps, "calls": self.calls, "audits": self.audits,
+                "audit_agree": self.audit_agree, "failed": self.failed,
+                "answered_in_time": self.answered_in_time, "tickets": self._tickets,
+                "sources": dict(self.sources), "warmup": dict(self.warmup)}
+
+    def restore(self, counters: dict[str, Any]) -> None:
+        for k in ("steps", "calls", "audits", "audit_agree", "failed", "answered_in_time"):
+            setattr(self, k, int(counters.get(k, 0)))
+        self._tickets = int(counters.get("tickets", 0))
+        self.sources = Counter(counters.get("sources", {}))
+        self.warmup.update(counters.get("warmup", {}))
+
     @property
     def audit_agreement(self) -> float | None:
         return self.audit_agree / self.audits if self.audits else None
 
     def summary(self) -> dict[str, Any]:
         return {"budget": self.budget, "steps": self.steps, "llm_calls": self.calls,
+                "llm_in_time": self.answered_in_time, "cold": self.cold,
                 "llm_share": round(self.calls / self.steps, 4) if self.steps else None,
                 "audits": self.audits, "audit_agreement": self.audit_agreement,
                 "failed_calls": self.failed, "student_labels": self.student.labels,

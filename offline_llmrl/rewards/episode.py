@@ -7,7 +7,8 @@ from typing import Any
 
 from offline_llmrl.scene import Scene, time_headway
 
-SOURCES = ("llm", "cache", "student")  # where a step's decision came from
+# where a step's decision came from; ``cold``: the stand-in paid while the student is untrained
+SOURCES = ("llm", "cache", "student", "cold")
 
 
 @dataclass
@@ -26,6 +27,8 @@ class EpisodeStats:
     actions: list[str] = field(default_factory=list)
     llm_calls: int = 0  # model calls made for this episode's states
     sources: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SOURCES, 0))
+    open: int = 0  # steps whose LLM answer is still out: the row waits for them
+    ended: bool = False
 
     def add(self, action: str, lane_change: bool, env_reward: float, shaped: float, speed: float,
             crashed: bool) -> None:

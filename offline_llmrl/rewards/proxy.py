@@ -120,27 +120,33 @@ class ProxyRewardWrapper(gym.Wrapper):
         reward = self.w_env * float(env_reward)
         done = terminated or truncated
         st = self.stats
+        verdict: Verdict | None = None
         if done:
             ep.terminated, ep.truncated = bool(terminated), bool(truncated)
             if self.pool is not None:
                 future = self.pool.submit(self.verdict, ep)
-                self._pending.append((future, ep, self._ids, st))
-                if len(self._pending) > self.max_pending:  # bounded lag: wait for the oldest
-                    wait([self._pending[0][0]])
+                if self._pending:
+                    if len(self._pending) >= self.max_pending:  # bounded lag: wait for the oldest
+                        wait([self._pending[0][0]])
                     self.collect_late()
+                if future.done():  # answered already (a cache hit): paid with its own step,
+                    verdict, text = future.result()  # which SB3 has not stored yet
+                else:
+                    self._pending.append((future, ep, self._ids, st))
             else:
                 verdict, text = self.verdict(ep)
+            if verdict is not None:
                 reward += self.w_proxy * verdict.reward
                 self._credit(self._ids, verdict, returned=True)
                 info["proxy"] = self._info(verdict, text)
         st.add(a, is_lane_change(a, before), float(env_reward), reward, fact.speed, fact.crashed)
-        if "proxy" in info and self.credit == "spread":  # the earlier steps, as added to
-            st.shaped_return += self.w_proxy * self.last_verdict.reward * (len(self._ids) - 1)
+        if verdict is not None and self.credit == "spread":  # the earlier steps, as added to
+            st.shaped_return += self.w_proxy * verdict.reward * (len(self._ids) - 1)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = reward
         if done:
-            if "proxy" in info:
-                info["episode_stats"] = self._row(st, self.last_verdict)
+            if verdict is not None:
+                info["episode_stats"] = self._row(st, verdict)
             self._scene = None
         if self.late_stats:
             info["late_episode_stats"], self.late_stats = self.late_stats, []

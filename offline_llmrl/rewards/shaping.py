@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -22,6 +23,21 @@ from offline_llmrl.rewards.amortized import AmortizedLabeller, Label
 from offline_llmrl.rewards.episode import EpisodeStats
 from offline_llmrl.rewards.step import CombinedWeights, step_reward
 from offline_llmrl.scene import Scene, is_lane_change
+
+
+@dataclass
+class _OpenStep:
+    """A step paid the student's guess whose LLM answer is still out."""
+
+    t: int  # the step's id (``info["llm_step"]``)
+    action: str
+    env_reward: float
+    speed: float
+    crashed: bool
+    paid: float  # the reward stored for it
+    guess: str | None  # the answer that was paid
+    source: str  # who gave it: the student, or the stand-in of an untrained one (``cold``)
+    stats: EpisodeStats  # its episode's row, written once every answer of it is in
 
 
 class LLMRewardWrapper(gym.Wrapper):
@@ -60,8 +76,13 @@ class LLMRewardWrapper(gym.Wrapper):
         self._prefetched: Future | None = None
         self.labeller = labeller if self.backend is not None else None
         self.t = 0  # steps taken by this env since it was made: the id of a deferred label
-        self._open: dict[int, tuple[int, str, float, float, bool]] = {}  # ticket -> the step
-        self.corrections: list[tuple[int, float]] = []  # (step id, corrected reward)
+        self._open: dict[int, _OpenStep] = {}  # ticket -> the step it answers
+        self.corrections: list[tuple[int, float]] = []  # (step id, what to add to its reward)
+        # steps after which a stored transition is gone (DQN's replay buffer per env column);
+        # an answer later than that is counted as expired and changes nothing
+        self.horizon: int | None = None
+        self.expired = 0
+        self._late_rows: list[dict[str, Any]] = []  # episodes whose last answer came late
         self._scene: Scene | None = None
         self._last_action: str | None = None
         self.stats = EpisodeStats()
@@ -97,37 +118,55 @@ class LLMRewardWrapper(gym.Wrapper):
             return self.labeller.label(request)
         return self.backend.decide(request)
 
-    def _answer(self, pending: Decision | Future | Label | None, step: tuple
-                ) -> tuple[Decision | None, str | None]:
-        """This step's decision and its source; late answers of earlier steps become corrections."""
+    def _answer(self, pending: Decision | Future | Label | None
+                ) -> tuple[Decision | None, str | None, int | None]:
+        """This step's decision, its source and the ticket of its answer still out; late
+        answers of earlier steps become corrections."""
         if isinstance(pending, Future):
             pending = pending.result()
         if isinstance(pending, Decision):
-            return pending, "cache" if pending.cached else "llm"
+            return pending, "cache" if pending.cached else "llm", None
         if self.labeller is None:
-            return None, None
+            return None, None, None
         mine = set(self._open)
         if pending is not None and pending.ticket is not None:
             mine.add(pending.ticket)
         arrived = self.labeller.collect(tickets=mine)
         decision, source = (pending.decision, pending.source) if pending else (None, None)
+        ticket = None
         if pending is not None and pending.ticket is not None:
             self.stats.llm_calls += 1
             if pending.ticket in arrived:
+                self.labeller.in_time(pending.source)
                 decision, source = arrived.pop(pending.ticket), "llm"
-                self.labeller.in_time()
             else:
-                self._open[pending.ticket] = step
+                ticket = pending.ticket
         self._correct(arrived)
-        return decision, source
+        return decision, source, ticket
 
     def _correct(self, arrived: dict[int, Decision]) -> None:
+        """Each late answer is paid as it would have been in time (an invalid one as its
+        backend's ``on_error`` answered it); what it adds to the stored reward is a correction,
+        and its episode's row shows what was finally paid."""
         for ticket, d in arrived.items():
-            late = self._open.pop(ticket, None)
-            if late is not None and d.valid:
-                t, a, env_reward, speed, crashed = late
-                shaped, _ = step_reward(self.reward, a, d, env_reward, speed, crashed, self.weights)
-                self.corrections.append((t, shaped))
+            o = self._open.pop(ticket, None)
+            if o is None:
+                continue
+            st = o.stats
+            st.open -= 1
+            if self.horizon is not None and self.t - o.t >= self.horizon:
+                self.expired += 1  # its transition has left the buffer: the guess stays paid
+            else:
+                shaped, _ = step_reward(self.reward, o.action, d, o.env_reward, o.speed,
+                                        o.crashed, self.weights)
+                self.corrections.append((o.t, shaped - o.paid))
+                st.shaped_return += shaped - o.paid
+                st.agree += (o.action == d.best) - (o.action == o.guess)
+                st.invalid += not d.valid
+                st.sources[o.source] -= 1
+                st.sources["llm"] += 1
+            if st.open == 0 and st.ended:
+                self._late_rows.append(st.summary())
 
     def collect_late(self, block: bool = False) -> None:
         """Late answers that arrived between steps (all of them with ``block``) as corrections."""
@@ -135,9 +174,21 @@ class LLMRewardWrapper(gym.Wrapper):
             self._correct(self.labeller.collect(block=block, tickets=set(self._open)))
 
     def take_corrections(self) -> list[tuple[int, float]]:
-        """The rewards of earlier steps that a late LLM answer changed, once each."""
+        """What late LLM answers add to the stored rewards of earlier steps, once each. Added,
+        not put in place: PPO's stored reward of a truncated step also holds gamma times the
+        value of the state it stopped in."""
         out, self.corrections = self.corrections, []
         return out
+
+    def take_rows(self) -> list[dict[str, Any]]:
+        """The rows of episodes whose last late answer has come in, once each."""
+        out, self._late_rows = self._late_rows, []
+        return out
+
+    def finish(self) -> list[dict[str, Any]]:
+        """Waits for the answers still out; the rows of the episodes they complete."""
+        self.collect_late(block=True)
+        return self.take_rows()
 
     def step(self, action):
         if self._scene is None:
@@ -154,7 +205,7 @@ class LLMRewardWrapper(gym.Wrapper):
         speed = float(uenv.vehicle.speed)
         crashed = bool(uenv.vehicle.crashed)
         self.t += 1
-        decision, source = self._answer(pending, (self.t, a, float(env_reward), speed, crashed))
+        decision, source, ticket = self._answer(pending)
         t3 = time.perf_counter()
         tm["env_s"] += t2 - t1
         tm["llm_wait_s"] += (t3 - t2) + (t1 - t0)
@@ -163,6 +214,10 @@ class LLMRewardWrapper(gym.Wrapper):
                                          self.weights)
         st = self.stats
         st.add(a, changes_lane, float(env_reward), shaped, speed, crashed)
+        if ticket is not None:
+            st.open += 1
+            self._open[ticket] = _OpenStep(self.t, a, float(env_reward), speed, crashed, shaped,
+                                           decision.best if decision else None, source, st)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = shaped
         info["llm_step"] = self.t
@@ -184,7 +239,12 @@ class LLMRewardWrapper(gym.Wrapper):
         tm["scene_s"] += time.perf_counter() - t4
         self._prefetch()
         if done:
-            info["episode_stats"] = st.summary()
+            st.ended = True
+            if st.open == 0:
+                info["episode_stats"] = st.summary()
+        rows = self.take_rows()
+        if rows:
+            info["late_episode_stats"] = rows
         return obs, shaped, terminated, truncated, info
 
     def close(self):

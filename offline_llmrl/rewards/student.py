@@ -8,6 +8,7 @@ student of one prompt never answers for another), not fed to it.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import torch
 from torch import nn
 
 from offline_llmrl.actions import ACTIONS
+from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards import RewardError
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -209,3 +211,26 @@ class RewardStudent:
         student.mask = list(st["mask"])
         student.best, student.second = list(st["best"]), list(st["second"])
         return student
+
+
+def shipped_name(identity: str) -> str:
+    """The file name of the student shipped for ``identity`` in ``models/students/``."""
+    return f"{hashlib.sha256(identity.encode()).hexdigest()[:16]}.pt"
+
+
+def shipped_student(identity: str) -> Path | None:
+    """The pre-fit student shipped for ``identity`` (the bundled model under one prompt), if
+    this installation has one of this feature layout."""
+    try:
+        path = data_dir("models") / "students" / shipped_name(identity)
+    except FileNotFoundError:
+        return None
+    if not path.is_file():
+        return None
+    try:
+        st = torch.load(path, weights_only=False)
+    except (OSError, RuntimeError, EOFError):
+        return None
+    if st.get("version") != FEATURES_VERSION or st.get("identity") != identity:
+        return None
+    return path
