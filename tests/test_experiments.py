@@ -506,7 +506,7 @@ def _server_grid(tmp_path: Path, broken: bool = False) -> Path:
              {"name": "c3", "reward": {"name": "combined", "weights": {"c": 2.0}}},
              {"name": "c4", "reward": {"name": "combined", "weights": {"a": 2.0}}}]
     if broken:  # fails when its model is built, after the grid has started
-        cells[1]["hyperparams"] = {"policy_kwargs": {"net_arch": "not-a-list"}}
+        cells[1]["hyperparams"] = {"policy_kwargs": {"optimizer_kwargs": {"no_such_arg": 1}}}
     grid = tmp_path / "served.yml"
     grid.write_text(yaml.safe_dump({
         "name": "served", "seeds": [0], "episodes": 1, "video": False,

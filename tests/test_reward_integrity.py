@@ -323,3 +323,39 @@ def test_yaml_numbers_without_a_dot_are_taken_as_numbers():
     assert math.isclose(hp["learning_rate"], 5e-4)
     assert np.isfinite(hp["gamma"])
     assert json.dumps(hp)
+
+
+@pytest.mark.llama
+def test_a_killed_amortized_run_resumes_its_student_and_counters_from_the_checkpoint(tmp_path,
+                                                                                   monkeypatch):
+    """Killed with kill -9 (no model.zip, no student saved at the end): the checkpoint holds the
+    student and its counters, so the resumed run's budget and summary count the whole run."""
+    pytest.importorskip("llama_cpp")
+    from offline_llmrl.config import TrainConfig
+    from offline_llmrl.models import default_model_path
+    from offline_llmrl.train import train
+
+    if not default_model_path().exists():
+        pytest.skip("bundled model missing (offline-llmrl models fetch)")
+    monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "cold.sqlite"))
+    cfg = TrainConfig.from_dict({
+        "timesteps": 120, "hyperparams": DQN_TINY, "checkpoint_every": 50, "progress_bar": False,
+        "env_config": {"duration": 10}, "reward": {"name": "combined"},
+        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
+                "student": "fresh"}})
+    run = tmp_path / "run"
+    train(cfg, run, argv=["test"])
+    ck = run / "checkpoints"
+    assert (ck / "reward_student_100_steps.pt").is_file()
+    saved = json.loads((ck / "reward_student_100_steps.json").read_text())
+    assert saved["steps"] == 100 and saved["calls"] > 0
+    for name in ("model.zip", "reward_student.pt", "reward_student.json", "replay_buffer.pkl",
+                 "summary.json"):  # what a kill -9 before the end would not have written
+        (run / name).unlink()
+    cfg.timesteps = 60
+    again = train(cfg, run, resume=True, argv=["test", "--resume"])
+    st = again["reward_student"]
+    assert again["timesteps"] == 160
+    assert st["steps"] == 160 and st["llm_calls"] >= saved["calls"]
+    checkpointed = torch.load(ck / "reward_student_100_steps.pt", weights_only=False)
+    assert st["student_labels"] >= len(checkpointed["best"]) > 0
