@@ -1,5 +1,5 @@
 """The transformers backend on the bundled GGUF: valid decisions in both modes on varied scenes,
-and (reported, not asserted) how often it agrees with llama.cpp on the same prompts."""
+and the same answers as llama.cpp gives on the same prompts and weights."""
 
 from __future__ import annotations
 
@@ -37,6 +37,9 @@ needs_model = pytest.mark.skipif(
 N_SCENES = 10
 MODES = ("one", "two")
 PROMPT = "compact"  # the small-model prompt: its scene costs a third of the paper's tokens
+# measured: the best action agrees on 20/20, the whole two-answer reply on 19/20 (the GGUF's
+# weights de-quantised in transformers vs llama.cpp's quantised kernels); floors a little below
+AGREE_BEST, AGREE_EXACT = 0.9, 0.8
 
 
 def varied_requests(n: int = N_SCENES, seed: int = 0) -> list[tuple[Scene, str | None]]:
@@ -85,7 +88,7 @@ def test_grammar_subset_to_regex_and_answers() -> None:
     rules = parse_gbnf('root ::= "a" ( "b" | "c" "d" ) x?\nx ::= "!"')
     assert to_regex(rules["root"], rules) == "a(?:b|cd)(?:!)?"
     assert sorted(expand(rules["root"], rules)) == ["ab", "ab!", "acd", "acd!"]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"rule 'root' has an unmatched '\)'"):
         parse_gbnf('root ::= "a" )')
 
 
@@ -181,6 +184,10 @@ def test_agreement_with_llama(hf_decisions: dict[str, list[Any]],
         print(f"\ntransformers vs {which}: best action agrees on {same_best}/{total}, "
               f"whole answer on {same_pair}/{total} ({N_SCENES} scenes x {len(MODES)} modes; "
               f"transformers' best answers: {dict(spread)})")
+    # the scenes call for different actions, so a backend that ignored them would not agree
+    assert len(spread) >= 2, spread
+    assert same_best / total >= AGREE_BEST, (same_best, total)
+    assert same_pair / total >= AGREE_EXACT, (same_pair, total)
 
 
 @needs_model
