@@ -193,6 +193,9 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
     templates = [PromptTemplate.load(v) for v in variants()]
     rules = RulesBackend()
     envs: dict[tuple, object] = {}
+    seen_envs: set[str] = set()
+    lane_counts: set[int] = set()
+    empty = busy = 0  # states with no neighbour in view, and with one in every lane
     n = 0
     while n < 1000:
         env_id = rng.choice(env_ids())
@@ -207,17 +210,35 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
         env.reset(seed=rng.randrange(1 << 20))
         for _ in range(rng.randrange(1, 12)):
             scene = Scene.from_env(env)
+            seen_envs.add(env_id)
+            if env_id.startswith("highway"):
+                lane_counts.add(len(scene.lanes))
+            views = [v for lv in scene.lanes for v in (lv.ahead, lv.behind)]
+            empty += all(v is None for v in views)
+            busy += all(lv.ahead or lv.behind for lv in scene.lanes)
             for tpl in templates:
                 for mode in ("one", "two"):
-                    d = rules.decide(tpl.render(scene, rng.choice((None, "IDLE", "FASTER")), mode))
-                    assert d.best in scene.available_actions
+                    req = tpl.render(scene, rng.choice((None, "IDLE", "FASTER")), mode)
+                    text = "\n".join(m["content"] for m in req.messages)
+                    assert "{{" not in text and "}}" not in text, (tpl.name, text)
+                    scene_text = req.messages[-1]["content"]
+                    missing = [a for a in scene.available_actions if a not in scene_text]
+                    assert not missing, (tpl.name, missing, scene_text)
+                    d = rules.decide(req)
+                    assert d.valid and d.best in scene.available_actions
+                    if mode == "two":
+                        assert d.second in scene.available_actions
+                        assert d.second != d.best or len(scene.available_actions) == 1
             n += 1
             _, _, term, trunc, _ = env.step(rng.randrange(5))
             if term or trunc:
                 break
     for env in envs.values():
         env.close()
-    assert n >= 1000
+    # the states span what the docstring promises
+    assert seen_envs == set(env_ids())
+    assert lane_counts == {1, 2, 3, 5, 8}
+    assert empty >= 50 and busy >= 50, (empty, busy)
 
 
 def _children(pid: int) -> list[int]:
