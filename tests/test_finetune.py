@@ -124,7 +124,7 @@ def test_lookahead_adapter_agrees_with_the_lookahead_teacher():
         assert r["unavailable_answers"] == 0 and r["teacher_actions_unused"] == []
 
 
-def test_a_model_teacher_labels_the_examples_with_its_own_answers():
+def test_a_model_teacher_labels_the_examples_with_its_own_answers(tmp_path):
     model = default_model_path()
     if not model.exists():
         pytest.skip("bundled model not fetched")
@@ -147,11 +147,35 @@ def test_a_model_teacher_labels_the_examples_with_its_own_answers():
                               teachers={v: Recorded(t) for v, t in teachers.items()})
     assert examples and len(asked) >= len(examples)
     assert all(asked[ex.context] == ex.action for ex in examples)
+    # with prompt="student" the model reads the student's own request, as it was rendered
+    seen = _record_requests(teachers[variants[0]], tmp_path / "fresh.sqlite")
     first = PromptTemplate.load(variants[0]).render(scenes[0], "IDLE")
-    assert teachers[variants[0]].decide(first).best == plain.decide(first).best
+    teachers[variants[0]].decide(first)
+    assert [r.messages for r in seen] == [first.messages]
 
 
-def test_a_model_teacher_reads_the_paper_prompt_of_its_style():
+def _record_requests(teacher, cache: Path) -> list:
+    """The requests that reach the teacher's model, in order; its decision cache is a new,
+    empty one at ``cache``, so that every request does."""
+    from offline_llmrl.cache import CachedBackend, DecisionCache
+
+    cached = teacher if isinstance(teacher, CachedBackend) else teacher.backend
+    assert isinstance(cached, CachedBackend)
+    cached.cache = DecisionCache(cache)
+    seen, model = [], cached.backend
+
+    class Recording:
+        name, model_id = model.name, model.model_id
+
+        def decide(self, request):
+            seen.append(request)
+            return model.decide(request)
+
+    cached.backend = Recording()
+    return seen
+
+
+def test_a_model_teacher_reads_the_paper_prompt_of_its_style(tmp_path):
     model = default_model_path()
     if not model.exists():
         pytest.skip("bundled model not fetched")
@@ -160,10 +184,14 @@ def test_a_model_teacher_reads_the_paper_prompt_of_its_style():
                              {"model": str(model), "adapter": "none"})
     teacher = teachers["student-conservative"]
     assert teacher.model_id.endswith("@conservative")
-    plain = LlamaBackend(model, adapter="none")
+    seen = _record_requests(teacher, tmp_path / "fresh.sqlite")
     student_request = PromptTemplate.load("student-conservative").render(scene, "SLOWER")
     paper_request = PromptTemplate.load("conservative").render(scene, "SLOWER")
-    assert teacher.decide(student_request).best == plain.decide(paper_request).best
+    assert student_request.messages != paper_request.messages
+    teacher.decide(student_request)
+    # the model read the paper prompt of the style, on the student's scene and last action
+    assert [(r.messages, r.mode, r.variant) for r in seen] == [
+        (paper_request.messages, "one", "conservative")]
 
 
 def test_unknown_teacher_names_the_choices():
