@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 llama_cpp = pytest.importorskip("llama_cpp", reason="the llama extra is not installed")
@@ -28,7 +29,7 @@ CLI = [sys.executable, "-m", "offline_llmrl.cli"]
 @pytest.fixture(scope="module")
 def backend() -> LlamaBackend:
     fetch()
-    return LlamaBackend(n_threads=2, adapter="none")
+    return LlamaBackend(n_threads=1, adapter="none")
 
 
 @pytest.fixture(scope="module")
@@ -61,15 +62,30 @@ def test_two_answer_mode_gives_two_actions(backend, scenes):
         assert '"decision2"' in d.raw
 
 
-def test_same_prompt_same_decision_with_or_without_kv_reuse(backend, scenes):
+def _next_logits(backend: LlamaBackend, prompt: str) -> np.ndarray:
+    """The logits of the token after ``prompt``, through the backend's own call: it evaluates
+    only what the KV state does not already hold."""
+    backend._complete(prompt, None, 1)
+    llm = backend.llm
+    return np.ctypeslib.as_array(llm._ctx.get_logits(), shape=(llm.n_vocab(),)).copy()
+
+
+def test_kv_reuse_leaves_the_logits_as_a_fresh_evaluation_gives_them(backend, scenes):
+    """The answer's logits after a prompt whose fixed prefix comes from the KV state of another
+    scene are those of evaluating the whole prompt afresh (an answer from five actions would
+    hide most differences)."""
     template = PromptTemplate.load("compact")
     req = template.render(scenes[11], "LANE_LEFT")
-    first = backend.decide(req)
-    backend.decide(template.render(scenes[12], "IDLE"))
-    second = backend.decide(req)  # prefix reused from a different scene
+    prefill, _ = backend._grammar(req.mode, req.allowed)
+    prompt = backend.format_chat(req.messages) + prefill
     backend.llm.reset()
-    third = backend.decide(req)  # nothing reused
-    assert first.raw == second.raw == third.raw
+    fresh = _next_logits(backend, prompt)  # nothing reused
+    backend.decide(template.render(scenes[12], "IDLE"))
+    before = dict(backend.stats)
+    reused = _next_logits(backend, prompt)  # the prefix reused from a different scene
+    evaluated = backend.stats["prefill_tokens"] - before["prefill_tokens"]
+    assert evaluated < 0.7 * (backend.stats["prompt_tokens"] - before["prompt_tokens"])
+    assert np.abs(reused - fresh).max() < 1e-3 * np.abs(fresh).max()
 
 
 def test_fixed_prefix_is_not_evaluated_again(backend, scenes):
@@ -153,7 +169,24 @@ def test_truncated_gguf_is_one_line_error(tmp_path):
         LlamaBackend(model=bad, adapter="none")
 
 
-def test_short_llama_training_logs_agreement(tmp_path):
+def test_short_llama_training_logs_agreement(tmp_path, monkeypatch):
+    """Each episode's ``llm_agreement`` is the share of its steps on which the agent did what
+    the model answered for that step."""
+    from offline_llmrl.actions import ACTION_NAMES
+    from offline_llmrl.rewards.shaping import LLMRewardWrapper
+
+    episodes, steps, step = [], [], LLMRewardWrapper.step
+
+    def recorded(self, action):
+        out = step(self, action)
+        info = out[-1]
+        steps.append(ACTION_NAMES[int(action)] == info["llm_best"])
+        if "episode_stats" in info:
+            episodes.append(list(steps))
+            steps.clear()
+        return out
+
+    monkeypatch.setattr(LLMRewardWrapper, "step", recorded)
     cfg = TrainConfig.from_dict(dict(backend="llama", reward="combined", prompt="compact", timesteps=40,
                       hyperparams={"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10,
                                    "buffer_size": 500},
@@ -164,7 +197,8 @@ def test_short_llama_training_logs_agreement(tmp_path):
     rows = list(csv.DictReader((tmp_path / "run" / "episodes.csv").open()))
     assert rows, "at least one finished episode"
     agreement = [float(r["llm_agreement"]) for r in rows]
-    assert all(0.0 <= a <= 1.0 for a in agreement)
+    assert len(episodes) == len(rows)
+    assert agreement == pytest.approx([sum(ep) / len(ep) for ep in episodes])
     assert Path(tmp_path / "run" / "model.zip").exists()
 
 
@@ -184,8 +218,8 @@ def test_a_retrained_adapter_of_the_same_name_and_size_is_not_answered_from_the_
     data = bytearray(new.read_bytes())
     data[-2:] = bytes(b ^ 1 for b in data[-2:])  # one weight's low bits: same name, same size
     new.write_bytes(bytes(data))
-    a = LlamaBackend(n_threads=2, adapter=old, merged=False)
-    b = LlamaBackend(n_threads=2, adapter=new, merged=False)
+    a = LlamaBackend(n_threads=1, adapter=old, merged=False)
+    b = LlamaBackend(n_threads=1, adapter=new, merged=False)
     assert old.stat().st_size == new.stat().st_size and a.model_id != b.model_id
     cache = DecisionCache(tmp_path / "cache.sqlite")
     req = PromptTemplate.load("compact").render(scenes[0], "IDLE")
