@@ -53,6 +53,24 @@ def _index(road, vehicle) -> int:
     return next(i for i, w in enumerate(road.vehicles) if w is vehicle)
 
 
+def _nearest(road, ego, lane):
+    """The nearest other vehicle on ``lane`` level with or ahead of the ego, and the nearest
+    behind it, found by hand from every vehicle's position (not highway-env's lookup)."""
+    s_ego = lane.local_coordinates(ego.position)[0]
+    front = rear = None
+    for v in road.vehicles:
+        if v is ego:
+            continue
+        s_v, lat = lane.local_coordinates(v.position)
+        if not lane.on_lane(v.position, s_v, lat, margin=1):
+            continue
+        if s_v >= s_ego and (front is None or s_v < front[0]):
+            front = (s_v, v)
+        if s_v < s_ego and (rear is None or s_v > rear[0]):
+            rear = (s_v, v)
+    return (front[1] if front else None), (rear[1] if rear else None)
+
+
 @pytest.fixture(scope="module", params=CASES, ids=lambda c: f"{c[0]}-lanes{c[1]}-seed{c[2]}")
 def stepped_env(request):
     env_id, lanes, seed, steps = request.param
@@ -79,29 +97,29 @@ def test_scene_matches_highway_env(stepped_env):
     assert scene.ego.x == pytest.approx(float(ego.position[0]))
     assert scene.ego.speed == pytest.approx(float(ego.speed))
     assert scene.crashed == bool(ego.crashed)
+    seen = 0  # neighbours in view, each checked against the road
     for lv in scene.lanes:
         lane_index = (frm, to, lv.index)
         lane = road.network.get_lane(lane_index)
         s_ego = lane.local_coordinates(ego.position)[0]
-        front, rear = road.neighbour_vehicles(ego, lane_index)
-        for got, vehicle, sign in ((lv.ahead, front, 1), (lv.behind, rear, -1)):
+        front, rear = _nearest(road, ego, lane)
+        for got, vehicle in ((lv.ahead, front), (lv.behind, rear)):
             if vehicle is None:
                 assert got is None
                 continue
-            s_v = lane.local_coordinates(vehicle.position)[0]
-            assert sign * (s_v - s_ego) >= 0
-            gap = abs(s_v - s_ego)
+            gap = abs(lane.local_coordinates(vehicle.position)[0] - s_ego)
             if gap > 200.0:
                 assert got is None, f"lane {lv.index}: {gap:.1f} m is beyond the view range"
                 continue
-            assert got is not None
+            assert got is not None, f"lane {lv.index}: a vehicle {gap:.1f} m away is missing"
             assert got.id == f"veh{_index(road, vehicle)}"
-            assert got.id != f"veh{_index(road, ego)}"
             assert got.distance == pytest.approx(gap, abs=1e-3)
             assert got.speed == pytest.approx(float(vehicle.speed), abs=1e-3)
+            seen += 1
     names = [u.action_type.actions[a] for a in sorted(u.get_available_actions())]
     assert list(scene.available_actions) == names
     assert scene.safety == expected_safety(scene)
+    assert seen >= 1, "every case has traffic in view"
 
 
 def test_to_dict_schema_and_round_trip(stepped_env):
