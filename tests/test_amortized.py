@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import random
 import re
-import time
+import threading
 
 import pytest
 from stable_baselines3 import DQN, PPO
@@ -33,19 +33,68 @@ DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_s
 PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 48, "batch_size": 16, "n_epochs": 1}
 
 
-class Slow:
-    """The rules backend, answering ``delay_s`` late: every answer reaches the env after its step."""
+class Counting:
+    """The rules backend, counting its calls."""
 
     name = "rules"
-    model_id = "rules-slow"
+    model_id = "rules-counting"
 
-    def __init__(self, delay_s: float = 0.05) -> None:
-        self.rules, self.delay_s, self.calls = RulesBackend(), delay_s, 0
+    def __init__(self) -> None:
+        self.rules, self.calls = RulesBackend(), 0
 
     def decide(self, request: DecisionRequest) -> Decision:
         self.calls += 1
-        time.sleep(self.delay_s)
         return self.rules.decide(request)
+
+
+class Gated(Counting):
+    """The rules backend, holding each answer until the step after the one that asked has
+    returned, or until the labeller blocks to wait for it: every answer reaches the env after
+    its step, and one that nothing waits for is still out, however fast or busy the machine."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._steps = threading.Condition()
+        self.started = self.returned = 0  # steps of the watched env begun, and returned
+        self.waited_for = 0  # blocking collects under way
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        with self._steps:
+            asked_in = self.started  # the step under way when the call was made (or a later one)
+            # the timeout only keeps a broken run from hanging; no answer waits on a clock
+            assert self._steps.wait_for(
+                lambda: self.returned > asked_in or self.waited_for > 0, timeout=120)
+        return super().decide(request)
+
+    def _notify(self, **change: int) -> None:
+        with self._steps:
+            for k, d in change.items():
+                setattr(self, k, getattr(self, k) + d)
+            self._steps.notify_all()
+
+    def watch(self, env):
+        """Counts the steps of ``env`` (its own ``step``, the outermost the agent calls) and the
+        times its labeller blocks for the answers still out."""
+        step, collect = env.step, env.labeller.collect
+
+        def counted(action):
+            self._notify(started=1)
+            try:
+                return step(action)
+            finally:
+                self._notify(returned=1)
+
+        def collecting(block=False, tickets=None):
+            if block:
+                self._notify(waited_for=1)
+            try:
+                return collect(block=block, tickets=tickets)
+            finally:
+                if block:
+                    self._notify(waited_for=-1)
+
+        env.step, env.labeller.collect = counted, collecting
+        return env
 
 
 def test_features_have_one_layout():
@@ -75,7 +124,7 @@ def test_the_student_learns_a_known_labeller():
 
 
 def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
-    env = make_shaped_env("highway-fast-v0", {"duration": 30}, Slow(0.0), "combined", TEMPLATE)
+    env = make_shaped_env("highway-fast-v0", {"duration": 30}, Counting(), "combined", TEMPLATE)
     labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.1, audit=0.05)
     env.labeller = labeller
     env.reset(seed=0)
@@ -89,15 +138,43 @@ def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
     env.close()
     st = labeller.summary()
     assert st["llm_calls"] == env.backend.calls and 0 < st["llm_share"] <= 0.1
-    assert st["audits"] >= 5 and 0.0 <= st["audit_agreement"] <= 1.0
+    assert st["audits"] >= 5  # what they score: the next test
     assert st["student_labels"] == st["llm_calls"] - st["failed_calls"]
 
 
-def _slow_env(delay_s: float = 0.25):  # longer than an env step, even on a busy machine
-    env = make_shaped_env("highway-fast-v0", {"duration": 20}, Slow(delay_s), "combined", TEMPLATE)
+def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_paid_answer():
+    """Every step audited: the agreement is the share of steps on which the answer paid at
+    once (the student's guess, or what stands in for it before it has learned) is the one the
+    LLM gives for that state."""
+    env = make_shaped_env("highway-fast-v0", {"duration": 30}, Counting(), "combined", TEMPLATE)
+    labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0)
+    env.labeller = labeller
+    llm, label, paid = RulesBackend(), labeller.label, []
+
+    def recorded(request):
+        out = label(request)
+        paid.append(out.decision.best == llm.decide(request).best)
+        return out
+
+    labeller.label = recorded
+    env.reset(seed=0)
+    rng = random.Random(1)
+    for _ in range(150):
+        *_, term, trunc, _ = env.step(rng.randrange(5))
+        if term or trunc:
+            env.reset(seed=rng.randrange(1 << 20))
+    env.close()
+    st = labeller.summary()
+    assert st["audits"] == st["llm_calls"] == len(paid) == 150
+    assert 0 < sum(paid) < len(paid)  # the student's guesses are not all right yet
+    assert st["audit_agreement"] == pytest.approx(sum(paid) / len(paid))
+
+
+def _slow_env():
+    env = make_shaped_env("highway-fast-v0", {"duration": 20}, Gated(), "combined", TEMPLATE)
     env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.3,
                                      audit=0.05)
-    return env
+    return env.backend.watch(env)
 
 
 class _Watch(BaseCallback):
@@ -235,10 +312,36 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
 
 
 def test_warm_up_labels_states_before_training():
-    backend = Slow(0.0)
+    backend = Counting()
     labeller = AmortizedLabeller(backend, RewardStudent("t"), TEMPLATE)
     requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(40)]
     labeller.warm_up(requests)
     assert labeller.student.labels == 40 == backend.calls == labeller.warmup["calls"]
     assert labeller.student.updates == 200
     assert labeller.steps == labeller.calls == 0  # the budget counts training steps only
+
+
+def test_a_lookahead_prompts_student_reads_each_actions_projection():
+    """The look-ahead scene's marks are in its student's features: two states whose compact
+    features match but whose projected levels differ are told apart."""
+    from offline_llmrl.projection import LEVELS, rank_projections
+    from offline_llmrl.rewards.student import N_LOOKAHEAD, PER_ACTION, feature_spec, n_features
+
+    look = PromptTemplate.load("student-lookahead-default")
+    assert n_features(look) == N_FEATURES + N_LOOKAHEAD and n_features(TEMPLATE) == N_FEATURES
+    for scene, last in rollout_scenes(40, seed=2):
+        x = scene_features(scene, last, *feature_spec(look))
+        assert x.shape == (N_FEATURES + N_LOOKAHEAD,)
+        assert list(x[:N_FEATURES]) == list(scene_features(scene, last, look.headways))
+        levels = {p.action: p.level for p in rank_projections(scene, look.horizon)}
+        for i, a in enumerate(ACTIONS):
+            block = x[N_FEATURES + i * PER_ACTION:N_FEATURES + (i + 1) * PER_ACTION]
+            if a in levels:
+                assert list(block[:len(LEVELS)]).index(1.0) == levels[a]
+            else:
+                assert not block.any()
+    # a student of the compact layout is refused by a look-ahead labeller, and the other way
+    with pytest.raises(RewardError, match=f"reads {N_FEATURES} features"):
+        AmortizedLabeller(RulesBackend(), RewardStudent("t"), look)
+    lab = AmortizedLabeller(RulesBackend(), RewardStudent("t", n_features=n_features(look)), look)
+    lab.close()
