@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import threading
-import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
@@ -95,10 +94,17 @@ def test_a_two_env_run_resumes_and_checkpoints_on_crossing(tmp_path):
 
 
 class _CountingServer:
-    """A chat endpoint that holds each answer ``delay_s`` and records the most in flight."""
+    """A chat endpoint that records the most requests in flight. ``expect(n)``: each answer is
+    held until n requests are in flight together (a barrier, not a clock), so n envs whose
+    requests overlap reach n however the machine schedules them; requests that do not overlap
+    break the barrier after ``HOLD_S`` and are counted in ``stalled``."""
 
-    def __init__(self, delay_s: float = 0.25) -> None:
-        self.peak = self.in_flight = 0
+    HOLD_S = 20.0  # below the client's 30 s timeout; only a broken overlap waits this long
+
+    def __init__(self) -> None:
+        self.peak = self.in_flight = self.stalled = 0
+        self.closing = False
+        self.barrier = threading.Barrier(1)
         lock = threading.Lock()
         outer = self
 
@@ -111,7 +117,13 @@ class _CountingServer:
                 with lock:
                     outer.in_flight += 1
                     outer.peak = max(outer.peak, outer.in_flight)
-                time.sleep(delay_s)
+                barrier = outer.barrier
+                if not barrier.broken:
+                    try:
+                        barrier.wait(outer.HOLD_S)
+                    except threading.BrokenBarrierError:
+                        with lock:
+                            outer.stalled += not outer.closing
                 with lock:
                     outer.in_flight -= 1
                 body = json.dumps({"id": "x", "object": "chat.completion", "created": 0,
@@ -129,6 +141,14 @@ class _CountingServer:
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
         threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
 
+    def expect(self, n: int) -> None:
+        self.peak, self.closing, self.barrier = 0, False, threading.Barrier(n)
+
+    def release(self) -> None:
+        """Lets every held request through: the run is closing, nothing more will join."""
+        self.closing = True
+        self.barrier.abort()
+
     def close(self) -> None:
         self.httpd.shutdown()
         self.httpd.server_close()
@@ -137,12 +157,21 @@ class _CountingServer:
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
 def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, algo):
     """Four envs on a server backend: four requests in flight together; with one env, one."""
+    from offline_llmrl.rewards.shaping import LLMRewardWrapper
+
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     server = _CountingServer()
+    close = LLMRewardWrapper.close
+
+    def closing(env):  # the envs close when training ends: their last requests join no group
+        server.release()
+        close(env)
+
+    monkeypatch.setattr(LLMRewardWrapper, "close", closing)
     try:
         peaks = {}
         for n in (1, 4):
-            server.peak = 0
+            server.expect(n)
             cfg = _cfg(algo, "openai", steps=16 * n, budget=1.0, cache=False, prompt="compact",
                        options={"base_url": server.url, "model": "m"})
             cfg.n_envs = n
@@ -151,7 +180,7 @@ def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, a
             peaks[n] = server.peak
     finally:
         server.close()
-    assert peaks == {1: 1, 4: 4}
+    assert peaks == {1: 1, 4: 4} and server.stalled == 0
 
 
 def test_two_envs_share_one_reward_student_and_late_answers_reach_their_own_column(tmp_path):
