@@ -34,6 +34,8 @@ from offline_llmrl.rewards.amortized import student_identity  # noqa: E402
 from offline_llmrl.rewards.student import (  # noqa: E402
     RewardStudent,
     available_mask,
+    feature_spec,
+    n_features,
     scene_features,
     shipped_name,
 )
@@ -97,7 +99,7 @@ def main() -> None:
     for i, (ep, scene, last) in enumerate(episodes(args.states, args.seed, args.env, template)):
         d = backend.decide(template.render(scene, last))
         if d.valid:
-            rows.append((ep, scene_features(scene, last, template.headways),
+            rows.append((ep, scene_features(scene, last, *feature_spec(template)),
                          available_mask(scene), d.best))
         if (i + 1) % 250 == 0:
             print(f"{i + 1} states labelled, {time.perf_counter() - t0:.0f} s", flush=True)
@@ -105,7 +107,7 @@ def main() -> None:
     cut = int(0.8 * (rows[-1][0] + 1))
     train = [r for r in rows if r[0] < cut]
     held = [r for r in rows if r[0] >= cut]
-    student = RewardStudent(identity, seed=args.seed)
+    student = RewardStudent(identity, seed=args.seed, n_features=n_features(template))
     for _, x, mask, best in train:
         student.add(x, mask, best, None)
     student.fit(steps=args.fit_steps)

@@ -322,8 +322,8 @@ def test_warm_up_labels_states_before_training():
 
 
 def test_a_lookahead_prompts_student_reads_each_actions_projection():
-    """The look-ahead scene's marks are in its student's features: two states whose compact
-    features match but whose projected levels differ are told apart."""
+    """The look-ahead scene's marks are in its student's features: each action's projected
+    level, after the compact layout, which stays as it was."""
     from offline_llmrl.projection import LEVELS, rank_projections
     from offline_llmrl.rewards.student import N_LOOKAHEAD, PER_ACTION, feature_spec, n_features
 

@@ -26,7 +26,13 @@ from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
 from offline_llmrl.rewards.episode import SOURCES
-from offline_llmrl.rewards.student import RewardStudent, available_mask, scene_features
+from offline_llmrl.rewards.student import (
+    RewardStudent,
+    available_mask,
+    feature_spec,
+    n_features,
+    scene_features,
+)
 
 DEFAULT_BUDGET = 0.05  # share of steps that may call a model backend
 # what a step is paid while the student has fewer than ``min_labels`` labels: ``rules`` the
@@ -73,7 +79,11 @@ class AmortizedLabeller:
         self.cold, self.stand_in = cold, stand_in
         self.backend = backend
         self.student = student
-        self.headways = template.headways
+        self.headways, self.horizon = feature_spec(template)
+        if student.n_features != n_features(template):
+            raise RewardError(f"the reward student reads {student.n_features} features, the "
+                              f"{template.scene_format} scene of prompt {template.name!r} gives "
+                              f"{n_features(template)}; use a student made for this prompt")
         self.budget, self.audit = float(budget), float(audit)
         self.confidence, self.min_labels = confidence, min_labels
         self.max_pending, self.fit_every, self.fit_steps = max_pending, fit_every, fit_steps
@@ -90,7 +100,7 @@ class AmortizedLabeller:
         self.warmup = {"labels": 0, "calls": 0, "wall_s": 0.0}
 
     def _features(self, request: DecisionRequest) -> tuple[np.ndarray, np.ndarray]:
-        return (scene_features(request.scene, request.last_action, self.headways),
+        return (scene_features(request.scene, request.last_action, self.headways, self.horizon),
                 available_mask(request.scene))
 
     def _lookup(self, request: DecisionRequest) -> Decision | None:

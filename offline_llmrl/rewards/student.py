@@ -19,6 +19,8 @@ from torch import nn
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.paths import data_dir
+from offline_llmrl.projection import LEVELS, Horizon, rank_projections
+from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -32,6 +34,12 @@ from offline_llmrl.scene import (
 )
 
 FEATURES_VERSION = 1  # bump when the layout below changes: older students are refused
+# a ``lookahead`` scene's block after it (each action's projected level, time to collision,
+# headway and "more room" mark: what that prompt shows); its own version, so the students of
+# the other scene formats stay valid when it changes
+LOOKAHEAD_VERSION = 1
+TTC_SCALE = 10.0  # [s]
+HEADWAY_SCALE = 5.0  # [s]
 SPEED_SCALE = 30.0  # [m/s]
 REL_SPEED_SCALE = 10.0  # [m/s]
 LAST_ACTIONS = (*ACTIONS, None)
@@ -44,9 +52,30 @@ def _neighbour(nb: Neighbour | None, ego_speed: float) -> list[float]:
     return [1.0, min(nb.distance, VIEW_RANGE) / VIEW_RANGE, rel]
 
 
+def lookahead_features(scene: Scene, horizon: Horizon) -> list[float]:
+    """Per action (``ACTIONS`` order): its projected level one-hot (clear, tight, very tight,
+    crash), its smallest time to collision and headway (scaled, 1: none) and the "more room"
+    mark, as the ``lookahead`` scene shows them; zeros for an unavailable action."""
+    ranked = {p.action: p for p in rank_projections(scene, horizon)}
+    changes = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in ranked}
+    x: list[float] = []
+    for a in ACTIONS:
+        p = ranked.get(a)
+        if p is None:
+            x += [0.0] * PER_ACTION
+            continue
+        x += [float(p.level == i) for i in range(len(LEVELS))]
+        x.append(1.0 if p.min_ttc is None else min(p.min_ttc, TTC_SCALE) / TTC_SCALE)
+        x.append(1.0 if p.min_headway is None else min(p.min_headway, HEADWAY_SCALE) / HEADWAY_SCALE)
+        x.append(float(len(changes) == 2 and a in changes and changes[a] > min(changes.values())))
+    return x
+
+
 def scene_features(scene: Scene, last_action: str | None,
-                   headways: Headways = DEFAULT_HEADWAYS) -> np.ndarray:
-    """The student's input for one state (``N_FEATURES`` floats)."""
+                   headways: Headways = DEFAULT_HEADWAYS, horizon: Horizon | None = None
+                   ) -> np.ndarray:
+    """The student's input for one state (``N_FEATURES`` floats; with ``horizon``, a
+    ``lookahead`` scene's, ``N_LOOKAHEAD`` more)."""
     ego = scene.ego
     x = [ego.speed / SPEED_SCALE, float(ego.lane == 0), float(ego.lane == len(scene.lanes) - 1)]
     for offset in (-1, 0, 1):
@@ -62,10 +91,24 @@ def scene_features(scene: Scene, last_action: str | None,
     x += [float(target_room(scene, a) > here) for a in ("LANE_LEFT", "LANE_RIGHT")]
     x += [float(a in scene.available_actions) for a in ACTIONS]
     x += [float(last_action == a) for a in LAST_ACTIONS]
+    if horizon is not None:
+        x += lookahead_features(scene, horizon)
     return np.asarray(x, dtype=np.float32)
 
 
 N_FEATURES = 3 + 3 * 7 + 5 + 2 + len(ACTIONS) + len(LAST_ACTIONS)
+PER_ACTION = len(LEVELS) + 3
+N_LOOKAHEAD = len(ACTIONS) * PER_ACTION
+
+
+def feature_spec(template: PromptTemplate) -> tuple[Headways, Horizon | None]:
+    """What the student of ``template`` reads: its style's headways, and for a ``lookahead``
+    scene its horizon (the look-ahead block)."""
+    return template.headways, template.horizon if template.scene_format == "lookahead" else None
+
+
+def n_features(template: PromptTemplate) -> int:
+    return N_FEATURES + (N_LOOKAHEAD if feature_spec(template)[1] is not None else 0)
 
 
 def available_mask(scene: Scene) -> np.ndarray:
@@ -81,9 +124,9 @@ class Prediction:
 
 
 class _Member(nn.Module):
-    def __init__(self, hidden: int) -> None:
+    def __init__(self, hidden: int, inputs: int = N_FEATURES) -> None:
         super().__init__()
-        self.body = nn.Sequential(nn.Linear(N_FEATURES, hidden), nn.ReLU(),
+        self.body = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(),
                                   nn.Linear(hidden, hidden), nn.ReLU())
         self.best = nn.Linear(hidden, len(ACTIONS))
         self.second = nn.Linear(hidden, len(ACTIONS))
@@ -101,13 +144,18 @@ class RewardStudent:
     """
 
     def __init__(self, identity: str, members: int = 5, hidden: int = 32, lr: float = 3e-3,
-                 seed: int = 0) -> None:
+                 seed: int = 0, n_features: int = N_FEATURES) -> None:
+        if n_features not in (N_FEATURES, N_FEATURES + N_LOOKAHEAD):
+            raise RewardError(f"a reward student reads {N_FEATURES} or "
+                              f"{N_FEATURES + N_LOOKAHEAD} features, not {n_features}")
         self.identity = identity
-        self.config = {"members": members, "hidden": hidden, "lr": lr, "seed": seed}
+        self.n_features = n_features
+        self.config = {"members": members, "hidden": hidden, "lr": lr, "seed": seed,
+                       "n_features": n_features}
         self._gen = torch.Generator().manual_seed(seed)
         torch_state = torch.random.get_rng_state()
         torch.manual_seed(seed)
-        self.members = nn.ModuleList(_Member(hidden) for _ in range(members))
+        self.members = nn.ModuleList(_Member(hidden, n_features) for _ in range(members))
         torch.random.set_rng_state(torch_state)  # the agent's own randomness stays as it was
         self.opt = torch.optim.Adam(self.members.parameters(), lr=lr)
         self.x: list[np.ndarray] = []
@@ -176,10 +224,11 @@ class RewardStudent:
                           disagreement=sum(f != best for f in firsts) / len(firsts))
 
     def state(self) -> dict[str, Any]:
-        return {"version": FEATURES_VERSION, "n_features": N_FEATURES, "identity": self.identity,
+        return {"version": FEATURES_VERSION, "lookahead_version": LOOKAHEAD_VERSION,
+                "n_features": self.n_features, "identity": self.identity,
                 "config": self.config, "weights": self.members.state_dict(),
                 "opt": self.opt.state_dict(), "updates": self.updates,
-                "x": np.stack(self.x) if self.x else np.zeros((0, N_FEATURES), np.float32),
+                "x": np.stack(self.x) if self.x else np.zeros((0, self.n_features), np.float32),
                 "mask": np.stack(self.mask) if self.mask else np.zeros((0, len(ACTIONS)), bool),
                 "best": list(self.best), "second": list(self.second)}
 
@@ -196,7 +245,7 @@ class RewardStudent:
         except (OSError, RuntimeError, EOFError) as e:
             raise RewardError(f"{path}: not a reward student ({type(e).__name__}); "
                               "train one with `offline-llmrl train`") from None
-        if st.get("version") != FEATURES_VERSION or st.get("n_features") != N_FEATURES:
+        if not _current_layout(st):
             raise RewardError(f"{path}: a reward student of feature layout {st.get('version')}, "
                               f"this version reads layout {FEATURES_VERSION}; train a new one")
         if st.get("identity") != identity:
@@ -231,6 +280,14 @@ def shipped_student(identity: str) -> Path | None:
         st = torch.load(path, weights_only=False)
     except (OSError, RuntimeError, EOFError):
         return None
-    if st.get("version") != FEATURES_VERSION or st.get("identity") != identity:
+    if not _current_layout(st) or st.get("identity") != identity:
         return None
     return path
+
+
+def _current_layout(st: dict[str, Any]) -> bool:
+    """A saved student of this version's feature layout (its look-ahead block's too)."""
+    n = st.get("n_features")
+    return st.get("version") == FEATURES_VERSION and (
+        n == N_FEATURES or (n == N_FEATURES + N_LOOKAHEAD
+                            and st.get("lookahead_version") == LOOKAHEAD_VERSION))
