@@ -121,9 +121,17 @@ def check_outputs(out: Path, grid: X.Grid, seeds: list[int], videos: bool) -> li
         for m in ("mean_env_reward", "collision_rate", "mean_speed", "lane_changes_per_episode",
                   "rules_agreement", "last20_env_return", "train_wall_s"):
             assert math.isfinite(float(r[m])), (r["cell"], m, r[m])
-        assert 0.0 <= float(r["collision_rate"]) <= 1.0
-        assert float(r["mean_speed"]) > 0
         assert (out / r["run"] / "model.zip").is_file() and (out / r["run"] / "eval.json").is_file()
+        # the row's figures are its run's evaluation episodes, pooled again here
+        eps = json.loads((out / r["run"] / "eval.json").read_text())["per_episode"]
+        assert len(eps) == int(r["eval_episodes"]) >= 1
+        steps = sum(e["length"] for e in eps)
+        assert float(r["collision_rate"]) == pytest.approx(sum(e["crashed"] for e in eps) / len(eps))
+        assert float(r["mean_env_reward"]) == pytest.approx(statistics.fmean(e["return"] for e in eps))
+        assert float(r["mean_speed"]) == pytest.approx(
+            sum(e["mean_speed"] * e["length"] for e in eps) / steps)
+        assert float(r["rules_agreement"]) == pytest.approx(
+            sum(e["rules_agreement"] * e["length"] for e in eps) / steps)
     tables = md_tables((out / "results.md").read_text())
     assert list(tables) == [t.title for t in grid.tables]
     for t in grid.tables:
