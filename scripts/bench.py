@@ -26,12 +26,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
+from offline_llmrl.build import build_backend, build_env  # noqa: E402
 from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
 from offline_llmrl.config import TrainConfig  # noqa: E402
 from offline_llmrl.decision import ParseError, parse_answer  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
-from offline_llmrl.train import build_backend, build_env, hyperparams  # noqa: E402
+from offline_llmrl.train import hyperparams  # noqa: E402
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -97,7 +98,8 @@ def amortized_throughput(steps: int, seed: int, threads: int) -> dict:
     import torch
     from stable_baselines3 import DQN
 
-    from offline_llmrl.train import DeferredLabels, build_labeller
+    from offline_llmrl.build import build_labeller
+    from offline_llmrl.train import DeferredLabels
 
     torch.set_num_threads(1)
     base = {"env_id": "highway-fast-v0", "algo": "dqn", "timesteps": steps, "seed": seed,

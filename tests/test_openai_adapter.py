@@ -26,7 +26,7 @@ import pytest
 
 pytest.importorskip("openai", reason="the openai backend needs `pip install openai`")
 
-from offline_llmrl import train as train_mod  # noqa: E402
+from offline_llmrl import build as build_mod  # noqa: E402
 from offline_llmrl.actions import ACTIONS  # noqa: E402
 from offline_llmrl.backends import BackendError, make_backend  # noqa: E402
 from offline_llmrl.backends.openai_chat import NO_DECISION, OpenAIBackend  # noqa: E402
@@ -338,7 +338,7 @@ def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
            ) -> tuple[OpenAIBackend, dict[str, Any]]:
     """A tiny in-process run; returns the backend it built (for its stats) and the summary."""
     built: list[Any] = []
-    real = train_mod.make_backend
+    real = build_mod.make_backend
 
     def capture(name: str, **options: Any):
         built.append(real(name, **options))
@@ -350,12 +350,12 @@ def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
         env_config={"duration": 4}, hyperparams=dict(TINY_HP),
         backend_options={"base_url": url, "on_error": on_error, **faults},
         cache=False, checkpoint_every=0, progress_bar=False))
-    old = train_mod.make_backend
-    train_mod.make_backend = capture
+    old = build_mod.make_backend
+    build_mod.make_backend = capture
     try:
         summary = train(cfg, tmp_path / "run", argv=["test"])
     finally:
-        train_mod.make_backend = old
+        build_mod.make_backend = old
     return built[0], summary
 
 

@@ -16,6 +16,7 @@ import yaml
 from offline_llmrl import evaluate as EV
 from offline_llmrl.actions import ACTION_INDEX
 from offline_llmrl.backends import BackendError
+from offline_llmrl.build import build_env, shaped_envs
 from offline_llmrl.config import TrainConfig
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.models import default_model_path
@@ -24,13 +25,7 @@ from offline_llmrl.rewards import episode_text as T
 from offline_llmrl.rewards import judges as J
 from offline_llmrl.rewards import objectives as O
 from offline_llmrl.rewards import proxy as P
-from offline_llmrl.train import (
-    DeferredLabels,
-    DeferredRolloutBuffer,
-    build_env,
-    shaped_envs,
-    train,
-)
+from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer, train
 
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
 TIMELINE = re.compile(r"^Time \d+:\d\d(-\d+:\d\d)? - [A-Z][A-Za-z ]+ - Speed \d+ mph( - .+)?$")

@@ -12,12 +12,13 @@ import yaml
 
 from offline_llmrl.actions import ACTION_INDEX
 from offline_llmrl.backends.rules import rank
+from offline_llmrl.build import build_backend, build_env
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.env import EnvError, make_raw_env
 from offline_llmrl.evaluate import evaluate, evaluate_policy
 from offline_llmrl.runs import ALGOS, RunFolder
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene
-from offline_llmrl.train import build_backend, build_env, train
+from offline_llmrl.train import train
 
 TINY = {
     "dqn": {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500},
@@ -25,7 +26,7 @@ TINY = {
 }
 HEADER = ["episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
           "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
-          "from_cache", "from_student", "wall_s"]
+          "from_cache", "from_student", "from_cold", "wall_s"]
 METRICS = {"episodes", "mean_env_reward", "std_env_reward", "collision_rate", "mean_speed",
            "lane_changes_per_episode", "mean_time_headway", "mean_episode_length",
            "rules_agreement"}
