@@ -1,9 +1,82 @@
-"""offline-llmrl: RL driving agents whose reward is shaped by a local language model."""
+"""offline-llmrl: RL driving agents whose reward is shaped by a local language model.
 
+The public API, for a training loop of your own (``offline_llmrl.api``):
+
+- ``make_env(env_id, backend=..., reward=..., prompt=..., llm_budget=..., **options)``: the
+  training env of ``offline-llmrl train``, the amortized reward included;
+- ``make_backend(name, prompt=..., **options)``: a decision backend as ``train`` builds it;
+- ``evaluate(agent, env_id, ...)``: the held-out evaluation protocol for a run folder, an SB3
+  model or any ``obs -> action`` callable;
+- ``make_config(...)``: the checked ``TrainConfig`` behind them;
+- ``DeferredLabels``: the SB3 callback that writes late answers into the stored rewards;
+- ``OfflineLLMRLError``: the base of every error a user can fix.
+
+They are imported on first use, so ``import offline_llmrl`` stays light.
+``offline_llmrl.evaluate`` is both the submodule of the evaluation protocol (its names are
+reached as before) and, called, the API's ``evaluate``.
+"""
+
+from __future__ import annotations
+
+import importlib
 import os
+import sys
+import types
+from typing import TYPE_CHECKING, Any
 
 # llama.cpp's OpenMP threads spin while waiting; beside torch and the env on few cores that
 # spinning starves the other threads (measured 7x slower prefill), so they sleep instead.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
+
+__all__ = ["DeferredLabels", "OfflineLLMRLError", "__version__", "evaluate", "make_backend",
+           "make_config", "make_env"]
+
+if TYPE_CHECKING:
+    from offline_llmrl.api import evaluate, make_backend, make_config, make_env
+    from offline_llmrl.errors import OfflineLLMRLError
+    from offline_llmrl.train import DeferredLabels
+
+_LAZY = {"make_env": "offline_llmrl.api", "make_backend": "offline_llmrl.api",
+         "make_config": "offline_llmrl.api", "DeferredLabels": "offline_llmrl.train",
+         "OfflineLLMRLError": "offline_llmrl.errors"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+class _CallableModule(types.ModuleType):
+    """The ``offline_llmrl.evaluate`` submodule, which is also the ``evaluate`` function of
+    the API: ``offline_llmrl.evaluate(agent, ...)`` calls ``offline_llmrl.api.evaluate``, and
+    ``from offline_llmrl import evaluate as EV`` still reaches the module's names."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return importlib.import_module("offline_llmrl.api").evaluate(*args, **kwargs)
+
+
+class _Package(types.ModuleType):
+    """The package; binding its ``evaluate`` submodule makes that module callable."""
+
+    @property
+    def evaluate(self) -> Any:
+        module = importlib.import_module("offline_llmrl.evaluate")
+        if not isinstance(module, _CallableModule):
+            self.evaluate = module
+        return module
+
+    @evaluate.setter
+    def evaluate(self, module: Any) -> None:  # the import system binds each loaded submodule
+        if isinstance(module, types.ModuleType) and not isinstance(module, _CallableModule):
+            module.__class__ = _CallableModule
+        self.__dict__["evaluate"] = module
+
+
+sys.modules[__name__].__class__ = _Package

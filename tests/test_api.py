@@ -1,0 +1,205 @@
+"""The public Python API: make_env, make_backend, evaluate, and what the package exports."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import subprocess
+import sys
+
+import gymnasium as gym
+import pytest
+from stable_baselines3 import DQN
+from stable_baselines3.common.monitor import Monitor
+
+import offline_llmrl
+from offline_llmrl import api
+from offline_llmrl.build import build_backend, build_env, build_labeller
+from offline_llmrl.config import TrainConfig
+from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, evaluate_policy
+from offline_llmrl.rewards.amortized import AmortizedLabeller
+from offline_llmrl.rewards.proxy import ProxyRewardWrapper
+from offline_llmrl.rewards.shaping import LLMRewardWrapper
+from offline_llmrl.train import train
+
+SHORT = {"duration": 4}
+
+
+def test_public_names_resolve_and_are_documented():
+    assert set(offline_llmrl.__all__) >= {"make_env", "make_backend", "evaluate"}
+    for name in offline_llmrl.__all__:
+        obj = getattr(offline_llmrl, name)
+        if name != "__version__":
+            assert inspect.getdoc(obj), f"{name} has no docstring"
+    assert offline_llmrl.make_env is api.make_env
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        offline_llmrl.nothing_here  # noqa: B018
+
+
+def test_evaluate_is_the_function_and_the_module():
+    """``offline_llmrl.evaluate(...)`` is the API; ``from offline_llmrl import evaluate as EV``
+    still reaches the protocol module's names, in either import order."""
+    from offline_llmrl import evaluate as EV
+
+    assert EV is sys.modules["offline_llmrl.evaluate"]
+    assert EV.EVAL_SEED == EVAL_SEED == 10_000 and EV.EVAL_EPISODES == EVAL_EPISODES == 50
+    res = offline_llmrl.evaluate(lambda obs: 1, episodes=1, env_config=SHORT)
+    assert res["episodes"] == 1 and res["eval_seed"] == EVAL_SEED
+    code = ("import offline_llmrl.evaluate as m, offline_llmrl; "
+            "assert callable(offline_llmrl.evaluate) and m.EVAL_SEED == 10000; "
+            "assert offline_llmrl.evaluate(lambda o: 1, episodes=1, "
+            "env_config={'duration': 2})['episodes'] == 1; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_import_stays_light():
+    code = ("import sys, offline_llmrl; "
+            "print(sorted(m for m in ('torch', 'stable_baselines3', 'highway_env') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def _chain(env: gym.Env) -> list[type]:
+    out = []
+    while isinstance(env, gym.Wrapper):
+        out.append(type(env))
+        env = env.env
+    return out
+
+
+def test_make_env_is_trains_env():
+    """The defaults and the wrappers of ``train``'s env for the same settings."""
+    env = offline_llmrl.make_env(env_config=SHORT)
+    cfg = TrainConfig.from_dict({"env_config": SHORT})
+    backend = build_backend(cfg)
+    ref = build_env(cfg, backend, build_labeller(cfg, backend))
+    try:
+        assert isinstance(env, gym.Env) and isinstance(env, LLMRewardWrapper)
+        assert _chain(env)[:2] == _chain(ref)[:2] == [LLMRewardWrapper, Monitor]
+        for attr in ("reward", "mode", "weights"):
+            assert getattr(env, attr) == getattr(ref, attr), attr
+        assert env.reward == TrainConfig().reward.name == "combined"
+        assert env.prompt.name == ref.prompt.name == "default"
+        assert env.backend.name == "rules" and env.labeller is None
+        obs, _ = env.reset(seed=0)
+        ref_obs, _ = ref.reset(seed=0)
+        assert (obs == ref_obs).all()
+        for _ in range(3):
+            a = env.action_space.sample()
+            step, ref_step = env.step(a), ref.step(a)
+            assert step[1] == ref_step[1]  # the same shaped reward
+            assert step[4]["llm_best"] == ref_step[4]["llm_best"]
+            assert step[4]["env_reward"] == ref_step[4]["env_reward"]
+            if step[2] or step[3]:
+                break
+    finally:
+        env.close()
+        ref.close()
+
+
+def test_make_env_options_reach_the_config():
+    cfg = api.make_config("highway-fast-v0", backend="lookahead", reward="next-best",
+                          prompt="conservative", weights={"c": 2.0}, seed=3,
+                          settings={"llm": {"overlap": False}, "checkpoint_every": 0})
+    assert (cfg.llm.backend, cfg.reward.name, cfg.llm.prompt) == ("lookahead", "next-best",
+                                                                  "conservative")
+    assert cfg.reward.weights == {"c": 2.0} and cfg.seed == 3
+    assert cfg.llm.overlap is False and cfg.checkpoint_every == 0 and cfg.llm.cache is True
+    env = offline_llmrl.make_env(backend="rules", prompt="aggressive", weights={"c": 3.0},
+                                 env_config=SHORT)
+    try:
+        assert env.prompt.style == "aggressive" and env.weights.c == 3.0
+    finally:
+        env.close()
+
+
+def test_make_env_refuses_bad_input():
+    with pytest.raises(OfflineLLMRLError, match="unknown reward 'combind'"):
+        offline_llmrl.make_env(reward="combind")
+    with pytest.raises(OfflineLLMRLError, match="takes no option 'n_threads'"):
+        offline_llmrl.make_env(backend="rules", n_threads=2)
+    with pytest.raises(OfflineLLMRLError, match="llm-budget"):
+        offline_llmrl.make_env(backend="rules", llm_budget=2.0)
+
+
+def test_make_env_proxy():
+    env = offline_llmrl.make_env(reward="proxy", backend="rules", objective="aggressive",
+                                 env_config=SHORT)
+    try:
+        assert isinstance(env, ProxyRewardWrapper) and env.objective.name == "aggressive"
+        env.reset(seed=0)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(1)
+            done = terminated or truncated
+        assert info["proxy"]["verdict"] in ("Yes", "No")
+    finally:
+        env.close()
+
+
+def test_make_env_amortized_for_a_model_backend():
+    """A model backend under the default budget gets the reward student, as in ``train``."""
+    pytest.importorskip("openai")
+    url = "http://127.0.0.1:9/v1"  # never asked: nothing is stepped
+    env = offline_llmrl.make_env(backend="openai", base_url=url, settings={"llm": {"cache": False}},
+                                 env_config=SHORT)
+    try:
+        assert isinstance(env.labeller, AmortizedLabeller)
+        assert env.labeller.budget == pytest.approx(0.05)
+    finally:
+        env.close()
+    env = offline_llmrl.make_env(backend="openai", base_url=url, llm_budget=1.0,
+                                 settings={"llm": {"cache": False}}, env_config=SHORT)
+    try:
+        assert env.labeller is None  # the paper's way: every step asked
+    finally:
+        env.close()
+
+
+def test_make_backend():
+    b = offline_llmrl.make_backend("rules", prompt="conservative")
+    assert b.name == "rules" and b.style == "conservative"
+    assert offline_llmrl.make_backend("none") is None
+    with pytest.raises(OfflineLLMRLError, match="unknown backend 'rule'"):
+        offline_llmrl.make_backend("rule")
+
+
+def test_evaluate_model_callable_and_run(tmp_path):
+    env = offline_llmrl.make_env(env_config=SHORT)
+    model = DQN("MlpPolicy", env, learning_starts=10, buffer_size=200,
+                policy_kwargs={"net_arch": [8]}, seed=0)
+    env.close()
+    by_model = offline_llmrl.evaluate(model, episodes=2, env_config=SHORT)
+    by_callable = offline_llmrl.evaluate(
+        lambda obs: int(model.predict(obs, deterministic=True)[0]), episodes=2, env_config=SHORT)
+    assert by_model == by_callable
+    assert [r["seed"] for r in by_model["per_episode"]] == [EVAL_SEED, EVAL_SEED + 1]
+    with pytest.raises(OfflineLLMRLError, match="unknown style"):
+        offline_llmrl.evaluate(model, episodes=1, style="calm")
+    with pytest.raises(TypeError, match="run folder"):
+        offline_llmrl.evaluate(42)
+
+    cfg = TrainConfig.from_dict({"timesteps": 20, "env_config": SHORT, "checkpoint_every": 0,
+                                 "progress_bar": False, "reward": {"name": "env"},
+                                 "llm": {"backend": "none"},
+                                 "hyperparams": {"learning_starts": 10, "buffer_size": 200,
+                                                 "policy_kwargs": {"net_arch": [8]}}})
+    train(cfg, tmp_path / "run", argv=["test"])
+    ev = importlib.import_module("offline_llmrl.evaluate")
+    assert offline_llmrl.evaluate(tmp_path / "run", episodes=2) == ev.evaluate(tmp_path / "run", 2)
+    assert offline_llmrl.evaluate(str(tmp_path / "run"), episodes=1)["episodes"] == 1
+
+
+def test_evaluate_policy_is_the_protocol():
+    """The API's evaluate is ``evaluate_policy`` on the raw env, nothing added."""
+    from offline_llmrl.env import make_raw_env
+
+    env = make_raw_env("highway-fast-v0", SHORT)
+    try:
+        ref = evaluate_policy(lambda obs: 3, env, 2, EVAL_SEED)
+    finally:
+        env.close()
+    assert offline_llmrl.evaluate(lambda obs: 3, episodes=2, env_config=SHORT) == ref
