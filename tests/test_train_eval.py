@@ -211,11 +211,31 @@ def test_evaluate_metrics_and_determinism(trained_run):
     assert METRICS <= set(first)
     assert first == evaluate(trained_run, **kw)
     assert first["episodes"] == 2
-    assert 0.0 <= first["collision_rate"] <= 1.0
-    assert 1.0 <= first["mean_episode_length"] <= 10.0
-    assert 0.0 <= first["rules_agreement"] <= 1.0
-    assert first["std_env_reward"] >= 0.0
-    assert first["mean_speed"] > 0.0
+    # the same two episodes played here by hand with the run's policy
+    folder = RunFolder(trained_run)
+    cfg = folder.load_config()
+    policy = folder.policy(cfg)
+    env = make_raw_env(cfg.env_id, {**cfg.env_config, "duration": 10})
+    headways = STYLE_HEADWAYS.get(cfg.template.style, STYLE_HEADWAYS["default"])
+    crashes, lengths, returns, agree, speeds = 0, [], [], 0, []
+    for ep in range(2):
+        obs, _ = env.reset(seed=11 + ep)
+        done, n, total = False, 0, 0.0
+        while not done:
+            a = policy(obs)
+            agree += a == ACTION_INDEX[rank(Scene.from_env(env), headways)[0]]
+            obs, r, term, trunc, _ = env.step(a)
+            speeds.append(float(env.unwrapped.vehicle.speed))
+            done, n, total = term or trunc, n + 1, total + r
+        crashes += env.unwrapped.vehicle.crashed
+        lengths.append(n)
+        returns.append(total)
+    env.close()
+    assert first["collision_rate"] == crashes / 2
+    assert first["mean_episode_length"] == pytest.approx(sum(lengths) / 2)
+    assert first["rules_agreement"] == pytest.approx(agree / sum(lengths))
+    assert first["std_env_reward"] == pytest.approx(abs(returns[0] - returns[1]) / 2)
+    assert first["mean_speed"] == pytest.approx(sum(speeds) / len(speeds))
 
 
 def test_evaluate_needs_a_run(tmp_path):
