@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The test command: set-up, the browser the report test needs, the layer contracts, the suite.
+# The test command: set-up, the browser the report test needs, the layer contracts, the docs
+# site, the suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OFFLINE_LLMRL_EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,openai,server,transformers,video,ray} \
+OFFLINE_LLMRL_EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,openai,server,transformers,video,ray,docs} \
   bash scripts/setup.sh
 if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \
@@ -10,4 +11,14 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
 fi
 # the layers of offline_llmrl/ point one way (contracts in pyproject.toml): a new circle fails here
 .venv/bin/lint-imports --no-cache
+# the docs site (docs/, mkdocs.yml) builds with no warning: no broken link or anchor, every API
+# page renders. Not -q: in mkdocs 1.6 it hides the warnings from --strict, which then passes.
+if [ ! -x .venv/bin/mkdocs ]; then
+  echo "mkdocs is missing: add docs to OFFLINE_LLMRL_EXTRAS (the default set has it)" >&2; exit 1
+fi
+SITE=$(mktemp -d)
+if ! NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict -d "$SITE" >"$SITE.log" 2>&1; then
+  cat "$SITE.log"; rm -rf "$SITE" "$SITE.log"; echo "mkdocs build --strict failed" >&2; exit 1
+fi
+rm -rf "$SITE" "$SITE.log"
 exec .venv/bin/python -m pytest -q "$@"
