@@ -67,8 +67,9 @@ def main(argv: list[str] | None = None) -> dict:
         proxy = info.get("proxy")
         if proxy is not None:
             verdicts.append(proxy["verdict"])
-            print(f"episode {episode}: {proxy['verdict']} (paid {reward:.1f})",
-                  "; ".join(proxy["reasons"] or []))
+            why = "; ".join(proxy["reasons"] or [])
+            print(f"episode {episode}: {proxy['verdict']} (paid {reward:.1f})"
+                  + (f": {why}" if why else ""))
     env.close()
     return {"objective": objective.name, "verdicts": verdicts}
 
