@@ -42,11 +42,12 @@ def check_on_error(on_error: str) -> str:
 
 
 POSITIVE = ("n_threads", "n_ctx", "n_batch", "max_tokens", "max_new_tokens", "timeout_s")
+FLOORS = {"n_gpu_layers": (-1, "at least -1 (-1: every layer)")}  # the ones that may be below 0
 
 
 def check_options(name: str, allowed: tuple[str, ...], options: dict[str, Any]) -> None:
     """An option the backend does not take is an error naming the ones it does; numbers are
-    finite and not negative (counts, sizes and timeouts above zero)."""
+    finite and not negative (counts, sizes and timeouts above zero; ``FLOORS`` below 0)."""
     unknown = sorted(set(options) - set(allowed))
     if unknown:
         takes = ", ".join(allowed) if allowed else "no options"
@@ -54,6 +55,6 @@ def check_options(name: str, allowed: tuple[str, ...], options: dict[str, Any]) 
     for key, value in options.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             continue
-        floor = "above 0" if key in POSITIVE else "at least 0"
-        if not math.isfinite(value) or value < 0 or (key in POSITIVE and value == 0):
+        low, floor = FLOORS.get(key, (0, "above 0" if key in POSITIVE else "at least 0"))
+        if not math.isfinite(value) or value < low or (key in POSITIVE and value == 0):
             raise BackendError(f"the {name} backend's {key} must be a number {floor}, got {value}")

@@ -3,6 +3,8 @@
 Speed comes from three things: the fixed prompt prefix comes first, so llama.cpp keeps its KV
 state from one call to the next and evaluates only the scene; the answer's JSON prefix is
 pre-filled, so only the action name is generated; the grammar allows only available actions.
+``n_gpu_layers`` puts that many layers on the GPU (-1: all) with a CUDA build of
+llama-cpp-python (``OFFLINE_LLMRL_CUDA=1 bash scripts/setup.sh``); a CPU build ignores it.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,16 +33,17 @@ class LlamaBackend:
 
     name = "llama"
     options = ("model", "n_threads", "n_ctx", "n_batch", "seed", "adapter", "reasoning_tokens",
-               "merged")
+               "merged", "n_gpu_layers")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
                  n_ctx: int = 2048, n_batch: int = 512, seed: int = 0,
                  adapter: str | Path | None = None, reasoning_tokens: int = 0,
                  grammar_dir: Path | None = None, verbose: bool = False,
-                 merged: bool = True) -> None:
+                 merged: bool = True, n_gpu_layers: int = 0) -> None:
+        check_gpu_layers(n_gpu_layers)
         try:
-            from llama_cpp import Llama
+            from llama_cpp import Llama, llama_supports_gpu_offload
             from llama_cpp.llama_chat_format import Jinja2ChatFormatter
         except ImportError:
             raise BackendError("llama-cpp-python is not installed; run `bash scripts/setup.sh` "
@@ -55,10 +59,19 @@ class LlamaBackend:
         self.reasoning_tokens = reasoning_tokens
         self.grammar_dir = grammar_dir
         threads = n_threads or min(2, os.cpu_count() or 1)
+        # the layers llama.cpp puts on the GPU (-1: all); a CPU build takes the option and runs
+        # every layer on the CPU, with the same answers
+        self.n_gpu_layers = n_gpu_layers
+        self.gpu_offload = bool(n_gpu_layers) and bool(llama_supports_gpu_offload())
+        if n_gpu_layers and not self.gpu_offload:
+            warnings.warn(f"n_gpu_layers={n_gpu_layers}: this llama-cpp-python build has no GPU "
+                          "offload, every layer runs on the CPU (a CUDA build: "
+                          "OFFLINE_LLMRL_CUDA=1 bash scripts/setup.sh)", stacklevel=2)
         try:
             self.llm = Llama(model_path=str(load), n_ctx=n_ctx, n_batch=n_batch, n_threads=threads,
                              n_threads_batch=threads, seed=seed, verbose=verbose,
-                             lora_path=str(lora_arg) if lora_arg else None)
+                             lora_path=str(lora_arg) if lora_arg else None,
+                             n_gpu_layers=n_gpu_layers)
         except (ValueError, RuntimeError) as e:
             raise ModelError(f"could not load {load} ({e}); the file may be corrupt: "
                              "run `offline-llmrl models fetch`") from None
@@ -143,6 +156,14 @@ class LlamaBackend:
                                          grammar=grammar, stop=stop or [])
         self.stats["generated_tokens"] += out["usage"]["completion_tokens"]
         return out["choices"][0]["text"]
+
+
+def check_gpu_layers(n_gpu_layers: Any) -> int:
+    """``n_gpu_layers`` is a whole number of layers, or -1 for every layer."""
+    if isinstance(n_gpu_layers, bool) or not isinstance(n_gpu_layers, int) or n_gpu_layers < -1:
+        raise BackendError(f"the llama backend's n_gpu_layers is a number of layers >= 0, or -1 "
+                           f"for all of them; got {n_gpu_layers!r}")
+    return n_gpu_layers
 
 
 def _common_prefix(a: list[int], b: list[int]) -> int:

@@ -6,6 +6,7 @@ constrained by outlines (a regex compiled from the same GBNF file the llama back
 ``action`` narrowed to the scene's available actions); without outlines, or with
 ``constrain="scores"``, every answer the grammar allows is scored by the model's log-probability
 and the best is taken. Like the llama backend, the literal JSON prefix is pre-filled.
+``device``: ``cpu`` (the default), ``cuda``, or ``auto`` (cuda where torch sees a GPU).
 """
 
 from __future__ import annotations
@@ -26,25 +27,31 @@ from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.decision import Decision, DecisionRequest, ParseError, answer_grammar, parse_answer
 
 CONSTRAIN = ("auto", "outlines", "scores")
+DEVICES = ("cpu", "cuda", "auto")  # auto: cuda where torch sees a GPU, else cpu
 
 
 class TransformersBackend:
     """Greedy, deterministic decisions from a transformers causal LM."""
 
     name = "transformers"
-    options = ("model", "n_threads", "max_new_tokens", "constrain", "dtype")
+    options = ("model", "n_threads", "max_new_tokens", "constrain", "dtype", "device")
     overlaps = True  # decide() waits outside the GIL: worth a worker thread
 
     def __init__(self, model: str | Path | None = None, n_threads: int | None = None,
                  max_new_tokens: int = 24, constrain: str = "auto", dtype: str | None = None,
-                 grammar_dir: Path | None = None, style: str = "default") -> None:
+                 grammar_dir: Path | None = None, style: str = "default",
+                 device: str = "cpu") -> None:
         if constrain not in CONSTRAIN:
             raise BackendError(f"unknown constrain {constrain!r}; choose one of {', '.join(CONSTRAIN)}")
+        if device not in DEVICES:
+            raise BackendError(f"unknown device {device!r}; choose one of {', '.join(DEVICES)}")
         # before the first import of huggingface_hub: it reads these once
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+        import torch  # a dependency of the package; transformers is the extra
+
+        self.device = pick_device(torch, device)
         try:
-            import torch
             import transformers
         except ImportError:
             raise BackendError("the transformers backend needs transformers: "
@@ -71,6 +78,7 @@ class TransformersBackend:
                 where, **load, **({"dtype": getattr(torch, dtype)} if dtype else {}))
         except (OSError, ValueError) as e:
             raise BackendError(f"transformers could not load {path}: {str(e).splitlines()[0]}") from None
+        self.model.to(self.device)
         self.model.eval()
         if not getattr(self.tokenizer, "chat_template", None):
             raise BackendError(f"{path} has no chat template; use an instruct model")
@@ -122,6 +130,7 @@ class TransformersBackend:
         prompt = self.tokenizer.apply_chat_template(messages, tokenize=False,
                                                     add_generation_prompt=True) + answer.prefill
         ids = self.tokenizer(prompt, return_tensors="pt", add_special_tokens=False)["input_ids"]
+        ids = ids.to(self.device)
         with self._lock:
             self.stats["calls"] += 1
             self.stats["prompt_tokens"] += int(ids.shape[1])
@@ -153,7 +162,8 @@ class TransformersBackend:
             return {}
         key = prompt[:end]
         if key not in self._prefixes:
-            head = self.tokenizer(key, return_tensors="pt", add_special_tokens=False)["input_ids"]
+            head = self.tokenizer(key, return_tensors="pt",
+                                  add_special_tokens=False)["input_ids"].to(self.device)
             n = int(head.shape[1]) - 1  # the last token may merge with what follows
             with self._torch.no_grad():
                 out = self.model(input_ids=head[:, :n], use_cache=True)
@@ -198,7 +208,8 @@ class TransformersBackend:
                 if len(toks) > 1:
                     # a copy: the prompt's cache is reused by every candidate
                     more = {self._cache_arg: copy.deepcopy(cache)}
-                    step = self.model(input_ids=torch.tensor([toks[:-1]]), use_cache=True, **more)
+                    step = self.model(input_ids=torch.tensor([toks[:-1]], device=self.device),
+                                      use_cache=True, **more)
                     logp = torch.log_softmax(step.logits[0].float(), -1)
                     lp += float(sum(logp[i, t] for i, t in enumerate(toks[1:])))
                 action = re.match(r"[A-Z_]+", cand)
@@ -217,6 +228,19 @@ class _Answer:
     rules: dict[str, Any]
     processor: Any = None
     candidates: list[str] | None = None
+
+
+def pick_device(torch: Any, device: str) -> str:
+    """``cpu``, ``cuda`` or ``auto`` (a GPU where torch sees one) as the torch device to use."""
+    has_cuda = bool(torch.cuda.is_available())
+    if device == "cuda" and not has_cuda:
+        built = torch.version.cuda
+        why = (f"torch {torch.__version__} is built for CUDA {built} but sees no GPU" if built
+               else f"torch {torch.__version__} is built without CUDA")
+        raise BackendError(f"device 'cuda' asked for, but {why}; use device cpu or auto")
+    if device == "auto":
+        return "cuda" if has_cuda else "cpu"
+    return device
 
 
 def _missing(module: str) -> bool:

@@ -11,6 +11,8 @@ from offline_llmrl.cli.app import app
 from offline_llmrl.cli.options import (
     BaseUrlOpt,
     CliError,
+    DeviceOpt,
+    GpuLayersOpt,
     ModelOpt,
     NCtxOpt,
     ThreadsOpt,
@@ -33,6 +35,8 @@ def judge(
     base_url: str = BaseUrlOpt,
     threads: int = ThreadsOpt,
     n_ctx: int = NCtxOpt,
+    gpu_layers: int = GpuLayersOpt,
+    device: str = DeviceOpt,
     as_json: bool = typer.Option(False, "--json", help="one JSON object with every verdict"),
 ) -> None:
     """The judge's Yes/No on episodes of a trained agent, with the episode text it read."""
@@ -44,7 +48,8 @@ def judge(
     if backend is not None and backend not in JUDGES:
         raise CliError(f"unknown judge --backend {backend!r}; choose one of {', '.join(JUDGES)}")
     verdicts = judge_run(run, episodes, seed, backend=backend, objective=objective,
-                         backend_options=backend_options(model, threads, n_ctx, base_url=base_url))
+                         backend_options=backend_options(model, threads, n_ctx, base_url=base_url,
+                                                         gpu_layers=gpu_layers, device=device))
     rate = yes_rate(verdicts)
     if as_json:
         typer.echo(json.dumps({"run": str(run), "yes_rate": rate, "verdicts": verdicts}))

@@ -9,6 +9,7 @@ import typer
 import yaml
 
 from offline_llmrl.backends.base import ON_ERROR
+from offline_llmrl.backends.transformers_hf import DEVICES
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.scene import Scene
 
@@ -53,17 +54,23 @@ def scene_at(env_id: str, seed: int, steps: int, config: dict[str, Any]) -> Scen
 def backend_options(model: Path | str | None = None, threads: int | None = None,
                     n_ctx: int | None = None, adapter: str | None = None,
                     base_url: str | None = None, on_error: str | None = None,
-                    n_batch: int | None = None, reasoning_tokens: int | None = None
+                    n_batch: int | None = None, reasoning_tokens: int | None = None, *,
+                    gpu_layers: int | None = None, device: str | None = None
                     ) -> dict[str, Any]:
     """The backend options given on the command line; the backend checks that it takes them."""
     if reasoning_tokens is not None and reasoning_tokens < 0:
         raise CliError(f"--reasoning-tokens must be >= 0, got {reasoning_tokens}")
+    if gpu_layers is not None and gpu_layers < -1:
+        raise CliError(f"--gpu-layers is a number of layers >= 0, or -1 for all; got {gpu_layers}")
+    if device is not None and device not in DEVICES:
+        raise CliError(f"unknown --device {device!r}; choose one of {', '.join(DEVICES)}")
     if on_error is not None and on_error not in ON_ERROR:
         raise CliError(f"unknown --on-llm-error {on_error!r}; choose one of {', '.join(ON_ERROR)}")
     given = {"model": str(model) if model is not None else None, "n_threads": threads or None,
              "n_ctx": n_ctx or None, "adapter": adapter, "base_url": base_url,
              "on_error": on_error, "n_batch": n_batch or None,
-             "reasoning_tokens": reasoning_tokens or None}
+             "reasoning_tokens": reasoning_tokens or None, "n_gpu_layers": gpu_layers,
+             "device": device}
     return {k: v for k, v in given.items() if v is not None}
 
 
@@ -95,6 +102,11 @@ NCtxOpt = typer.Option(None, help="context size for llama")
 NBatchOpt = typer.Option(None, "--n-batch", help="llama: prompt tokens evaluated per batch")
 ReasonOpt = typer.Option(None, "--reasoning-tokens",
                          help="llama: free reasoning of at most N tokens before the answer (0: off)")
+GpuLayersOpt = typer.Option(None, "--gpu-layers",
+                            help="llama: layers on the GPU (-1: all; 0, the default: none); needs "
+                            "a CUDA build (OFFLINE_LLMRL_CUDA=1 bash scripts/setup.sh), a CPU "
+                            "build ignores it")
+DeviceOpt = typer.Option(None, "--device", help="transformers: cpu (default) | cuda | auto")
 OnErrorOpt = typer.Option(None, help="openai: fallback | zero | fail after retries")
 SceneOpt = typer.Option(None, "--scene", help="scene text: paper | compact (default: the variant's)")
 PromptOpt = typer.Option(None, help="prompt variant name or folder (default: `default`; "

@@ -14,7 +14,9 @@ from offline_llmrl.cli.options import (
     BaseUrlOpt,
     CliError,
     ConfigOpt,
+    DeviceOpt,
     EnvOpt,
+    GpuLayersOpt,
     JsonOpt,
     ModelOpt,
     NBatchOpt,
@@ -80,6 +82,8 @@ def ask(
     scene: str = SceneOpt,
     n_batch: int = NBatchOpt,
     reasoning_tokens: int = ReasonOpt,
+    gpu_layers: int = GpuLayersOpt,
+    device: str = DeviceOpt,
     as_json: bool = JsonOpt,
 ):
     """Ask a backend for its decision on one scene."""
@@ -94,7 +98,8 @@ def ask(
     snap = scene_at(env, seed, steps, read_yaml(config))
     b = make_backend(backend, style=template.style,
                      **backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
-                                       n_batch, reasoning_tokens))
+                                       n_batch, reasoning_tokens, gpu_layers=gpu_layers,
+                                       device=device))
     if not no_cache and backend in LLM_BACKENDS:
         b = CachedBackend(b, DecisionCache(cache_path()))
     d = b.decide(template.render(snap, None, check_mode(mode)))
@@ -143,6 +148,8 @@ def train(
     scene: str = SceneOpt,
     n_batch: int = NBatchOpt,
     reasoning_tokens: int = ReasonOpt,
+    gpu_layers: int = GpuLayersOpt,
+    device: str = DeviceOpt,
     llm_budget: float = typer.Option(None, "--llm-budget",
                                      help="share of steps that may call the model (0-1]; a "
                                      "reward student answers the rest (default: 0.05 for model "
@@ -194,7 +201,8 @@ def train(
                     "budget": llm_budget, "warmup_labels": warmup_labels,
                     "student": str(reward_student) if reward_student is not None else None,
                     "options": backend_options(model, threads, n_ctx, adapter, base_url,
-                                               on_llm_error, n_batch, reasoning_tokens)},
+                                               on_llm_error, n_batch, reasoning_tokens,
+                                               gpu_layers=gpu_layers, device=device)},
         }
         given["llm"] = {k: v for k, v in given["llm"].items() if v is not None}
         cfg = TrainConfig.from_dict({k: v for k, v in given.items() if v is not None})
@@ -264,6 +272,8 @@ def probe(
     seed: int = 0,
     threads: int = ThreadsOpt,
     scene: str = SceneOpt,
+    gpu_layers: int = GpuLayersOpt,
+    device: str = DeviceOpt,
     as_json: bool = JsonOpt,
 ):
     """How good are a backend's decisions? Agreement with the rules backend on varied states."""
@@ -276,7 +286,8 @@ def probe(
     non_negative(seed, "--seed")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
     b = make_backend(backend, style=template.style,
-                     **backend_options(model, threads, None, adapter, base_url))
+                     **backend_options(model, threads, None, adapter, base_url,
+                                       gpu_layers=gpu_layers, device=device))
     res = run_probe(b, sample_states(states, seed), template)
     if as_json:
         typer.echo(json.dumps(res))
