@@ -2,6 +2,8 @@
 # Idempotent set-up: .venv with the package and its extras, llama-cpp-python built once with
 # portable CPU flags (a native build crashes in ggml's AMX kernels on some Xeons) and reused
 # from a wheel cache, and the bundled model in models/.
+# OFFLINE_LLMRL_CUDA=1 (with nvcc on PATH) builds llama-cpp-python with CUDA instead, for
+# `--gpu-layers N`; that wheel has a cache folder of its own, so the two builds never mix.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -11,13 +13,33 @@ EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test}
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-mkdir -p "$WHEELS"
-if ! ls "$WHEELS"/llama_cpp_python-"$LLAMA_VERSION"-*.whl >/dev/null 2>&1; then
-  echo "building llama-cpp-python $LLAMA_VERSION (once; about 5 minutes on 2 cores)"
-  CMAKE_ARGS="-DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON" \
-  CMAKE_BUILD_PARALLEL_LEVEL="$(nproc)" \
-    .venv/bin/python -m pip wheel -q --no-deps "llama-cpp-python==$LLAMA_VERSION" -w "$WHEELS"
+BUILD=cpu LLAMA_WHEELS=$WHEELS
+CMAKE_FLAGS="-DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON"
+if [ "${OFFLINE_LLMRL_CUDA:-0}" = 1 ]; then
+  if command -v nvcc >/dev/null 2>&1; then
+    BUILD=cuda LLAMA_WHEELS=$WHEELS/cuda
+    CMAKE_FLAGS="$CMAKE_FLAGS -DGGML_CUDA=on"
+  else
+    echo "OFFLINE_LLMRL_CUDA=1, but nvcc is not on PATH: llama-cpp-python is built for the CPU" >&2
+  fi
 fi
-.venv/bin/python -m pip install -q --find-links "$WHEELS" -e ".[$EXTRAS]"
+mkdir -p "$LLAMA_WHEELS"
+llama_wheel() { ls "$LLAMA_WHEELS"/llama_cpp_python-"$LLAMA_VERSION"-*.whl 2>/dev/null | head -1; }
+if [ -z "$(llama_wheel)" ]; then
+  echo "building llama-cpp-python $LLAMA_VERSION for $BUILD (once; CPU: about 5 minutes on 2 cores)"
+  CMAKE_ARGS="$CMAKE_FLAGS" CMAKE_BUILD_PARALLEL_LEVEL="$(nproc)" \
+    .venv/bin/python -m pip wheel -q --no-deps "llama-cpp-python==$LLAMA_VERSION" -w "$LLAMA_WHEELS"
+fi
+.venv/bin/python -m pip install -q --find-links "$LLAMA_WHEELS" -e ".[$EXTRAS]"
+# the venv may hold the other build from an earlier set-up (same name and version): swap it
+LIB=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/llama_cpp/lib
+if [ -d "$LIB" ]; then
+  HAS=cpu
+  if ls "$LIB"/libggml-cuda* >/dev/null 2>&1; then HAS=cuda; fi
+  if [ "$HAS" != "$BUILD" ]; then
+    echo "replacing the $HAS build of llama-cpp-python by the $BUILD build"
+    .venv/bin/python -m pip install -q --no-deps --force-reinstall "$(llama_wheel)"
+  fi
+fi
 .venv/bin/offline-llmrl models fetch >/dev/null
 echo "set-up done: .venv/bin/offline-llmrl"
