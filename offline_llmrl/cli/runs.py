@@ -158,7 +158,13 @@ def train(
                                       help="states from random rollouts labelled before "
                                       "training (default: 0)"),
     reward_student: Path = typer.Option(None, "--reward-student",
-                                        help="start from this run folder's reward student"),
+                                        help="start from this run folder's reward student "
+                                        "(default: the one shipped for the model and prompt, "
+                                        "if any; fresh: an untrained one)"),
+    cold_start: str = typer.Option(None, "--cold-start",
+                                   help="what a step is paid while the reward student is "
+                                   "untrained: rules (the prompt's deterministic twin; default) "
+                                   "| none (no LLM term)"),
     checkpoint_every: int = typer.Option(None, help="steps between checkpoints (0: none; "
                                          "default: 5000)"),
     save_replay_buffer: bool = typer.Option(None, "--save-replay-buffer/--no-save-replay-buffer",
@@ -200,6 +206,7 @@ def train(
                     "scene": scene, "cache": not no_cache, "overlap": not no_overlap,
                     "budget": llm_budget, "warmup_labels": warmup_labels,
                     "student": str(reward_student) if reward_student is not None else None,
+                    "cold": cold_start,
                     "options": backend_options(model, threads, n_ctx, adapter, base_url,
                                                on_llm_error, n_batch, reasoning_tokens,
                                                gpu_layers=gpu_layers, device=device)},
