@@ -68,7 +68,8 @@ def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
     # 8-step episodes from two envs: at least 4 finished between them in 64 steps
     assert len(rows) >= 4 and [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
     if backend != "none":
-        answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student")) for r in rows]
+        answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student", "cold"))
+                    for r in rows]
         assert answered == [int(r["length"]) for r in rows]
         assert all(int(r["llm_invalid"]) == 0 for r in rows)
     if backend in ("llama", "transformers"):
