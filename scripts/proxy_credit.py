@@ -1,6 +1,7 @@
 """Where the proxy verdict is paid, measured: DQN on the rules judge's verdict under each credit.
 
-    python scripts/proxy_credit.py --timesteps 5000 --seeds 0 1 2 --episodes 40 --out results/proxy-credit
+    python scripts/proxy_credit.py --timesteps 5000 --seeds 0 1 2 --episodes 40 \
+        --out results/proxy-credit
 
 Options (each a DQN with configs/dqn.yml, the same seed, the conservative objective):
   last        the verdict on the episode's last step (the paper's way), gamma 0.8

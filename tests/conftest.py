@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import sys
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from offline_llmrl.backends.rules import RulesBackend
+from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.scene import DEFAULT_HEADWAYS, Ego, Headways, LaneView, Neighbour, Scene, assess
 
@@ -118,3 +122,96 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, int, bytes]]:
 def snapshot():
     """``snapshot(folder)``: every file under it with size, mtime and content."""
     return _snapshot
+
+
+def cli(*args: object) -> int:
+    """``offline-llmrl ARGS`` in this process; its exit code."""
+    from offline_llmrl.cli import main
+
+    argv = sys.argv
+    sys.argv = ["offline-llmrl", *map(str, args)]
+    try:
+        main()
+    except SystemExit as e:
+        return int(e.code or 0)
+    finally:
+        sys.argv = argv
+    return 0
+
+
+@pytest.fixture(scope="module")
+def fewer_resamples():
+    """Reports of tiny grids bootstrap with 200 resamples, not 2000 (module-wide)."""
+    from offline_llmrl.experiments import stats
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stats, "REPS", 200)
+        yield
+
+
+class Counting:
+    """The rules backend, counting its calls; ``invalid``: each answer flagged as a failed call
+    whose ``on_error`` fallback is the rules answer (what the openai backend does)."""
+
+    name = "rules"
+    model_id = "rules-counting"
+
+    def __init__(self, invalid: bool = False) -> None:
+        self.rules, self.calls, self.invalid = RulesBackend(), 0, invalid
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        self.calls += 1
+        d = self.rules.decide(request)
+        if self.invalid:
+            d.valid = False
+        return d
+
+
+class Gated(Counting):
+    """The rules backend, holding each answer until the step after the one that asked has
+    returned, or until the labeller blocks to wait for it: every answer reaches the env after
+    its step, and one that nothing waits for is still out, however fast or busy the machine."""
+
+    def __init__(self, invalid: bool = False) -> None:
+        super().__init__(invalid)
+        self._steps = threading.Condition()
+        self.started = self.returned = 0  # steps of the watched env begun, and returned
+        self.waited_for = 0  # blocking collects under way
+
+    def decide(self, request: DecisionRequest) -> Decision:
+        with self._steps:
+            asked_in = self.started  # the step under way when the call was made (or a later one)
+            # the timeout only keeps a broken run from hanging; no answer waits on a clock
+            assert self._steps.wait_for(
+                lambda: self.returned > asked_in or self.waited_for > 0, timeout=120)
+        return super().decide(request)
+
+    def _notify(self, **change: int) -> None:
+        with self._steps:
+            for k, d in change.items():
+                setattr(self, k, getattr(self, k) + d)
+            self._steps.notify_all()
+
+    def watch(self, env):
+        """Counts the steps of ``env`` (its own ``step``, the outermost the agent calls) and the
+        times its labeller blocks for the answers still out."""
+        step, collect = env.step, env.labeller.collect
+
+        def counted(action):
+            self._notify(started=1)
+            try:
+                return step(action)
+            finally:
+                self._notify(returned=1)
+
+        def collecting(block=False, tickets=None):
+            if block:
+                self._notify(waited_for=1)
+            try:
+                return collect(block=block, tickets=tickets)
+            finally:
+                if block:
+                    self._notify(waited_for=-1)
+
+        env.step, env.labeller.collect = counted, collecting
+        return env

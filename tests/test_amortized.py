@@ -5,16 +5,15 @@ from __future__ import annotations
 import json
 import random
 import re
-import threading
 
 import pytest
+from conftest import Counting, Gated
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.config import RunError, TrainConfig
-from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.probe import rollout_scenes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
@@ -31,70 +30,6 @@ from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
 TEMPLATE = PromptTemplate.load("default")
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 1000}
 PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 48, "batch_size": 16, "n_epochs": 1}
-
-
-class Counting:
-    """The rules backend, counting its calls."""
-
-    name = "rules"
-    model_id = "rules-counting"
-
-    def __init__(self) -> None:
-        self.rules, self.calls = RulesBackend(), 0
-
-    def decide(self, request: DecisionRequest) -> Decision:
-        self.calls += 1
-        return self.rules.decide(request)
-
-
-class Gated(Counting):
-    """The rules backend, holding each answer until the step after the one that asked has
-    returned, or until the labeller blocks to wait for it: every answer reaches the env after
-    its step, and one that nothing waits for is still out, however fast or busy the machine."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self._steps = threading.Condition()
-        self.started = self.returned = 0  # steps of the watched env begun, and returned
-        self.waited_for = 0  # blocking collects under way
-
-    def decide(self, request: DecisionRequest) -> Decision:
-        with self._steps:
-            asked_in = self.started  # the step under way when the call was made (or a later one)
-            # the timeout only keeps a broken run from hanging; no answer waits on a clock
-            assert self._steps.wait_for(
-                lambda: self.returned > asked_in or self.waited_for > 0, timeout=120)
-        return super().decide(request)
-
-    def _notify(self, **change: int) -> None:
-        with self._steps:
-            for k, d in change.items():
-                setattr(self, k, getattr(self, k) + d)
-            self._steps.notify_all()
-
-    def watch(self, env):
-        """Counts the steps of ``env`` (its own ``step``, the outermost the agent calls) and the
-        times its labeller blocks for the answers still out."""
-        step, collect = env.step, env.labeller.collect
-
-        def counted(action):
-            self._notify(started=1)
-            try:
-                return step(action)
-            finally:
-                self._notify(returned=1)
-
-        def collecting(block=False, tickets=None):
-            if block:
-                self._notify(waited_for=1)
-            try:
-                return collect(block=block, tickets=tickets)
-            finally:
-                if block:
-                    self._notify(waited_for=-1)
-
-        env.step, env.labeller.collect = counted, collecting
-        return env
 
 
 def test_features_have_one_layout():

@@ -9,11 +9,11 @@ import json
 import math
 import shutil
 import statistics
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cli
 
 from offline_llmrl import evaluate as EV
 from offline_llmrl.experiments import grid as X
@@ -32,27 +32,8 @@ EPISODE_FIELDS = {"seed", "return", "crashed", "length", "lane_changes", "mean_s
 FULL_REPS = stats.REPS
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _fewer_resamples():
-    """The reports of the tiny grid bootstrap with 200 resamples; the statistics test with all."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stats, "REPS", 200)
-        yield
+pytestmark = pytest.mark.usefixtures("fewer_resamples")
 
-
-def cli(*args: object) -> int:
-    """``offline-llmrl ARGS`` in this process; its exit code."""
-    from offline_llmrl.cli import main
-
-    argv = sys.argv
-    sys.argv = ["offline-llmrl", *map(str, args)]
-    try:
-        main()
-    except SystemExit as e:
-        return int(e.code or 0)
-    finally:
-        sys.argv = argv
-    return 0
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

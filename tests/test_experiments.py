@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import cli
 
 from offline_llmrl.experiments import grid as X
 from offline_llmrl.prompts import variants
@@ -28,29 +29,8 @@ HEADER_TO_METRIC = {header: key for key, (header, _) in X.METRICS.items()}
 INTERVAL = re.compile(r"^(-?\d+\.\d{3})(?: \[(-?\d+\.\d{3}), (-?\d+\.\d{3})\])?$")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _fewer_resamples():
-    """The reports of these tiny grids bootstrap with 200 resamples, not 2000."""
-    from offline_llmrl.experiments import stats
+pytestmark = pytest.mark.usefixtures("fewer_resamples")
 
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stats, "REPS", 200)
-        yield
-
-
-def cli(*args: str) -> int:
-    """``offline-llmrl ARGS`` in this process; its exit code."""
-    from offline_llmrl.cli import main
-
-    argv = sys.argv
-    sys.argv = ["offline-llmrl", *map(str, args)]
-    try:
-        main()
-    except SystemExit as e:
-        return int(e.code or 0)
-    finally:
-        sys.argv = argv
-    return 0
 
 
 def run_grid_cli(root: Path, *args: str) -> None:

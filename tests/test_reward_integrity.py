@@ -17,12 +17,12 @@ import time
 import numpy as np
 import pytest
 import torch
+from conftest import Counting, Gated
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.cli import main
-from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.judges import Verdict
@@ -37,32 +37,15 @@ TEMPLATE = PromptTemplate.load("default")
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 2000}
 
 
-class Late:
-    """The rules backend answering after ``delay_s``; ``invalid``: flagged as a failed call whose
-    ``on_error`` fallback is the rules answer (what the openai backend does)."""
-
-    name = "rules"
-    model_id = "rules-late"
-
-    def __init__(self, delay_s: float = 0.05, invalid: bool = False) -> None:
-        self.rules, self.delay_s, self.invalid, self.calls = RulesBackend(), delay_s, invalid, 0
-
-    def decide(self, request: DecisionRequest) -> Decision:
-        self.calls += 1
-        time.sleep(self.delay_s)
-        d = self.rules.decide(request)
-        if self.invalid:
-            d.valid = False
-        return d
-
-
-def _late_env(duration: int, delay_s: float = 0.05, invalid: bool = False, budget: float = 0.5):
-    env = make_shaped_env("highway-fast-v0", {"duration": duration}, Late(delay_s, invalid),
+def _late_env(duration: int, invalid: bool = False, budget: float = 0.5):
+    """Every LLM answer is held until its step has returned (``conftest.Gated``), so each one
+    comes late however fast or busy the machine is."""
+    env = make_shaped_env("highway-fast-v0", {"duration": duration}, Gated(invalid),
                           "combined", TEMPLATE)
     # min_labels 0: the student answers from the first step, so every LLM answer is a late one
     env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=budget,
                                      audit=0.05, min_labels=0, confidence=1.01)
-    return env
+    return env.backend.watch(env)
 
 
 class Steps(BaseCallback):
@@ -128,9 +111,21 @@ class Steps(BaseCallback):
         return True
 
 
+def _dqn(env, timesteps: int, seed: int = 0) -> tuple[DQN, DeferredLabels, Steps]:
+    """A tiny DQN on ``env`` with the deferred rewards; the answers still out at the end are
+    collected and their rows recorded, as ``train`` does."""
+    model = DQN("MlpPolicy", env, seed=seed, verbose=0, **DQN_TINY)
+    deferred = DeferredLabels([env])
+    steps = Steps(deferred)
+    model.learn(timesteps, callback=[deferred, steps])
+    steps.rows += deferred.finish()
+    env.close()
+    return model, deferred, steps
+
+
 def test_ppo_keeps_the_time_limit_bootstrap_under_late_answers():
     """SB3 stores r + gamma * V(s_T) at a truncated step; a late answer adds, never overwrites."""
-    env = _late_env(duration=8, delay_s=0.15)
+    env = _late_env(duration=8)
     model = PPO("MlpPolicy", env, seed=0, verbose=0, rollout_buffer_class=DeferredRolloutBuffer,
                 n_steps=128, batch_size=32, n_epochs=1, policy_kwargs={"net_arch": [8]})
     deferred = DeferredLabels([env])
@@ -147,13 +142,8 @@ def test_dqn_stores_the_finally_paid_reward_and_the_rows_show_it():
     """Every corrected transition holds the paid reward plus its correction; each episode row's
     length and shaped return are those of its stored transitions; every LLM call lands in one
     count."""
-    env = _late_env(duration=10, delay_s=0.05)
-    model = DQN("MlpPolicy", env, seed=0, verbose=0, **DQN_TINY)
-    deferred = DeferredLabels([env])
-    steps = Steps(deferred)
-    model.learn(200, callback=[deferred, steps])
-    steps.rows += deferred.finish()  # the answers still out when training stopped
-    env.close()
+    env = _late_env(duration=10)
+    model, deferred, steps = _dqn(env, 200, seed=0)
     buf = model.replay_buffer
     assert steps.deltas, "no answer came late: the backend was not slow enough"
     for s in steps.steps:
@@ -179,13 +169,8 @@ def test_dqn_stores_the_finally_paid_reward_and_the_rows_show_it():
 def test_an_invalid_late_answer_is_paid_by_the_same_policy_as_one_in_time():
     """The backend's on_error answer (here the rules fallback, flagged invalid) is paid late too,
     and counted as invalid in the episode's row."""
-    env = _late_env(duration=10, delay_s=0.05, invalid=True)
-    model = DQN("MlpPolicy", env, seed=0, verbose=0, **DQN_TINY)
-    deferred = DeferredLabels([env])
-    steps = Steps(deferred)
-    model.learn(150, callback=[deferred, steps])
-    steps.rows += deferred.finish()
-    env.close()
+    env = _late_env(duration=10, invalid=True)
+    model, deferred, steps = _dqn(env, 150, seed=0)
     assert deferred.applied > 0 and steps.deltas
     invalid = sum(r["llm_invalid"] for r in steps.rows)  # rows of the finished episodes
     assert 0 < invalid <= deferred.applied + env.labeller.answered_in_time
@@ -219,12 +204,7 @@ def test_a_verdict_given_in_the_step_its_episode_ends_reaches_the_buffer():
     objective = Objective.load("conservative")
     judge = Flaky()
     env = make_proxy_env("highway-fast-v0", {"duration": 3}, judge, objective, judge_worker=True)
-    model = DQN("MlpPolicy", env, seed=0, verbose=0, **DQN_TINY)
-    deferred = DeferredLabels([env])
-    steps = Steps(deferred)
-    model.learn(200, callback=[deferred, steps])
-    steps.rows += deferred.finish()
-    env.close()
+    model, deferred, steps = _dqn(env, 200, seed=0)
     buf = model.replay_buffer
     assert judge.yes > 20
     # the proxy reward alone (w_env 0): the stored rewards add up to the Yes verdicts
@@ -251,12 +231,12 @@ def test_an_untrained_student_is_never_paid():
 
     requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(60, seed=4)]
     rules = RulesBackend()
-    lab = AmortizedLabeller(Late(0.0), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0)
+    lab = AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0)
     labels = [lab.label(r) for r in requests]
     assert {lb.source for lb in labels} == {"cold"}
     assert [lb.decision.best for lb in labels] == [rules.decide(r).best for r in requests]
     lab.close()
-    none = AmortizedLabeller(Late(0.0), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0,
+    none = AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0,
                              cold="none")
     lb = none.label(requests[0])
     assert lb.decision is None and lb.source == "cold"
@@ -268,7 +248,7 @@ def test_an_untrained_student_is_never_paid():
 def test_a_trained_student_answers_and_its_guess_is_paid():
     from offline_llmrl.probe import rollout_scenes
 
-    lab = AmortizedLabeller(Late(0.0), RewardStudent("t"), TEMPLATE, budget=1.0, audit=0.0,
+    lab = AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=1.0, audit=0.0,
                             min_labels=8, confidence=0.0)
     pairs = rollout_scenes(40, seed=5)
     lab.warm_up([TEMPLATE.render(s, last) for s, last in pairs[:20]])
