@@ -62,6 +62,14 @@ RANGES: dict[str, tuple[float | None, float | None, bool]] = {
 _YAML_NUMBER = "; YAML reads a number without a dot (1e9) as a string: write 1.0e+9"
 
 
+def _reads_as_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _in_range(env_id: str, key: str, value: Any) -> None:
     lo, hi, whole = RANGES[key]
     ok = (not whole or float(value).is_integer()) and (lo is None or value >= lo) \
@@ -86,7 +94,7 @@ def check_config(env_id: str, config: dict[str, Any]) -> None:
             raise EnvError(f"{env_id} has no config key {key!r}{hint}")
         want, got = _kind(defaults[key]), _kind(value)
         numeric = want == "a number" or (key in RANGES and defaults[key] is None)
-        if isinstance(value, str) and numeric:
+        if isinstance(value, str) and numeric and _reads_as_number(value):
             raise EnvError(f"{env_id} config {key}: expected a number (default "
                            f"{defaults[key]!r}), got the string {value!r}{_YAML_NUMBER}")
         if defaults[key] is not None and want and got != want:
