@@ -215,3 +215,20 @@ class Gated(Counting):
 
         env.step, env.labeller.collect = counted, collecting
         return env
+
+
+def cold_llama_config(tmp_path: Path, monkeypatch, hyperparams: dict, checkpoint_every: int = 0):
+    """A 120-step amortized DQN run's config on the bundled model, from an untrained student and
+    an empty decision cache; skips where llama-cpp-python or the model is missing."""
+    pytest.importorskip("llama_cpp")
+    from offline_llmrl.config import TrainConfig
+    from offline_llmrl.models import default_model_path
+
+    if not default_model_path().exists():
+        pytest.skip("bundled model missing (offline-llmrl models fetch)")
+    monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "cold.sqlite"))
+    return TrainConfig.from_dict({
+        "timesteps": 120, "hyperparams": hyperparams, "checkpoint_every": checkpoint_every,
+        "progress_bar": False, "env_config": {"duration": 10}, "reward": {"name": "combined"},
+        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
+                "student": "fresh"}})

@@ -7,7 +7,7 @@ import random
 import re
 
 import pytest
-from conftest import Counting, Gated
+from conftest import Counting, Gated, cold_llama_config
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -210,18 +210,9 @@ def test_a_student_of_another_prompt_is_refused(tmp_path):
 @pytest.mark.llama
 def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     """A real run on the bundled model: the student is saved, reported, and continued."""
-    pytest.importorskip("llama_cpp")
-    from offline_llmrl.models import default_model_path
     from offline_llmrl.train import train
 
-    if not default_model_path().exists():
-        pytest.skip("bundled model missing (offline-llmrl models fetch)")
-    monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "cold.sqlite"))
-    cfg = TrainConfig.from_dict({
-        "timesteps": 120, "hyperparams": DQN_TINY, "checkpoint_every": 0, "progress_bar": False,
-        "env_config": {"duration": 10}, "reward": {"name": "combined"},
-        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
-                "student": "fresh"}})
+    cfg = cold_llama_config(tmp_path, monkeypatch, DQN_TINY)
     run = tmp_path / "run"
     summary = train(cfg, run, argv=["test"])
     st = summary["reward_student"]

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from conftest import Counting, Gated
+from conftest import Counting, Gated, cold_llama_config
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -310,19 +310,9 @@ def test_a_killed_amortized_run_resumes_its_student_and_counters_from_the_checkp
                                                                                    monkeypatch):
     """Killed with kill -9 (no model.zip, no student saved at the end): the checkpoint holds the
     student and its counters, so the resumed run's budget and summary count the whole run."""
-    pytest.importorskip("llama_cpp")
-    from offline_llmrl.config import TrainConfig
-    from offline_llmrl.models import default_model_path
     from offline_llmrl.train import train
 
-    if not default_model_path().exists():
-        pytest.skip("bundled model missing (offline-llmrl models fetch)")
-    monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "cold.sqlite"))
-    cfg = TrainConfig.from_dict({
-        "timesteps": 120, "hyperparams": DQN_TINY, "checkpoint_every": 50, "progress_bar": False,
-        "env_config": {"duration": 10}, "reward": {"name": "combined"},
-        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
-                "student": "fresh"}})
+    cfg = cold_llama_config(tmp_path, monkeypatch, DQN_TINY, checkpoint_every=50)
     run = tmp_path / "run"
     train(cfg, run, argv=["test"])
     ck = run / "checkpoints"
