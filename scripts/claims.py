@@ -3,10 +3,15 @@
     python scripts/claims.py --rq1 results/reported/rq1-5seed [--rq2 DIR] [--rq3 DIR]
 
 Reads every run's ``eval.json`` (50 held-out episodes each, every episode kept) under
-``<grid>/cells/`` and decides each claim from rliable's 95 % stratified bootstrap intervals
-(``offline_llmrl.experiments.stats``): *reproduced* when the interval of the difference lies on
-the paper's side, *reversed* when it lies on the other side, *not reproduced* when it covers no
-difference. A grid that is not given is listed as not measured, with the command that runs it.
+``<grid>/cells/`` and decides each claim from the 95 % bootstrap interval of the difference
+between the two cells (``offline_llmrl.experiments.stats``; percentiles expanded for few
+runs): the IQM of the runs' returns, each cell's runs resampled on their own; a collision
+rate or lane-change count over runs x episodes, runs drawn and then episodes within each
+drawn run. *Reproduced* only when that
+interval excludes zero on the paper's side, *reversed* when it excludes zero on the other
+side, *not reproduced* when it covers zero; P(improvement) is printed beside it. A cell whose
+runs were evaluated differently (episodes, first seed) is refused, naming the runs. A grid
+that is not given is listed as not measured, with the command that runs it.
 """
 
 from __future__ import annotations
@@ -14,118 +19,157 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.experiments.stats import (  # noqa: E402
-    Interval,
+    REPS,
+    Comparison,
+    StatsError,
+    check_protocol,
+    compare_rates,
+    compare_scores,
     format_interval,
     iqm_and_mean,
-    probability_of_improvement,
+    iqm_note,
     rate,
 )
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "reported" / "CLAIMS.md"
+Runs = Mapping[str, Mapping[str, Any]]  # run name -> its eval.json
 
 
-def load_cells(grid: Path) -> dict[str, list[dict]]:
-    """cell -> the eval.json of each of its seeds, in seed order."""
-    cells: dict[str, list[tuple[int, dict]]] = {}
+def load_cells(grid: Path) -> dict[str, dict[str, dict]]:
+    """cell -> {run folder name: its eval.json}, in seed order."""
+    cells: dict[str, list[tuple[int, str, dict]]] = {}
     for ev_file in sorted((grid / "cells").glob("*/eval.json")):
         cell, _, seed = ev_file.parent.name.rpartition("__seed")
-        cells.setdefault(cell, []).append((int(seed), json.loads(ev_file.read_text())))
-    return {c: [ev for _, ev in sorted(v, key=lambda t: t[0])] for c, v in cells.items()}
+        cells.setdefault(cell, []).append((int(seed), ev_file.parent.name,
+                                           json.loads(ev_file.read_text())))
+    return {c: {name: ev for _, name, ev in sorted(v, key=lambda t: t[0])}
+            for c, v in cells.items()}
 
 
-def per_episode(evs: list[dict], key: str) -> list[list[float]]:
-    return [[float(r[key]) for r in ev["per_episode"]] for ev in evs]
+def protocol(cells: Mapping[str, Runs]) -> tuple[int, int]:
+    """The (episodes, first seed) every run of these cells was evaluated with; a cell, or the
+    cells together, mixing protocols is a ``StatsError`` naming the runs."""
+    for cell, runs in cells.items():
+        check_protocol(runs, what=f"cell {cell}")
+    every = {name: ev for runs in cells.values() for name, ev in runs.items()}
+    check_protocol(every, what="the cells compared")
+    first = next(iter(every.values()))
+    return int(first["episodes"]), int(first["eval_seed"])
 
 
-def better(p: Interval | None) -> str:
-    """The verdict of a probability of improvement: above 0.5 with its whole interval, below it,
-    or neither."""
-    if p is None:
-        return "not measured"
-    if p.low > 0.5:
-        return "reproduced"
-    if p.high < 0.5:
-        return "reversed"
-    return "not reproduced (the interval covers 0.5)"
+def per_episode(runs: Runs, key: str) -> list[list[float]]:
+    return [[float(r[key]) for r in ev["per_episode"]] for ev in runs.values()]
 
 
-def fewer(x: Interval, y: Interval) -> str:
-    """x below y with no overlap of the intervals: reproduced; above: reversed."""
-    if x.high < y.low:
-        return "reproduced"
-    if x.low > y.high:
-        return "reversed"
-    return "not reproduced (the intervals overlap)"
+def returns(runs: Runs) -> list[float]:
+    return [float(ev["mean_env_reward"]) for ev in runs.values()]
 
 
-def rq1_rows(grid: Path) -> list[str]:
+def compare(x: Runs, y: Runs, key: str | None, side: str, reps: int | None = None) -> Comparison:
+    """X against Y on the claim that X is ``side`` of Y: the IQM of the runs' mean returns
+    (``key`` None), or the rate of a per-episode figure over runs x episodes (``key``)."""
+    protocol({"x": x, "y": y})
+    if key is None:
+        out = compare_scores(returns(x), returns(y), side, reps)
+    else:
+        out = compare_rates(per_episode(x, key), per_episode(y, key), side, reps,
+                            names=(list(x), list(y)))
+    assert out is not None
+    return out
+
+
+def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
     cells = load_cells(grid)
-    llm, dqn = cells.get("dqn-llm", []), cells.get("dqn-env", [])
+    episodes, seed = protocol(cells)
+    llm, dqn = cells.get("dqn-llm", {}), cells.get("dqn-env", {})
     spec = yaml.safe_load((grid / "grid.yml").read_text())
     n = {c: len(v) for c, v in cells.items()}
     lines = [f"Grid `{grid.as_posix()}` ({spec.get('title', '')}): "
-             + ", ".join(f"{c} {k} seeds" for c, k in n.items())
-             + f", {llm[0]['episodes'] if llm else '?'} evaluation episodes per run from seed "
-             f"{llm[0].get('eval_seed', '?') if llm else '?'}.", ""]
-    score = {c: [ev["mean_env_reward"] for ev in v] for c, v in cells.items()}
-    lines += ["| agent | seeds | return IQM | return mean | collision rate | lane changes / ep |",
+             + ", ".join(f"{c} {k} runs" for c, k in n.items())
+             + f", {episodes} evaluation episodes per run from seed {seed}; "
+             + iqm_note(list(n.values())) + ".", ""]
+    if n and min(n.values()) < 5:
+        lines += [f"With {min(n.values())} runs a cell, the interval of a difference spans almost "
+                  "every resample (the expanded percentile), and *reproduced* on the return "
+                  "means that every run of X beats every run of Y, which two cells of one "
+                  "distribution do by chance once in 20 at 3 runs against 3. A verdict at the "
+                  "95 % level needs about 10 runs a cell.", ""]
+    lines += ["| agent | runs | return IQM | return mean | collision rate | lane changes / ep |",
               "| --- | --- | --- | --- | --- | --- |"]
     for c in ("dqn-env", "ppo-env", "dqn-llm"):
         if c not in cells:
             continue
-        iqm, mean = iqm_and_mean(score[c]) or (None, None)
-        coll = rate(per_episode(cells[c], "crashed"))
-        lanes = rate(per_episode(cells[c], "lane_changes"))
+        iqm, mean = iqm_and_mean(returns(cells[c]), reps) or (None, None)
+        coll = rate(per_episode(cells[c], "crashed"), reps, names=list(cells[c]))
+        lanes = rate(per_episode(cells[c], "lane_changes"), reps, names=list(cells[c]))
         lines.append(f"| {c} | {n[c]} | {format_interval(iqm, 2)} | {format_interval(mean, 2)} | "
                      f"{format_interval(coll)} | {format_interval(lanes, 2)} |")
     lines.append("")
-    claims = []
+    claims: list[tuple[str, str, Comparison]] = []
     for ref in ("dqn-env", "ppo-env"):
         if llm and ref in cells:
-            p = probability_of_improvement(score["dqn-llm"], score[ref])
             claims.append((f"RQ1: the combined LLM reward gives a higher evaluation return than "
                            f"{ref.upper().replace('-ENV', '')} on the env reward",
-                           f"P(dqn-llm > {ref}) = {format_interval(p)}", better(p)))
+                           f"dqn-llm - {ref}", compare(llm, cells[ref], None, "higher", reps)))
     if llm and dqn:
-        x = rate(per_episode(llm, "lane_changes"))
-        y = rate(per_episode(dqn, "lane_changes"))
         claims.append(("More human-like: the LLM-shaped DQN changes lanes less than the env DQN",
-                       f"lane changes / episode {format_interval(x, 2)} against "
-                       f"{format_interval(y, 2)}", fewer(x, y)))
-        x = rate(per_episode(llm, "crashed"))
-        y = rate(per_episode(dqn, "crashed"))
+                       "dqn-llm - dqn-env", compare(llm, dqn, "lane_changes", "lower", reps)))
         claims.append(("Safety-aware: the LLM-shaped DQN crashes less often than the env DQN",
-                       f"collision rate {format_interval(x)} against {format_interval(y)}",
-                       fewer(x, y)))
-    lines += ["| claim | our figure (95 % interval) | verdict |", "| --- | --- | --- |"]
-    lines += [f"| {c} | {f} | **{v}** |" for c, f, v in claims]
+                       "dqn-llm - dqn-env", compare(llm, dqn, "crashed", "lower", reps)))
+    lines += ["| claim | X - Y | difference (95 % interval) | P(improvement) | verdict |",
+              "| --- | --- | --- | --- | --- |"]
+    for text, pair, cmp in claims:
+        sign = ">" if cmp.side == "higher" else "<"
+        digits = 3 if cmp.what == "rate" else 2
+        lines.append(f"| {text} | {pair} | {cmp.what} {format_interval(cmp.difference, digits)} | "
+                     f"P(X {sign} Y) = {format_interval(cmp.improvement)} | **{cmp.verdict}** |")
     return lines
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rq1", type=Path, required=True)
     ap.add_argument("--rq2", type=Path)
     ap.add_argument("--rq3", type=Path)
     ap.add_argument("--out", type=Path, default=OUT)
-    args = ap.parse_args()
+    ap.add_argument("--reps", type=int, default=REPS, help="bootstrap resamples")
+    args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1]
-    rq1 = args.rq1.resolve().relative_to(root) if args.rq1.is_absolute() else args.rq1
+    rq1 = args.rq1
+    if rq1.is_absolute() and rq1.resolve().is_relative_to(root):
+        rq1 = rq1.resolve().relative_to(root)
     text = ["# The paper's claims, point by point", "",
-            "Made by `python scripts/claims.py " + " ".join(sys.argv[1:]) + "` from the committed "
-            "runs' `eval.json` files. Intervals: 95 % stratified bootstrap (rliable, 2000 "
-            "samples, fixed seed); a collision rate or lane-change count resamples the episodes "
-            "and the runs. Verdicts: *reproduced* where the whole interval lies on the paper's "
-            "side, *reversed* where it lies on the other, *not reproduced* where it covers no "
-            "difference.", "", "## RQ1 and behaviour (bundled model, amortized, 20k steps)", ""]
-    text += rq1_rows(rq1)
+            "Made by `python scripts/claims.py " + " ".join(sys.argv[1:] if argv is None else argv)
+            + "` from the committed runs' `eval.json` files. Each verdict comes from the 95 % "
+            f"percentile bootstrap interval ({args.reps} resamples, fixed seed) of the difference "
+            "X - Y between the two cells, each cell resampled on its own, its percentiles expanded "
+            "for few runs (Hesterberg's expanded percentile interval: at 10 runs the 0.9th and "
+            "99.1st, at 3 the whole range): for the return, the "
+            "IQM of the runs' mean returns over resampled runs; for a collision rate or "
+            "lane-change count, the rate over all episodes of all runs, resampling runs and "
+            "then episodes within each drawn run (so the spread between seeds is in the "
+            "interval). *Reproduced* only where that interval excludes zero on the paper's "
+            "side, *reversed* where it excludes zero on the other side, *not reproduced* where "
+            "it covers zero. P(improvement), the probability that a run of X is on the paper's "
+            "side of a run of Y, is printed beside it; with 3 runs against 3 it can take only "
+            "a few values, and its interval may have no width. The table's intervals: the plain "
+            "95 % percentile bootstrap of one cell (rliable's over runs for the return; runs, "
+            "then episodes within them, for the rates).", "",
+            "## RQ1 and behaviour (bundled model, amortized, 20k steps)", ""]
+    try:
+        text += rq1_rows(rq1, args.reps)
+    except StatsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     text += ["", "## RQ2 and RQ3", ""]
     for name, grid, what in (("rq2", args.rq2, "absolute against next-best, and the LLM weight "
                               "c of the combined reward (equal weights best)"),
@@ -139,7 +183,8 @@ def main() -> None:
             text.append(f"- **{name.upper()}**: see `{grid}`.")
     args.out.write_text("\n".join(text) + "\n")
     print(args.out.read_text())
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

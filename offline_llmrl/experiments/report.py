@@ -145,7 +145,8 @@ class Estimates:
         if metric == "collision_rate":
             matrix = self.crashes(cell)
             if matrix is not None:
-                return self._once((cell, metric), lambda: stats.rate(matrix))
+                names = [r["run"] for r in self.rows.get(cell, [])]
+                return self._once((cell, metric), lambda: stats.rate(matrix, names=names))
         return self._once((cell, metric), lambda: stats.mean(self.values(cell, metric)))
 
     def iqm(self, cell: str) -> stats.Interval | None:
@@ -232,6 +233,8 @@ def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
     fewer = [c for c in grid.cells if len(c.seeds(grid.seeds)) < len(grid.seeds)]
     counts = "/".join(sorted({str(len(c.seeds(grid.seeds))) for c in fewer}))
     screens = f"; {len(fewer)} screening cells on their first {counts} seed(s)" if fewer else ""
+    runs = [n for n in (sum(r["cell"] == c.name for r in rows) for c in grid.cells) if n]
+    iqm = (f"{RETURN_IQM}: " + stats.iqm_note(runs)) if runs else f"{RETURN_IQM}: no finished run"
     return (f"{len(rows)} of {total} runs finished ({len(grid.cells)} cells x seeds "
             f"{', '.join(map(str, grid.seeds))}{screens}); {'/'.join(map(str, steps))} training steps; "
             f"backends {', '.join(backends)}; evaluation: {grid.episodes} episodes per run on the "
@@ -239,10 +242,11 @@ def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
             f"training run resets with them). Cells show the estimate over runs with its "
             f"{stats.CONFIDENCE:.0%} stratified bootstrap interval (rliable, {stats.REPS} "
             f"resamples), value [low, high]: the mean over runs; {RETURN_IQM}: the interquartile "
-            f"mean of the runs' mean returns; collision rate: over all episodes of all runs; "
+            f"mean of the runs' mean returns; collision rate: over all episodes of all runs, "
+            f"resampling runs and then episodes within each drawn run; "
             f"{poi_header(grid)}: the probability that a run of the cell returns more than a "
             f"run of the reference cell {grid.reference_cell.name} (0.5: no difference). "
-            f"One run: the value alone.")
+            f"One run: the value alone. {iqm}.")
 
 
 def write_markdown(grid: Grid, rows: list[dict[str, Any]], est: Estimates, path: Path) -> None:

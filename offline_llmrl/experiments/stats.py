@@ -1,29 +1,51 @@
-"""Interval estimates for a grid's cells, from rliable (Agarwal et al., "Deep RL at the Edge of
-the Statistical Precipice", 2021): point estimates with 95 % stratified bootstrap intervals.
+"""Interval estimates for a grid's cells, and verdicts from the difference between two cells.
+
+Point estimates with 95 % percentile bootstrap intervals, stratified by cell (each cell's runs
+are resampled on their own), as in rliable (Agarwal et al., "Deep RL at the Edge of the
+Statistical Precipice", 2021):
 
 - ``iqm_and_mean``: the interquartile mean and the mean of per-run scores (one score per seed,
-  e.g. the run's mean evaluation return), resampling the runs.
-- ``rate``: the mean of a runs x episodes matrix (e.g. 0/1 crashes), resampling the episodes
-  and, within each episode, the runs (rliable's task bootstrap): with one run it is still an
-  interval over the episodes.
-- ``probability_of_improvement``: P(a run of X scores higher than a run of Y) (Mann-Whitney),
-  X's and Y's runs resampled independently.
+  e.g. the run's mean evaluation return), resampling the runs (rliable). A quarter of fewer
+  than 4 runs is no run: there the IQM trims nothing and is the mean (``iqm_trims``).
+- ``rate``: the mean of a runs x episodes matrix (e.g. 0/1 crashes, lane changes), with a
+  two-level bootstrap: draw runs, then episodes within each drawn run. The seeds' spread is in
+  the interval: three runs that crash in 100 %, 0 % and 50 % of their episodes get about
+  [0, 1]. With one run it is an interval over its episodes. Runs of unequal episode counts are
+  refused (``StatsError``), never cut to the shortest.
+- ``probability_of_improvement``: P(a run of X scores higher than a run of Y) (Mann-Whitney,
+  ties half), X's and Y's runs resampled independently. With 3 runs against 3 it takes few
+  values and its interval can have no width: a verdict never rests on it alone.
+- ``compare_scores`` / ``compare_rates``: the interval of the difference X - Y between two
+  cells (the IQM of per-run scores, or the rate over runs x episodes, each cell resampled on
+  its own), P(improvement) beside it, and the ``Comparison.verdict``: *reproduced* only where
+  that interval excludes zero on the side the claim names.
+- ``check_protocol``: refuses a cell whose runs were evaluated differently (episodes, first
+  seed, episode records), naming the runs.
 
-Every estimate uses ``REPS`` bootstrap samples drawn from a fixed ``SEED``, so a report
-rebuilt from the same runs prints the same intervals.
+Every estimate uses ``REPS`` bootstrap samples (or ``reps``) drawn from a fixed ``SEED``, so a
+report rebuilt from the same runs prints the same intervals.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from offline_llmrl.errors import OfflineLLMRLError
 
 CONFIDENCE = 0.95
 REPS = 2000
 SEED = 0
+EXPAND = True  # the interval of a difference: the expanded percentile (``expanded_tail``)
+SIDES = ("higher", "lower")  # what a claim says of X against Y
+
+
+class StatsError(OfflineLLMRLError):
+    """Runs that cannot be pooled into one estimate: mixed protocols or episode counts."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +74,25 @@ def format_interval(iv: Interval | None, digits: int = 3) -> str:
     return f"{iv.value:.{digits}f} [{iv.low:.{digits}f}, {iv.high:.{digits}f}]"
 
 
+def iqm_trims(runs: int) -> int:
+    """How many runs the IQM drops at each end: a quarter, rounded down (0 below 4 runs)."""
+    return int(0.25 * runs)
+
+
+def iqm_note(runs: Sequence[int]) -> str:
+    """One sentence on what the IQM of cells with these run counts is."""
+    few = sorted({n for n in runs if iqm_trims(n) == 0})
+    many = sorted({n for n in runs if iqm_trims(n) > 0})
+    parts = []
+    if few:
+        parts.append(f"with {'/'.join(map(str, few))} run(s) a cell's IQM trims nothing and is "
+                     "the mean of its runs (a quarter of fewer than 4 runs is no run)")
+    if many:
+        parts.append("with " + ", ".join(f"{n} runs it drops the {iqm_trims(n)} lowest and "
+                                         f"{iqm_trims(n)} highest" for n in many))
+    return "; ".join(parts)
+
+
 @contextmanager
 def _seeded() -> Iterator[None]:
     """rliable's stratified bootstrap draws its indices from NumPy's global generator: seed it
@@ -64,14 +105,17 @@ def _seeded() -> Iterator[None]:
         np.random.set_state(state)
 
 
+def _reps(reps: int | None) -> int:
+    return int(REPS if reps is None else reps)
+
+
 def _estimate(scores: np.ndarray | list[np.ndarray], func: Callable[..., np.ndarray],
-              task_bootstrap: bool = False) -> tuple[np.ndarray, np.ndarray]:
+              reps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     from rliable import library
 
     with _seeded():
         point, ci = library.get_interval_estimates(
-            {"x": scores}, func, reps=REPS, confidence_interval_size=CONFIDENCE,
-            task_bootstrap=task_bootstrap)
+            {"x": scores}, func, reps=_reps(reps), confidence_interval_size=CONFIDENCE)
     return np.atleast_1d(point["x"]), np.asarray(ci["x"]).reshape(2, -1)
 
 
@@ -84,7 +128,30 @@ def _interval(point: np.ndarray, ci: np.ndarray, i: int, n: int) -> Interval:
     return Interval(float(point[i]), float(ci[0, i]), float(ci[1, i]), n)
 
 
-def iqm_and_mean(values: Sequence[float]) -> tuple[Interval, Interval] | None:
+def expanded_tail(runs: int) -> float:
+    """The tail share each end of the expanded percentile interval (Hesterberg 2015): the
+    percentile bootstrap of a mean of ``runs`` samples is too narrow by about
+    sqrt((runs - 1) / runs) and by t against normal quantiles, so take the percentiles at
+    Phi(-sqrt(runs / (runs - 1)) t_{runs-1}) instead of (1 - CONFIDENCE) / 2. 2.5 % for many
+    runs, 0.9 % at 10, 0.00001 % (the whole bootstrap range) at 3."""
+    from scipy import stats as sp
+
+    alpha = (1 - CONFIDENCE) / 2
+    if runs < 2:
+        return alpha
+    t = sp.t.ppf(1 - alpha, runs - 1)
+    return float(sp.norm.cdf(-np.sqrt(runs / (runs - 1)) * t))
+
+
+def _percentile_interval(value: float, samples: np.ndarray, n: int,
+                         expand: bool = False) -> Interval:
+    tail = expanded_tail(n) if expand else (1 - CONFIDENCE) / 2
+    lo, hi = np.percentile(samples, [100 * tail, 100 * (1 - tail)])
+    return Interval(float(value), float(lo), float(hi), n)
+
+
+def iqm_and_mean(values: Sequence[float], reps: int | None = None
+                 ) -> tuple[Interval, Interval] | None:
     """IQM and mean of per-run scores, each with its stratified bootstrap interval over runs."""
     from rliable import metrics
 
@@ -92,44 +159,192 @@ def iqm_and_mean(values: Sequence[float]) -> tuple[Interval, Interval] | None:
     if not x.size:
         return None
     point, ci = _estimate(x, lambda s: np.array([metrics.aggregate_iqm(s),
-                                                 metrics.aggregate_mean(s)]))
+                                                 metrics.aggregate_mean(s)]), reps)
     return _interval(point, ci, 0, len(x)), _interval(point, ci, 1, len(x))
 
 
-def mean(values: Sequence[float]) -> Interval | None:
+def mean(values: Sequence[float], reps: int | None = None) -> Interval | None:
     """The mean of per-run scores with its stratified bootstrap interval over runs."""
     from rliable import metrics
 
     x = _runs(values)
     if not x.size:
         return None
-    point, ci = _estimate(x, lambda s: np.array([metrics.aggregate_mean(s)]))
+    point, ci = _estimate(x, lambda s: np.array([metrics.aggregate_mean(s)]), reps)
     return _interval(point, ci, 0, len(x))
 
 
-def rate(matrix: Sequence[Sequence[float]]) -> Interval | None:
-    """The mean of a runs x episodes matrix (a collision rate over all episodes of all runs),
-    with an interval that resamples episodes and, within each, runs. Runs with more episodes
-    than the shortest are cut to its length (the same first seeds)."""
-    from rliable import metrics
-
-    rows = [list(r) for r in matrix if len(r)]
-    if not rows:
+def _matrix(matrix: Sequence[Sequence[float]], names: Sequence[str] | None = None
+            ) -> np.ndarray | None:
+    """Runs x episodes as an array; runs of unequal episode counts are a ``StatsError``."""
+    rows = [list(r) for r in matrix]
+    if not rows or not any(rows):
         return None
-    width = min(len(r) for r in rows)
-    x = np.asarray([r[:width] for r in rows], dtype=float)
-    point, ci = _estimate(x, lambda s: np.array([metrics.aggregate_mean(s)]), task_bootstrap=True)
-    return _interval(point, ci, 0, x.size)
+    lengths = [len(r) for r in rows]
+    if len(set(lengths)) > 1:
+        who = list(names) if names is not None and len(names) == len(rows) \
+            else [f"run {i}" for i in range(len(rows))]
+        by = "; ".join(f"{w}: {k} episodes" for w, k in zip(who, lengths, strict=True))
+        raise StatsError(f"runs of unequal episode counts cannot be pooled ({by}); evaluate "
+                         "every run with the same --episodes and --seed")
+    return np.asarray(rows, dtype=float)
 
 
-def probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> Interval | None:
-    """P(X > Y) over per-run scores (ties count half), X's and Y's runs resampled independently;
-    0.5 for X against itself."""
-    from rliable import metrics
+def _two_level(x: np.ndarray, reps: int, rng: np.random.Generator) -> np.ndarray:
+    """``reps`` resampled means of a runs x episodes matrix: draw runs with replacement, then
+    episodes with replacement within each drawn run."""
+    runs, eps = x.shape
+    who = rng.integers(0, runs, size=(reps, runs))
+    which = rng.integers(0, eps, size=(reps, runs, eps))
+    return x[who[..., None], which].mean(axis=(1, 2))
 
-    xs, ys = _runs(x), _runs(y)
+
+def rate(matrix: Sequence[Sequence[float]], reps: int | None = None,
+         names: Sequence[str] | None = None) -> Interval | None:
+    """The mean of a runs x episodes matrix (a collision rate over all episodes of all runs)
+    with a two-level bootstrap interval: runs drawn, then episodes within each drawn run.
+    ``names``: the runs, for the error when their episode counts differ."""
+    x = _matrix(matrix, names)
+    if x is None:
+        return None
+    samples = _two_level(x, _reps(reps), np.random.default_rng(SEED))
+    return _percentile_interval(x.mean(), samples, x.size)
+
+
+def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) over the last axis of each (ties half): Mann-Whitney's U / (n_x n_y)."""
+    gt = (x[..., :, None] > y[..., None, :]).mean(axis=(-2, -1))
+    eq = (x[..., :, None] == y[..., None, :]).mean(axis=(-2, -1))
+    return gt + 0.5 * eq
+
+
+def probability_of_improvement(x: Sequence[float], y: Sequence[float],
+                               reps: int | None = None) -> Interval | None:
+    """P(X > Y) over per-run scores (ties count half), X's and Y's runs resampled
+    independently."""
+    xs, ys = np.asarray(list(x), dtype=float), np.asarray(list(y), dtype=float)
     if not xs.size or not ys.size:
         return None
-    point, ci = _estimate([xs, ys], lambda a, b: np.array(
-        [metrics.probability_of_improvement(a, b)]))
-    return _interval(point, ci, 0, min(len(xs), len(ys)))
+    rng, k = np.random.default_rng(SEED), _reps(reps)
+    bx = xs[rng.integers(0, xs.size, size=(k, xs.size))]
+    by = ys[rng.integers(0, ys.size, size=(k, ys.size))]
+    return _percentile_interval(float(_improvement(xs, ys)), _improvement(bx, by),
+                                min(xs.size, ys.size))
+
+
+def _iqm(s: np.ndarray) -> np.ndarray:
+    """The interquartile mean along the last axis (scipy's trim_mean, as rliable's)."""
+    from scipy import stats as sp
+
+    return np.asarray(sp.trim_mean(s, 0.25, axis=-1))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """X against Y: the interval of the difference X - Y, P(improvement) beside it, and the
+    verdict on a claim that X is ``side`` ("higher" or "lower") than Y."""
+
+    what: str  # the estimate compared: "IQM" or "rate"
+    difference: Interval
+    improvement: Interval | None  # P(a run of X is on the claim's side of a run of Y)
+    side: str
+    runs: tuple[int, int]
+
+    @property
+    def verdict(self) -> str:
+        """*reproduced* where the interval of the difference excludes zero on the claim's side,
+        *reversed* where it excludes zero on the other side, else *not reproduced*."""
+        d = self.difference
+        if self.runs[0] < 2 or self.runs[1] < 2:
+            return "not measured (a cell with fewer than 2 runs has no interval over seeds)"
+        above, below = d.low > 0, d.high < 0
+        if (above and self.side == "higher") or (below and self.side == "lower"):
+            return "reproduced"
+        if above or below:
+            return "reversed"
+        return "not reproduced (the interval of the difference covers 0)"
+
+    @property
+    def reproduced(self) -> bool:
+        return self.verdict == "reproduced"
+
+    def figure(self, digits: int = 3) -> str:
+        sign = ">" if self.side == "higher" else "<"
+        p = "–" if self.improvement is None else format_interval(self.improvement)
+        return (f"difference of the {self.what} {format_interval(self.difference, digits)}; "
+                f"P(X {sign} Y) = {p}")
+
+
+def _side(side: str) -> str:
+    if side not in SIDES:
+        raise ValueError(f"side must be one of {', '.join(SIDES)}, got {side!r}")
+    return side
+
+
+def compare_scores(x: Sequence[float], y: Sequence[float], side: str = "higher",
+                   reps: int | None = None) -> Comparison | None:
+    """The IQM of X's per-run scores minus Y's, each cell's runs resampled on their own."""
+    _side(side)
+    xs, ys = np.asarray(list(x), dtype=float), np.asarray(list(y), dtype=float)
+    if not xs.size or not ys.size:
+        return None
+    rng, k = np.random.default_rng(SEED), _reps(reps)
+    bx = xs[rng.integers(0, xs.size, size=(k, xs.size))]
+    by = ys[rng.integers(0, ys.size, size=(k, ys.size))]
+    diff = _percentile_interval(float(_iqm(xs) - _iqm(ys)), _iqm(bx) - _iqm(by),
+                                min(xs.size, ys.size), expand=EXPAND)
+    p = probability_of_improvement(xs if side == "higher" else -xs,
+                                   ys if side == "higher" else -ys, reps)
+    return Comparison("IQM", diff, p, side, (xs.size, ys.size))
+
+
+def compare_rates(x: Sequence[Sequence[float]], y: Sequence[Sequence[float]],
+                  side: str = "lower", reps: int | None = None,
+                  names: tuple[Sequence[str], Sequence[str]] | None = None
+                  ) -> Comparison | None:
+    """X's rate over runs x episodes minus Y's, each cell by the two-level bootstrap (runs, then
+    episodes within each drawn run); P(improvement) over the runs' own rates."""
+    _side(side)
+    mx = _matrix(x, names[0] if names else None)
+    my = _matrix(y, names[1] if names else None)
+    if mx is None or my is None:
+        return None
+    rng, k = np.random.default_rng(SEED), _reps(reps)
+    diff = _percentile_interval(float(mx.mean() - my.mean()),
+                                _two_level(mx, k, rng) - _two_level(my, k, rng),
+                                min(len(mx), len(my)), expand=EXPAND)
+    rx, ry = mx.mean(axis=1), my.mean(axis=1)
+    p = probability_of_improvement(rx if side == "higher" else -rx,
+                                   ry if side == "higher" else -ry, reps)
+    return Comparison("rate", diff, p, side, (len(mx), len(my)))
+
+
+PROTOCOL = ("episodes", "eval_seed")
+
+
+def _protocol(ev: Mapping[str, Any]) -> tuple[Any, ...]:
+    eps = ev.get("per_episode")
+    return (*(ev.get(k) for k in PROTOCOL),
+            None if eps is None else tuple(e.get("seed") for e in eps))
+
+
+def check_protocol(runs: Mapping[str, Mapping[str, Any]], what: str = "cell") -> None:
+    """Refuse ``runs`` (name -> its ``eval.json``) unless every one was evaluated alike: the same
+    ``episodes``, ``eval_seed`` and episode records (their seeds), each kept."""
+    if not runs:
+        return
+    missing = [name for name, ev in runs.items()
+               if any(ev.get(k) is None for k in PROTOCOL) or not ev.get("per_episode")]
+    if missing:
+        raise StatsError(f"{what}: {', '.join(missing)} lack(s) {', '.join(PROTOCOL)} or the "
+                         "per-episode records (an eval.json of an older format); evaluate them "
+                         "again with `offline-llmrl evaluate RUN`")
+    groups: dict[tuple[Any, ...], list[str]] = {}
+    for name, ev in runs.items():
+        groups.setdefault(_protocol(ev), []).append(name)
+    if len(groups) > 1:
+        parts = [f"{', '.join(names)}: {key[0]} episodes from seed {key[1]}"
+                 + ("" if len(key[2]) == key[0] else f" ({len(key[2])} records)")
+                 for key, names in groups.items()]
+        raise StatsError(f"{what} mixes evaluation protocols ({'; '.join(parts)}); evaluate "
+                         "every run with the same --episodes and --seed")

@@ -1,0 +1,125 @@
+"""scripts/claims.py on synthetic runs whose answer is known: no difference is called not
+reproduced, a real one is found, and a cell whose runs mix protocols is refused."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("claims", ROOT / "scripts" / "claims.py")
+claims = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(claims)
+
+EPISODES, SEED = 50, 10_000
+GRIDS = 200
+REPS = 400  # bootstrap resamples per verdict here (2000 in CLAIMS.md): 200 grids stay fast
+
+
+def run(rng: np.random.Generator, crash: float, ret: float, episodes: int = EPISODES,
+        seed: int = SEED) -> dict:
+    """One run's eval.json: its own crash probability around ``crash`` (the seeds differ,
+    sd 0.1) and its own mean return around ``ret`` (sd 1.5)."""
+    p = float(np.clip(rng.normal(crash, 0.1), 0.0, 1.0))
+    mu = rng.normal(ret, 1.5)
+    eps = [{"seed": seed + i, "crashed": bool(rng.random() < p),
+            "lane_changes": int(rng.poisson(4)), "return": float(rng.normal(mu, 3.0))}
+           for i in range(episodes)]
+    return {"episodes": episodes, "eval_seed": seed,
+            "mean_env_reward": float(np.mean([e["return"] for e in eps])), "per_episode": eps}
+
+
+def cell(rng, name: str, seeds: int, crash: float, ret: float) -> dict[str, dict]:
+    return {f"{name}__seed{s}": run(rng, crash, ret) for s in range(seeds)}
+
+
+def verdicts(seeds: int, crash: tuple[float, float], ret: tuple[float, float], seed: int):
+    """The return and collision verdicts of ``GRIDS`` synthetic grids (X against Y)."""
+    rng = np.random.default_rng(seed)
+    out = {"return": [], "collision": []}
+    for _ in range(GRIDS):
+        x = cell(rng, "x", seeds, crash[0], ret[0])
+        y = cell(rng, "y", seeds, crash[1], ret[1])
+        out["return"].append(claims.compare(x, y, None, "higher", REPS).verdict)
+        out["collision"].append(claims.compare(x, y, "crashed", "lower", REPS).verdict)
+    return out
+
+
+def share(vs: list[str], start: str) -> float:
+    return sum(v.startswith(start) for v in vs) / len(vs)
+
+
+def test_two_cells_from_one_distribution_are_not_reproduced():
+    """10 seeds each, the same crash rate and return: at least 95 % of 200 grids say *not
+    reproduced* (neither reproduced nor reversed) for the return and for the collision rate."""
+    got = verdicts(10, (0.4, 0.4), (20.0, 20.0), seed=1)
+    for claim, vs in got.items():
+        assert share(vs, "not reproduced") >= 0.95, (claim, share(vs, "reproduced"),
+                                                     share(vs, "reversed"))
+
+
+def test_a_real_difference_in_collision_rate_is_found_at_ten_seeds():
+    """X crashes 0.2 less often than Y (0.3 against 0.5): most of 200 grids of 10 seeds call the
+    claim reproduced, none reversed."""
+    got = verdicts(10, (0.3, 0.5), (20.0, 20.0), seed=2)["collision"]
+    assert share(got, "reproduced") >= 0.75, share(got, "reproduced")
+    assert share(got, "reversed") == 0
+
+
+def test_a_cell_mixing_protocols_is_refused_naming_its_runs():
+    rng = np.random.default_rng(0)
+    x = cell(rng, "x", 3, 0.3, 20.0)
+    y = cell(rng, "y", 3, 0.3, 20.0)
+    x["x__seed1"] = run(rng, 0.3, 20.0, episodes=5)  # evaluated the paper's way
+    with pytest.raises(claims.StatsError, match=r"x__seed1: 5 episodes from seed 10000"):
+        claims.compare(x, y, "crashed", "lower", REPS)
+    x["x__seed1"] = run(rng, 0.3, 20.0, seed=100)
+    with pytest.raises(claims.StatsError, match=r"x__seed1: 50 episodes from seed 100\b"):
+        claims.compare(x, y, None, "higher", REPS)
+    # each cell alike, but not the cells together
+    z = {f"z__seed{s}": run(rng, 0.3, 20.0, seed=20_000) for s in range(3)}
+    with pytest.raises(claims.StatsError, match="the cells compared mixes"):
+        claims.compare(y, z, None, "higher", REPS)
+
+
+def _grid(root: Path, cells: dict[str, dict[str, dict]]) -> Path:
+    (root / "cells").mkdir(parents=True)
+    (root / "grid.yml").write_text("title: synthetic\n")
+    for runs in cells.values():
+        for name, ev in runs.items():
+            (root / "cells" / name).mkdir()
+            (root / "cells" / name / "eval.json").write_text(json.dumps(ev))
+    return root
+
+
+def test_claims_md_from_a_synthetic_grid(tmp_path, capsys):
+    rng = np.random.default_rng(5)
+    cells = {"dqn-env": cell(rng, "dqn-env", 3, 0.6, 18.0),
+             "dqn-llm": cell(rng, "dqn-llm", 3, 0.1, 24.0)}
+    grid = _grid(tmp_path / "g", cells)
+    crashes = {c: np.mean([[e["crashed"] for e in ev["per_episode"]] for ev in runs.values()])
+               for c, runs in cells.items()}
+    out = tmp_path / "CLAIMS.md"
+    assert claims.main(["--rq1", str(grid), "--out", str(out), "--reps", "300"]) == 0
+    md = out.read_text()
+    assert "dqn-env 3 runs, dqn-llm 3 runs, 50 evaluation episodes per run from seed 10000" in md
+    assert "with 3 run(s) a cell's IQM trims nothing and is the mean of its runs" in md
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines()
+            if line.startswith("| Safety") or line.startswith("| RQ1")}
+    safety = rows["Safety-aware: the LLM-shaped DQN crashes less often than the env DQN"]
+    assert f"rate {crashes['dqn-llm'] - crashes['dqn-env']:.3f} [" in safety
+    assert "P(X < Y) = 1.000 [1.000, 1.000]" in safety
+    assert safety.endswith("**reproduced** |")
+    # a run of another protocol: refused, one line naming it
+    bad = json.loads((grid / "cells" / "dqn-llm__seed2" / "eval.json").read_text())
+    bad["per_episode"], bad["episodes"] = bad["per_episode"][:20], 20
+    (grid / "cells" / "dqn-llm__seed2" / "eval.json").write_text(json.dumps(bad))
+    capsys.readouterr()
+    assert claims.main(["--rq1", str(grid), "--out", str(out), "--reps", "300"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: cell dqn-llm mixes evaluation protocols") and "\n" not in err
+    assert "dqn-llm__seed2: 20 episodes from seed 10000" in err
