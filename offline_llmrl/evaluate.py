@@ -64,7 +64,7 @@ def evaluate(run: Path, episodes: int = EVAL_EPISODES, seed: int = EVAL_SEED,
     folder = RunFolder(run).require()
     cfg = folder.load_config()
     check_held_out(cfg.seed, cfg.n_envs, seed, episodes, what=str(folder.path))
-    env = make_raw_env(cfg.env_id, {**cfg.env_config, **(env_config or {})})
+    env = make_raw_env(cfg.env_id, {**cfg.env_config, **(env_config or {})}, sim=cfg.eval_sim)
     try:
         return evaluate_policy(folder.policy(cfg), env, episodes, seed,
                                STYLE_HEADWAYS.get(cfg.template.style, DEFAULT_HEADWAYS))
@@ -146,10 +146,24 @@ def _same(a: Any, b: Any) -> bool:
     return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-9)
 
 
+def missing_figures(saved: dict[str, Any], fresh: dict[str, Any]) -> list[str]:
+    """The figures of ``fresh`` (summary keys, then per-episode fields) that a saved
+    ``eval.json`` lacks: it was written by an older format and cannot be checked against."""
+    out = [k for k in fresh if k not in saved]
+    old, new = saved.get("per_episode") or [], fresh.get("per_episode") or []
+    fields = sorted({f for r in new for f in r} - {f for r in old for f in r}) if old else []
+    return out + [f"per_episode.{f}" for f in fields]
+
+
 def compare_evaluations(saved: dict[str, Any], fresh: dict[str, Any]) -> list[str]:
     """Where ``fresh`` (an ``evaluate`` result) differs from a saved ``eval.json``: one line per
-    figure (per-episode records by episode); figures ``saved`` lacks are not compared."""
+    figure (per-episode records by episode). A saved file lacking figures the current format
+    has is one line first naming them: an older format, which checks nothing of those."""
     out = []
+    missing = missing_figures(saved, fresh)
+    if missing:
+        out.append(f"an eval.json of an older format: it lacks {', '.join(missing)}; evaluate "
+                   "the run again to write the current format")
     for k, v in fresh.items():
         if k not in saved:
             continue

@@ -16,10 +16,12 @@ import pytest
 from conftest import cli
 
 from offline_llmrl import evaluate as EV
+from offline_llmrl.env import make_raw_env
 from offline_llmrl.experiments import grid as X
 from offline_llmrl.experiments import stats
 from offline_llmrl.experiments.release import RELEASE_FILES, release
 from offline_llmrl.experiments.runner import run_grid, run_status
+from offline_llmrl.runs import RunFolder
 
 TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 16, "buffer_size": 500,
         "batch_size": 8}
@@ -114,12 +116,29 @@ def test_eval_json_keeps_every_episode(grid_out):
             assert [e["seed"] for e in eps] == [10_000, 10_001, 10_002]
             assert ev["eval_seed"] == 10_000 and ev["eval_seeds"] == "10000-10002"
             assert all(set(e) == EPISODE_FIELDS for e in eps)
-            # every summary figure is recomputed from the records
-            assert math.isclose(ev["mean_env_reward"], statistics.fmean(e["return"] for e in eps))
-            assert ev["collision_rate"] == sum(e["crashed"] for e in eps) / EPISODES
-            assert ev["lane_changes_per_episode"] == sum(e["lane_changes"] for e in eps) / EPISODES
-            assert ev["mean_episode_length"] == statistics.fmean(e["length"] for e in eps)
+            # the summary is the records pooled (numpy here, not the code that wrote it)
+            assert math.isclose(ev["mean_env_reward"], float(np.mean([e["return"] for e in eps])))
+            assert math.isclose(ev["collision_rate"], float(np.mean([e["crashed"] for e in eps])))
+            assert math.isclose(ev["lane_changes_per_episode"],
+                                float(np.mean([e["lane_changes"] for e in eps])))
+            assert math.isclose(ev["mean_episode_length"], float(np.mean([e["length"] for e in eps])))
             assert all(1 <= e["length"] <= 8 * 15 and e["mean_speed"] > 0 for e in eps)
+    # and the records are the episodes the policy drives: replayed here by hand, step by step
+    run = RunFolder(X.run_dir(grid_out, "combined", 1))
+    cfg = run.load_config()
+    policy, env = run.policy(cfg), make_raw_env(cfg.env_id, cfg.env_config)
+    ev = run.evaluation()
+    try:
+        for rec in ev["per_episode"]:
+            obs, _ = env.reset(seed=rec["seed"])
+            total, n, done = 0.0, 0, False
+            while not done:
+                obs, r, term, trunc, _ = env.step(int(policy(obs)))
+                total, n, done = total + float(r), n + 1, term or trunc
+            assert (n, bool(env.unwrapped.vehicle.crashed)) == (rec["length"], rec["crashed"])
+            assert math.isclose(total, rec["return"], rel_tol=1e-9), rec["seed"]
+    finally:
+        env.close()
 
 
 def test_results_csv_carries_env_and_seed_range_and_stats_csv_the_intervals(grid_out):
@@ -135,10 +154,21 @@ def test_results_csv_carries_env_and_seed_range_and_stats_csv_the_intervals(grid
         crashes = [float(x["collision_rate"]) for x in rows if x["cell"] == cell]
         assert math.isclose(float(r["collision_rate"]), statistics.fmean(crashes))
         assert r["collision_episodes"] == str(EPISODES * len(SEEDS)) and r["runs"] == "2"
-        for k in stats_keys():
-            lo, v, hi = (float(r[f"{k}_low"]), float(r[k]), float(r[f"{k}_high"]))
-            assert lo - 1e-9 <= v <= hi + 1e-9, (cell, k)
+        # two runs a, b: the resampled means are a, (a+b)/2 and b (1/4, 1/2, 1/4), so the
+        # 95 % interval of the mean is exactly [min, max]; the IQM of 2 runs trims nothing
+        assert math.isclose(float(r["return_mean_low"]), min(mine), abs_tol=1e-9)
+        assert math.isclose(float(r["return_mean_high"]), max(mine), abs_tol=1e-9)
+        assert all(math.isclose(float(r[f"return_iqm{k}"]), float(r[f"return_mean{k}"]))
+                   for k in ("", "_low", "_high"))
+        # the collision interval holds the seeds' spread: the lower run's rate to the higher's
+        assert float(r["collision_rate_low"]) <= min(crashes) + 1e-9
+        assert float(r["collision_rate_high"]) >= max(crashes) - 1e-9
+        assert set(stats_keys()) <= {k for k in r}
         assert r["reference"] == "dqn-env"
+    # P(a run of combined returns more than a run of dqn-env), counted pair by pair
+    mine = {c: [float(x["mean_env_reward"]) for x in rows if x["cell"] == c] for c in st}
+    pairs = [(a > b) + 0.5 * (a == b) for a in mine["combined"] for b in mine["dqn-env"]]
+    assert math.isclose(float(st["combined"]["prob_improvement"]), statistics.fmean(pairs))
     assert float(st["dqn-env"]["prob_improvement"]) == 0.5  # the reference against itself
 
 
@@ -156,10 +186,14 @@ def test_tables_print_value_and_interval_with_the_reference_row(grid_out):
     ref = next(line for line in md.splitlines() if line.startswith("| DQN, env |"))
     cells = dict(zip(cols, (c.strip() for c in ref.strip("|").split("|")), strict=True))
     assert cells["P(eval return > dqn-env)"].startswith("0.500 [")
-    for k in ("eval return IQM", "eval return", "collision rate", "speed [m/s]"):
-        value, _, rest = cells[k].partition(" [")
-        low, high = (float(x) for x in rest.rstrip("]").split(", "))
-        assert low - 1e-3 <= float(value) <= high + 1e-3, (k, cells[k])
+    # the table prints stats.csv's figures, value [low, high] to 3 digits
+    st = {r["cell"]: r for r in read_csv(grid_out / "stats.csv")}["dqn-env"]
+    for col, key in (("eval return IQM", "return_iqm"), ("eval return", "return_mean"),
+                     ("collision rate", "collision_rate")):
+        want = f"{float(st[key]):.3f} [{float(st[key + '_low']):.3f}, {float(st[key + '_high']):.3f}]"
+        assert cells[col] == want, (col, cells[col], want)
+    assert cells["eval return IQM"] == cells["eval return"]  # 2 runs: the IQM is the mean
+    assert "IQM: with 2 run(s) a cell's IQM trims nothing and is the mean" in md
     assert "stratified bootstrap" in md and "10000-10002" in md
     html = (grid_out / "report.html").read_text()
     assert "P(eval return &gt; dqn-env)" in html and "figures/intervals.png" in html
@@ -177,24 +211,34 @@ def test_intervals_contain_the_estimate_and_shrink_with_more_data(monkeypatch):
     after = np.random.get_state()  # NumPy's global generator is the caller's again
     assert np.array_equal(state[1], after[1]) and state[2] == after[2]
     for iv, xs in ((mean_few, few), (mean_many, many)):
-        assert math.isclose(iv.value, float(np.mean(xs))) and iv.contains(iv.value)
-        assert iv.width > 0 and iv.n == len(xs)
-    assert iqm_few.contains(iqm_few.value) and iqm_many.contains(iqm_many.value)
+        assert math.isclose(iv.value, float(np.mean(xs))) and iv.n == len(xs)
+        assert xs.min() < iv.low < iv.value < iv.high < xs.max()
+    # 60 runs: the bootstrap interval of a mean is about +-1.96 standard errors
+    se = float(np.std(many) / np.sqrt(len(many)))
+    assert mean_many.width == pytest.approx(2 * 1.96 * se, rel=0.15)
+    assert abs((mean_many.low + mean_many.high) / 2 - mean_many.value) < 0.25 * se
+    assert iqm_many.value == pytest.approx(float(np.mean(np.sort(many)[15:45])))
     assert mean_many.width < mean_few.width / 2 and iqm_many.width < iqm_few.width
     assert stats.mean(few) == mean_few  # the same resamples each time: a report rebuilds alike
 
     crashes = lambda runs, eps: (rng.rand(runs, eps) < 0.3).astype(float)  # noqa: E731
     small, large = stats.rate(crashes(3, 5)), stats.rate(crashes(5, 100))
-    assert small.contains(small.value) and large.contains(large.value)
     assert large.width < small.width / 2 and large.n == 500
-    one_run = stats.rate(crashes(1, 20))
-    assert one_run.width > 0  # one seed: still an interval over its episodes
+    one = crashes(1, 200)
+    one_run = stats.rate(one)  # one seed: still an interval over its episodes, the binomial's
+    p = float(one.mean())
+    assert one_run.width == pytest.approx(2 * 1.96 * math.sqrt(p * (1 - p) / 200), rel=0.15)
     assert stats.rate([[0.0] * 10, [0.0] * 10]) == stats.Interval(0.0, 0.0, 0.0, 20)
 
     same = stats.probability_of_improvement(few, few)
-    assert same.value == 0.5 and same.contains(0.5) and same.low < 0.5 < same.high
+    assert same.value == 0.5 and same.low < 0.5 < same.high
+    # X ahead of Y in every run: P(improvement) is 1 in every resample, an interval of no
+    # width that says nothing of the size; the verdict comes from the difference's interval
     better = stats.probability_of_improvement(few + 100, few)
     assert (better.value, better.low, better.high) == (1.0, 1.0, 1.0)
+    diff = stats.compare_scores(few + 100, few, "higher")
+    assert diff.verdict == "reproduced" and diff.difference.contains(100.0)
+    assert diff.difference.low > 90 and diff.improvement == better
     assert stats.probability_of_improvement(few, []) is None and stats.mean([]) is None
     assert stats.format_interval(mean_few) == \
         f"{mean_few.value:.3f} [{mean_few.low:.3f}, {mean_few.high:.3f}]"
@@ -254,6 +298,16 @@ def test_a_released_cell_reproduces_its_row_and_the_report_rebuilds(grid_out, tm
     (cell / "eval.json").write_text(json.dumps(saved))
     assert cli("evaluate", cell, "--check") == 1
     assert "episode 0 return" in capsys.readouterr().err
+    # an eval.json of an older format (no headway figures): checks nothing of them, so fails
+    older = json.loads((X.run_dir(grid_out, "combined", 1) / "eval.json").read_text())
+    del older["mean_time_headway"], older["share_headway_under_1s"]
+    for e in older["per_episode"]:
+        del e["mean_time_headway"]
+    (cell / "eval.json").write_text(json.dumps(older))
+    assert cli("evaluate", cell, "--check") == 1
+    err = capsys.readouterr().err.strip()
+    assert "an eval.json of an older format: it lacks mean_time_headway, " \
+        "share_headway_under_1s, per_episode.mean_time_headway" in err and "\n" not in err
 
     # `report` on the release rebuilds the tables from the released folders alone
     (cell / "eval.json").write_text((X.run_dir(grid_out, "combined", 1) / "eval.json").read_text())
