@@ -10,15 +10,19 @@ of an episode reward with its judge; several envs stepped together share one LLM
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from offline_llmrl.backends import LLM_BACKENDS, Backend, make_backend
 from offline_llmrl.cache import CachedBackend, DecisionCache
 from offline_llmrl.config import FRESH, TrainConfig
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.fastsim import EnvPoolBatch
 from offline_llmrl.paths import cache_path
 from offline_llmrl.probe import sample_states
 from offline_llmrl.rewards.amortized import AmortizedLabeller, student_identity
@@ -72,6 +76,9 @@ def build_env(cfg: TrainConfig, backend: Backend | None = None,
     env i with seed + i), sharing the backend through one worker pool so their LLM requests are
     in flight together: one worker for an in-process model, which answers them as a queue, and
     one per env for a server that answers requests in parallel.
+
+    ``cfg.sim`` ``envpool``: EnvPool's C++ port trains; n envs are one EnvPool batch, stepped
+    in one call (``BatchedVecEnv``), each under its own wrappers as in ``DummyVecEnv``.
     """
     if cfg.n_envs > 1:
         pool = None
@@ -80,9 +87,33 @@ def build_env(cfg: TrainConfig, backend: Backend | None = None,
                 and getattr(backend, "overlaps", False)):
             workers = cfg.n_envs if getattr(backend, "parallel", False) else 1
             pool = ThreadPoolExecutor(workers, thread_name_prefix="llm")
-        venv = DummyVecEnv([lambda: _one_env(cfg, backend, labeller, pool)] * cfg.n_envs)
+        if cfg.sim == "envpool":
+            batch = EnvPoolBatch(cfg.env_id, cfg.env_config, cfg.n_envs, cfg.seed)
+            venv = BatchedVecEnv([partial(_one_env, cfg, backend, labeller, pool, batch.slot(i))
+                                  for i in range(cfg.n_envs)], batch)
+        else:
+            venv = DummyVecEnv([lambda: _one_env(cfg, backend, labeller, pool)] * cfg.n_envs)
         return _ClosingPool(venv, pool) if pool is not None else venv
     return _one_env(cfg, backend, labeller)
+
+
+class BatchedVecEnv(DummyVecEnv):
+    """SB3's ``DummyVecEnv`` over the slots of one ``EnvPoolBatch``, each under its own
+    wrappers: every step is one EnvPool call for all envs, then each env's wrappers (shaping,
+    ``Monitor``) run on its part, so episode returns and lengths, late labels and their
+    corrections are per env exactly as in ``DummyVecEnv``."""
+
+    def __init__(self, env_fns: list, batch: EnvPoolBatch) -> None:
+        super().__init__(env_fns)
+        self.batch = batch
+
+    def step_wait(self):  # noqa: ANN201
+        self.batch.step_all(np.asarray(self.actions))
+        return super().step_wait()
+
+    def close(self) -> None:
+        super().close()
+        self.batch.close()
 
 
 def shaped_envs(env: gym.Env | VecEnv) -> list[Any]:
@@ -111,7 +142,9 @@ class _ClosingPool(VecEnvWrapper):
 
 
 def _one_env(cfg: TrainConfig, backend: Backend | None, labeller: AmortizedLabeller | None,
-             pool: ThreadPoolExecutor | None = None) -> gym.Env:
+             pool: ThreadPoolExecutor | None = None, raw: gym.Env | None = None) -> gym.Env:
+    if raw is None:
+        raw = make_raw_env(cfg.env_id, cfg.env_config, sim=cfg.sim, seed=cfg.seed)
     if cfg.reward.spec.per == "episode":
         objective = Objective.load(cfg.reward.objective)
         judge = make_judge(cfg.llm.backend, objective, cfg.llm.options, cache=cfg.llm.cache)
@@ -120,7 +153,7 @@ def _one_env(cfg: TrainConfig, backend: Backend | None, labeller: AmortizedLabel
         worker = cfg.llm.backend in LLM_BACKENDS and cfg.llm.overlap
         return make_proxy_env(cfg.env_id, cfg.env_config, judge, objective,
                               cfg.reward.proxy_weights, credit=cfg.reward.credit,
-                              judge_worker=worker)
+                              judge_worker=worker, raw=raw)
     return make_shaped_env(cfg.env_id, cfg.env_config, backend, cfg.reward.name, cfg.template,
                            cfg.reward.weights or None, cfg.llm.overlap, labeller=labeller,
-                           pool=pool)
+                           pool=pool, raw=raw)

@@ -17,6 +17,7 @@ from typing import Any
 from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.fastsim import DEFAULT_SIM, check_sim
 from offline_llmrl.hyperparams import check_hyperparams
 from offline_llmrl.models import default_adapter_path, default_model_path
 from offline_llmrl.prompts import PromptTemplate
@@ -111,6 +112,8 @@ class TrainConfig:
     seed: int = 0
     n_envs: int = 1  # envs stepped together (SB3 DummyVecEnv); their LLM requests go out together
     env_config: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides
+    sim: str = DEFAULT_SIM  # what trains: highway-env | envpool (EnvPool's C++ port)
+    eval_sim: str = "highway-env"  # what evaluates: highway-env, the reference, or envpool
     hyperparams: dict[str, Any] = field(default_factory=dict)  # overrides of configs/<algo>.yml
     reward: RewardConfig = field(default_factory=RewardConfig)
     llm: LLMConfig = field(default_factory=LLMConfig)
@@ -216,4 +219,7 @@ class TrainConfig:
             check_credit(self.reward.credit)
         check_hyperparams(self.hyperparams)
         self.template  # noqa: B018  (loads and checks the prompt files)
-        make_raw_env(self.env_id, self.env_config).close()
+        check_sim(self.sim)
+        check_sim(self.eval_sim, "--eval-sim")
+        for sim in dict.fromkeys((self.sim, self.eval_sim)):
+            make_raw_env(self.env_id, self.env_config, sim=sim).close()

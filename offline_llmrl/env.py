@@ -13,6 +13,7 @@ from gymnasium.envs.registration import load_env_creator
 
 from offline_llmrl.actions import ACTION_NAMES
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.fastsim import DEFAULT_SIM, SimError, check_sim, make_envpool_env
 
 gym.register_envs(highway_env)
 
@@ -112,12 +113,21 @@ def check_config(env_id: str, config: dict[str, Any]) -> None:
 
 
 def make_raw_env(env_id: str, config: dict[str, Any] | None = None,
-                 render_mode: str | None = None) -> gym.Env:
-    """highway-env's ``env_id`` with ``config``; refused where the scene cannot read it."""
+                 render_mode: str | None = None, sim: str = DEFAULT_SIM,
+                 seed: int | None = None) -> gym.Env:
+    """``env_id`` with ``config`` on ``sim``: highway-env's own env (the reference), or
+    EnvPool's C++ port of it (``fastsim``; seeded with ``seed`` when it is made); refused
+    where the scene cannot read it."""
+    check_sim(sim)
     if env_id not in gym.registry:
         raise EnvError(f"unknown env {env_id!r}; choose one of {', '.join(env_ids())}")
     config = dict(config or {})
     check_config(env_id, config)
+    if sim == "envpool":
+        if render_mode is not None:
+            raise SimError("EnvPool's envs do not render here; record videos with "
+                           "--sim highway-env")
+        return make_envpool_env(env_id, config, seed)
     env = gym.make(env_id, config=config, render_mode=render_mode)
     actions = getattr(env.unwrapped.action_type, "actions", None)
     if actions != ACTION_NAMES:

@@ -20,6 +20,7 @@ from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
     STYLE_HEADWAYS,
     Headways,
+    LaneView,
     Neighbour,
     Scene,
     room,
@@ -192,6 +193,9 @@ def describe(scene: Scene) -> str:
             found.append(_vehicle_line(lv.index, lv.ahead, "in front of"))
         if lv.behind:
             found.append(_vehicle_line(lv.index, lv.behind, "behind"))
+        elif lv.behind_seen is not None:  # the observation looked only this far behind
+            found.append(f"no car within {lv.behind_seen:g} m behind ego car; "
+                         "farther behind is not observed")
         if found:
             lines.append(f"- lane_{lv.index}: " + "; ".join(found))
         else:
@@ -297,6 +301,15 @@ def _compact_lanes(scene: Scene) -> list[str]:
                  if lv.ahead else "no car ahead"]
         if idx != ego.lane:
             parts.append(f"car {_gap(lv.behind.distance)} behind, "
-                         f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind else "no car behind")
+                         f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind
+                         else _nobody_behind(lv))
         lines.append(f"{label}: {'; '.join(parts)}.")
     return lines
+
+
+def _nobody_behind(lv: LaneView) -> str:
+    """No car behind, or, where the scene came from an observation that looks only a few
+    metres back, no car within that distance: no prompt claims a lane clear behind unseen."""
+    if lv.behind_seen is None:
+        return "no car behind"
+    return f"no car within {lv.behind_seen:g} m behind (not observed farther)"

@@ -147,6 +147,8 @@ class RunFolder:
         reward = data.get("reward")
         if isinstance(reward, dict) and "credit" not in reward:
             reward["credit"] = "last"  # written before proxy credit had a choice
+        data.setdefault("sim", "highway-env")  # written before the sim setting: highway-env
+        data.setdefault("eval_sim", "highway-env")
         return TrainConfig.from_dict(data, where=str(self.config_file))
 
     def load_model(self, cfg: TrainConfig | None = None, **kwargs: Any) -> BaseAlgorithm:

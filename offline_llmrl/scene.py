@@ -5,10 +5,14 @@ Everything here is pure: the same env state gives the same ``Scene`` and the sam
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from offline_llmrl.actions import ACTION_NAMES
+import numpy as np
+
+from offline_llmrl.actions import ACTION_NAMES, ACTIONS
+from offline_llmrl.fastsim import CHANGING_LANE_VY, LANE_WIDTH, ON_LANE, V_RANGE, X_RANGE
 
 VEHICLE_LENGTH = 5.0  # [m], the reference code's L
 VIEW_RANGE = 200.0  # [m], neighbours farther than this are not reported
@@ -52,6 +56,10 @@ class LaneView:
     index: int
     ahead: Neighbour | None
     behind: Neighbour | None
+    # [m] how far behind the ego this lane was observed; None: the whole view range. A scene
+    # read from a Kinematics observation sees only vehicles less than 2 lengths behind, so
+    # ``behind is None`` there means "nobody within that distance", not "nobody behind".
+    behind_seen: float | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -95,6 +103,7 @@ class Scene:
                     "index": lv.index,
                     "ahead": asdict(lv.ahead) if lv.ahead else None,
                     "behind": asdict(lv.behind) if lv.behind else None,
+                    **({} if lv.behind_seen is None else {"behind_seen_m": lv.behind_seen}),
                 }
                 for lv in self.lanes
             ],
@@ -110,7 +119,8 @@ class Scene:
         return cls(
             ego=Ego(**data["ego"]),
             lanes=tuple(
-                LaneView(lv["index"], nb(lv["ahead"]), nb(lv["behind"])) for lv in data["lanes"]
+                LaneView(lv["index"], nb(lv["ahead"]), nb(lv["behind"]), lv.get("behind_seen_m"))
+                for lv in data["lanes"]
             ),
             safety=Safety(**data["safety"]),
             available_actions=tuple(data["available_actions"]),
@@ -118,8 +128,12 @@ class Scene:
 
     @classmethod
     def from_env(cls, env: Any, headways: Headways = DEFAULT_HEADWAYS) -> Scene:
-        """Read the scene from a highway-env environment (wrapped or not)."""
+        """Read the scene from a highway-env environment (wrapped or not), or from the
+        observation of an env that has no road objects (EnvPool's, ``fastsim``)."""
         uenv = env.unwrapped
+        observed = getattr(uenv, "kinematics", None)
+        if callable(observed):
+            return cls.from_observation(**observed(), headways=headways)
         road, ego = uenv.road, uenv.vehicle
         network = road.network
         ego_lane_index = ego.lane_index
@@ -153,6 +167,66 @@ class Scene:
             crashed=bool(ego.crashed),
             extra=_controls(ego, merging),
         )
+
+
+    @classmethod
+    def from_observation(cls, obs: Any, lanes: int, speed: float, crashed: bool,
+                         available: tuple[str, ...], target_speed: float | None = None,
+                         target_speeds: tuple[float, ...] | None = None,
+                         behind_seen: float | None = None,
+                         headways: Headways = DEFAULT_HEADWAYS) -> Scene:
+        """The scene of a straight highway of ``lanes`` lanes from highway-env's Kinematics
+        observation (presence, x, y, vx, vy; the ego's row first and absolute, the others
+        relative to it, normalized and clipped as highway-env does, sorted by distance).
+
+        A vehicle is in lane k where its lateral offset from the lane centre is at most 3 m
+        (``Road.neighbour_vehicles``' margin), ahead at a gap >= 0, behind below it: the same
+        rule as ``from_env``, so wherever a vehicle is in the observation the two agree.
+        ``behind_seen``: how far behind the observation looks (highway-env's Kinematics
+        observation keeps vehicles less than 2 lengths behind); each lane records it.
+        Neighbours are named by their row (``veh3``); a neighbour moving sideways faster
+        than 0.3 m/s is changing lane, towards the next lane in that direction.
+        """
+        o = np.asarray(obs, dtype=float)
+        width = LANE_WIDTH * lanes
+        ego_y, ego_vx, ego_vy = o[0, 2] * width, o[0, 3] * V_RANGE, o[0, 4] * V_RANGE
+        ego_lane = int(np.clip(round(ego_y / LANE_WIDTH), 0, lanes - 1))
+        seen = []  # (row, gap signed, y, speed, lateral speed)
+        for r in range(1, len(o)):
+            if o[r, 0] < 0.5:
+                continue
+            vx, vy = ego_vx + o[r, 3] * V_RANGE, ego_vy + o[r, 4] * V_RANGE
+            seen.append((r, o[r, 1] * X_RANGE, ego_y + o[r, 2] * width, math.hypot(vx, vy), vy))
+        merging: dict[str, int] = {}
+        views = []
+        for k in range(lanes):
+            here = [v for v in seen if abs(v[2] - LANE_WIDTH * k) <= ON_LANE]
+            front = min((v for v in here if v[1] >= 0), key=lambda v: v[1], default=None)
+            rear = max((v for v in here if v[1] < 0), key=lambda v: v[1], default=None)
+            for v in (front, rear):
+                if v is not None and abs(v[4]) > CHANGING_LANE_VY:
+                    pos = v[2] / LANE_WIDTH
+                    to = math.floor(pos) + 1 if v[4] > 0 else math.ceil(pos) - 1
+                    if 0 <= to < lanes and to != round(pos):
+                        merging[f"veh{v[0]}"] = to
+            views.append(LaneView(k, _observed(front), _observed(rear), behind_seen))
+        lanes_t = tuple(views)
+        ego_v = Ego(lane=ego_lane, x=float(o[0, 1] * X_RANGE), speed=float(speed))
+        extra: dict[str, Any] = {"merging": merging}
+        if target_speed is not None:
+            extra["target_speed"] = float(target_speed)
+        if target_speeds is not None:
+            extra["target_speeds"] = tuple(float(s) for s in target_speeds)
+        return cls(ego=ego_v, lanes=lanes_t, safety=assess(ego_v, lanes_t, headways),
+                   available_actions=tuple(a for a in ACTIONS if a in set(available)),
+                   crashed=bool(crashed), extra=extra)
+
+
+def _observed(v: tuple | None) -> Neighbour | None:
+    if v is None or abs(v[1]) > VIEW_RANGE:
+        return None
+    return Neighbour(id=f"veh{v[0]}", distance=round(abs(float(v[1])), 3),
+                     speed=round(float(v[3]), 3))
 
 
 def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:

@@ -383,6 +383,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         "episodes": log.episodes,
         "wall_s": round(time.perf_counter() - t0, 2),
         "interrupted": interrupted,
+        "sim": cfg.sim,  # what trained
+        "eval_sim": cfg.eval_sim,  # what evaluates
     }
     summary.update(run.episodes_summary())
     if labeller is not None:

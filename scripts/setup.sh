@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 LLAMA_VERSION=0.3.36
 WHEELS=${OFFLINE_LLMRL_WHEELS:-$HOME/.cache/offline-llmrl/wheels}
-EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test}
+EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,envpool}
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip

@@ -3,7 +3,7 @@
 # site, the suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OFFLINE_LLMRL_EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,openai,server,transformers,video,ray,docs} \
+OFFLINE_LLMRL_EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,envpool,openai,server,transformers,video,ray,docs} \
   bash scripts/setup.sh
 if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \

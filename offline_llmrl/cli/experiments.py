@@ -21,6 +21,9 @@ def experiment(
     address: str = typer.Option(None, help="Ray cluster address (default: start a local Ray)"),
     backend: str = typer.Option(None, help="backend of the LLM cells: rules | llama | openai | ..."),
     timesteps: int = typer.Option(None, help="training steps of every cell"),
+    sim: str = typer.Option(None, "--sim", help="what trains every cell: highway-env | envpool "
+                            "(default: each cell's sim:, else highway-env); evaluation stays on "
+                            "each cell's eval_sim (highway-env unless set)"),
     seeds: str = typer.Option(None, help="seeds, e.g. 0,1,2 or 0-4"),
     episodes: int = typer.Option(None, help="evaluation episodes per run (default: the grid's "
                                  "`episodes:`, 50 where it sets none)"),
@@ -54,7 +57,7 @@ def experiment(
                  seeds=parse_seeds(seeds) if seeds is not None else None,
                  episodes=episodes,
                  hyperparams=read_yaml(hyperparams, "SB3 settings") if hyperparams else None,
-                 backend_options=backend_options(model, threads), video=video)
+                 backend_options=backend_options(model, threads), video=video, sim=sim)
     only = [c.strip() for c in cells.split(",") if c.strip()] if cells is not None else None
     if llm_server not in ("auto", "none"):
         raise CliError(f"unknown --llm-server {llm_server!r}; choose auto or none")

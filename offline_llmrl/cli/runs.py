@@ -125,6 +125,10 @@ def train(
                                      "step only, the paper's way)"),
     algo: str = typer.Option(None, help="dqn | ppo (default: dqn)"),
     env: str = typer.Option(None, "--env", help="highway-env id (default: highway-fast-v0)"),
+    sim: str = typer.Option(None, "--sim", help="what trains: highway-env | envpool (EnvPool's "
+                            "C++ port, about 100x faster a step; default: highway-env)"),
+    eval_sim: str = typer.Option(None, "--eval-sim", help="what evaluates: highway-env (the "
+                                 "reference; default) | envpool"),
     timesteps: int = typer.Option(None, help="environment steps (default: 20000)"),
     seed: int = typer.Option(None, help="seed (default: 0)"),
     n_envs: int = typer.Option(None, "--n-envs", help="envs stepped together, their LLM requests "
@@ -196,6 +200,7 @@ def train(
         name = backend or defaults.llm.backend
         given = {
             "env_id": env, "algo": algo, "timesteps": timesteps, "seed": seed, "n_envs": n_envs,
+            "sim": sim, "eval_sim": eval_sim,
             "env_config": read_yaml(config), "hyperparams": read_yaml(hyperparams, "SB3 settings"),
             "checkpoint_every": checkpoint_every, "progress_bar": progress,
             "save_replay_buffer": save_replay_buffer,

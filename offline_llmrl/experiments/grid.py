@@ -25,6 +25,7 @@ from offline_llmrl.backends import LLM_BACKENDS, NONE
 from offline_llmrl.config import LLMConfig, TrainConfig, default_prompt
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, check_held_out
+from offline_llmrl.fastsim import check_sim
 from offline_llmrl.paths import data_dir
 
 GRID_SUFFIXES = (".yml", ".yaml")
@@ -332,9 +333,13 @@ def load_grid(name_or_path: str | Path) -> Grid:
 def override(grid: Grid, backend: str | None = None, timesteps: int | None = None,
              seeds: list[int] | None = None, episodes: int | None = None,
              hyperparams: dict[str, Any] | None = None,
-             backend_options: dict[str, Any] | None = None, video: bool | None = None) -> Grid:
-    """A copy with command-line overrides; ``backend`` replaces it only in cells that use an LLM."""
+             backend_options: dict[str, Any] | None = None, video: bool | None = None,
+             sim: str | None = None) -> Grid:
+    """A copy with command-line overrides; ``backend`` replaces it only in cells that use an LLM;
+    ``sim`` (what trains) replaces every cell's ``sim:``."""
     g = copy.deepcopy(grid)
+    if sim is not None:
+        check_sim(sim)
     if timesteps is not None and timesteps <= 0:
         raise ExperimentError(f"--timesteps must be a positive number of steps, got {timesteps}")
     if episodes is not None and episodes <= 0:
@@ -353,6 +358,8 @@ def override(grid: Grid, backend: str | None = None, timesteps: int | None = Non
             llm["options"] = {**llm.get("options", {}), **backend_options}
         if timesteps is not None:
             c.config["timesteps"] = timesteps
+        if sim is not None:
+            c.config["sim"] = sim
         if hyperparams:
             algo = str(c.config.get("algo", "dqn"))
             c.config["hyperparams"] = {**c.config.get("hyperparams", {}),

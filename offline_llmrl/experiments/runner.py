@@ -116,7 +116,8 @@ def run_cell(task: dict[str, Any]) -> dict[str, Any]:
         folder = RunFolder(run)
         folder.eval_file.unlink(missing_ok=True)
         ev = evaluate(run, task["episodes"], task["eval_seed"])
-        ev.update(eval_seed=task["eval_seed"], cell=task["cell"], seed=task["seed"])
+        ev.update(eval_seed=task["eval_seed"], cell=task["cell"], seed=task["seed"],
+                  sim=cfg.sim, eval_sim=cfg.eval_sim)
         if task.get("judges"):  # the grid's judges on the same evaluation episodes
             j = task["judges"]
             ev.update(judged_episodes(folder.policy(cfg), cfg.env_id, cfg.env_config,

@@ -222,14 +222,15 @@ class ProxyRewardWrapper(gym.Wrapper):
 def make_proxy_env(env_id: str, env_config: dict[str, Any] | None, judge: Judge,
                    objective: Objective, weights: dict[str, float] | None = None,
                    monitor: bool = True, credit: str = "last",
-                   judge_worker: bool = False, max_pending: int = MAX_PENDING
-                   ) -> ProxyRewardWrapper:
+                   judge_worker: bool = False, max_pending: int = MAX_PENDING,
+                   raw: gym.Env | None = None) -> ProxyRewardWrapper:
     """The ``--reward proxy`` training env: highway-env, a ``Monitor``, then the verdict.
 
-    ``judge_worker``: the judge answers in a worker thread of its own.
+    ``judge_worker``: the judge answers in a worker thread of its own. ``raw``: the env to
+    wrap (e.g. one of an EnvPool batch) instead of highway-env's ``env_id``.
     """
     w_env, w_proxy = proxy_weights(weights)
-    env = make_raw_env(env_id, env_config)
+    env = raw if raw is not None else make_raw_env(env_id, env_config)
     if monitor:
         env = Monitor(env)
     pool = ThreadPoolExecutor(1, thread_name_prefix="judge") if judge_worker else None

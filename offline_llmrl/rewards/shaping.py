@@ -273,12 +273,14 @@ def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: 
                     weights: CombinedWeights | dict[str, float] | None = None,
                     overlap: bool = True, monitor: bool = True,
                     labeller: AmortizedLabeller | None = None,
-                    pool: ThreadPoolExecutor | None = None) -> gym.Env:
+                    pool: ThreadPoolExecutor | None = None,
+                    raw: gym.Env | None = None) -> gym.Env:
     """The training env of a per-step reward: highway-env, a ``Monitor``, then the shaping.
 
     ``weights``: the combined reward's weights, or a dict of some of them (a, b, c, v_min, v_max).
+    ``raw``: the env to wrap (e.g. one of an EnvPool batch) instead of highway-env's ``env_id``.
     """
-    env = make_raw_env(env_id, config)
+    env = raw if raw is not None else make_raw_env(env_id, config)
     if monitor:
         env = Monitor(env)
     if not isinstance(weights, CombinedWeights):
