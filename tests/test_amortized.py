@@ -75,20 +75,60 @@ def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
     assert st["llm_calls"] == env.backend.calls and 0 < st["llm_share"] <= 0.1
     assert st["audits"] >= 5  # what they score: the next test
     assert st["student_labels"] == st["llm_calls"] - st["failed_calls"]
+    # a student that is always unsure (cold: no guess at all) uses the whole budget: the audits
+    # their share, the unsure states the rest (budget - audit share), not what is left of the
+    # rest once the audits are subtracted again
+    unsure = st["llm_calls"] - labeller.audit_calls
+    assert labeller.audit_calls == st["audits"]
+    assert unsure >= (0.1 - 0.05) * 400 - 2, (unsure, labeller.audit_calls)
+    assert st["llm_share"] >= 0.1 - 3 / 400
 
 
-def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_paid_answer():
-    """Every step audited: the agreement is the share of steps on which the answer paid at
-    once (the student's guess, or what stands in for it before it has learned) is the one the
-    LLM gives for that state."""
+def test_unsure_states_get_the_budget_less_the_audit_share():
+    """--llm-budget 0.02 with audits at 0.01: the unsure states' calls are 0.01 of the steps
+    (the bug gave them what the audits left of 0.01, about 0.0001) and all calls stay within
+    0.02."""
+    from offline_llmrl.probe import rollout_scenes
+
+    backend = Counting()
+    lab = AmortizedLabeller(backend, RewardStudent("t"), TEMPLATE, budget=0.02, audit=0.01,
+                            seed=3, min_labels=10**9)  # cold throughout: always unsure
+    requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(50, seed=2)]
+    for i in range(3000):
+        lab.label(requests[i % len(requests)])
+        lab.collect(block=True)
+        assert lab.calls <= 0.02 * lab.steps
+    lab.close()
+    unsure = backend.calls - lab.audits
+    assert lab.audits > 10  # about 30 audits drawn; each within the budget
+    assert 0.0095 * 3000 <= unsure <= 0.01 * 3000, unsure
+    assert backend.calls >= 0.02 * 3000 - 2
+
+
+@pytest.mark.parametrize(("budget", "audit"), [(0.02, 0.02), (0.02, 0.05), (0.5, 1.0)])
+def test_an_audit_share_at_or_above_the_budget_is_refused(budget, audit):
+    with pytest.raises(RewardError, match=f"the audit share {audit} is at or above the LLM "
+                       f"budget {budget}: no call would be left"):
+        AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=budget, audit=audit)
+    AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.02, audit=0.0).close()
+    AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0).close()
+
+
+def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_students_answer():
+    """Every step audited: the agreement is the share of steps on which the student's answer
+    for the state, before it learns the label, is the one the LLM gives. During the cold start
+    the stand-in (the rules twin, here the LLM itself) is paid, but the audit scores the
+    student's own guess: the stand-in agreeing with the LLM says nothing of the student."""
     env = make_shaped_env("highway-fast-v0", {"duration": 30}, Counting(), "combined", TEMPLATE)
     labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0)
     env.labeller = labeller
     llm, label, paid = RulesBackend(), labeller.label, []
 
     def recorded(request):
+        x, mask = labeller._features(request)
+        guess = labeller.student.predict(x, mask).best  # what the student says before it learns
         out = label(request)
-        paid.append(out.decision.best == llm.decide(request).best)
+        paid.append(guess == llm.decide(request).best)
         return out
 
     labeller.label = recorded
@@ -271,3 +311,45 @@ def test_a_lookahead_prompts_student_reads_each_actions_projection():
         AmortizedLabeller(RulesBackend(), RewardStudent("t"), look)
     lab = AmortizedLabeller(RulesBackend(), RewardStudent("t", n_features=n_features(look)), look)
     lab.close()
+
+
+def _late_fix_in_shaping() -> bool:
+    """Whether ``LLMRewardWrapper._correct`` counts a late answer for a step paid no LLM term
+    as asked (the fix this test waits for lives in rewards/shaping.py)."""
+    import inspect
+
+    from offline_llmrl.rewards.shaping import LLMRewardWrapper
+
+    return "o.guess is None" in inspect.getsource(LLMRewardWrapper._correct)
+
+
+@pytest.mark.xfail(not _late_fix_in_shaping(), strict=True,
+                   reason="rewards/shaping.py _correct: a late answer for a cold step must count "
+                          "as asked")
+def test_cold_start_none_late_answers_keep_agreement_a_share():
+    """--cold-start none: a cold step is paid no LLM term, so it is not asked; when its answer
+    comes late, the step is paid it, and it counts as asked: agree never exceeds asked, and
+    llm_agreement stays a share."""
+    env = make_shaped_env("highway-fast-v0", {"duration": 8}, Gated(), "combined", TEMPLATE)
+    env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.5,
+                                     audit=0.0, cold="none", min_labels=10**9)
+    env = env.backend.watch(env)
+    inner = env
+    episodes = []
+    env.reset(seed=0)
+    episodes.append(inner.stats)
+    rng = random.Random(0)
+    for _ in range(40):
+        *_, term, trunc, _ = env.step(rng.randrange(5))
+        if term or trunc:
+            env.reset(seed=rng.randrange(1 << 20))
+            episodes.append(inner.stats)
+    rows = inner.finish()
+    env.close()
+    late = sum(st.sources["llm"] for st in episodes)
+    assert late > 0, "no late answer: the backend was not slow enough"
+    for st in episodes:
+        assert st.agree <= st.asked, (st.agree, st.asked)
+        assert st.asked == st.sources["llm"]  # every step paid an LLM term, none before
+    for r in rows:
+        assert 0.0 <= r["llm_agreement"] <= 1.0

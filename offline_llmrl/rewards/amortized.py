@@ -4,8 +4,9 @@ A cache hit is free and always taken. Otherwise the reward student answers, and 
 in a worker thread when the student is unsure, or for a random audit slice, as long as the calls
 stay within the budget (a share of the steps so far). An answer that arrives after its step
 becomes a label for the student and a deferred correction of that step's reward. The student's
-guess for an audited state is recorded before it learns the label, so the audit agreement is an
-honest measure of its fidelity.
+guess for an audited state is recorded before it learns the label (during the cold start too,
+when the stand-in is paid instead), so the audit agreement is an honest measure of its
+fidelity. Audits have their share of the budget; the calls for unsure states have the rest.
 """
 
 from __future__ import annotations
@@ -41,10 +42,29 @@ DEFAULT_BUDGET = 0.05  # share of steps that may call a model backend
 COLD = ("rules", "none")
 
 
+def check_audit_share(budget: float, audit: float) -> None:
+    """The audits take their share of the budget first: an audit share at or above the budget
+    leaves unsure states no call at all (every step audited under a budget of every step asks
+    them all, and is allowed)."""
+    if audit > 0 and audit >= budget and not budget >= 1.0:
+        raise RewardError(f"the audit share {audit} is at or above the LLM budget {budget}: "
+                          "no call would be left for the states the student is unsure of; "
+                          "lower the audit share or raise --llm-budget")
+
+
+def prompt_digest(template: PromptTemplate, mode: str) -> str:
+    """The hash of every fixed text of the prompt: its fixed prefix and the last-action line's
+    template (``last_action.txt``), which the model reads before each scene."""
+    text = template.fixed_prefix(mode) + "\n\0last_action\n" + template.parts["last_action"]
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
 def student_identity(backend: Any, template: PromptTemplate, mode: str) -> str:
-    """What a student learned: the backend's model and the exact fixed prompt it read."""
-    prefix = hashlib.sha256(template.fixed_prefix(mode).encode()).hexdigest()[:12]
-    return f"{backend.name}:{backend.model_id}:{template.name}:{template.scene_format}:{prefix}:{mode}"
+    """What a student learned: the backend's model (by content, ``model_id``), the prompt's
+    name, scene format and style (the style sets the scene's safety marks and the student's
+    headway features) and the exact fixed text it read, and the answer mode."""
+    return (f"{backend.name}:{backend.model_id}:{template.name}:{template.scene_format}:"
+            f"{template.style}:{prompt_digest(template, mode)}:{mode}")
 
 
 @dataclass
@@ -59,7 +79,7 @@ class _Pending:
     future: Future
     x: np.ndarray
     mask: np.ndarray
-    guess: str | None  # the answer paid before the label, for an audited state
+    guess: str | None  # the student's answer before the label, for an audited state
     audit: bool = False
 
 
@@ -73,6 +93,7 @@ class AmortizedLabeller:
                  stand_in: Any = None) -> None:
         if cold not in COLD:
             raise RewardError(f"unknown cold-start answer {cold!r}; choose one of {', '.join(COLD)}")
+        check_audit_share(budget, audit)
         if cold == "rules" and stand_in is None:
             stand_in = make_backend("lookahead" if template.scene_format == "lookahead"
                                     else "rules", style=template.style)
@@ -95,6 +116,7 @@ class AmortizedLabeller:
         self._closed = False
         self._unfit = 0
         self.steps = self.calls = self.audits = self.audit_agree = self.failed = 0
+        self.audit_calls = 0  # calls made for audits (their own share of the budget)
         self.answered_in_time = 0
         self.sources: Counter[str] = Counter()
         self.warmup = {"labels": 0, "calls": 0, "wall_s": 0.0}
@@ -106,9 +128,20 @@ class AmortizedLabeller:
     def _lookup(self, request: DecisionRequest) -> Decision | None:
         return self.backend.lookup(request) if isinstance(self.backend, CachedBackend) else None
 
-    def within_budget(self, share: float | None = None) -> bool:
-        """One more call keeps the calls at or under ``share`` (the budget) of the steps so far."""
-        return self.calls + 1 <= (self.budget if share is None else share) * self.steps
+    def within_budget(self, share: float | None = None, calls: int | None = None) -> bool:
+        """One more call keeps ``calls`` (all calls so far) at or under ``share`` (the budget)
+        of the steps so far."""
+        made = self.calls if calls is None else calls
+        return made + 1 <= (self.budget if share is None else share) * self.steps
+
+    def may_ask(self, audit: bool) -> bool:
+        """An audit may call while all calls stay within the budget; an unsure state while
+        the calls made for unsure states stay within what the audits leave of it (budget -
+        audit share). Audit calls are counted once, against the whole budget."""
+        if audit:
+            return self.within_budget()
+        return (self.within_budget(self.budget - self.audit, self.calls - self.audit_calls)
+                and self.within_budget())
 
     def label(self, request: DecisionRequest) -> Label:
         self.steps += 1
@@ -131,19 +164,22 @@ class AmortizedLabeller:
         audit = self._rng.random() < self.audit
         unsure = guess is None or guess.disagreement > 0 or guess.confidence < self.confidence
         # audits have their share of the budget and skip the queue limit, so they always run
-        ask = (self.within_budget() if audit else
-               unsure and len(self._pending) < self.max_pending
-               and self.within_budget(self.budget - self.audit))
+        ask = (self.may_ask(True) if audit else
+               unsure and len(self._pending) < self.max_pending and self.may_ask(False))
         ticket = None
         if ask:
             self._tickets += 1
             ticket = self._tickets
             self.calls += 1
-            # an audit scores the answer paid for the state against the LLM's, before the
-            # student learns it
-            paid = (d.best if d is not None else None) if audit else None
+            self.audit_calls += audit
+            # an audit scores the student's answer for the state against the LLM's, before
+            # the student learns it: during the cold start the answer it would give, not the
+            # stand-in's that is paid
+            scored = None
+            if audit:
+                scored = (guess or self.student.predict(x, mask)).best
             self._pending[ticket] = _Pending(self._pool.submit(self.backend.decide, request), x,
-                                             mask, paid, audit)
+                                             mask, scored, audit)
         self.sources[source] += 1
         return Label(d, source, ticket)
 
@@ -204,6 +240,7 @@ class AmortizedLabeller:
         summary reports (the student itself is saved beside them)."""
         return {"steps": self.steps, "calls": self.calls, "audits": self.audits,
                 "audit_agree": self.audit_agree, "failed": self.failed,
+                "audit_calls": self.audit_calls,
                 "answered_in_time": self.answered_in_time, "tickets": self._tickets,
                 "sources": dict(self.sources), "warmup": dict(self.warmup)}
 
@@ -211,6 +248,8 @@ class AmortizedLabeller:
         for k in ("steps", "calls", "audits", "audit_agree", "failed", "answered_in_time"):
             setattr(self, k, int(counters.get(k, 0)))
         self._tickets = int(counters.get("tickets", 0))
+        # counters saved before audit calls were counted: the audits that arrived, at most
+        self.audit_calls = int(counters.get("audit_calls", min(self.calls, self.audits)))
         self.sources = Counter(counters.get("sources", {}))
         self.warmup.update(counters.get("warmup", {}))
 
