@@ -3,7 +3,9 @@
 SB3 takes ``gamma: 2.0`` or ``batch_size: 0`` without a word and trains on nonsense, and a
 string where a number belongs fails deep inside with a traceback. ``check_hyperparams`` refuses
 both in one line that names the key, the value and what is allowed. YAML reads ``1e9`` (no dot)
-as a string; a string that reads as a number is taken as that number.
+as a string; a string that reads as a number is taken as that number. ``check_learning_starts``
+refuses a DQN that would never learn in its ``--timesteps``; ``check_frequencies`` an env config
+whose policy frequency is above its simulation frequency (no frame simulated per step).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from offline_llmrl.env import EnvError, default_config
 from offline_llmrl.errors import OfflineLLMRLError
 
 
@@ -159,3 +162,29 @@ def check_hyperparams(hp: dict[str, Any], where: str = "--hyperparams") -> dict[
             raise HyperparamError(f"{where}: {key} is chosen by the run (the deferred reward "
                                   "needs its own buffer); leave it out")
     return out
+
+
+def check_learning_starts(hp: dict[str, Any], timesteps: int, where: str = "--hyperparams") -> None:
+    """DQN learns only after ``learning_starts`` steps: at or above ``timesteps`` it never takes
+    a gradient step, and the untrained network would be saved and evaluated as trained."""
+    starts = hp.get("learning_starts")
+    if starts is None or isinstance(starts, bool) or not isinstance(starts, (int, float)):
+        return
+    if starts >= timesteps:
+        raise HyperparamError(f"{where}: learning_starts={_fmt(starts)} is not below --timesteps "
+                              f"{timesteps}: the agent would never learn; lower learning_starts "
+                              "or train longer")
+
+
+def check_frequencies(env_id: str, config: dict[str, Any] | None = None) -> None:
+    """highway-env simulates ``simulation_frequency // policy_frequency`` frames per step: a
+    policy frequency above the simulation's moves nothing (no step, no crash)."""
+    merged = {**default_config(env_id), **(config or {})}
+    sim, pol = merged.get("simulation_frequency"), merged.get("policy_frequency")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (sim, pol)):
+        return
+    if pol > sim:
+        raise EnvError(f"{env_id} config policy_frequency={_fmt(pol)} is above "
+                       f"simulation_frequency={_fmt(sim)}: each step would simulate no frame "
+                       "(nothing moves, nothing crashes); keep policy_frequency at or below "
+                       "simulation_frequency")
