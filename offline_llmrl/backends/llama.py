@@ -24,8 +24,19 @@ from offline_llmrl.models import (
     check_gguf,
     default_adapter_path,
     default_model_path,
-    sha256_file,
+    file_digest,
 )
+
+
+def model_identity(path: Path, lora: Path | None = None, merged: bool = False,
+                   reasoning_tokens: int = 0) -> str:
+    """The model a llama backend answers with, by content: the base file's and the adapter's
+    sha256 (a model re-exported, or an adapter retrained, under the same name and size is
+    another model, with its own decision cache and reward student)."""
+    return f"{path.name}:{file_digest(path)[:12]}" + (
+        f"+{lora.name}:{file_digest(lora)[:12]}" if lora else "") + (
+        "+merged" if merged else "") + (
+        f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
 
 
 class LlamaBackend:
@@ -84,12 +95,7 @@ class LlamaBackend:
             eos_token=self.llm.detokenize([self.llm.token_eos()]).decode(errors="ignore"),
             bos_token=self.llm.detokenize([self.llm.token_bos()]).decode(errors="ignore"),
         )
-        # the adapter by its content: a retrained adapter of the same rank has the same name and
-        # size, and must not be answered from the cache of the one it replaced
-        self.model_id = f"{path.name}:{path.stat().st_size}" + (
-            f"+{lora.name}:{sha256_file(lora)[:12]}" if lora else "") + (
-            "+merged" if self.merged_path else "") + (
-            f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
+        self.model_id = model_identity(path, lora, bool(self.merged_path), reasoning_tokens)
         self._grammars: dict[tuple[str, tuple[str, ...]], tuple[str, Any]] = {}
         self._text_grammars: dict[str, Any] = {}
         self._lock = threading.Lock()

@@ -87,7 +87,10 @@ class TransformersBackend:
         params = inspect.signature(self.model.forward).parameters
         self._cache_arg = "cache" if "cache" in params else "past_key_values"
         self.model_path = path
-        self.model_id = f"{path.name}:{_size(path)}"
+        from offline_llmrl.models import file_digest
+
+        # the model by its content (a file, or a folder's files), not its name and size
+        self.model_id = f"{path.name}:{file_digest(path)[:12]}"
         self.max_new_tokens = max_new_tokens
         self.grammar_dir = grammar_dir
         self._outlines = None if constrain == "scores" else _outlines_backend(self.model, self.tokenizer)
@@ -257,12 +260,6 @@ def _outlines_backend(model: Any, tokenizer: Any) -> Any:
     except ImportError:
         return None
     return OutlinesCoreBackend(outlines.from_transformers(model, tokenizer))
-
-
-def _size(path: Path) -> int:
-    if path.is_file():
-        return path.stat().st_size
-    return sum(f.stat().st_size for f in path.glob("*") if f.suffix in (".safetensors", ".bin"))
 
 
 # ---- the GBNF subset of the decision grammars: literals, classes, rules, | ( ) ? * + ----
