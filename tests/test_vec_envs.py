@@ -184,10 +184,10 @@ def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, a
     assert peaks == {1: 1, 4: 4} and server.stalled == 0
 
 
-def test_two_envs_share_one_reward_student_and_late_answers_reach_their_own_column(tmp_path):
-    """The amortized reward with two envs: one student and one LLM budget over both envs'
-    steps; every late answer is written back into the replay buffer column of the env that
-    asked (DeferredLabels), none is lost."""
+def test_two_envs_share_one_reward_student_and_no_late_answer_is_lost(tmp_path):
+    """The amortized reward with two envs on the bundled model: one student and one LLM budget
+    over both envs' steps; every late answer is applied, none expires. That each one lands in
+    the buffer column of the env that asked is read from the buffer in the next test."""
     if not default_model_path().exists():
         pytest.skip("bundled model not fetched")
     cfg = _cfg("dqn", "llama", steps=160, prompt="student-default", budget=0.2)
@@ -199,6 +199,81 @@ def test_two_envs_share_one_reward_student_and_late_answers_reach_their_own_colu
     assert st["deferred_expired"] == 0
     assert st["deferred_applied"] + st["from_llm"] + st["failed_calls"] >= st["llm_calls"] - 2
     assert (tmp_path / "run" / "reward_student.pt").is_file()
+
+
+class _Columns:
+    """Each env's paid reward per step with the buffer position SB3 stores it at, and each
+    correction the env hands out, by env."""
+
+    def __init__(self, envs):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        log = self
+
+        class Callback(BaseCallback):
+            def _on_step(self) -> bool:
+                pos = self.model.replay_buffer.pos  # where this step's transitions go next
+                for i, info in enumerate(self.locals["infos"]):
+                    log.paid.append((i, info["llm_step"], info["shaped_reward"], pos))
+                return True
+
+        self.paid, self.deltas, self.callback = [], {}, Callback()
+        for i, env in enumerate(envs):
+            take = env.take_corrections
+
+            def logged(i=i, take=take):
+                out = take()
+                for t, d in out:
+                    self.deltas[(i, t)] = self.deltas.get((i, t), 0.0) + d
+                return out
+
+            env.take_corrections = logged
+
+
+def test_late_answers_are_written_into_the_column_of_the_env_that_asked():
+    """Two envs share one reward student; every answer comes late (conftest.Gated): each
+    stored reward in column i is env i's paid reward plus env i's own corrections of that
+    step, and both columns were corrected."""
+    from conftest import Gated
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from offline_llmrl.prompts import PromptTemplate
+    from offline_llmrl.rewards.amortized import AmortizedLabeller
+    from offline_llmrl.rewards.shaping import make_shaped_env
+    from offline_llmrl.rewards.student import RewardStudent
+    from offline_llmrl.train import DeferredLabels
+
+    template = PromptTemplate.load("default")
+    backend = Gated()
+    envs = [make_shaped_env("highway-fast-v0", {"duration": 10}, backend, "combined", template)
+            for _ in range(2)]
+    class Untaught(RewardStudent):
+        def fit(self, steps: int = 30, batch: int = 64) -> None:
+            """Never learns: its guesses stay unlike the LLM's, so late answers change rewards."""
+
+    labeller = AmortizedLabeller(backend, Untaught("t"), template, budget=0.5, audit=0.05,
+                                 min_labels=0, confidence=1.01)  # the student answers; all unsure
+    for env in envs:
+        env.labeller = labeller
+    backend.watch(envs[0])
+    vec = DummyVecEnv([lambda e=e: e for e in envs])
+    # random actions throughout: a late answer then often changes what the step is paid
+    model = DQN("MlpPolicy", vec, seed=0, verbose=0, learning_starts=10, buffer_size=1000,
+                policy_kwargs={"net_arch": [8]}, exploration_initial_eps=1.0,
+                exploration_final_eps=1.0)
+    deferred, cols = DeferredLabels(envs), _Columns(envs)
+    model.learn(160, callback=[cols.callback, deferred])
+    deferred.finish()
+    vec.close()
+    buf = model.replay_buffer
+    assert {i for i, _ in cols.deltas} == {0, 1}, "both envs' answers came late"
+    for col in (0, 1):  # corrections that change a reward, in each column
+        assert sum(abs(d) > 1e-6 for (i, _), d in cols.deltas.items() if i == col) >= 3
+    for i, t, paid, pos in cols.paid:
+        want = paid + cols.deltas.get((i, t), 0.0)
+        assert buf.rewards[pos, i] == pytest.approx(want, abs=1e-5), (i, t)
+    assert deferred.applied == len(cols.deltas) and deferred.expired == 0
 
 
 def test_bad_n_envs_is_one_line():
