@@ -18,11 +18,11 @@ from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.fastsim import DEFAULT_SIM, check_sim
-from offline_llmrl.hyperparams import check_hyperparams
+from offline_llmrl.hyperparams import check_frequencies, check_hyperparams
 from offline_llmrl.models import default_adapter_path, default_model_path
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
-from offline_llmrl.rewards.amortized import COLD, DEFAULT_BUDGET
+from offline_llmrl.rewards.amortized import COLD, DEFAULT_BUDGET, check_audit_share
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import DEFAULT_CREDIT, check_credit, proxy_weights
 
@@ -206,6 +206,8 @@ class TrainConfig:
                            "1.0 asks the LLM every step")
         if not 0.0 <= llm.audit <= 1.0:
             raise RunError(f"the audit share must be in [0, 1], got {llm.audit}")
+        if llm.amortized(spec):
+            check_audit_share(llm.share, llm.audit)
         if llm.warmup_labels < 0:
             raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
         if llm.cold not in COLD:
@@ -219,6 +221,7 @@ class TrainConfig:
             check_credit(self.reward.credit)
         check_hyperparams(self.hyperparams)
         self.template  # noqa: B018  (loads and checks the prompt files)
+        check_frequencies(self.env_id, self.env_config)
         check_sim(self.sim)
         check_sim(self.eval_sim, "--eval-sim")
         for sim in dict.fromkeys((self.sim, self.eval_sim)):

@@ -224,9 +224,10 @@ def kinematics(obs: np.ndarray, lanes: int, speed: float, crashed: bool,
 class EnvPoolBatch:
     """One EnvPool of ``n`` envs of ``env_id``; env i is seeded ``seed + i``.
 
-    EnvPool fixes seeds when it is made, so seeding an env again (``slot(i).reset(seed=s)``
-    with another seed) makes the pool anew with the new seeds: SB3 does so once, at the first
-    reset, when every env starts its first episode anyway.
+    EnvPool fixes seeds when it is made (its ``reset(seed=...)`` is ignored), so a seeded
+    reset (``slot(i).reset(seed=s)``) makes the pool anew with env i's new seed, and the episode
+    is seed s's first, as in highway-env. That restarts every env of the pool: SB3 seeds once,
+    at the first reset, when every env starts its first episode anyway.
     """
 
     def __init__(self, env_id: str, config: dict[str, Any] | None = None, n: int = 1,
@@ -260,6 +261,16 @@ class EnvPoolBatch:
             self._pool.close()
         self._pool = _envpool().make(self.env_id, env_type="gymnasium", num_envs=self.n,
                                      env_seed=list(self.seeds), **self.kw)
+        # every env starts its seed's first episode now: a pool env never reset would spend
+        # its first step on that reset
+        obs, info = self._pool.reset()
+        for row, e in enumerate(info["env_id"]):
+            self._start(int(e), obs, info, row)
+
+    def _start(self, i: int, obs: np.ndarray, info: dict[str, Any], row: int) -> None:
+        self._take(i, obs, info, row)
+        self.trackers[i].reset(self.speed[i])
+        self.stepped[i] = None
 
     def slot(self, i: int) -> EnvPoolEnv:
         return EnvPoolEnv(self, i)
@@ -270,14 +281,12 @@ class EnvPoolBatch:
         self.crashed[i] = bool(info["crashed"][row])
 
     def reset_one(self, i: int, seed: int | None = None) -> np.ndarray:
-        if seed is not None and int(seed) != self.seeds[i]:
+        if seed is not None:  # a seeded reset is that seed's first episode, every time
             self.seeds[i] = int(seed)
             self._make()
-        ids = np.array([i], dtype=np.int32)
-        obs, info = self._pool.reset(ids)
-        self._take(i, obs, info, 0)
-        self.trackers[i].reset(self.speed[i])
-        self.stepped[i] = None
+        else:
+            obs, info = self._pool.reset(np.array([i], dtype=np.int32))
+            self._start(i, obs, info, 0)
         return self.obs[i, :self.agent_n].copy()
 
     def _result(self, i: int, obs: np.ndarray, rew: Any, term: Any, trunc: Any,

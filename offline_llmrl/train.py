@@ -25,7 +25,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 from offline_llmrl.build import build_backend, build_env, build_labeller, shaped_envs
 from offline_llmrl.cache import unwrap
 from offline_llmrl.config import FRESH, RunError, TrainConfig
-from offline_llmrl.hyperparams import check_hyperparams
+from offline_llmrl.hyperparams import check_hyperparams, check_learning_starts
 from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
@@ -292,6 +292,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         raise RunError(f"{run.path} already holds files; pick a new --out or pass --resume {run.path}")
     cfg.validate()
     hp = hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams, cfg.reward.spec.per == "episode")
+    if not resume:  # a resumed DQN has learned already: its new --timesteps are a stretch
+        check_learning_starts(hp, cfg.timesteps)
     if cfg.torch_threads > 0:
         import torch
 

@@ -161,7 +161,11 @@ class LLMRewardWrapper(gym.Wrapper):
                                         o.crashed, self.weights)
                 self.corrections.append((o.t, shaped - o.paid))
                 st.shaped_return += shaped - o.paid
-                st.agree += (o.action == d.best) - (o.action == o.guess)
+                if o.guess is None:  # a cold step paid no LLM term: now it has one
+                    st.asked += 1
+                    st.agree += o.action == d.best
+                else:
+                    st.agree += (o.action == d.best) - (o.action == o.guess)
                 st.invalid += not d.valid
                 st.sources[o.source] -= 1
                 st.sources["llm"] += 1

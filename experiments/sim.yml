@@ -1,0 +1,50 @@
+# Parity of the simulators: does an agent trained on EnvPool's C++ port of highway-fast-v0 drive
+# as well on highway-env's own env as one trained there? Every agent is evaluated on highway-env
+# (the reference) under the 50-episode held-out protocol, whichever sim trained it.
+#   offline-llmrl experiment sim --seeds 0-4 --jobs 2
+# The highway-env cells cost 17-32 minutes a run on 2 cores, the EnvPool cells 1-6.
+name: sim
+title: "Simulators: training on EnvPool against highway-env, evaluated on highway-env"
+description: >
+  The env DQN and the default combined-reward DQN on the bundled model (amortized by its
+  pre-fit reward student), each trained 20k steps on highway-env's highway-fast-v0 and on
+  EnvPool's C++ port of it, all evaluated on highway-env's highway-fast-v0 with fixed
+  held-out seeds.
+seeds: [0, 1, 2, 3, 4]
+episodes: 50         # evaluation episodes per run
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: env-highway-env
+defaults:
+  env_id: highway-fast-v0
+  timesteps: 20000
+  algo: dqn
+  checkpoint_every: 0
+  save_replay_buffer: false
+  eval_sim: highway-env
+hyperparams: {}
+cells:
+  - name: env-highway-env
+    label: "DQN, env reward, trained on highway-env"
+    sim: highway-env
+    reward: {name: env}
+    llm: {backend: none}
+  - name: env-envpool
+    label: "DQN, env reward, trained on EnvPool"
+    sim: envpool
+    reward: {name: env}
+    llm: {backend: none}
+  - name: llm-highway-env
+    label: "DQN, combined reward (bundled model), trained on highway-env"
+    sim: highway-env
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+  - name: llm-envpool
+    label: "DQN, combined reward (bundled model), trained on EnvPool"
+    sim: envpool
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+tables:
+  - title: "Training sim against evaluation on highway-env"
+    metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,
+              rules_agreement, train_wall_s]
+figures: [eval_reward, intervals]

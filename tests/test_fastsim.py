@@ -1,0 +1,249 @@
+"""``--sim envpool``: EnvPool's C++ port of highway-env trains, highway-env evaluates."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from offline_llmrl.actions import ACTION_INDEX
+from offline_llmrl.build import BatchedVecEnv, build_backend, build_env
+from offline_llmrl.config import TrainConfig
+from offline_llmrl.env import make_raw_env
+from offline_llmrl.fastsim import (
+    SCENE_VEHICLES,
+    EnvPoolBatch,
+    SimError,
+    envpool_available,
+    envpool_settings,
+)
+from offline_llmrl.models import default_model_path
+from offline_llmrl.scene import Scene
+from offline_llmrl.train import train
+
+pytestmark = pytest.mark.skipif(not envpool_available(),
+                                reason="EnvPool not installed (pip install '.[envpool]')")
+
+CLI = [sys.executable, "-m", "offline_llmrl.cli"]
+DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
+PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 16, "batch_size": 32, "n_epochs": 1}
+
+
+def _cfg(steps: int = 64, n_envs: int = 1, algo: str = "dqn", reward: str = "combined",
+         backend: str = "rules", **llm) -> TrainConfig:
+    return TrainConfig.from_dict({
+        "algo": algo, "timesteps": steps, "n_envs": n_envs, "checkpoint_every": 0,
+        "progress_bar": False, "sim": "envpool", "env_config": {"duration": 8},
+        "hyperparams": DQN_TINY if algo == "dqn" else PPO_TINY,
+        "reward": {"name": reward}, "llm": {"backend": backend, **llm}})
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / "episodes.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _cli(args: list[str], cwd: Path, timeout: int = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OFFLINE_LLMRL_CACHE": str(cwd / "decisions.sqlite")}
+    return subprocess.run(CLI + args, env=env, capture_output=True, text=True, timeout=timeout,
+                          cwd=cwd)
+
+
+def test_the_agent_sees_highway_envs_observation_and_the_scene_reads_more_rows():
+    env = make_raw_env("highway-fast-v0", sim="envpool", seed=3)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (5, 5) == env.observation_space.shape
+    k = env.unwrapped.kinematics()
+    assert k["obs"].shape == (SCENE_VEHICLES, 5)
+    np.testing.assert_array_equal(k["obs"][:5], obs)  # the agent's rows are the scene's first
+    scene = Scene.from_env(env)
+    assert scene.ego.speed == pytest.approx(info["speed"]) == env.unwrapped.vehicle.speed
+    assert len(scene.lanes) == 3 and all(lv.behind_seen == 10.0 for lv in scene.lanes)
+    assert "IDLE" in scene.available_actions
+    # a reset with the same seed is the same episode; another seed another
+    again, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(again, obs)
+    other, _ = env.reset(seed=4)
+    assert not np.array_equal(other, obs)
+    env.close()
+
+
+def test_faster_and_slower_move_the_available_actions_as_in_highway_env():
+    env = make_raw_env("highway-fast-v0", {"lanes_count": 4}, sim="envpool", seed=0)
+    env.reset(seed=0)
+    u = env.unwrapped
+    for _ in range(3):
+        env.step(ACTION_INDEX["FASTER"])
+    assert "FASTER" not in Scene.from_env(env).available_actions  # at the top target speed
+    assert Scene.from_env(env).extra["target_speed"] == 30.0
+    for _ in range(4):
+        _, _, term, _, _ = env.step(ACTION_INDEX["SLOWER"])
+        if term:
+            break
+    if not u.vehicle.crashed:
+        assert "SLOWER" not in Scene.from_env(env).available_actions
+    env.close()
+
+
+def test_one_batched_step_is_each_env_stepped_alone():
+    """n envs in one EnvPool call give what n pools of one, seeded seed + i, give."""
+    n, seed = 3, 11
+    batch = EnvPoolBatch("highway-fast-v0", {}, n, seed)
+    slots = [batch.slot(i) for i in range(n)]
+    alone = [make_raw_env("highway-fast-v0", sim="envpool", seed=seed + i) for i in range(n)]
+    for s, a, i in zip(slots, alone, range(n), strict=True):
+        np.testing.assert_array_equal(s.reset(seed=seed + i)[0], a.reset(seed=seed + i)[0])
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        actions = rng.integers(0, 5, n)
+        batch.step_all(actions)
+        for s, a, act in zip(slots, alone, actions, strict=True):
+            got, want = s.step(int(act)), a.step(int(act))
+            np.testing.assert_array_equal(got[0], want[0])
+            assert got[1:4] == want[1:4]
+            if got[2] or got[3]:
+                s.reset(), a.reset()
+    batch.close()
+    for a in alone:
+        a.close()
+
+
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+def test_n_envs_are_one_envpool_batch_with_their_own_episodes(tmp_path, algo):
+    n = 8 if algo == "ppo" else 2
+    cfg = _cfg(steps=256, n_envs=n, algo=algo)
+    env = build_env(cfg, build_backend(cfg))
+    assert isinstance(env, BatchedVecEnv) and env.batch.n == n
+    env.close()
+    summary = train(cfg, tmp_path / "run")
+    assert summary["timesteps"] == 256 and summary["sim"] == "envpool"
+    rows = _rows(tmp_path / "run")
+    # every env's episodes (duration 8) are rows of their own, each step decided
+    assert len(rows) >= 256 // 8 - n
+    answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student", "cold"))
+                for r in rows]
+    assert answered == [int(r["length"]) for r in rows]
+    assert all(1 <= int(r["length"]) <= 8 for r in rows)
+    assert sum(int(r["length"]) for r in rows) <= 256
+
+
+@pytest.mark.parametrize("reward", ["env", "absolute", "next-best", "combined", "proxy"])
+def test_every_reward_trains_on_envpool(tmp_path, reward):
+    backend = "none" if reward == "env" else "rules"
+    summary = train(_cfg(steps=96, reward=reward, backend=backend), tmp_path / "run")
+    assert summary["timesteps"] == 96
+    rows = _rows(tmp_path / "run")
+    assert rows and all(1 <= int(r["length"]) <= 8 for r in rows)
+    cfg = yaml.safe_load((tmp_path / "run" / "config.yml").read_text())
+    assert cfg["sim"] == "envpool" and cfg["eval_sim"] == "highway-env"
+
+
+@pytest.mark.llama
+def test_the_bundled_model_amortized_on_envpool(tmp_path):
+    if not default_model_path().exists():
+        pytest.skip("bundled model not fetched")
+    summary = train(_cfg(steps=200, backend="llama", prompt="student-default", budget=0.05),
+                    tmp_path / "run")
+    st = summary["reward_student"]
+    assert st["steps"] == 200
+    assert 0 < st["llm_calls"] <= 0.05 * 200 + 1
+
+
+def test_trained_on_envpool_evaluated_on_highway_env(tmp_path):
+    run = tmp_path / "run"
+    res = _cli(["train", "--sim", "envpool", "--backend", "rules", "--timesteps", "200",
+                "--no-progress", "--out", str(run), "--config", str(_dur(tmp_path))], tmp_path)
+    assert res.returncode == 0, res.stderr
+    ev = _cli(["evaluate", str(run), "--episodes", "2", "--json"], tmp_path)
+    assert ev.returncode == 0, ev.stderr
+    highway = json.loads(ev.stdout)
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    cfg["eval_sim"] = "envpool"
+    (run / "config.yml").write_text(yaml.safe_dump(cfg))
+    pooled = json.loads(_cli(["evaluate", str(run), "--episodes", "2", "--json"],
+                             tmp_path).stdout)
+    # the same policy on the other simulator: other episodes
+    assert [e["seed"] for e in highway["per_episode"]] == [10000, 10001]
+    assert highway["per_episode"] != pooled["per_episode"]
+
+
+def _dur(tmp_path: Path) -> Path:
+    path = tmp_path / "env.yml"
+    path.write_text("duration: 8\n")
+    return path
+
+
+def test_a_killed_envpool_run_resumes_from_its_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    hp = tmp_path / "hp.yml"
+    hp.write_text(yaml.safe_dump({**DQN_TINY, "buffer_size": 5000}))
+    proc = subprocess.Popen(
+        CLI + ["train", "--sim", "envpool", "--backend", "rules", "--timesteps", "1000000",
+               "--checkpoint-every", "200", "--hyperparams", str(hp), "--no-progress",
+               "--out", str(run)], cwd=tmp_path, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "OFFLINE_LLMRL_CACHE": str(tmp_path / "d.sqlite")})
+    t0 = time.monotonic()
+    while not (run / "checkpoints" / "model_600_steps.json").exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < 240
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    res = _cli(["train", "--resume", str(run), "--timesteps", "50", "--no-progress"], tmp_path)
+    assert res.returncode == 0, res.stderr
+    steps = int(res.stderr.split("resuming from the checkpoint at step ")[1].split()[0])
+    assert steps >= 600
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["timesteps"] == steps + 50 and summary["sim"] == "envpool"
+
+
+@pytest.mark.parametrize(("config", "needle"), [
+    ({"other_vehicles_type": "highway_env.vehicle.behavior.AggressiveVehicle"},
+     "EnvPool's highway-fast-v0 has no setting 'other_vehicles_type'"),
+    ({"observation": {"type": "OccupancyGrid"}}, "observation.type='Kinematics' only"),
+    ({"observation": {"type": "Kinematics", "absolute": True}}, "observation.absolute=False"),
+])
+def test_a_setting_envpool_lacks_is_one_line_and_no_run_folder(tmp_path, config, needle):
+    path = tmp_path / "env.yml"
+    path.write_text(yaml.safe_dump(config))
+    run = tmp_path / "run"
+    res = _cli(["train", "--sim", "envpool", "--config", str(path), "--out", str(run)], tmp_path)
+    assert res.returncode == 2
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not run.exists()
+
+
+def test_an_env_envpool_does_not_read_is_one_line(tmp_path):
+    res = _cli(["train", "--sim", "envpool", "--env", "merge-v0", "--out", "run"], tmp_path)
+    assert res.returncode == 2 and "--sim highway-env" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+    with pytest.raises(SimError, match="one controlled vehicle"):
+        envpool_settings("highway-fast-v0", {"controlled_vehicles": 2})
+
+
+def test_an_unknown_sim_is_one_line(tmp_path):
+    res = _cli(["train", "--sim", "carla", "--out", "run"], tmp_path)
+    assert res.returncode == 2 and "unknown --sim 'carla'" in res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_without_envpool_the_sim_names_the_extra(tmp_path):
+    code = ("import sys; sys.modules['envpool'] = None\n"
+            "from offline_llmrl.cli import main\n"
+            "sys.argv = ['offline-llmrl', 'train', '--sim', 'envpool', '--out', 'run']\n"
+            "main()")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=120)
+    assert res.returncode == 2
+    assert "pip install 'offline-llmrl[envpool]'" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
