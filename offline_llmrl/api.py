@@ -41,6 +41,7 @@ DEFAULT_ENV = TrainConfig.env_id  # highway-fast-v0
 
 def make_config(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "combined",
            prompt: str | None = None, llm_budget: float | None = None, *, seed: int = 0,
+           sim: str | None = None,
            env_config: dict[str, Any] | None = None, weights: dict[str, float] | None = None,
            objective: str | Path | None = None, settings: dict[str, Any] | None = None,
            **options: Any) -> TrainConfig:
@@ -61,6 +62,8 @@ def make_config(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str =
         rew["objective"] = str(objective)
     data: dict[str, Any] = {"env_id": env_id, "seed": seed, "env_config": dict(env_config or {}),
                             "reward": rew, "llm": llm}
+    if sim is not None:
+        data["sim"] = sim
     for key, value in (settings or {}).items():
         if key in ("reward", "llm") and isinstance(value, dict):
             data[key] = {**data[key], **value}
@@ -73,6 +76,7 @@ def make_config(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str =
 
 def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "combined",
              prompt: str | None = None, llm_budget: float | None = None, *, seed: int = 0,
+             sim: str | None = None,
              env_config: dict[str, Any] | None = None, weights: dict[str, float] | None = None,
              objective: str | Path | None = None, settings: dict[str, Any] | None = None,
              **options: Any) -> gym.Env:
@@ -91,7 +95,10 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         llm_budget: the share of steps that may ask the model; ``None`` gives ``train``'s
             default (0.05 for a model backend, with the reward student answering the rest;
             every step for the rules backends); ``1.0`` asks it on every step.
-        seed: the run's seed (the reward student's and the audit's random streams).
+        seed: the run's seed (the reward student's and the audit's random streams; EnvPool's
+            env is made with it).
+        sim: what simulates: ``"highway-env"`` or ``"envpool"`` (EnvPool's C++ port, the
+            scene read from its observation); ``None`` gives ``train``'s default.
         env_config: highway-env config overrides, such as ``{"lanes_count": 4}``.
         weights: the combined reward's weights (``a``, ``b``, ``c``, ``v_min``, ``v_max``).
         objective: the proxy reward's objective (a ``prompts/proxy/`` name or a folder).
@@ -114,8 +121,9 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         OfflineLLMRLError: a name that does not resolve, a value out of range, a backend
             option the backend does not take; one line that names the fix.
     """
-    cfg = make_config(env_id, backend, reward, prompt, llm_budget, seed=seed, env_config=env_config,
-                 weights=weights, objective=objective, settings=settings, **options)
+    cfg = make_config(env_id, backend, reward, prompt, llm_budget, seed=seed, sim=sim,
+                      env_config=env_config, weights=weights, objective=objective,
+                      settings=settings, **options)
     # the composition of train.train: backend, then reward student, then env
     per_step = cfg.reward.spec.per != "episode"
     backend_ = build_backend(cfg) if per_step else None

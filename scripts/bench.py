@@ -9,6 +9,13 @@ highway-fast-v0 with the env reward, the rules backend and the llama backend (ca
 the amortized reward (reward student, 5 % LLM budget, cold cache) against the env reward.
 Decision latency of the two rule backends (rules, lookahead) on the same scenes:
 ``--rule-backends-only`` gives just those, in seconds and without a model.
+
+``--sims``: the simulators side by side, each a whole ``train`` run (the run folder, the
+wrappers, the reward student, the decision cache cold) of ``--sim-steps`` steps on
+highway-env and on EnvPool, same seed: a DQN on the env reward, on the look-ahead-shaped
+combined reward and on the bundled model's amortized combined reward; the ratio of the wall
+times, and for the model the share of the wall time it spent deciding and of the steps it
+answered.
 """
 
 from __future__ import annotations
@@ -167,6 +174,52 @@ def rule_backend_latency(n: int, seed: int) -> dict:
     return out
 
 
+def sim_throughput(steps: int, seed: int, threads: int) -> dict:
+    """Wall time of the same ``train`` run on highway-env and on EnvPool, per reward."""
+    from offline_llmrl.train import train
+
+    spent = {"s": 0.0}
+    decide = LlamaBackend.decide
+
+    def timed(self, request):  # the model's own time, whichever thread asks
+        t0 = time.perf_counter()
+        try:
+            return decide(self, request)
+        finally:
+            spent["s"] += time.perf_counter() - t0
+
+    LlamaBackend.decide = timed
+    variants = {
+        "env": ({"name": "env"}, {"backend": "none"}),
+        "lookahead": ({"name": "combined"}, {"backend": "lookahead"}),
+        "llama_amortized": ({"name": "combined"}, {"backend": "llama", "prompt": "student-default",
+                                                   "options": {"n_threads": threads}}),
+    }
+    out: dict = {"sim_steps": steps}
+    for name, (reward, llm) in variants.items():
+        walls = {}
+        for sim in ("highway-env", "envpool"):
+            folder = Path(tempfile.mkdtemp()) / "run"
+            os.environ["OFFLINE_LLMRL_CACHE"] = str(folder.parent / "cold-cache.sqlite")
+            cfg = TrainConfig.from_dict({
+                "algo": "dqn", "timesteps": steps, "seed": seed, "sim": sim,
+                "checkpoint_every": 0, "progress_bar": False, "save_replay_buffer": False,
+                "reward": reward, "llm": llm})
+            spent["s"] = 0.0
+            t0 = time.perf_counter()
+            summary = train(cfg, folder)
+            walls[sim] = time.perf_counter() - t0
+            out[f"{name}_{sim}_wall_s"] = round(walls[sim], 1)
+            if "reward_student" in summary:
+                st = summary["reward_student"]
+                out[f"{name}_{sim}_model_wall_share"] = round(spent["s"] / walls[sim], 3)
+                out[f"{name}_{sim}_model_step_share"] = st["llm_share"]
+                out[f"{name}_{sim}_budget"] = st["budget"]
+        out[f"{name}_envpool_speedup"] = round(walls["highway-env"] / walls["envpool"], 2)
+    LlamaBackend.decide = decide
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
@@ -185,7 +238,16 @@ def main() -> None:
                     help="only the rules and look-ahead decision latency")
     ap.add_argument("--rule-states", type=int, default=400,
                     help="states for the rule backends' latency")
+    ap.add_argument("--sims", action="store_true",
+                    help="only the simulators side by side (highway-env against EnvPool)")
+    ap.add_argument("--sim-steps", type=int, default=20000,
+                    help="training steps of each --sims run (default: 20000)")
     args = ap.parse_args()
+    if args.sims:
+        res = sim_throughput(args.sim_steps, args.seed, args.threads)
+        res["machine"] = f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or '?'}"
+        print(json.dumps(res, indent=2))
+        return
     if args.rule_backends_only:
         res = rule_backend_latency(args.rule_states, args.seed)
         res["machine"] = f"{platform.machine()} {os.cpu_count()} cores"

@@ -247,3 +247,17 @@ def test_without_envpool_the_sim_names_the_extra(tmp_path):
     assert res.returncode == 2
     assert "pip install 'offline-llmrl[envpool]'" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+
+
+def test_make_env_on_envpool_is_the_shaped_env_train_uses():
+    import offline_llmrl
+
+    env = offline_llmrl.make_env("highway-fast-v0", backend="rules", reward="combined",
+                                 sim="envpool", seed=5)
+    assert env.unwrapped.sim == "envpool"
+    obs, _ = env.reset(seed=5)
+    assert obs.shape == (5, 5)
+    _, shaped, _, _, info = env.step(1)
+    assert info["llm_source"] == "llm" and info["shaped_reward"] == shaped
+    assert info["llm_best"] in ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+    env.close()

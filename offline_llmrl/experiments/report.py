@@ -36,13 +36,15 @@ from offline_llmrl.experiments.grid import (
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.video import record_episode
 
-CSV_COLUMNS = ("grid", "cell", "label", "env_id", "seed", "algo", "reward", "backend", "prompt",
+CSV_COLUMNS = ("grid", "cell", "label", "env_id", "sim", "eval_sim", "seed", "algo", "reward",
+               "backend", "prompt",
                "weight_a", "weight_b", "weight_c", "timesteps", "train_timesteps",
                "train_episodes", "eval_episodes", "eval_seed", "eval_seeds", *METRICS,
                "std_env_reward", "run")
 # stats.csv: one row per cell; each estimate as <name>, <name>_low, <name>_high
 STATS_ESTIMATES = ("return_iqm", "return_mean", "collision_rate", "prob_improvement")
-STATS_COLUMNS = ("grid", "cell", "label", "env_id", "runs", "eval_episodes", "eval_seeds",
+STATS_COLUMNS = ("grid", "cell", "label", "env_id", "sim", "eval_sim", "runs", "eval_episodes",
+                 "eval_seeds",
                  "reference", *(f"{k}{s}" for k in STATS_ESTIMATES for s in ("", "_low", "_high")),
                  "collision_episodes")
 
@@ -74,7 +76,7 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
             episodes, first = ev.get("episodes"), ev.get("eval_seed")
             row: dict[str, Any] = {
                 "grid": grid.name, "cell": c.name, "label": c.label, "env_id": cfg.env_id,
-                "seed": seed,
+                "sim": cfg.sim, "eval_sim": cfg.eval_sim, "seed": seed,
                 "algo": cfg.algo, "reward": cfg.reward.name, "backend": cfg.llm.backend,
                 "prompt": cfg.llm.prompt,
                 **{f"weight_{k}": (float(weights.get(k, 1.0)) if combined else None) for k in "abc"},
@@ -177,7 +179,10 @@ class Estimates:
         mine = self.rows.get(cell.name, [])
         row: dict[str, Any] = {
             "grid": self.grid.name, "cell": cell.name, "label": cell.label,
-            "env_id": mine[0]["env_id"] if mine else None, "runs": len(mine),
+            "env_id": mine[0]["env_id"] if mine else None,
+            "sim": "/".join(sorted({str(r["sim"]) for r in mine})) or None,
+            "eval_sim": "/".join(sorted({str(r["eval_sim"]) for r in mine})) or None,
+            "runs": len(mine),
             "eval_episodes": "/".join(sorted({str(r["eval_episodes"]) for r in mine})) or None,
             "eval_seeds": "/".join(sorted({str(r["eval_seeds"]) for r in mine})) or None,
             "reference": self.grid.reference_cell.name}
@@ -214,11 +219,13 @@ def _tables(grid: Grid, est: Estimates) -> list[tuple[str, list[str], list[list[
     out = []
     for t in grid.tables:
         cols = est.columns(t.metrics)
-        header = ["agent", "cell", "runs", *(h for h, _ in cols)]
+        header = ["agent", "cell", "runs", "trained on / evaluated on", *(h for h, _ in cols)]
         body = []
         for c in grid.table_cells(t):
-            runs = len(est.rows.get(c.name, []))
-            body.append([c.label, c.name, f"{runs}/{len(c.seeds(grid.seeds))}",
+            mine = est.rows.get(c.name, [])
+            runs = len(mine)
+            sims = "/".join(sorted({f"{r['sim']} / {r['eval_sim']}" for r in mine})) or "–"
+            body.append([c.label, c.name, f"{runs}/{len(c.seeds(grid.seeds))}", sims,
                          *(stats.format_interval(get(c.name)) for _, get in cols)])
         out.append((t.title, header, body))
     return out
