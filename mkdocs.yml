@@ -60,6 +60,7 @@ nav:
       - Rewards: rewards.md
       - The reward student: reward-student.md
       - Experiments and reports: experiments.md
+      - Simulators (highway-env, EnvPool): simulators.md
       - Scaling out: scaling.md
       - The look-ahead and safety: safety.md
       - Fine-tuning: finetuning.md

@@ -72,11 +72,14 @@ def _envpool() -> Any:
 
 
 def envpool_available() -> bool:
+    """Whether EnvPool is installed, without importing it (its import takes seconds: it
+    registers every env family it ships)."""
+    import importlib.util
+
     try:
-        _envpool()
-    except SimError:
+        return importlib.util.find_spec("envpool") is not None
+    except (ImportError, ValueError):  # a stubbed or half-removed module
         return False
-    return True
 
 
 def _observation(env_id: str, obs: Any) -> int:
