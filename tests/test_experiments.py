@@ -615,3 +615,16 @@ def test_ray_cluster_of_two_processes_brings_results_back(tmp_path):
         run_grid_cli(tmp_path, grid, "--out", out, "--executor", "ray", "--address", address)
     finally:
         _ray_cli("stop", "--force")
+
+
+def test_hyperparams_under_defaults_reach_every_cell():
+    """``defaults: {hyperparams: ...}`` is kept under the grid's and the cell's own (it was
+    dropped, and a tiny grid trained with DQN's default learning_starts)."""
+    g = X.parse_grid({"name": "hp", "defaults": {"hyperparams": {"learning_starts": 16,
+                                                                  "batch_size": 8}},
+                      "hyperparams": {"batch_size": 4},
+                      "cells": [{"name": "a", "reward": "env", "llm": {"backend": "none"}},
+                                {"name": "b", "reward": "env", "llm": {"backend": "none"},
+                                 "hyperparams": {"learning_starts": 32}}]}, "hp.yml")
+    assert g.cells[0].config["hyperparams"] == {"learning_starts": 16, "batch_size": 4}
+    assert g.cells[1].config["hyperparams"] == {"learning_starts": 32, "batch_size": 4}

@@ -253,7 +253,10 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
         for name, label, cfg, hp in _expand(raw, where):
             full = _merge(defaults, _nest(cfg, f"{where} ({name})"))
             algo = str(full.get("algo", "dqn"))
-            full["hyperparams"] = {**split_hyperparams(grid_hp, algo), **split_hyperparams(hp, algo)}
+            # defaults: hyperparams, then the grid's hyperparams:, then the cell's own
+            full["hyperparams"] = {**split_hyperparams(full.get("hyperparams") or {}, algo),
+                                   **split_hyperparams(grid_hp, algo),
+                                   **split_hyperparams(hp, algo)}
             full.setdefault("checkpoint_every", 0)
             # a killed grid run trains again from scratch: no replay buffer to resume from
             full.setdefault("save_replay_buffer", False)
