@@ -19,6 +19,8 @@ import json
 import sys
 from pathlib import Path
 
+import yaml
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.experiments.stats import (  # noqa: E402
@@ -91,10 +93,21 @@ def main() -> None:
     args = ap.parse_args()
     lines, ok = parity(args.grid)
     worse = [p for p, good in ok.items() if not good]
-    verdict = ("EnvPool's agents are worse on neither return nor collisions: it can train by "
-               "default" if ok and not worse else
-               f"not every agent measured, or EnvPool worse for {', '.join(worse) or 'none'}: "
-               "highway-env stays the training default")
+    grid_file = args.grid / "grid.yml"
+    want = len(yaml.safe_load(grid_file.read_text()).get("seeds", [])) if grid_file.is_file() else 0
+    runs = {c: len(_runs(args.grid, c)) for p, _ in PAIRS for c in (f"{p}-envpool",
+                                                                      f"{p}-highway-env")}
+    short = {c: n for c, n in runs.items() if n < want}
+    if worse or len(ok) < len(PAIRS):
+        verdict = (f"not every agent measured, or EnvPool worse for {', '.join(worse) or 'none'}:"
+                   " highway-env stays the training default")
+    elif short:
+        verdict = ("no difference found so far, but the grid is not complete ("
+                   + ", ".join(f"{c} {n} of {want} runs" for c, n in short.items())
+                   + "): highway-env stays the training default until every cell has its runs")
+    else:
+        verdict = ("EnvPool's agents are worse on neither return nor collisions: it can train "
+                   "by default")
     text = "\n".join(["# Training on EnvPool against highway-env, evaluated on highway-env", "",
                       "All agents evaluated on highway-env's highway-fast-v0, 50 held-out "
                       "episodes each (seeds 10000-10049); 95 % stratified bootstrap intervals "
