@@ -500,7 +500,8 @@ def _server_grid(tmp_path: Path, broken: bool = False) -> Path:
         "name": "served", "seeds": [0], "episodes": 1, "video": False,
         "defaults": {"timesteps": 8, "env_config": {"duration": 4},
                      "llm": {"backend": "llama", "prompt": "student-default", "budget": 1.0}},
-        "hyperparams": TINY, "cells": cells}))
+        # learning_starts below the 8 steps: a DQN that never learns is refused
+        "hyperparams": {**TINY, "dqn": {**TINY["dqn"], "learning_starts": 4}}, "cells": cells}))
     return grid
 
 

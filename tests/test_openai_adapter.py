@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "SmolLM2-135M-Instruct.Q4_1.gguf"
 SERVER_DEPS = ("llama_cpp", "uvicorn", "fastapi", "sse_starlette", "starlette_context",
                "pydantic_settings")
-TINY_HP = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
+TINY_HP = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 4, "buffer_size": 500}
 # one short retry so a fault costs milliseconds; a timeout that a busy machine still meets
 FAST_FAULTS = {"timeout_s": 5.0, "max_retries": 1, "backoff_s": 0.01, "backoff_max_s": 0.02}
 SLOW_S, SLOW_TIMEOUT_S = 2.0, 0.2  # the slow server always answers past the client's timeout
@@ -452,8 +452,9 @@ def test_no_key_fails_before_training(monkeypatch: pytest.MonkeyPatch, tmp_path:
     with pytest.raises(BackendError, match="OPENAI_API_KEY"):
         make_backend("openai", base_url="http://192.0.2.1:8000/v1")  # not loopback: needs a key
     with pytest.raises(BackendError, match="OPENAI_API_KEY"):
-        train(TrainConfig.from_dict(dict(backend="openai", reward="absolute", timesteps=5,
-                                         progress_bar=False, cache=False, checkpoint_every=0)),
+        train(TrainConfig.from_dict(dict(backend="openai", reward="absolute", timesteps=20,
+                                         hyperparams=TINY_HP, progress_bar=False, cache=False,
+                                         checkpoint_every=0)),
               tmp_path / "run", argv=["test"])
     assert not (tmp_path / "run" / "model.zip").exists()
     assert make_backend("openai", base_url="http://localhost:9/v1").model_id.endswith("localhost:9/v1")
