@@ -160,7 +160,7 @@ def test_the_bundled_model_amortized_on_envpool(tmp_path):
 
 def test_trained_on_envpool_evaluated_on_highway_env(tmp_path):
     run = tmp_path / "run"
-    res = _cli(["train", "--sim", "envpool", "--backend", "rules", "--timesteps", "200",
+    res = _cli(["train", "--sim", "envpool", "--backend", "rules", "--timesteps", "300",
                 "--no-progress", "--out", str(run), "--config", str(_dur(tmp_path))], tmp_path)
     assert res.returncode == 0, res.stderr
     ev = _cli(["evaluate", str(run), "--episodes", "2", "--json"], tmp_path)
