@@ -221,8 +221,8 @@ class TrainConfig:
             check_credit(self.reward.credit)
         check_hyperparams(self.hyperparams)
         self.template  # noqa: B018  (loads and checks the prompt files)
-        check_frequencies(self.env_id, self.env_config)
         check_sim(self.sim)
         check_sim(self.eval_sim, "--eval-sim")
         for sim in dict.fromkeys((self.sim, self.eval_sim)):
             make_raw_env(self.env_id, self.env_config, sim=sim).close()
+        check_frequencies(self.env_id, self.env_config)  # the env id is known by now
