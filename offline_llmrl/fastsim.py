@@ -110,10 +110,11 @@ def _observation(env_id: str, obs: Any) -> int:
 
 
 def envpool_settings(env_id: str, config: dict[str, Any] | None = None
-                     ) -> tuple[dict[str, Any], int]:
+                     ) -> tuple[dict[str, Any], int, Any]:
     """EnvPool's keyword settings of a highway-env ``config`` (already checked against
-    highway-env's own keys), and the agent's observed vehicle count. A key EnvPool lacks,
-    or a value it refuses, is an error naming it, before anything is made."""
+    highway-env's own keys), the agent's observed vehicle count, and EnvPool's spec of them.
+    A key EnvPool lacks, or a value it refuses, is an error naming it, before anything is
+    made."""
     envpool = _envpool()
     if env_id not in PORTED:
         raise SimError(f"--sim envpool trains {', '.join(PORTED)}: the scene is read from "
@@ -149,10 +150,10 @@ def envpool_settings(env_id: str, config: dict[str, Any] | None = None
         kw["duration"] = max(1, math.ceil(float(kw["duration"])))
     kw["observation_vehicles_count"] = max(agent_n, SCENE_VEHICLES)
     try:
-        envpool.make_spec(env_id, **kw)
+        made = envpool.make_spec(env_id, **kw)
     except (ValueError, TypeError) as e:
         raise SimError(f"EnvPool's {env_id} refuses {config}: {e}") from None
-    return kw, agent_n
+    return kw, agent_n, made
 
 
 def speed_index(speed: float, speeds: Sequence[float] = TARGET_SPEEDS) -> int:
@@ -236,9 +237,8 @@ class EnvPoolBatch:
     def __init__(self, env_id: str, config: dict[str, Any] | None = None, n: int = 1,
                  seed: int | None = None) -> None:
         self.env_id = env_id
-        self.kw, self.agent_n = envpool_settings(env_id, config)
+        self.kw, self.agent_n, spec = envpool_settings(env_id, config)
         self.n = n
-        spec = _envpool().make_spec(env_id, **self.kw)
         self.lanes = int(spec.config.lanes_count)
         base = int(np.random.randint(0, 2**31 - n)) if seed is None else int(seed)
         self.seeds = [base + i for i in range(n)]
