@@ -11,17 +11,16 @@ The public API, for a training loop of your own (``offline_llmrl.api``):
 - ``DeferredLabels``: the SB3 callback that writes late answers into the stored rewards;
 - ``OfflineLLMRLError``: the base of every error a user can fix.
 
-They are imported on first use, so ``import offline_llmrl`` stays light.
-``offline_llmrl.evaluate`` is both the submodule of the evaluation protocol (its names are
-reached as before) and, called, the API's ``evaluate``.
+They are imported on first use, so ``import offline_llmrl`` stays light. The evaluation
+protocol's own names (``EVAL_SEED``, ``EVAL_EPISODES``, ``evaluate_policy``, ``evaluate_run``,
+...) live in ``offline_llmrl.evaluation``, the way SB3 keeps ``evaluate_policy`` in
+``stable_baselines3.common.evaluation``.
 """
 
 from __future__ import annotations
 
 import importlib
 import os
-import sys
-import types
 from typing import TYPE_CHECKING, Any
 
 # llama.cpp's OpenMP threads spin while waiting; beside torch and the env on few cores that
@@ -38,8 +37,9 @@ if TYPE_CHECKING:
     from offline_llmrl.errors import OfflineLLMRLError
     from offline_llmrl.train import DeferredLabels
 
-_LAZY = {"make_env": "offline_llmrl.api", "make_backend": "offline_llmrl.api",
-         "make_config": "offline_llmrl.api", "DeferredLabels": "offline_llmrl.train",
+_LAZY = {"evaluate": "offline_llmrl.api", "make_env": "offline_llmrl.api",
+         "make_backend": "offline_llmrl.api", "make_config": "offline_llmrl.api",
+         "DeferredLabels": "offline_llmrl.train",
          "OfflineLLMRLError": "offline_llmrl.errors"}
 
 
@@ -51,32 +51,3 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
-
-
-class _CallableModule(types.ModuleType):
-    """The ``offline_llmrl.evaluate`` submodule, which is also the ``evaluate`` function of
-    the API: ``offline_llmrl.evaluate(agent, ...)`` calls ``offline_llmrl.api.evaluate``, and
-    ``from offline_llmrl import evaluate as EV`` still reaches the module's names."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return importlib.import_module("offline_llmrl.api").evaluate(*args, **kwargs)
-
-
-class _Package(types.ModuleType):
-    """The package; binding its ``evaluate`` submodule makes that module callable."""
-
-    @property
-    def evaluate(self) -> Any:
-        module = importlib.import_module("offline_llmrl.evaluate")
-        if not isinstance(module, _CallableModule):
-            self.evaluate = module
-        return module
-
-    @evaluate.setter
-    def evaluate(self, module: Any) -> None:  # the import system binds each loaded submodule
-        if isinstance(module, types.ModuleType) and not isinstance(module, _CallableModule):
-            module.__class__ = _CallableModule
-        self.__dict__["evaluate"] = module
-
-
-sys.modules[__name__].__class__ = _Package

@@ -30,8 +30,7 @@ from offline_llmrl.build import build_backend, build_env, build_labeller
 from offline_llmrl.config import FRESH, STUDENT_FILE, TrainConfig, default_prompt
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
-from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, evaluate_policy
-from offline_llmrl.evaluate import evaluate as evaluate_run
+from offline_llmrl.evaluation import EVAL_EPISODES, EVAL_SEED, evaluate_policy, evaluate_run
 from offline_llmrl.scene import STYLE_HEADWAYS
 
 __all__ = ["evaluate", "make_backend", "make_config", "make_env"]

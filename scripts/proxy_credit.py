@@ -32,7 +32,7 @@ from typing import Any
 import torch
 
 from offline_llmrl.config import TrainConfig
-from offline_llmrl.evaluate import judge_run, yes_rate
+from offline_llmrl.evaluation import judge_run, yes_rate
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.train import train
 

@@ -22,7 +22,7 @@ import torch
 
 from offline_llmrl.config import TrainConfig
 from offline_llmrl.env import make_raw_env
-from offline_llmrl.evaluate import judge_run, rollout_verdicts, yes_rate
+from offline_llmrl.evaluation import judge_run, rollout_verdicts, yes_rate
 from offline_llmrl.rewards.judges import RulesJudge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper

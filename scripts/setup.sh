@@ -12,7 +12,6 @@ WHEELS=${OFFLINE_LLMRL_WHEELS:-$HOME/.cache/offline-llmrl/wheels}
 EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,envpool}
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
 BUILD=cpu LLAMA_WHEELS=$WHEELS
 CMAKE_FLAGS="-DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON"
 if [ "${OFFLINE_LLMRL_CUDA:-0}" = 1 ]; then
@@ -23,6 +22,17 @@ if [ "${OFFLINE_LLMRL_CUDA:-0}" = 1 ]; then
     echo "OFFLINE_LLMRL_CUDA=1, but nvcc is not on PATH: llama-cpp-python is built for the CPU" >&2
   fi
 fi
+# a set-up that finds everything in place takes seconds: the stamp records what was installed
+# (pyproject.toml, the extras, the llama build, the Python); a change to any of them reinstalls
+STAMP=.venv/.offline-llmrl-setup
+WANT="$(sha256sum pyproject.toml | cut -d' ' -f1) extras=$EXTRAS build=$BUILD llama=$LLAMA_VERSION $(.venv/bin/python -VV | head -1)"
+if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$WANT" ] && [ -x .venv/bin/offline-llmrl ]; then
+  .venv/bin/offline-llmrl models fetch >/dev/null
+  echo "set-up done (already in place): .venv/bin/offline-llmrl"
+  exit 0
+fi
+rm -f "$STAMP"
+.venv/bin/python -m pip install -q --upgrade pip
 mkdir -p "$LLAMA_WHEELS"
 llama_wheel() { ls "$LLAMA_WHEELS"/llama_cpp_python-"$LLAMA_VERSION"-*.whl 2>/dev/null | head -1; }
 if [ -z "$(llama_wheel)" ]; then
@@ -42,4 +52,5 @@ if [ -d "$LIB" ]; then
   fi
 fi
 .venv/bin/offline-llmrl models fetch >/dev/null
+echo "$WANT" > "$STAMP"
 echo "set-up done: .venv/bin/offline-llmrl"

@@ -2,6 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # a worker of `pytest -n N` shares the cores with N - 1 others: one llama.cpp thread and one
+    # torch/OpenMP thread each (set before torch or llama.cpp is imported), so N workers use N
+    # cores instead of fighting over them
+    for _var in ("OFFLINE_LLMRL_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
 import sys
 import threading
 from pathlib import Path
@@ -232,3 +241,23 @@ def cold_llama_config(tmp_path: Path, monkeypatch, hyperparams: dict, checkpoint
         "progress_bar": False, "env_config": {"duration": 10}, "reward": {"name": "combined"},
         "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
                 "student": "fresh"}})
+
+
+CHEAP_SHARED = {"fewer_resamples"}  # module-scoped, but nothing to build
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``pytest -n N --dist loadgroup``: the tests that share a module-scoped fixture (a
+    loaded model, a server, a trained grid) run on one worker, so it is built once; the Ray
+    tests run on one worker, one cluster at a time. Every other test goes where there is room."""
+    for item in items:
+        if item.get_closest_marker("xdist_group"):
+            continue
+        if "ray" in item.name.split("[")[0].split("_"):
+            item.add_marker(pytest.mark.xdist_group("ray"))
+            continue
+        info = getattr(item, "_fixtureinfo", None)
+        defs = info.name2fixturedefs if info is not None else {}
+        if any(fd and fd[-1].scope == "module" and name not in CHEAP_SHARED
+               for name, fd in defs.items()):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

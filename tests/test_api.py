@@ -6,6 +6,7 @@ import importlib
 import inspect
 import subprocess
 import sys
+import types
 
 import gymnasium as gym
 import pytest
@@ -17,7 +18,7 @@ from offline_llmrl import api
 from offline_llmrl.build import build_backend, build_env, build_labeller
 from offline_llmrl.config import TrainConfig
 from offline_llmrl.errors import OfflineLLMRLError
-from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, evaluate_policy
+from offline_llmrl.evaluation import EVAL_EPISODES, EVAL_SEED, evaluate_policy
 from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
 from offline_llmrl.rewards.shaping import LLMRewardWrapper
@@ -37,21 +38,27 @@ def test_public_names_resolve_and_are_documented():
         offline_llmrl.nothing_here  # noqa: B018
 
 
-def test_evaluate_is_the_function_and_the_module():
-    """``offline_llmrl.evaluate(...)`` is the API; ``from offline_llmrl import evaluate as EV``
-    still reaches the protocol module's names, in either import order."""
-    from offline_llmrl import evaluate as EV
+def test_evaluate_is_the_function_and_evaluation_the_module():
+    """One public name per thing: ``offline_llmrl.evaluate`` is the API's function, and the
+    protocol's names live in ``offline_llmrl.evaluation``, in either import order."""
+    from offline_llmrl import evaluation as EV
 
-    assert EV is sys.modules["offline_llmrl.evaluate"]
+    assert EV is sys.modules["offline_llmrl.evaluation"]
+    assert offline_llmrl.evaluate is api.evaluate and not isinstance(offline_llmrl.evaluate,
+                                                                     types.ModuleType)
     assert EV.EVAL_SEED == EVAL_SEED == 10_000 and EV.EVAL_EPISODES == EVAL_EPISODES == 50
+    assert set(EV.__all__) <= set(dir(EV)) and "evaluate" not in EV.__all__
     res = offline_llmrl.evaluate(lambda obs: 1, episodes=1, env_config=SHORT)
     assert res["episodes"] == 1 and res["eval_seed"] == EVAL_SEED
-    code = ("import offline_llmrl.evaluate as m, offline_llmrl; "
+    code = ("import offline_llmrl.evaluation as m, offline_llmrl; "
             "assert callable(offline_llmrl.evaluate) and m.EVAL_SEED == 10000; "
             "assert offline_llmrl.evaluate(lambda o: 1, episodes=1, "
             "env_config={'duration': 2})['episodes'] == 1; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+    gone = subprocess.run([sys.executable, "-c", "import offline_llmrl.evaluate"],
+                          capture_output=True, text=True, timeout=300)
+    assert gone.returncode != 0 and "ModuleNotFoundError" in gone.stderr
 
 
 def test_import_stays_light():
@@ -188,8 +195,9 @@ def test_evaluate_model_callable_and_run(tmp_path):
                                  "hyperparams": {"learning_starts": 10, "buffer_size": 200,
                                                  "policy_kwargs": {"net_arch": [8]}}})
     train(cfg, tmp_path / "run", argv=["test"])
-    ev = importlib.import_module("offline_llmrl.evaluate")
-    assert offline_llmrl.evaluate(tmp_path / "run", episodes=2) == ev.evaluate(tmp_path / "run", 2)
+    ev = importlib.import_module("offline_llmrl.evaluation")
+    assert offline_llmrl.evaluate(tmp_path / "run", episodes=2) == ev.evaluate_run(tmp_path / "run",
+                                                                                  2)
     assert offline_llmrl.evaluate(str(tmp_path / "run"), episodes=1)["episodes"] == 1
 
 

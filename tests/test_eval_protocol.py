@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import cli
 
-from offline_llmrl import evaluate as EV
+from offline_llmrl import evaluation as EV
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.experiments import grid as X
 from offline_llmrl.experiments import stats
@@ -66,7 +66,7 @@ def grid_out(tmp_path_factory) -> Path:
 
 def test_defaults_are_fifty_episodes_from_the_held_out_seed(monkeypatch, trained_run, capsys):
     assert (EV.EVAL_EPISODES, EV.EVAL_SEED) == (50, 10_000)
-    params = inspect.signature(EV.evaluate).parameters
+    params = inspect.signature(EV.evaluate_run).parameters
     assert (params["episodes"].default, params["seed"].default) == (50, 10_000)
     g = X.parse_grid({"cells": [{"name": "a"}, {"name": "b"}]}, "bare.yml")
     assert (g.episodes, g.eval_seed, g.reference_cell.name) == (50, 10_000, "a")
@@ -85,7 +85,7 @@ def test_defaults_are_fifty_episodes_from_the_held_out_seed(monkeypatch, trained
         calls.append((episodes, seed))
         return {"episodes": episodes, "eval_seed": seed, "per_episode": []}
 
-    monkeypatch.setattr(EV, "evaluate", fake)
+    monkeypatch.setattr(EV, "evaluate_run", fake)
     assert cli("evaluate", trained_run) == 0
     assert cli("evaluate", trained_run, "--episodes", "5", "--seed", "300") == 0
     assert calls == [(50, 10_000), (5, 300)]
@@ -101,7 +101,7 @@ def test_training_seeds_in_the_evaluation_range_are_refused(trained_run, capsys)
     with pytest.raises(X.ExperimentError, match="cell dqn-env: the evaluation seeds"):
         X.validate(X.override(tiny_grid(), seeds=[0, 10_001]))
     with pytest.raises(EV.EvalError, match="training seed 0"):
-        EV.evaluate(trained_run, episodes=2, seed=0)
+        EV.evaluate_run(trained_run, episodes=2, seed=0)
     capsys.readouterr()
     assert cli("evaluate", trained_run, "--seed", "0", "--episodes", "2") == 2
     err = capsys.readouterr().err.strip()

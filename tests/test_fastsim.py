@@ -193,7 +193,8 @@ def test_a_killed_envpool_run_resumes_from_its_checkpoint(tmp_path):
         stderr=subprocess.PIPE, text=True,
         env={**os.environ, "OFFLINE_LLMRL_CACHE": str(tmp_path / "d.sqlite")})
     t0 = time.monotonic()
-    while not (run / "checkpoints" / "model_600_steps.json").exists():
+    # the zip is written last (atomically), so its presence marks the checkpoint complete
+    while not (run / "checkpoints" / "model_600_steps.zip").exists():
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() - t0 < 240
         time.sleep(0.05)

@@ -12,7 +12,7 @@ pytest.importorskip("llama_cpp", reason="the llama extra is not installed")
 pytest.importorskip("peft", reason="peft is not installed")
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
-from offline_llmrl.finetune.check import evaluate, last_logits_hf, last_logits_llama  # noqa: E402
+from offline_llmrl.finetune.check import agreement, last_logits_hf, last_logits_llama  # noqa: E402
 from offline_llmrl.finetune.data import (  # noqa: E402
     HOLDOUT_SEED,
     STUDENT_VARIANTS,
@@ -94,7 +94,7 @@ def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
         pytest.skip("no shipped adapter or bundled model")
     assert LlamaBackend(default_model_path()).adapter_path == adapter
     scenes = sample_states(30, seed=HOLDOUT_SEED)
-    res = evaluate(scenes, list(SHIPPED_FLOOR), default_model_path(), adapter)
+    res = agreement(scenes, list(SHIPPED_FLOOR), default_model_path(), adapter)
     for variant, floor in SHIPPED_FLOOR.items():
         r = res["styles"][variant]
         assert r["agreement"] >= floor, (variant, r["agreement"])
@@ -116,7 +116,7 @@ def test_lookahead_adapter_agrees_with_the_lookahead_teacher():
     if not LOOKAHEAD_ADAPTER.exists() or not default_model_path().exists():
         pytest.skip("no look-ahead adapter or bundled model")
     variants = list(LOOKAHEAD_FLOOR)
-    res = evaluate(sample_states(30, seed=HOLDOUT_SEED), variants, default_model_path(),
+    res = agreement(sample_states(30, seed=HOLDOUT_SEED), variants, default_model_path(),
                    LOOKAHEAD_ADAPTER, teachers=make_teachers(variants, "lookahead"))
     for variant, floor in LOOKAHEAD_FLOOR.items():
         r = res["styles"][variant]

@@ -226,3 +226,21 @@ def test_a_retrained_adapter_of_the_same_name_and_size_is_not_answered_from_the_
     CachedBackend(a, cache).decide(req)
     assert CachedBackend(a, cache).lookup(req) is not None
     assert CachedBackend(b, cache).lookup(req) is None
+
+
+def test_threads_default_from_the_environment(monkeypatch):
+    """``OFFLINE_LLMRL_THREADS`` sets llama.cpp's threads where none are given (the test
+    workers run one each); a bad value is one line naming the fix."""
+    from offline_llmrl.backends.base import BackendError
+    from offline_llmrl.backends.llama import default_threads
+
+    monkeypatch.setenv("OFFLINE_LLMRL_THREADS", "1")
+    backend = LlamaBackend(default_model_path())
+    assert backend.llm.n_threads == 1 == default_threads()
+    monkeypatch.setenv("OFFLINE_LLMRL_THREADS", "3")
+    assert default_threads() == 3
+    monkeypatch.setenv("OFFLINE_LLMRL_THREADS", "two")
+    with pytest.raises(BackendError, match="OFFLINE_LLMRL_THREADS='two' is not a thread count"):
+        default_threads()
+    monkeypatch.delenv("OFFLINE_LLMRL_THREADS")
+    assert default_threads() == min(2, os.cpu_count() or 1)

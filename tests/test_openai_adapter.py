@@ -31,6 +31,7 @@ from offline_llmrl.actions import ACTIONS  # noqa: E402
 from offline_llmrl.backends import BackendError, make_backend  # noqa: E402
 from offline_llmrl.backends.openai_chat import NO_DECISION, OpenAIBackend  # noqa: E402
 from offline_llmrl.env import make_raw_env  # noqa: E402
+from offline_llmrl.experiments.llm_server import LlamaServer  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 from offline_llmrl.scene import Scene  # noqa: E402
 from offline_llmrl.train import TrainConfig, train  # noqa: E402
@@ -80,41 +81,30 @@ def _request(mode: str = "one", seed: int = 0, variant: str = "compact"):
 # ---- a real llama.cpp server ----
 
 
-class LlamaServer:
-    def __init__(self) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}/v1"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "llama_cpp.server", "--model", str(MODEL), "--host", "127.0.0.1",
-             "--port", str(self.port), "--n_ctx", "2048"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"llama_cpp.server exited with {self.proc.returncode}")
-            try:
-                urllib.request.urlopen(f"{self.url}/models", timeout=1).close()
-                return
-            except OSError:
-                time.sleep(0.3)
-        self.stop()
-        raise RuntimeError("llama_cpp.server did not answer within 120 s")
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-
 @pytest.fixture(scope="module")
-def llama_server() -> Iterator[LlamaServer]:
-    server = LlamaServer()
-    yield server
-    server.stop()
+def llama_server(tmp_path_factory) -> Iterator[LlamaServer]:
+    """The grid's own server class (``--llm-server auto``) on the bundled base model."""
+    with LlamaServer(MODEL, None, tmp_path_factory.mktemp("server") / "llm-server.log",
+                     timeout_s=120) as server:
+        yield server
+
+
+def test_a_server_whose_port_was_taken_meanwhile_starts_on_another(tmp_path, monkeypatch):
+    """The free port is picked before the server binds it; a process that takes it in between
+    makes the server exit with "address already in use", and it is started again elsewhere."""
+    from offline_llmrl.experiments import llm_server
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        busy = taken.getsockname()[1]
+        ports = iter([busy, free_port()])
+        monkeypatch.setattr(llm_server, "_free_port", lambda: next(ports))
+        log = tmp_path / "llm-server.log"
+        with LlamaServer(MODEL, None, log, timeout_s=120) as server:
+            assert f":{busy}/" not in server.url
+            urllib.request.urlopen(f"{server.url}/models", timeout=5).close()
+        assert "address already in use" in log.read_text(errors="replace").lower()
 
 
 def _cli_env(tmp_path: Path) -> dict[str, str]:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from offline_llmrl import evaluate as EV
+from offline_llmrl import evaluation as EV
 from offline_llmrl.actions import ACTION_INDEX
 from offline_llmrl.backends import BackendError
 from offline_llmrl.build import build_env, shaped_envs
@@ -712,7 +712,7 @@ def test_judge_run_on_a_combined_reward_run(trained_run):
         assert (v["verdict"] == "Yes") == (v["raw"] == "Yes")
         if v["collision"]:
             assert v["verdict"] == "No" and "collision at" in v["raw"]
-    ev = EV.evaluate(trained_run, episodes=3, seed=100)
+    ev = EV.evaluate_run(trained_run, episodes=3, seed=100)
     assert sum(v["collision"] for v in verdicts) / 3 == ev["collision_rate"]
     assert sum(v["length"] for v in verdicts) / 3 == ev["mean_episode_length"]
 

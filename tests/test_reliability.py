@@ -171,7 +171,7 @@ def test_bad_input_is_one_line_exit_2_and_no_folder(tmp_path, case):
 def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
     """Each id `train --env` accepts runs a few steps of a shaped DQN and evaluates."""
     from offline_llmrl.config import TrainConfig
-    from offline_llmrl.evaluate import evaluate
+    from offline_llmrl.evaluation import evaluate_run
     from offline_llmrl.train import train
 
     for env_id in env_ids():
@@ -182,7 +182,7 @@ def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
         out = tmp_path / env_id
         summary = train(cfg, out, argv=["test"])
         assert summary["timesteps"] == 12
-        assert evaluate(out, episodes=1)["episodes"] == 1
+        assert evaluate_run(out, episodes=1)["episodes"] == 1
 
 
 def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():

@@ -15,7 +15,7 @@ from offline_llmrl.backends.rules import rank
 from offline_llmrl.build import build_backend, build_env
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.env import EnvError, make_raw_env
-from offline_llmrl.evaluate import evaluate, evaluate_policy
+from offline_llmrl.evaluation import evaluate_policy, evaluate_run
 from offline_llmrl.runs import ALGOS, RunFolder
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene
 from offline_llmrl.train import train
@@ -207,9 +207,9 @@ def test_resume_needs_a_run(tmp_path):
 
 def test_evaluate_metrics_and_determinism(trained_run):
     kw = dict(episodes=2, seed=11, env_config={"duration": 10})
-    first = evaluate(trained_run, **kw)
+    first = evaluate_run(trained_run, **kw)
     assert METRICS <= set(first)
-    assert first == evaluate(trained_run, **kw)
+    assert first == evaluate_run(trained_run, **kw)
     assert first["episodes"] == 2
     # the same two episodes played here by hand with the run's policy
     folder = RunFolder(trained_run)
@@ -240,7 +240,7 @@ def test_evaluate_metrics_and_determinism(trained_run):
 
 def test_evaluate_needs_a_run(tmp_path):
     with pytest.raises(RunError, match="not a run folder"):
-        evaluate(tmp_path)
+        evaluate_run(tmp_path)
 
 
 def _manual(env, action: int, episodes: int, seed: int):

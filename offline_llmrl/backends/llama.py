@@ -39,6 +39,17 @@ def model_identity(path: Path, lora: Path | None = None, merged: bool = False,
         f"+reasoning{reasoning_tokens}" if reasoning_tokens else "")
 
 
+def default_threads() -> int:
+    """llama.cpp's threads when none are given: ``OFFLINE_LLMRL_THREADS``, else up to 2."""
+    env = os.environ.get("OFFLINE_LLMRL_THREADS", "").strip()
+    if env:
+        if not env.isdigit() or int(env) < 1:
+            raise BackendError(f"OFFLINE_LLMRL_THREADS={env!r} is not a thread count; "
+                               "set it to a whole number of at least 1, or unset it")
+        return int(env)
+    return min(2, os.cpu_count() or 1)
+
+
 class LlamaBackend:
     """``llama_cpp.Llama`` with native ``LlamaGrammar``; greedy, seeded, deterministic."""
 
@@ -69,7 +80,7 @@ class LlamaBackend:
         load, lora_arg = (self.merged_path, None) if self.merged_path else (path, lora)
         self.reasoning_tokens = reasoning_tokens
         self.grammar_dir = grammar_dir
-        threads = n_threads or min(2, os.cpu_count() or 1)
+        threads = n_threads or default_threads()
         # the layers llama.cpp puts on the GPU (-1: all); a CPU build takes the option and runs
         # every layer on the CPU, with the same answers
         self.n_gpu_layers = n_gpu_layers

@@ -143,7 +143,7 @@ def video(
     fmt: str = typer.Option("auto", "--format", help="auto (mp4 if ffmpeg, else gif) | mp4 | gif"),
 ):
     """Record evaluation episodes of a trained agent as videos (offscreen rendering)."""
-    from offline_llmrl.evaluate import EVAL_SEED
+    from offline_llmrl.evaluation import EVAL_SEED
     from offline_llmrl.video import FORMATS, record_run
 
     seed = EVAL_SEED if seed is None else seed

@@ -40,7 +40,7 @@ def judge(
     as_json: bool = typer.Option(False, "--json", help="one JSON object with every verdict"),
 ) -> None:
     """The judge's Yes/No on episodes of a trained agent, with the episode text it read."""
-    from offline_llmrl.evaluate import judge_run, yes_rate
+    from offline_llmrl.evaluation import judge_run, yes_rate
     from offline_llmrl.rewards.judges import JUDGES
 
     positive(episodes, "--episodes")

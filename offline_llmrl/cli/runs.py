@@ -240,8 +240,8 @@ def evaluate(
     as_json: bool = JsonOpt,
 ):
     """Evaluate a trained agent on the unshaped env with fixed, held-out seeds."""
-    from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, compare_evaluations
-    from offline_llmrl.evaluate import evaluate as run_eval
+    from offline_llmrl.evaluation import EVAL_EPISODES, EVAL_SEED, compare_evaluations
+    from offline_llmrl.evaluation import evaluate_run as run_eval
     from offline_llmrl.runs import RunFolder
 
     saved = None

@@ -4,7 +4,7 @@ A grid is a YAML file (the named ones ship in ``experiments/``). Each cell is a 
 ``TrainConfig`` fields; a cell's ``sweep`` expands it into one cell per value combination.
 Every cell runs once per seed into ``<out>/cells/<cell>__seed<k>/``; a run folder with
 ``model.zip`` and ``eval.json`` is finished and skipped by a rerun. Each run is evaluated on
-``episodes:`` episodes from ``eval_seed:`` (default: the protocol of ``offline_llmrl.evaluate``,
+``episodes:`` episodes from ``eval_seed:`` (default: the protocol of ``offline_llmrl.evaluation``,
 50 episodes from ``EVAL_SEED``); ``reference:`` names the cell every other is compared with
 (probability of improvement; default: the first cell).
 """
@@ -24,7 +24,7 @@ import yaml
 from offline_llmrl.backends import LLM_BACKENDS, NONE
 from offline_llmrl.config import LLMConfig, TrainConfig, default_prompt
 from offline_llmrl.errors import OfflineLLMRLError
-from offline_llmrl.evaluate import EVAL_EPISODES, EVAL_SEED, check_held_out
+from offline_llmrl.evaluation import EVAL_EPISODES, EVAL_SEED, check_held_out
 from offline_llmrl.fastsim import check_sim
 from offline_llmrl.paths import data_dir
 

@@ -65,6 +65,9 @@ def serve_cells(grid: Grid, base_url: str) -> Grid:
     return g
 
 
+PORT_TRIES = 5  # starts of the server on a new port when the chosen one was taken meanwhile
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -87,7 +90,17 @@ class LlamaServer:
         except ImportError:
             raise ExperimentError("--llm-server auto needs llama.cpp's server: "
                                   "pip install 'offline-llmrl[server]'") from None
-        port = _free_port()
+        # the free port is chosen before the server binds it, so another process may take it
+        # in between: a server that exits on a port in use is started again on a new port
+        for _ in range(PORT_TRIES):
+            url = self._launch(_free_port())
+            if url is not None:
+                return url
+        raise ExperimentError(f"the llama.cpp server found its port taken {PORT_TRIES} times; "
+                              f"see {self.log_path}")
+
+    def _launch(self, port: int) -> str | None:
+        """Start the server on ``port``; its URL once it answers, None when the port was taken."""
         self.url = f"http://127.0.0.1:{port}/v1"
         cmd = [sys.executable, "-m", "llama_cpp.server", "--model", str(self.model),
                "--model_alias", MODEL_NAME, "--host", "127.0.0.1", "--port", str(port),
@@ -98,13 +111,19 @@ class LlamaServer:
             cmd += ["--n_threads", str(self.n_threads)]
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = self.log_path.open("ab")
+        start = log.tell()
         self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL)
         log.close()
         deadline = time.monotonic() + self.timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                tail = self.log_path.read_text(errors="replace").strip().splitlines()[-1:] or [""]
+                with self.log_path.open("rb") as f:
+                    f.seek(start)
+                    text = f.read().decode(errors="replace")
+                if "address already in use" in text.lower():
+                    return None
+                tail = text.strip().splitlines()[-1:] or [""]
                 raise ExperimentError(f"the llama.cpp server exited with {self.proc.returncode} "
                                       f"({tail[0][:160]}); see {self.log_path}")
             try:

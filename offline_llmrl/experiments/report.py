@@ -18,7 +18,7 @@ from typing import Any
 from urllib.parse import quote
 
 from offline_llmrl.config import TrainConfig
-from offline_llmrl.evaluate import eval_seeds
+from offline_llmrl.evaluation import eval_seeds
 from offline_llmrl.experiments import stats
 from offline_llmrl.experiments.grid import (
     BEHAVIOUR_METRICS,

@@ -22,7 +22,7 @@ from typing import Any
 import yaml
 
 from offline_llmrl.config import TrainConfig
-from offline_llmrl.evaluate import evaluate, judged_episodes
+from offline_llmrl.evaluation import evaluate_run, judged_episodes
 from offline_llmrl.experiments.grid import (
     ExperimentError,
     Grid,
@@ -115,7 +115,7 @@ def run_cell(task: dict[str, Any]) -> dict[str, Any]:
     if status != "done":
         folder = RunFolder(run)
         folder.eval_file.unlink(missing_ok=True)
-        ev = evaluate(run, task["episodes"], task["eval_seed"])
+        ev = evaluate_run(run, task["episodes"], task["eval_seed"])
         ev.update(eval_seed=task["eval_seed"], cell=task["cell"], seed=task["seed"],
                   sim=cfg.sim, eval_sim=cfg.eval_sim)
         if task.get("judges"):  # the grid's judges on the same evaluation episodes

@@ -76,7 +76,7 @@ def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, sce
             "max_abs_logit_diff_vs_peft": max(hf_gap), "max_abs_logit_diff_vs_base": max(base_gap)}
 
 
-def evaluate(scenes: list[Scene], variants: list[str], model: Path, adapter: Path | str,
+def agreement(scenes: list[Scene], variants: list[str], model: Path, adapter: Path | str,
              threads: int = 2, teachers: dict[str, Any] | None = None) -> dict[str, Any]:
     """Per-style agreement with its teacher, and whether the style text changes the answers."""
     from offline_llmrl.backends.llama import LlamaBackend

@@ -9,7 +9,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from offline_llmrl.finetune.check import evaluate, verify_export
+from offline_llmrl.finetune.check import agreement, verify_export
 from offline_llmrl.finetune.data import (
     FinetuneError,
     build_examples,
@@ -76,9 +76,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         log(f"verify: {report['verify']}")
     if eval_states != 0 and held:
         probe_scenes = held[:eval_states] if eval_states else held
-        report["eval"] = evaluate(probe_scenes, variants, model, gguf_out, settings.threads,
+        report["eval"] = agreement(probe_scenes, variants, model, gguf_out, settings.threads,
                                   teachers)
-        report["eval_base"] = evaluate(probe_scenes, variants, model, "none", settings.threads,
+        report["eval_base"] = agreement(probe_scenes, variants, model, "none", settings.threads,
                                        teachers)
     if hf_out:
         report["hf_folder"] = str(export_hf(peft_model, tok, Path(hf_out)))

@@ -1,10 +1,11 @@
 """Evaluation on the unshaped env with fixed seeds, the behaviour metrics, and judging a run.
 
-The evaluation protocol, in one place: ``evaluate``, the ``evaluate`` command and every grid
-play ``EVAL_EPISODES`` episodes, episode ``i`` reset with seed ``EVAL_SEED + i``. A training
-run resets its env with its own seed once (env ``k`` of ``n_envs``: seed + k) and draws every
-later episode from that env's random stream, so its seeds stay far below ``EVAL_SEED``; a run
-or grid whose training seeds fall in the evaluation range is refused (``check_held_out``).
+The evaluation protocol, in one place: ``offline_llmrl.evaluate`` (the API), ``evaluate_run``
+(a run folder), the ``evaluate`` command and every grid play ``EVAL_EPISODES`` episodes,
+episode ``i`` reset with seed ``EVAL_SEED + i``. A training run resets its env with its own
+seed once (env ``k`` of ``n_envs``: seed + k) and draws every later episode from that env's
+random stream, so its seeds stay far below ``EVAL_SEED``; a run or grid whose training seeds
+fall in the evaluation range is refused (``check_held_out``).
 ``eval.json`` keeps every episode (``per_episode``), so any statistic can be recomputed.
 """
 
@@ -34,6 +35,10 @@ from offline_llmrl.scene import (
     time_headway,
 )
 
+__all__ = ["EVAL_EPISODES", "EVAL_SEED", "EvalError", "check_held_out", "compare_evaluations",
+           "eval_seeds", "evaluate_policy", "evaluate_run", "judge_run", "judged_episodes",
+           "missing_figures", "rollout_verdicts", "yes_rate"]
+
 EVAL_SEED = 10_000  # seed of the first evaluation episode; training seeds stay below it
 EVAL_EPISODES = 50  # evaluation episodes per run (the paper's 5: --episodes 5)
 
@@ -59,7 +64,7 @@ def check_held_out(train_seed: int, n_envs: int, seed: int, episodes: int,
                         f"EVAL_SEED = {EVAL_SEED}, above every training seed)")
 
 
-def evaluate(run: Path, episodes: int = EVAL_EPISODES, seed: int = EVAL_SEED,
+def evaluate_run(run: Path, episodes: int = EVAL_EPISODES, seed: int = EVAL_SEED,
              env_config: dict[str, Any] | None = None) -> dict[str, Any]:
     folder = RunFolder(run).require()
     cfg = folder.load_config()
