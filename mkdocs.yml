@@ -65,6 +65,7 @@ nav:
       - The look-ahead and safety: safety.md
       - Fine-tuning: finetuning.md
   - Results: results.md
+  - Reproduce the paper: reproduce.md
   - Reference:
       - CLI: cli.md
       - Python API: api.md

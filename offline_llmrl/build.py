@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
-from offline_llmrl.backends import LLM_BACKENDS, Backend, make_backend
+from offline_llmrl.backends import LLM_BACKENDS, Backend, backend_from_name
 from offline_llmrl.cache import CachedBackend, DecisionCache
 from offline_llmrl.config import FRESH, TrainConfig
 from offline_llmrl.env import make_raw_env
@@ -36,7 +36,7 @@ from offline_llmrl.rewards.student import RewardStudent, n_features, shipped_stu
 def build_backend(cfg: TrainConfig) -> Backend | None:
     """The per-step decision backend of a run (under the decision cache where it pays)."""
     llm = cfg.llm
-    backend = make_backend(llm.backend, style=cfg.template.style, **llm.options)
+    backend = backend_from_name(llm.backend, style=cfg.template.style, **llm.options)
     if backend is not None and llm.cache and llm.backend in LLM_BACKENDS:
         backend = CachedBackend(backend, DecisionCache(cache_path()))
     return backend

@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.actions import ACTION_INDEX, ACTIONS  # noqa: E402
-from offline_llmrl.backends import make_backend  # noqa: E402
+from offline_llmrl.backends import backend_from_name  # noqa: E402
 from offline_llmrl.backends.rules import RulesBackend  # noqa: E402
 from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
 from offline_llmrl.env import make_raw_env  # noqa: E402
@@ -91,7 +91,7 @@ def main() -> None:
         adapter = default_adapter_path("highway-135m-lookahead.gguf")
         if adapter is not None:
             options["adapter"] = str(adapter)
-    backend = CachedBackend(make_backend("llama", style=template.style, **options),
+    backend = CachedBackend(backend_from_name("llama", style=template.style, **options),
                             DecisionCache(cache_path()))
     identity = student_identity(backend, template, "one")
     t0 = time.perf_counter()

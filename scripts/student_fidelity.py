@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from offline_llmrl.backends import make_backend  # noqa: E402
+from offline_llmrl.backends import backend_from_name  # noqa: E402
 from offline_llmrl.backends.rules import RulesBackend  # noqa: E402
 from offline_llmrl.probe import rollout_scenes  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
@@ -33,7 +33,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args()
     template = PromptTemplate.load(args.prompt)
-    backend = make_backend(args.backend, style=template.style)
+    backend = backend_from_name(args.backend, style=template.style)
     rules = RulesBackend(style=template.style)
     t0 = time.perf_counter()
     rows = []

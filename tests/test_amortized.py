@@ -31,6 +31,8 @@ TEMPLATE = PromptTemplate.load("default")
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 1000}
 PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 48, "batch_size": 16, "n_epochs": 1}
 
+pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
+
 
 def test_features_have_one_layout():
     scene, last = rollout_scenes(1)[0]

@@ -38,6 +38,7 @@ def test_public_names_resolve_and_are_documented():
         offline_llmrl.nothing_here  # noqa: B018
 
 
+@pytest.mark.slow
 def test_evaluate_is_the_function_and_evaluation_the_module():
     """One public name per thing: ``offline_llmrl.evaluate`` is the API's function, and the
     protocol's names live in ``offline_llmrl.evaluation``, in either import order."""
@@ -61,6 +62,7 @@ def test_evaluate_is_the_function_and_evaluation_the_module():
     assert gone.returncode != 0 and "ModuleNotFoundError" in gone.stderr
 
 
+@pytest.mark.slow
 def test_import_stays_light():
     code = ("import sys, offline_llmrl; "
             "print(sorted(m for m in ('torch', 'stable_baselines3', 'highway_env') "
@@ -77,6 +79,7 @@ def _chain(env: gym.Env) -> list[type]:
     return out
 
 
+@pytest.mark.slow
 def test_make_env_is_trains_env():
     """The defaults and the wrappers of ``train``'s env for the same settings."""
     env = offline_llmrl.make_env(env_config=SHORT)
@@ -107,6 +110,7 @@ def test_make_env_is_trains_env():
         ref.close()
 
 
+@pytest.mark.slow
 def test_make_env_options_reach_the_config():
     cfg = api.make_config("highway-fast-v0", backend="lookahead", reward="next-best",
                           prompt="conservative", weights={"c": 2.0}, seed=3,
@@ -123,6 +127,7 @@ def test_make_env_options_reach_the_config():
         env.close()
 
 
+@pytest.mark.slow
 def test_make_env_refuses_bad_input():
     with pytest.raises(OfflineLLMRLError, match="unknown reward 'combind'"):
         offline_llmrl.make_env(reward="combind")
@@ -132,6 +137,7 @@ def test_make_env_refuses_bad_input():
         offline_llmrl.make_env(backend="rules", llm_budget=2.0)
 
 
+@pytest.mark.slow
 def test_make_env_proxy():
     env = offline_llmrl.make_env(reward="proxy", backend="rules", objective="aggressive",
                                  env_config=SHORT)
@@ -147,6 +153,7 @@ def test_make_env_proxy():
         env.close()
 
 
+@pytest.mark.slow
 def test_make_env_amortized_for_a_model_backend():
     """A model backend under the default budget gets the reward student, as in ``train``."""
     pytest.importorskip("openai")
@@ -174,6 +181,7 @@ def test_make_backend():
         offline_llmrl.make_backend("rule")
 
 
+@pytest.mark.slow
 def test_evaluate_model_callable_and_run(tmp_path):
     env = offline_llmrl.make_env(env_config=SHORT)
     model = DQN("MlpPolicy", env, learning_starts=10, buffer_size=200,
@@ -201,6 +209,7 @@ def test_evaluate_model_callable_and_run(tmp_path):
     assert offline_llmrl.evaluate(str(tmp_path / "run"), episodes=1)["episodes"] == 1
 
 
+@pytest.mark.slow
 def test_evaluate_policy_is_the_protocol():
     """The API's evaluate is ``evaluate_policy`` on the raw env, nothing added."""
     from offline_llmrl.env import make_raw_env

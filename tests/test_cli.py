@@ -99,6 +99,7 @@ def _ok(cli, name) -> str:
     return r.stdout
 
 
+@pytest.mark.slow
 def test_describe_json(cli, scene):
     data = json.loads(_ok(cli, "describe-json"))
     assert set(data) == {"ego", "lanes", "safety", "available_actions"}

@@ -91,6 +91,7 @@ def test_defaults_are_fifty_episodes_from_the_held_out_seed(monkeypatch, trained
     assert calls == [(50, 10_000), (5, 300)]
 
 
+@pytest.mark.slow
 def test_training_seeds_in_the_evaluation_range_are_refused(trained_run, capsys):
     EV.check_held_out(0, 1, EV.EVAL_SEED, 50)
     EV.check_held_out(9_999, 1, EV.EVAL_SEED, 50)
@@ -108,6 +109,7 @@ def test_training_seeds_in_the_evaluation_range_are_refused(trained_run, capsys)
     assert err.startswith("error: the evaluation seeds 0-1 include training seed 0") and "\n" not in err
 
 
+@pytest.mark.slow
 def test_eval_json_keeps_every_episode(grid_out):
     for c in ("dqn-env", "combined"):
         for s in SEEDS:
@@ -141,6 +143,7 @@ def test_eval_json_keeps_every_episode(grid_out):
         env.close()
 
 
+@pytest.mark.slow
 def test_results_csv_carries_env_and_seed_range_and_stats_csv_the_intervals(grid_out):
     rows = read_csv(grid_out / "results.csv")
     assert {"env_id", "eval_seed", "eval_seeds"} <= set(rows[0])
@@ -178,6 +181,7 @@ def stats_keys() -> tuple[str, ...]:
     return STATS_ESTIMATES
 
 
+@pytest.mark.slow
 def test_tables_print_value_and_interval_with_the_reference_row(grid_out):
     md = (grid_out / "results.md").read_text()
     header = next(line for line in md.splitlines() if line.startswith("| agent"))
@@ -255,6 +259,7 @@ def test_reference_key_names_a_cell():
     assert X.Grid.from_dict(old).reference_cell.name == "dqn-env"
 
 
+@pytest.mark.slow
 def test_rerun_evaluates_again_when_the_protocol_changes(grid_out, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(grid_out, out)
@@ -273,6 +278,7 @@ def test_rerun_evaluates_again_when_the_protocol_changes(grid_out, tmp_path):
     assert not list(out.rglob("replay_buffer.pkl"))
 
 
+@pytest.mark.slow
 def test_a_released_cell_reproduces_its_row_and_the_report_rebuilds(grid_out, tmp_path, capsys):
     dest = tmp_path / "reported" / "protocol"
     rel = release(grid_out, dest, log=lambda _: None)

@@ -36,6 +36,7 @@ def test_cleanrl_ppo(capsys):
     assert "training episodes" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cleanrl_ppo_applies_late_corrections(monkeypatch):
     """A correction handed out by the env lands on the reward of the step it names."""
     import torch

@@ -140,6 +140,7 @@ def check_outputs(out: Path, grid: X.Grid, seeds: list[int], videos: bool) -> li
     return rows
 
 
+@pytest.mark.slow
 def test_named_grids_are_shipped_and_parse():
     assert {"rq1", "rq2", "rq3"} <= set(X.grid_names())
     pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
@@ -173,6 +174,7 @@ def test_named_grids_are_shipped_and_parse():
         X.validate(g)
 
 
+@pytest.mark.slow
 def test_overrides_touch_only_llm_cells_and_split_hyperparams():
     g = X.override(X.load_grid("rq1"), backend="llama", timesteps=80, seeds=[3, 4], episodes=7,
                    hyperparams=TINY)
@@ -224,6 +226,7 @@ def test_bad_input_is_one_line_and_exit_2(args, words, capsys):
     assert err.startswith("error: ") and "\n" not in err and all(w in err for w in words), err
 
 
+@pytest.mark.slow
 def test_bad_grid_file_names_the_cell_and_valid_fields(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("cells:\n  - {name: x, algo: dqn, rewrd: env}\n")
@@ -235,6 +238,7 @@ def test_bad_grid_file_names_the_cell_and_valid_fields(tmp_path, capsys):
     assert "cell x" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_rq1_outputs_hold_numbers_and_tables_match_csv(rq1):
     grid = X.load_experiment(rq1)
     rows = check_outputs(rq1, grid, [0, 1], videos=True)
@@ -243,6 +247,7 @@ def test_rq1_outputs_hold_numbers_and_tables_match_csv(rq1):
     assert all(r["eval_episodes"] == "1" for r in rows)
 
 
+@pytest.mark.slow
 def test_safety_grid_names_its_backends_and_screens_on_one_seed():
     safety = X.load_grid("safety")
     X.validate(safety)
@@ -257,6 +262,7 @@ def test_safety_grid_names_its_backends_and_screens_on_one_seed():
     assert cells["combined-lookahead-b4"].config["reward"]["weights"] == {"b": 4.0}
 
 
+@pytest.mark.slow
 def test_a_screening_cell_runs_only_its_first_seeds(tmp_path):
     """``max_seeds: 1``: one run of that cell, the others on every seed; the table says 1/1."""
     grid = tmp_path / "screen.yml"
@@ -276,6 +282,7 @@ def test_a_screening_cell_runs_only_its_first_seeds(tmp_path):
         X.parse_grid({"cells": [{"name": "x", "max_seeds": 0}]}, "bad.yml")
 
 
+@pytest.mark.slow
 def test_proxy_grid_judges_the_same_evaluation_episodes_by_each_judge(tmp_path):
     proxy = X.load_grid("proxy")
     cfg = {c.name: X.train_config(c, 0) for c in proxy.cells}
@@ -311,6 +318,7 @@ def test_proxy_grid_judges_the_same_evaluation_episodes_by_each_judge(tmp_path):
         X.parse_grid({"cells": [{"name": "x"}], "judges": {"by": ["gpt"]}}, "bad.yml")
 
 
+@pytest.mark.slow
 def test_rq2_sweeps_the_llm_weight(tmp_path):
     out = tmp_path / "out"
     run_grid_cli(tmp_path, "rq2", "--out", out, "--timesteps", "40", "--seeds", "0",
@@ -330,6 +338,7 @@ def my_grid(tmp_path: Path, cells: list[dict]) -> Path:
     return grid
 
 
+@pytest.mark.slow
 def test_grid_file_runs_in_parallel_processes(tmp_path):
     grid = my_grid(tmp_path, [{"name": "env", "label": "DQN, env", "reward": "env", "backend": "none"},
                               {"name": "llm", "label": "DQN, combined", "reward": "combined"}])
@@ -339,6 +348,7 @@ def test_grid_file_runs_in_parallel_processes(tmp_path):
     assert {r["backend"] for r in rows} == {"none", "rules"}
 
 
+@pytest.mark.slow
 def test_rq3_compares_prompt_variants(tmp_path):
     out = tmp_path / "out"
     run_grid_cli(tmp_path, "rq3", "--out", out, "--timesteps", "40", "--seeds", "0",
@@ -351,6 +361,7 @@ def test_rq3_compares_prompt_variants(tmp_path):
             "collision rate", "rules agreement"} <= set(table[0])
 
 
+@pytest.mark.slow
 def test_rerun_skips_finished_and_resumes_killed_runs(rq1, tmp_path, capsys):
     out = tmp_path / "out"
     shutil.copytree(rq1, out)
@@ -385,6 +396,7 @@ def _as_written_before_the_sections(run: Path) -> float:
     return ev["llm_agreement"]
 
 
+@pytest.mark.slow
 def test_cells_finished_by_an_older_version_are_skipped_and_reported(rq1, tmp_path, capsys):
     out = tmp_path / "out"
     shutil.copytree(rq1, out)
@@ -400,11 +412,13 @@ def test_cells_finished_by_an_older_version_are_skipped_and_reported(rq1, tmp_pa
     assert {r["backend"] for r in rows} == {"none", "rules"}
 
 
+@pytest.mark.slow
 def test_rerun_with_another_config_refuses_stale_cells(rq1, capsys):
     assert cli("experiment", "rq1", "--out", rq1, "--timesteps", "65", "--seeds", "0,1") == 2
     assert "timesteps" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_report_command_rebuilds_from_finished_cells(rq1, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(rq1, out)
@@ -425,6 +439,7 @@ def test_report_command_rebuilds_from_finished_cells(rq1, tmp_path):
 
 @pytest.mark.skipif(CHROMIUM is None,
                     reason="no Chromium for the page check: apt-get install chromium")
+@pytest.mark.slow
 def test_report_page_loads_every_figure_and_video_in_a_browser(rq1, tmp_path):
     html = (rq1 / "report.html").read_text()
     media = len(re.findall(r"<(?:img|video)\b", html))
@@ -453,12 +468,14 @@ def test_video_command_writes_a_non_blank_gif(trained_run, tmp_path):
         assert hi - lo > 50  # drawn road and cars, not an empty surface
 
 
+@pytest.mark.slow
 def test_ray_missing_names_the_install(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "ray", None)
     assert cli("experiment", "rq1", "--executor", "ray") == 2
     assert "pip install" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_ray_executor_on_a_local_ray(tmp_path):
     ray = pytest.importorskip("ray", reason="Ray is optional: pip install 'ray[default]'")
     grid = my_grid(tmp_path, [{"name": "llm", "label": "DQN, combined", "reward": "combined"}])
@@ -471,6 +488,7 @@ def test_ray_executor_on_a_local_ray(tmp_path):
         ray.shutdown()
 
 
+@pytest.mark.slow
 def test_cells_option_runs_only_the_chosen_cells(tmp_path, capsys):
     """``--cells`` runs the matching cells; the report lists every cell; no match is an error."""
     grid = my_grid(tmp_path, [{"name": "env", "reward": "env", "backend": "none"},
@@ -517,6 +535,7 @@ def _port_closed(url: str) -> bool:
 
 @pytest.mark.skipif(not LLAMA_MODEL.exists() or importlib.util.find_spec("uvicorn") is None,
                     reason="needs the bundled model and the server extra")
+@pytest.mark.slow
 def test_one_llm_server_for_a_grid_loads_the_model_once_and_stops(tmp_path, capsys):
     """Four llama cells on --llm-server auto: one model load in the server's log, decisions
     of later cells answered by the shared cache, and the server gone afterwards."""
@@ -545,6 +564,7 @@ def test_one_llm_server_for_a_grid_loads_the_model_once_and_stops(tmp_path, caps
 
 @pytest.mark.skipif(not LLAMA_MODEL.exists() or importlib.util.find_spec("uvicorn") is None,
                     reason="needs the bundled model and the server extra")
+@pytest.mark.slow
 def test_the_llm_server_stops_when_a_cell_fails(tmp_path, capsys):
     out = tmp_path / "out"
     with pytest.MonkeyPatch.context() as mp:
@@ -558,6 +578,7 @@ def test_the_llm_server_stops_when_a_cell_fails(tmp_path, capsys):
     assert _port_closed(url)
 
 
+@pytest.mark.slow
 def test_llm_server_needs_a_llama_cell(tmp_path, capsys):
     grid = my_grid(tmp_path, [{"name": "env", "reward": "env", "backend": "none"}])
     assert cli("experiment", grid, "--out", tmp_path / "o", "--llm-server", "auto") == 2
@@ -575,6 +596,7 @@ def _ray_cli(*args: str, timeout: int = 180) -> subprocess.CompletedProcess:
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None
                     or not Path(sys.executable).with_name("ray").exists(),
                     reason="Ray is optional: pip install 'ray[default]'")
+@pytest.mark.slow
 def test_ray_cluster_of_two_processes_brings_results_back(tmp_path):
     """``ray start --head`` plus a second ``ray start --address``: a tiny grid runs on the
     cluster, each run in a folder local to its task, and the runs and report land in the

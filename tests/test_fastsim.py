@@ -118,6 +118,7 @@ def test_one_batched_step_is_each_env_stepped_alone():
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
+@pytest.mark.slow
 def test_n_envs_are_one_envpool_batch_with_their_own_episodes(tmp_path, algo):
     n = 8 if algo == "ppo" else 2
     cfg = _cfg(steps=256, n_envs=n, algo=algo)
@@ -137,6 +138,7 @@ def test_n_envs_are_one_envpool_batch_with_their_own_episodes(tmp_path, algo):
 
 
 @pytest.mark.parametrize("reward", ["env", "absolute", "next-best", "combined", "proxy"])
+@pytest.mark.slow
 def test_every_reward_trains_on_envpool(tmp_path, reward):
     backend = "none" if reward == "env" else "rules"
     summary = train(_cfg(steps=96, reward=reward, backend=backend), tmp_path / "run")
@@ -148,6 +150,7 @@ def test_every_reward_trains_on_envpool(tmp_path, reward):
 
 
 @pytest.mark.llama
+@pytest.mark.slow
 def test_the_bundled_model_amortized_on_envpool(tmp_path):
     if not default_model_path().exists():
         pytest.skip("bundled model not fetched")
@@ -158,6 +161,7 @@ def test_the_bundled_model_amortized_on_envpool(tmp_path):
     assert 0 < st["llm_calls"] <= 0.05 * 200 + 1
 
 
+@pytest.mark.slow
 def test_trained_on_envpool_evaluated_on_highway_env(tmp_path):
     run = tmp_path / "run"
     res = _cli(["train", "--sim", "envpool", "--backend", "rules", "--timesteps", "300",
@@ -182,6 +186,7 @@ def _dur(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_killed_envpool_run_resumes_from_its_checkpoint(tmp_path):
     run = tmp_path / "run"
     hp = tmp_path / "hp.yml"
@@ -214,6 +219,7 @@ def test_a_killed_envpool_run_resumes_from_its_checkpoint(tmp_path):
     ({"observation": {"type": "OccupancyGrid"}}, "observation.type='Kinematics' only"),
     ({"observation": {"type": "Kinematics", "absolute": True}}, "observation.absolute=False"),
 ])
+@pytest.mark.slow
 def test_a_setting_envpool_lacks_is_one_line_and_no_run_folder(tmp_path, config, needle):
     path = tmp_path / "env.yml"
     path.write_text(yaml.safe_dump(config))
@@ -224,6 +230,7 @@ def test_a_setting_envpool_lacks_is_one_line_and_no_run_folder(tmp_path, config,
     assert not run.exists()
 
 
+@pytest.mark.slow
 def test_an_env_envpool_does_not_read_is_one_line(tmp_path):
     res = _cli(["train", "--sim", "envpool", "--env", "merge-v0", "--out", "run"], tmp_path)
     assert res.returncode == 2 and "--sim highway-env" in res.stderr
@@ -232,12 +239,14 @@ def test_an_env_envpool_does_not_read_is_one_line(tmp_path):
         envpool_settings("highway-fast-v0", {"controlled_vehicles": 2})
 
 
+@pytest.mark.slow
 def test_an_unknown_sim_is_one_line(tmp_path):
     res = _cli(["train", "--sim", "carla", "--out", "run"], tmp_path)
     assert res.returncode == 2 and "unknown --sim 'carla'" in res.stderr
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_without_envpool_the_sim_names_the_extra(tmp_path):
     code = ("import sys; sys.modules['envpool'] = None\n"
             "from offline_llmrl.cli import main\n"
@@ -250,6 +259,7 @@ def test_without_envpool_the_sim_names_the_extra(tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_make_env_on_envpool_is_the_shaped_env_train_uses():
     import offline_llmrl
 

@@ -37,6 +37,8 @@ SHIPPED_FLOOR = {"student-default": 0.8, "student-conservative": 0.85, "student-
 # answers under the two prompts differ on 8 of 9
 STYLE_SPLIT_FLOOR = 0.75
 
+pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
+
 
 def test_student_variants_map_to_rules_styles():
     for variant, style in STUDENT_VARIANTS.items():

@@ -11,12 +11,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from offline_llmrl.backends import BackendError, make_backend
+from offline_llmrl.backends import BackendError, backend_from_name
 from offline_llmrl.backends.llama import LlamaBackend
 from offline_llmrl.backends.transformers_hf import DEVICES, TransformersBackend, pick_device
 from offline_llmrl.cli.options import CliError, backend_options
 
 HAS_LLAMA = importlib.util.find_spec("llama_cpp") is not None
+
+pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
 
 
 def cli(capsys, *args: str) -> tuple[int, str, str]:
@@ -42,13 +44,13 @@ def test_n_gpu_layers_is_a_number_of_layers_or_minus_one(value):
         LlamaBackend(n_gpu_layers=value)
 
 
-def test_make_backend_refuses_n_gpu_layers_below_minus_one_and_where_it_means_nothing():
+def test_backend_from_name_refuses_n_gpu_layers_below_minus_one_and_where_it_means_nothing():
     with pytest.raises(BackendError, match=r"n_gpu_layers must be a number at least -1"):
-        make_backend("llama", n_gpu_layers=-3)
+        backend_from_name("llama", n_gpu_layers=-3)
     with pytest.raises(BackendError, match=r"the rules backend takes no option 'n_gpu_layers'"):
-        make_backend("rules", n_gpu_layers=1)
+        backend_from_name("rules", n_gpu_layers=1)
     with pytest.raises(BackendError, match=r"the llama backend takes no option 'device'"):
-        make_backend("llama", device="cuda")
+        backend_from_name("llama", device="cuda")
 
 
 def test_the_cli_options_reach_the_backend_options():
@@ -107,7 +109,7 @@ def test_cuda_without_a_gpu_is_a_one_line_error():
     if torch.cuda.is_available():
         pytest.skip("this machine has a CUDA GPU")
     with pytest.raises(BackendError, match=r"device 'cuda' asked for, but torch .*") as e:
-        make_backend("transformers", device="cuda")
+        backend_from_name("transformers", device="cuda")
     assert "\n" not in str(e.value)
 
 
@@ -133,7 +135,7 @@ def test_a_cpu_build_takes_n_gpu_layers_and_answers_as_without_it():
         pytest.skip("bundled model missing (offline-llmrl models fetch)")
     cpu = LlamaBackend(n_threads=1, adapter="none")
     with pytest.warns(UserWarning, match="no GPU offload, every layer runs on the CPU"):
-        asked = make_backend("llama", n_threads=1, adapter="none", n_gpu_layers=-1)
+        asked = backend_from_name("llama", n_threads=1, adapter="none", n_gpu_layers=-1)
     assert asked.n_gpu_layers == -1 and not asked.gpu_offload and not cpu.gpu_offload
     assert asked.model_id == cpu.model_id  # one decision cache for both
     # llama.cpp was asked for every layer (-1 is its "all"), and runs them on the CPU

@@ -25,6 +25,8 @@ from offline_llmrl.train import TrainConfig, train  # noqa: E402
 
 CLI = [sys.executable, "-m", "offline_llmrl.cli"]
 
+pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
+
 
 @pytest.fixture(scope="module")
 def backend() -> LlamaBackend:

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from offline_llmrl.actions import ACTION_INDEX
-from offline_llmrl.backends import LLM_BACKENDS, RULE_BACKENDS, make_backend
+from offline_llmrl.backends import LLM_BACKENDS, RULE_BACKENDS, backend_from_name
 from offline_llmrl.backends.lookahead import LookaheadBackend, rank
 from offline_llmrl.env import episode_steps, make_raw_env
 from offline_llmrl.finetune.data import make_teachers, teacher_style, variant_for
@@ -162,7 +162,7 @@ def test_lookahead_marks_carry_the_decision(env_scenes):
 
 def test_lookahead_is_a_rule_backend_and_a_teacher():
     assert "lookahead" in RULE_BACKENDS and "lookahead" not in LLM_BACKENDS
-    b = make_backend("lookahead", style="aggressive")
+    b = backend_from_name("lookahead", style="aggressive")
     assert b.model_id == "lookahead-aggressive"
     v = variant_for("lookahead-conservative")
     assert v == "student-lookahead-conservative" and teacher_style(v) == "conservative"
@@ -170,6 +170,7 @@ def test_lookahead_is_a_rule_backend_and_a_teacher():
     assert teachers[v].model_id == "lookahead-conservative"
 
 
+@pytest.mark.slow
 def test_train_on_the_lookahead_backend(tmp_path):
     """A tiny DQN run on the combined reward with the look-ahead: decisions reach every step."""
     from offline_llmrl.config import TrainConfig

@@ -22,6 +22,8 @@ from offline_llmrl.models import (  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 
+pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
+
 
 @pytest.fixture(scope="module")
 def shipped():

@@ -28,7 +28,7 @@ pytest.importorskip("openai", reason="the openai backend needs `pip install open
 
 from offline_llmrl import build as build_mod  # noqa: E402
 from offline_llmrl.actions import ACTIONS  # noqa: E402
-from offline_llmrl.backends import BackendError, make_backend  # noqa: E402
+from offline_llmrl.backends import BackendError, backend_from_name  # noqa: E402
 from offline_llmrl.backends.openai_chat import NO_DECISION, OpenAIBackend  # noqa: E402
 from offline_llmrl.env import make_raw_env  # noqa: E402
 from offline_llmrl.experiments.llm_server import LlamaServer  # noqa: E402
@@ -89,6 +89,7 @@ def llama_server(tmp_path_factory) -> Iterator[LlamaServer]:
         yield server
 
 
+@pytest.mark.slow
 def test_a_server_whose_port_was_taken_meanwhile_starts_on_another(tmp_path, monkeypatch):
     """The free port is picked before the server binds it; a process that takes it in between
     makes the server exit with "address already in use", and it is started again elsewhere."""
@@ -129,6 +130,7 @@ def _answer_regex(mode: str, allowed: tuple[str, ...]) -> re.Pattern:
 
 
 @needs_llama_server
+@pytest.mark.slow
 def test_ask_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path) -> None:
     # the compact prompt: a small model's cost is its prompt tokens
     res = _cli("ask", "--backend", "openai", "--base-url", llama_server.url, "--json",
@@ -142,6 +144,7 @@ def test_ask_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path)
 
 @needs_llama_server
 @pytest.mark.parametrize("mode", ["one", "two"])
+@pytest.mark.slow
 def test_llama_server_takes_the_schema_form_it_knows(llama_server: LlamaServer, mode: str,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """Detection against the real server: llama-cpp-python's rejects OpenAI's ``json_schema``
@@ -163,6 +166,7 @@ def test_llama_server_takes_the_schema_form_it_knows(llama_server: LlamaServer, 
 
 @needs_llama_server
 @pytest.mark.parametrize("mode", ["one", "two"])
+@pytest.mark.slow
 def test_grammar_reaches_llama_server(llama_server: LlamaServer, mode: str,
                                       monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
@@ -178,6 +182,7 @@ def test_grammar_reaches_llama_server(llama_server: LlamaServer, mode: str,
 
 
 @needs_llama_server
+@pytest.mark.slow
 def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Path) -> None:
     (tmp_path / "hp.yaml").write_text(json.dumps(TINY_HP))
     # an empty two-lane road: scenes repeat, so the decision cache answers most of the 40 steps
@@ -198,6 +203,7 @@ def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Pat
 
 
 @needs_llama_server
+@pytest.mark.slow
 def test_server_stopped_mid_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     server = LlamaServer()
     real_decide = OpenAIBackend.decide
@@ -328,7 +334,7 @@ def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
            ) -> tuple[OpenAIBackend, dict[str, Any]]:
     """A tiny in-process run; returns the backend it built (for its stats) and the summary."""
     built: list[Any] = []
-    real = build_mod.make_backend
+    real = build_mod.backend_from_name
 
     def capture(name: str, **options: Any):
         built.append(real(name, **options))
@@ -340,12 +346,12 @@ def _train(tmp_path: Path, url: str, on_error: str, reward: str = "combined",
         env_config={"duration": 4}, hyperparams=dict(TINY_HP),
         backend_options={"base_url": url, "on_error": on_error, **faults},
         cache=False, checkpoint_every=0, progress_bar=False))
-    old = build_mod.make_backend
-    build_mod.make_backend = capture
+    old = build_mod.backend_from_name
+    build_mod.backend_from_name = capture
     try:
         summary = train(cfg, tmp_path / "run", argv=["test"])
     finally:
-        build_mod.make_backend = old
+        build_mod.backend_from_name = old
     return built[0], summary
 
 
@@ -358,6 +364,7 @@ FAULTS = ["slow", "junk", "notjson", "500", "429"]
 
 
 @pytest.mark.parametrize("fake", FAULTS, indirect=True)
+@pytest.mark.slow
 def test_training_survives_faulty_server(fake: FakeServer, tmp_path: Path,
                                          monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
@@ -378,6 +385,7 @@ def test_training_survives_faulty_server(fake: FakeServer, tmp_path: Path,
 
 
 @pytest.mark.parametrize("fake", FAULTS, indirect=True)
+@pytest.mark.slow
 def test_on_error_fail_raises(fake: FakeServer, tmp_path: Path,
                               monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
@@ -386,6 +394,7 @@ def test_on_error_fail_raises(fake: FakeServer, tmp_path: Path,
 
 
 @pytest.mark.parametrize("fake", ["junk"], indirect=True)
+@pytest.mark.slow
 def test_on_error_zero_gives_no_llm_reward(fake: FakeServer, tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
@@ -434,24 +443,25 @@ def test_grammar_dropped_after_400(fake: FakeServer, monkeypatch: pytest.MonkeyP
     assert fake.bodies[0]["temperature"] == 0.0
 
 
+@pytest.mark.slow
 def test_no_key_fails_before_training(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     monkeypatch.delenv("OPENAI_BASE_URL", raising=False)
     with pytest.raises(BackendError, match="OPENAI_API_KEY.*--base-url"):
-        make_backend("openai")
+        backend_from_name("openai")
     with pytest.raises(BackendError, match="OPENAI_API_KEY"):
-        make_backend("openai", base_url="http://192.0.2.1:8000/v1")  # not loopback: needs a key
+        backend_from_name("openai", base_url="http://192.0.2.1:8000/v1")  # not loopback: needs a key
     with pytest.raises(BackendError, match="OPENAI_API_KEY"):
         train(TrainConfig.from_dict(dict(backend="openai", reward="absolute", timesteps=20,
                                          hyperparams=TINY_HP, progress_bar=False, cache=False,
                                          checkpoint_every=0)),
               tmp_path / "run", argv=["test"])
     assert not (tmp_path / "run" / "model.zip").exists()
-    assert make_backend("openai", base_url="http://localhost:9/v1").model_id.endswith("localhost:9/v1")
+    assert backend_from_name("openai", base_url="http://localhost:9/v1").model_id.endswith("localhost:9/v1")
     monkeypatch.setenv("OPENAI_BASE_URL", "http://127.0.0.1:9/v1")
-    assert make_backend("openai").base_url == "http://127.0.0.1:9/v1"
+    assert backend_from_name("openai").base_url == "http://127.0.0.1:9/v1"
     with pytest.raises(BackendError, match="on_error"):
-        make_backend("openai", base_url="http://127.0.0.1:9/v1", on_error="retry")
+        backend_from_name("openai", base_url="http://127.0.0.1:9/v1", on_error="retry")
 
 
 def _judge_messages() -> tuple[Any, list[dict[str, str]]]:
@@ -473,7 +483,7 @@ def test_llm_judge_over_a_server_reads_free_text_with_parser_g(fake: FakeServer,
     from offline_llmrl.rewards.objectives import read_yes_no_grammar
 
     ep, msgs = _judge_messages()
-    judge = LLMJudge(make_backend("openai", model="m", base_url=fake.url, **fake.faults))
+    judge = LLMJudge(backend_from_name("openai", model="m", base_url=fake.url, **fake.faults))
     v = judge.judge(ep, msgs)
     assert (v.yes, v.valid, v.judge) == (yes, valid, f"openai-m@{fake.url}")
     body = fake.bodies[-1]
@@ -490,7 +500,7 @@ def test_llm_judge_follows_the_backends_error_policy(fake: FakeServer) -> None:
     rules = RulesJudge(Objective.load("conservative").rule, "conservative")
 
     def judge(on_error: str) -> LLMJudge:
-        b = make_backend("openai", base_url=fake.url, on_error=on_error, **fake.faults)
+        b = backend_from_name("openai", base_url=fake.url, on_error=on_error, **fake.faults)
         return LLMJudge(b, fallback=rules)
 
     v = judge("fallback").judge(ep, msgs)
@@ -504,6 +514,7 @@ def test_llm_judge_follows_the_backends_error_policy(fake: FakeServer) -> None:
 
 
 @pytest.mark.parametrize("fake", ["say:Yes, smooth and safe."], indirect=True)
+@pytest.mark.slow
 def test_proxy_training_with_a_server_judge(fake: FakeServer, tmp_path: Path) -> None:
     cfg = TrainConfig.from_dict({
         "timesteps": 12, "env_config": {"duration": 4}, "hyperparams": dict(TINY_HP),

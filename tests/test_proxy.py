@@ -387,6 +387,7 @@ class _Slow(_Always):
         return super().judge(episode, messages)
 
 
+@pytest.mark.slow
 def test_a_worker_judges_while_the_next_episode_runs():
     from concurrent.futures import ThreadPoolExecutor
 
@@ -409,6 +410,7 @@ def test_a_worker_judges_while_the_next_episode_runs():
     assert late[0]["proxy_verdict"] == 1.0 and late[0]["length"] == len(rewards)
 
 
+@pytest.mark.slow
 def test_a_late_verdict_with_last_credit_is_added_to_the_last_step_only():
     from concurrent.futures import ThreadPoolExecutor
 
@@ -456,6 +458,7 @@ def _tiny_proxy_dqn_buffer(tmp_path, credit: str):
     return model.replay_buffer
 
 
+@pytest.mark.slow
 def test_a_proxy_dqn_learns_the_last_steps_verdict_from_the_episodes_first_step(tmp_path):
     """10-step returns: a sample from the first transition of a Yes episode of 8 steps carries
     the verdict paid on its last step, discounted; a crashed episode's carry nothing."""
@@ -476,6 +479,7 @@ def test_a_proxy_dqn_learns_the_last_steps_verdict_from_the_episodes_first_step(
     assert seen == {0.0, 1.0}
 
 
+@pytest.mark.slow
 def test_a_verdict_reaches_every_transition_of_its_episode_in_the_replay_buffer(tmp_path):
     """DQN: each stored transition carries its episode's verdict, not only the last one."""
     buf = _tiny_proxy_dqn_buffer(tmp_path, "spread")
@@ -493,6 +497,7 @@ def test_a_verdict_reaches_every_transition_of_its_episode_in_the_replay_buffer(
     assert {v for v, _ in verdicts} == {0.0, 1.0}  # crashes say No, safe episodes Yes
 
 
+@pytest.mark.slow
 def test_ppo_gets_the_spread_verdict_into_its_rollout_before_the_advantages(tmp_path):
     """Every step of an episode that ended in the rollout is paid its Yes; the steps of the one
     still running when the rollout ends are not (its verdict is not known yet)."""
@@ -591,6 +596,7 @@ def llama_judge():
 
 @pytest.mark.llama
 @needs_llama
+@pytest.mark.slow
 def test_llama_judge_answers_only_yes_or_no(llama_judge):
     msgs = [{"role": "system", "content": "Reply with the single word banana."},
             {"role": "user", "content": "What fruit is yellow?"}]
@@ -601,6 +607,7 @@ def test_llama_judge_answers_only_yes_or_no(llama_judge):
 
 @pytest.mark.llama
 @needs_llama
+@pytest.mark.slow
 def test_proxy_training_with_the_llama_judge(tmp_path, monkeypatch):
     """The bundled judge answers in its worker while DQN drives on; every episode's row and
     verdict arrive, also those still being judged when training stops."""
@@ -627,6 +634,7 @@ def test_proxy_training_with_the_llama_judge(tmp_path, monkeypatch):
 
 @pytest.mark.llama
 @needs_llama
+@pytest.mark.slow
 def test_the_verdict_cache_answers_without_calling_the_model(tmp_path):
     from offline_llmrl.cache import unwrap
 
@@ -663,6 +671,7 @@ def proxy_run(tmp_path_factory) -> tuple[Path, dict]:
     return root / "run", summary
 
 
+@pytest.mark.slow
 def test_short_training_run_with_the_proxy_reward(proxy_run):
     run, summary = proxy_run
     assert summary["timesteps"] == 100 and summary["episodes"] >= 1
@@ -675,6 +684,7 @@ def test_short_training_run_with_the_proxy_reward(proxy_run):
     assert cfg["reward"]["name"] == "proxy" and cfg["reward"]["objective"] == "conservative"
 
 
+@pytest.mark.slow
 def test_judge_run_and_the_judge_command(proxy_run):
     from typer.testing import CliRunner
 
@@ -704,6 +714,7 @@ def test_judge_run_and_the_judge_command(proxy_run):
     assert isinstance(res.exception, CliError) and "choose one of rules, llama" in str(res.exception)
 
 
+@pytest.mark.slow
 def test_judge_run_on_a_combined_reward_run(trained_run):
     """The run's own rules judge reads the episodes that evaluation plays on the same seeds."""
     verdicts = EV.judge_run(trained_run, episodes=3)
@@ -717,6 +728,7 @@ def test_judge_run_on_a_combined_reward_run(trained_run):
     assert sum(v["length"] for v in verdicts) / 3 == ev["mean_episode_length"]
 
 
+@pytest.mark.slow
 def test_a_slow_judge_holds_the_driving_back_to_a_bounded_lag():
     """At most ``max_pending`` episodes wait for a verdict: the next episode's end waits for
     the oldest one, whose row and correction then come with that step."""

@@ -67,6 +67,7 @@ def hp_file(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_from_its_last_checkpoint_with_its_replay_buffer(tmp_path, hp_file):
     run = tmp_path / "run"
     proc = _start(["train", "--backend", "rules", "--timesteps", "100000", "--checkpoint-every",
@@ -98,6 +99,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_with_its_replay_buffer(tm
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
                          ids=["ctrl_c", "sigterm"])
+@pytest.mark.slow
 def test_an_interrupt_saves_the_model_and_exits(tmp_path, hp_file, sig, code):
     """Ctrl-C exits 130 and ``kill PID`` 143; either way the model is saved for --resume."""
     run = tmp_path / "run"
@@ -112,6 +114,7 @@ def test_an_interrupt_saves_the_model_and_exits(tmp_path, hp_file, sig, code):
     assert json.loads((run / "summary.json").read_text())["interrupted"] is True
 
 
+@pytest.mark.slow
 def test_a_folder_left_by_a_failed_start_is_used_without_complaint(tmp_path, hp_file):
     run = tmp_path / "run"
     run.mkdir()
@@ -148,6 +151,7 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
+@pytest.mark.slow
 def test_bad_input_is_one_line_exit_2_and_no_folder(tmp_path, case):
     args, words = BAD[case]
     files = {"bad_type": "lanes_count: abc\n", "typo": "lane_count: 5\n",
@@ -168,6 +172,7 @@ def test_bad_input_is_one_line_exit_2_and_no_folder(tmp_path, case):
     assert "Traceback" not in res.stderr and not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
     """Each id `train --env` accepts runs a few steps of a shaped DQN and evaluates."""
     from offline_llmrl.config import TrainConfig
@@ -262,6 +267,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.slow
 def test_sigterm_to_a_grid_stops_its_workers(tmp_path, hp_file):
     """A grid killed with SIGTERM while two cells train leaves no worker running."""
     grid = tmp_path / "long.yml"

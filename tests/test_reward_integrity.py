@@ -123,6 +123,7 @@ def _dqn(env, timesteps: int, seed: int = 0) -> tuple[DQN, DeferredLabels, Steps
     return model, deferred, steps
 
 
+@pytest.mark.slow
 def test_ppo_keeps_the_time_limit_bootstrap_under_late_answers():
     """SB3 stores r + gamma * V(s_T) at a truncated step; a late answer adds, never overwrites."""
     env = _late_env(duration=8)
@@ -138,6 +139,7 @@ def test_ppo_keeps_the_time_limit_bootstrap_under_late_answers():
     assert kept == late, steps.rollout_checks
 
 
+@pytest.mark.slow
 def test_dqn_stores_the_finally_paid_reward_and_the_rows_show_it():
     """Every corrected transition holds the paid reward plus its correction; each episode row's
     length and shaped return are those of its stored transitions; every LLM call lands in one
@@ -166,6 +168,7 @@ def test_dqn_stores_the_finally_paid_reward_and_the_rows_show_it():
     assert counts["deferred_applied"] > 0
 
 
+@pytest.mark.slow
 def test_an_invalid_late_answer_is_paid_by_the_same_policy_as_one_in_time():
     """The backend's on_error answer (here the rules fallback, flagged invalid) is paid late too,
     and counted as invalid in the episode's row."""
@@ -200,6 +203,7 @@ class Flaky:
         return Verdict(yes=yes, raw="Yes" if yes else "No", judge=self.name)
 
 
+@pytest.mark.slow
 def test_a_verdict_given_in_the_step_its_episode_ends_reaches_the_buffer():
     objective = Objective.load("conservative")
     judge = Flaky()
@@ -277,6 +281,7 @@ BAD_CONFIGS = [
 @pytest.mark.parametrize(("flag", "text", "message"),
                          [("--hyperparams", t, m) for t, m in BAD_HYPERPARAMS]
                          + [("--config", t, m) for t, m in BAD_CONFIGS])
+@pytest.mark.slow
 def test_bad_values_are_refused_before_the_run_folder_exists(tmp_path, monkeypatch, capsys,
                                                              flag, text, message):
     f = tmp_path / "in.yml"
@@ -306,6 +311,7 @@ def test_yaml_numbers_without_a_dot_are_taken_as_numbers():
 
 
 @pytest.mark.llama
+@pytest.mark.slow
 def test_a_killed_amortized_run_resumes_its_student_and_counters_from_the_checkpoint(tmp_path,
                                                                                    monkeypatch):
     """Killed with kill -9 (no model.zip, no student saved at the end): the checkpoint holds the

@@ -82,6 +82,7 @@ CONFIG = {"duration": 10, "lanes_count": 3}
 
 @pytest.mark.parametrize("overlap", [True, False], ids=["overlap", "inline"])
 @pytest.mark.parametrize("reward", ["env", "absolute", "next-best", "combined"])
+@pytest.mark.slow
 def test_wrapper_numbers(reward, overlap):
     """Each step: raw reward kept in info, decision taken on the state before the step."""
     env = make_env("highway-fast-v0", CONFIG, RulesBackend(), reward, overlap=overlap)
@@ -131,6 +132,7 @@ def test_wrapper_numbers(reward, overlap):
     twin.close()
 
 
+@pytest.mark.slow
 def test_wrapper_weights_follow_the_env_speed_range():
     env = make_env("highway-fast-v0", {"reward_speed_range": [10, 15]}, RulesBackend(),
                    "combined")
@@ -143,11 +145,13 @@ def test_wrapper_weights_follow_the_env_speed_range():
     ("combined", None, "needs an LLM backend"),
     ("next-best", None, "needs an LLM backend"),
 ])
+@pytest.mark.slow
 def test_wrapper_rejects(reward, backend, match):
     with pytest.raises(RewardError, match=match):
         make_env("highway-fast-v0", {}, backend, reward)
 
 
+@pytest.mark.slow
 def test_wrapper_rejects_the_episode_reward_and_unknown_weights():
     with pytest.raises(RewardError, match="per episode"):
         make_env("highway-fast-v0", {}, RulesBackend(), "proxy")

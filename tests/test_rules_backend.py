@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from offline_llmrl.backends import BACKENDS, BackendError, make_backend
+from offline_llmrl.backends import BACKENDS, BackendError, backend_from_name
 from offline_llmrl.backends.rules import STYLES, RulesBackend, rank
 from offline_llmrl.decision import parse_answer
 from offline_llmrl.prompts import PromptTemplate
@@ -117,12 +117,12 @@ def test_unknown_style_falls_back_to_default():
     assert RulesBackend("no-such-style").model_id == "rules-default"
 
 
-def test_make_backend():
-    b = make_backend("rules", style="conservative")
+def test_backend_from_name():
+    b = backend_from_name("rules", style="conservative")
     assert (b.name, b.model_id) == ("rules", "rules-conservative")
-    assert make_backend("none") is None
+    assert backend_from_name("none") is None
     with pytest.raises(BackendError) as e:
-        make_backend("bogus")
+        backend_from_name("bogus")
     assert all(name in str(e.value) for name in BACKENDS)
 
 
@@ -137,5 +137,5 @@ def test_make_backend():
 def test_an_option_the_backend_does_not_take_is_an_error(name, options, message):
     """Nothing is dropped on the way: an option meant for another backend names the valid ones."""
     with pytest.raises(BackendError) as e:
-        make_backend(name, **options)
+        backend_from_name(name, **options)
     assert str(e.value).startswith(message)

@@ -83,6 +83,7 @@ def stepped_env(request):
     env.close()
 
 
+@pytest.mark.slow
 def test_scene_matches_highway_env(stepped_env):
     """Lanes, ego, neighbours, actions and safety all read from the real road."""
     env, n_lanes = stepped_env

@@ -89,6 +89,7 @@ def states():
     return _states(1000)
 
 
+@pytest.mark.slow
 def test_neighbours_agree_wherever_the_vehicle_is_observed(states):
     checked = missing = 0
     for observed, obs, ref, seen in states:
@@ -112,6 +113,7 @@ def test_neighbours_agree_wherever_the_vehicle_is_observed(states):
     assert missing < checked  # most neighbours are in the observation
 
 
+@pytest.mark.slow
 def test_lanes_say_how_far_behind_they_were_observed(states):
     _, _, ref, seen = states[0]
     assert all(lv.behind_seen is None for lv in ref.lanes)
@@ -122,6 +124,7 @@ def test_lanes_say_how_far_behind_they_were_observed(states):
     assert "behind_seen_m" not in ref.to_dict()["lanes"][0]
 
 
+@pytest.mark.slow
 def test_no_prompt_claims_a_lane_clear_behind_unobserved(states):
     empty = next(s for _, _, _, s in states if all(lv.behind is None for lv in s.lanes))
     for name in ("default", "student-default", "student-lookahead-default"):
@@ -131,6 +134,7 @@ def test_no_prompt_claims_a_lane_clear_behind_unobserved(states):
         assert "10 m behind" in text
 
 
+@pytest.mark.slow
 def test_changing_lane_neighbours_are_marked(states):
     """A neighbour changing lane (moving sideways) is marked with the lane it moves to."""
     marked = total = 0
@@ -144,6 +148,7 @@ def test_changing_lane_neighbours_are_marked(states):
     assert marked / total > 0.9
 
 
+@pytest.mark.slow
 def test_teachers_pick_the_same_action(states):
     same_rules = same_look = 0
     for _, _, ref, seen in states:

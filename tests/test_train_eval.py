@@ -63,6 +63,7 @@ def run(request, tmp_path_factory):
     return cfg, out, summary
 
 
+@pytest.mark.slow
 def test_run_folder(run):
     """Model, exact config, command line, episode log and TensorBoard events."""
     cfg, out, summary = run
@@ -78,6 +79,7 @@ def test_run_folder(run):
     assert model.num_timesteps == summary["timesteps"] == STEPS
 
 
+@pytest.mark.slow
 def test_episode_log(run):
     """One row per finished episode; the shaped return matches the reward strategy."""
     cfg, out, summary = run
@@ -152,6 +154,7 @@ def test_build_env_uses_config_weights():
     env.close()
 
 
+@pytest.mark.slow
 def test_resume_adds_timesteps(trained_run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(trained_run, out)
@@ -172,6 +175,7 @@ def test_resume_adds_timesteps(trained_run, tmp_path):
     assert (out / "config.yml").read_bytes() == config_before
 
 
+@pytest.mark.slow
 def test_refuses_non_empty_folder(trained_run, snapshot):
     """Training into an existing run without resume fails before writing anything."""
     before = snapshot(trained_run)
@@ -188,6 +192,7 @@ def test_refuses_non_empty_folder(trained_run, snapshot):
     ({"backend": "none", "reward": "combined"}, RunError, "needs an LLM"),
     ({"env_id": "bogus-v0"}, EnvError, "unknown env"),
 ])
+@pytest.mark.slow
 def test_bad_config_writes_nothing(tmp_path, kw, error, match):
     cfg = tiny_config(**kw)
     out = tmp_path / "new"
@@ -196,6 +201,7 @@ def test_bad_config_writes_nothing(tmp_path, kw, error, match):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_resume_needs_a_run(tmp_path):
     folder = tmp_path / "notes"
     folder.mkdir()
@@ -205,6 +211,7 @@ def test_resume_needs_a_run(tmp_path):
     assert [p.name for p in folder.iterdir()] == ["notes.txt"]
 
 
+@pytest.mark.slow
 def test_evaluate_metrics_and_determinism(trained_run):
     kw = dict(episodes=2, seed=11, env_config={"duration": 10})
     first = evaluate_run(trained_run, **kw)
@@ -238,6 +245,7 @@ def test_evaluate_metrics_and_determinism(trained_run):
     assert first["mean_speed"] == pytest.approx(sum(speeds) / len(speeds))
 
 
+@pytest.mark.slow
 def test_evaluate_needs_a_run(tmp_path):
     with pytest.raises(RunError, match="not a run folder"):
         evaluate_run(tmp_path)

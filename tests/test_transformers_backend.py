@@ -41,6 +41,8 @@ PROMPT = "compact"  # the small-model prompt: its scene costs a third of the pap
 # weights de-quantised in transformers vs llama.cpp's quantised kernels); floors a little below
 AGREE_BEST, AGREE_EXACT = 0.9, 0.8
 
+pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
+
 
 def varied_requests(n: int = N_SCENES, seed: int = 0) -> list[tuple[Scene, str | None]]:
     """Scenes from short seeded rollouts over lane counts and traffic densities."""

@@ -53,6 +53,7 @@ CASES = [("dqn", b) for b in OFFLINE] + [("ppo", b) for b in OFFLINE if b in ("r
 
 
 @pytest.mark.parametrize(("algo", "backend"), CASES)
+@pytest.mark.slow
 def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
     """Both envs' episodes land in one episodes.csv, every step of each has its decision, and
     ``timesteps`` counts the steps of both envs. The model backends run amortized (their
@@ -78,6 +79,7 @@ def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
     assert cfg.n_envs == 2
 
 
+@pytest.mark.slow
 def test_a_two_env_run_resumes_and_checkpoints_on_crossing(tmp_path):
     """Checkpoints fall where the step count crosses a multiple of --checkpoint-every (two
     steps per call here), and --resume continues the same two envs."""
@@ -156,6 +158,7 @@ class _CountingServer:
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
+@pytest.mark.slow
 def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, algo):
     """Four envs on a server backend: four requests in flight together; with one env, one."""
     from offline_llmrl.rewards.shaping import LLMRewardWrapper
@@ -184,6 +187,7 @@ def test_a_server_sees_the_requests_of_all_envs_at_once(tmp_path, monkeypatch, a
     assert peaks == {1: 1, 4: 4} and server.stalled == 0
 
 
+@pytest.mark.slow
 def test_two_envs_share_one_reward_student_and_no_late_answer_is_lost(tmp_path):
     """The amortized reward with two envs on the bundled model: one student and one LLM budget
     over both envs' steps; every late answer is applied, none expires. That each one lands in
@@ -230,6 +234,7 @@ class _Columns:
             env.take_corrections = logged
 
 
+@pytest.mark.slow
 def test_late_answers_are_written_into_the_column_of_the_env_that_asked():
     """Two envs share one reward student; every answer comes late (conftest.Gated): each
     stored reward in column i is env i's paid reward plus env i's own corrections of that

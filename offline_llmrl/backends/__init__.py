@@ -26,7 +26,7 @@ LLM_BACKENDS = tuple(n for n, c in REGISTRY.items() if getattr(c, "language_mode
 RULE_BACKENDS = tuple(n for n in REGISTRY if n not in LLM_BACKENDS)
 
 __all__ = ["BACKENDS", "LLM_BACKENDS", "NONE", "REGISTRY", "RULE_BACKENDS", "Backend", "BackendError",
-           "CompletionError", "backend_class", "make_backend"]
+           "CompletionError", "backend_class", "backend_from_name"]
 
 
 def backend_class(name: str) -> type:
@@ -36,8 +36,11 @@ def backend_class(name: str) -> type:
         raise BackendError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}") from None
 
 
-def make_backend(name: str, style: str = "default", **options: Any) -> Backend | None:
-    """``none`` gives ``None`` (env reward only); other names build their backend.
+def backend_from_name(name: str, style: str = "default", **options: Any) -> Backend | None:
+    """The registry's class for ``name``, built bare: ``none`` gives ``None`` (env reward only).
+
+    No prompt, cache or amortization: ``offline_llmrl.make_backend`` builds a backend as
+    ``train`` does, and calls this.
 
     ``style`` is the prompt's driving style (the rules a backend falls back on); ``options``
     are the run's backend options, checked against the class's own list.

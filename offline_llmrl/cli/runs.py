@@ -87,7 +87,7 @@ def ask(
     as_json: bool = JsonOpt,
 ):
     """Ask a backend for its decision on one scene."""
-    from offline_llmrl.backends import LLM_BACKENDS, make_backend
+    from offline_llmrl.backends import LLM_BACKENDS, backend_from_name
     from offline_llmrl.cache import CachedBackend, DecisionCache
     from offline_llmrl.paths import cache_path
     from offline_llmrl.prompts import PromptTemplate
@@ -96,7 +96,7 @@ def ask(
         raise CliError("`ask` needs a backend that decides; choose one of rules, llama, openai")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
     snap = scene_at(env, seed, steps, read_yaml(config))
-    b = make_backend(backend, style=template.style,
+    b = backend_from_name(backend, style=template.style,
                      **backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
                                        n_batch, reasoning_tokens, gpu_layers=gpu_layers,
                                        device=device))
@@ -289,7 +289,7 @@ def probe(
     as_json: bool = JsonOpt,
 ):
     """How good are a backend's decisions? Agreement with the rules backend on varied states."""
-    from offline_llmrl.backends import make_backend
+    from offline_llmrl.backends import backend_from_name
     from offline_llmrl.probe import probe as run_probe
     from offline_llmrl.probe import sample_states
     from offline_llmrl.prompts import PromptTemplate
@@ -297,7 +297,7 @@ def probe(
     positive(states, "--states")
     non_negative(seed, "--seed")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
-    b = make_backend(backend, style=template.style,
+    b = backend_from_name(backend, style=template.style,
                      **backend_options(model, threads, None, adapter, base_url,
                                        gpu_layers=gpu_layers, device=device))
     res = run_probe(b, sample_states(states, seed), template)

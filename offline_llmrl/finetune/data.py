@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from offline_llmrl.actions import ACTION_INDEX, ACTIONS
-from offline_llmrl.backends import REGISTRY, RULE_BACKENDS, backend_class, make_backend
+from offline_llmrl.backends import REGISTRY, RULE_BACKENDS, backend_class, backend_from_name
 from offline_llmrl.backends.rules import STYLES, rank
 from offline_llmrl.cache import CachedBackend, DecisionCache
 from offline_llmrl.decision import answer_grammar
@@ -146,7 +146,7 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
     if prompt not in TEACHER_PROMPTS:
         raise FinetuneError(f"unknown teacher prompt {prompt!r}; choose from "
                             f"{', '.join(TEACHER_PROMPTS)}")
-    backend = CachedBackend(make_backend(teacher, **(options or {})), DecisionCache(cache_path()))
+    backend = CachedBackend(backend_from_name(teacher, **(options or {})), DecisionCache(cache_path()))
     if prompt == "student":
         return dict.fromkeys(variants, backend)
     return {v: Reprompted(backend, PromptTemplate.load(teacher_style(v))) for v in variants}

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from offline_llmrl.backends import make_backend
+from offline_llmrl.backends import backend_from_name
 from offline_llmrl.cache import CachedBackend
 from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.prompts import PromptTemplate
@@ -95,7 +95,7 @@ class AmortizedLabeller:
             raise RewardError(f"unknown cold-start answer {cold!r}; choose one of {', '.join(COLD)}")
         check_audit_share(budget, audit)
         if cold == "rules" and stand_in is None:
-            stand_in = make_backend("lookahead" if template.scene_format == "lookahead"
+            stand_in = backend_from_name("lookahead" if template.scene_format == "lookahead"
                                     else "rules", style=template.style)
         self.cold, self.stand_in = cold, stand_in
         self.backend = backend

@@ -19,7 +19,7 @@ from offline_llmrl.backends import (
     BackendError,
     CompletionError,
     backend_class,
-    make_backend,
+    backend_from_name,
 )
 from offline_llmrl.cache import CachedBackend, DecisionCache, unwrap
 from offline_llmrl.models import default_judge_adapter_path, default_model_path
@@ -193,7 +193,7 @@ def make_judge(kind: str, objective: Objective, options: dict[str, Any] | None =
         opts["adapter"] = str(taught) if taught is not None else "none"
         if taught is not None:
             reads = objective.student()
-    backend = make_backend(kind, **opts)
+    backend = backend_from_name(kind, **opts)
     if cache:
         backend = CachedBackend(backend, DecisionCache(cache_path()))
     return LLMJudge(backend, fallback=rules, objective=reads)
