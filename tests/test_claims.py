@@ -53,6 +53,7 @@ def share(vs: list[str], start: str) -> float:
     return sum(v.startswith(start) for v in vs) / len(vs)
 
 
+@pytest.mark.slow
 def test_two_cells_from_one_distribution_are_not_reproduced():
     """10 seeds each, the same crash rate and return: at least 95 % of 200 grids say *not
     reproduced* (neither reproduced nor reversed) for the return and for the collision rate."""
@@ -62,6 +63,7 @@ def test_two_cells_from_one_distribution_are_not_reproduced():
                                                      share(vs, "reversed"))
 
 
+@pytest.mark.slow
 def test_a_real_difference_in_collision_rate_is_found_at_ten_seeds():
     """X crashes 0.2 less often than Y (0.3 against 0.5): most of 200 grids of 10 seeds call the
     claim reproduced, none reversed."""

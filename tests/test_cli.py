@@ -110,6 +110,7 @@ def test_describe_json(cli, scene):
     assert data == json.loads(json.dumps(scene.to_dict()))
 
 
+@pytest.mark.slow
 def test_describe_text(cli, scene):
     out = _ok(cli, "describe-text")
     positions = [out.index(h) for h in HEADERS]
@@ -117,6 +118,7 @@ def test_describe_text(cli, scene):
     assert out == describe(scene) + "\n"
 
 
+@pytest.mark.slow
 def test_describe_prompt(cli, scene):
     out = _ok(cli, "describe-prompt")
     req = PromptTemplate.load("default").render(scene, None, "one")
@@ -125,6 +127,7 @@ def test_describe_prompt(cli, scene):
     assert out.index("### system") < out.index("### user")
 
 
+@pytest.mark.slow
 def test_ask_rules_json(cli, scene):
     data = json.loads(_ok(cli, "ask-json"))
     order = rank(scene)
@@ -136,6 +139,7 @@ def test_ask_rules_json(cli, scene):
 
 
 @pytest.mark.parametrize("name", sorted(BAD))
+@pytest.mark.slow
 def test_bad_input_is_one_error_line(cli, name):
     """Exit code 2, one ``error:`` line that names the valid choices, no traceback."""
     r = cli.results[name]
@@ -149,6 +153,7 @@ def test_bad_input_is_one_error_line(cli, name):
     assert r.stdout == ""
 
 
+@pytest.mark.slow
 def test_bad_input_writes_nothing(cli):
     """The existing run folder is untouched and no new run folder was started."""
     assert cli.run_unchanged

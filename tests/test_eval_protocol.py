@@ -64,6 +64,7 @@ def grid_out(tmp_path_factory) -> Path:
     return root / "out"
 
 
+@pytest.mark.slow
 def test_defaults_are_fifty_episodes_from_the_held_out_seed(monkeypatch, trained_run, capsys):
     assert (EV.EVAL_EPISODES, EV.EVAL_SEED) == (50, 10_000)
     params = inspect.signature(EV.evaluate_run).parameters

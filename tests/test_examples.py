@@ -23,12 +23,14 @@ def test_every_example_is_tested():
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested
 
 
+@pytest.mark.slow
 def test_sb3_loop():
     res = _load("sb3_loop").main(["--backend", "rules", "--timesteps", "40", "--episodes", "1",
                                   *SHORT])
     assert res["episodes"] == 1 and res["eval_seed"] == 10_000
 
 
+@pytest.mark.slow
 def test_cleanrl_ppo(capsys):
     res = _load("cleanrl_ppo").main(["--backend", "rules", "--total-timesteps", "48",
                                      "--num-steps", "24", "--episodes", "1", *SHORT])

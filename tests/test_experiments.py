@@ -456,6 +456,7 @@ def test_report_page_loads_every_figure_and_video_in_a_browser(rq1, tmp_path):
     assert 'data-loaded="true"' in body.group(0), body.group(0)
 
 
+@pytest.mark.slow
 def test_video_command_writes_a_non_blank_gif(trained_run, tmp_path):
     from PIL import Image
 

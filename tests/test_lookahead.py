@@ -24,6 +24,7 @@ def _decide(scene, mode="one", style="default"):
 
 
 @pytest.mark.parametrize("style", ["default", "conservative", "aggressive"])
+@pytest.mark.slow
 def test_never_picks_a_projected_crash_when_another_action_is_clear_of_it(env_scenes, style):
     """On real states: the answer is available, not a projected crash whenever some available
     action does not crash, and the second answer differs from the first."""
@@ -114,6 +115,7 @@ def test_scene_from_env_carries_what_the_projection_reads():
         env.close()
 
 
+@pytest.mark.slow
 def test_driving_by_its_own_answers_crashes_less_than_the_rules_driver():
     """The look-ahead as a driver on 8 seeded episodes: no more crashes than the rules driver
     (the rules driver crashes in most of these; the look-ahead in at most one)."""

@@ -190,6 +190,7 @@ def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
         assert evaluate_run(out, episodes=1)["episodes"] == 1
 
 
+@pytest.mark.slow
 def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
     """1,000 seeded states: 1-8 lanes, 0-100 vehicles, every offered env, every prompt variant
     in both answer modes, decided by the rules backend. The simulation runs at 5 Hz: stepping

@@ -228,6 +228,7 @@ def test_a_verdict_given_in_the_step_its_episode_ends_reaches_the_buffer():
     assert sum(r["proxy_verdict"] for r in steps.rows) == judge.yes
 
 
+@pytest.mark.slow
 def test_an_untrained_student_is_never_paid():
     """Until the student has min_labels labels, the step is paid the prompt's rules twin (or no
     LLM term at all), not the student's guess."""
@@ -249,6 +250,7 @@ def test_an_untrained_student_is_never_paid():
     none.close()
 
 
+@pytest.mark.slow
 def test_a_trained_student_answers_and_its_guess_is_paid():
     from offline_llmrl.probe import rollout_scenes
 

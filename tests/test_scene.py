@@ -22,8 +22,12 @@ from offline_llmrl.scene import (
 )
 
 L = 5.0  # vehicle length of the reference formulas
-CASES = [("highway-fast-v0", n, seed, 3) for n in (1, 2, 3, 5, 8) for seed in range(6)]
-CASES += [("highway-v0", n, seed, 2) for n in (1, 3, 8) for seed in range(3)]
+# the default tier steps two seeds per lane count and one highway-v0 state; the rest are slow
+CASES = [pytest.param(("highway-fast-v0", n, seed, 3), marks=[pytest.mark.slow] if seed >= 2 else [])
+         for n in (1, 2, 3, 5, 8) for seed in range(6)]
+CASES += [pytest.param(("highway-v0", n, seed, 2),
+                       marks=[] if (n, seed) == (3, 0) else [pytest.mark.slow])
+          for n in (1, 3, 8) for seed in range(3)]
 
 
 def expected_safety(scene: Scene) -> Safety:

@@ -160,6 +160,7 @@ def test_teachers_pick_the_same_action(states):
     assert same_look / n >= 0.95
 
 
+@pytest.mark.slow
 def test_available_actions_and_target_speed_follow_the_actions():
     """The tracked speed index gives highway-env's available actions, step by step."""
     rng = np.random.default_rng(1)
