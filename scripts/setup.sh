@@ -40,7 +40,9 @@ if [ -z "$(llama_wheel)" ]; then
   CMAKE_ARGS="$CMAKE_FLAGS" CMAKE_BUILD_PARALLEL_LEVEL="$(nproc)" \
     .venv/bin/python -m pip wheel -q --no-deps "llama-cpp-python==$LLAMA_VERSION" -w "$LLAMA_WHEELS"
 fi
-.venv/bin/python -m pip install -q --find-links "$LLAMA_WHEELS" -e ".[$EXTRAS]"
+# --no-compile: Python compiles each module when it is first imported instead of pip compiling
+# every file of torch, Ray and EnvPool's assets up front (a fresh set-up: 218 s with it)
+.venv/bin/python -m pip install -q --no-compile --find-links "$LLAMA_WHEELS" -e ".[$EXTRAS]"
 # the venv may hold the other build from an earlier set-up (same name and version): swap it
 LIB=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/llama_cpp/lib
 if [ -d "$LIB" ]; then
