@@ -205,7 +205,8 @@ def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Pat
 @needs_llama_server
 @pytest.mark.slow
 def test_server_stopped_mid_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    server = LlamaServer()
+    server = LlamaServer(MODEL, None, tmp_path / "llm-server.log", timeout_s=120)
+    server.start()
     real_decide = OpenAIBackend.decide
     calls = {"n": 0}
 
