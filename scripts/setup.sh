@@ -23,14 +23,27 @@ if [ "${OFFLINE_LLMRL_CUDA:-0}" = 1 ]; then
   fi
 fi
 # a set-up that finds everything in place takes seconds: the stamp records what was installed
-# (pyproject.toml, the extras, the llama build, the Python); a change to any of them reinstalls
+# (pyproject.toml, the llama build, the Python, the extras); a change to the first three, or an
+# extra not installed yet, reinstalls
 STAMP=.venv/.offline-llmrl-setup
-WANT="$(sha256sum pyproject.toml | cut -d' ' -f1) extras=$EXTRAS build=$BUILD llama=$LLAMA_VERSION $(.venv/bin/python -VV | head -1)"
-if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$WANT" ] && [ -x .venv/bin/offline-llmrl ]; then
+# line 1: what must match; line 2: the extras installed (a set-up asking for fewer skips too)
+BASE="$(sha256sum pyproject.toml | cut -d' ' -f1) build=$BUILD llama=$LLAMA_VERSION $(.venv/bin/python -VV | head -1)"
+installed_covers() {  # every extra asked for is on the stamp's second line
+  [ -f "$STAMP" ] && [ "$(head -1 "$STAMP")" = "$BASE" ] || return 1
+  local have=",$(sed -n 2p "$STAMP"),"
+  local e
+  for e in ${EXTRAS//,/ }; do
+    case "$have" in *",$e,"*) ;; *) return 1 ;; esac
+  done
+}
+if installed_covers && [ -x .venv/bin/offline-llmrl ]; then
   .venv/bin/offline-llmrl models fetch >/dev/null
   echo "set-up done (already in place): .venv/bin/offline-llmrl"
   exit 0
 fi
+# pip keeps the extras an earlier set-up installed: the stamp keeps them too
+KEEP=""
+if [ -f "$STAMP" ] && [ "$(head -1 "$STAMP")" = "$BASE" ]; then KEEP=$(sed -n 2p "$STAMP"); fi
 rm -f "$STAMP"
 .venv/bin/python -m pip install -q --upgrade pip
 mkdir -p "$LLAMA_WHEELS"
@@ -54,5 +67,5 @@ if [ -d "$LIB" ]; then
   fi
 fi
 .venv/bin/offline-llmrl models fetch >/dev/null
-echo "$WANT" > "$STAMP"
+printf '%s\n%s\n' "$BASE" "$(echo "${KEEP:+$KEEP,}$EXTRAS" | tr ',' '\n' | sort -u | paste -sd,)" > "$STAMP"
 echo "set-up done: .venv/bin/offline-llmrl"
