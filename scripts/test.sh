@@ -22,23 +22,22 @@ OFFLINE_LLMRL_EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,envpool,openai,server,tr
   bash scripts/setup.sh
 # one worker per core, at most 4 (each runs one llama.cpp and one torch thread: tests/conftest.py)
 WORKERS=${OFFLINE_LLMRL_TEST_WORKERS:-$(n=$(nproc); echo $((n < 4 ? n : 4)))}
-if [ "$TIER" = slow ]; then  # the checks below ran with the default tier
-  exec .venv/bin/python -m pytest -q -n "$WORKERS" --dist loadgroup "${MARK[@]}" "$@"
+if [ "$TIER" != slow ]; then  # the slow tier follows the default one, which ran these checks
+  if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+    (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \
+      || echo "chromium could not be installed; the report browser test will be skipped"
+  fi
+  # the layers of offline_llmrl/ point one way (contracts in pyproject.toml): a new circle fails here
+  .venv/bin/lint-imports --no-cache
+  # the docs site (docs/, mkdocs.yml) builds with no warning: no broken link or anchor, every API
+  # page renders. Not -q: in mkdocs 1.6 it hides the warnings from --strict, which then passes.
+  if [ ! -x .venv/bin/mkdocs ]; then
+    echo "mkdocs is missing: add docs to OFFLINE_LLMRL_EXTRAS (the default set has it)" >&2; exit 1
+  fi
+  SITE=$(mktemp -d)
+  if ! NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict -d "$SITE" >"$SITE.log" 2>&1; then
+    cat "$SITE.log"; rm -rf "$SITE" "$SITE.log"; echo "mkdocs build --strict failed" >&2; exit 1
+  fi
+  rm -rf "$SITE" "$SITE.log"
 fi
-if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-  (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) \
-    || echo "chromium could not be installed; the report browser test will be skipped"
-fi
-# the layers of offline_llmrl/ point one way (contracts in pyproject.toml): a new circle fails here
-.venv/bin/lint-imports --no-cache
-# the docs site (docs/, mkdocs.yml) builds with no warning: no broken link or anchor, every API
-# page renders. Not -q: in mkdocs 1.6 it hides the warnings from --strict, which then passes.
-if [ ! -x .venv/bin/mkdocs ]; then
-  echo "mkdocs is missing: add docs to OFFLINE_LLMRL_EXTRAS (the default set has it)" >&2; exit 1
-fi
-SITE=$(mktemp -d)
-if ! NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict -d "$SITE" >"$SITE.log" 2>&1; then
-  cat "$SITE.log"; rm -rf "$SITE" "$SITE.log"; echo "mkdocs build --strict failed" >&2; exit 1
-fi
-rm -rf "$SITE" "$SITE.log"
 exec .venv/bin/python -m pytest -q -n "$WORKERS" --dist loadgroup "${MARK[@]}" "$@"
