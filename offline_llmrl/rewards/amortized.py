@@ -1,12 +1,14 @@
 """The LLM off the critical path: every step is answered at once, by the cache, the LLM or the student.
 
-A cache hit is free and always taken. Otherwise the reward student answers, and the LLM is asked
-in a worker thread when the student is unsure, or for a random audit slice, as long as the calls
-stay within the budget (a share of the steps so far). An answer that arrives after its step
-becomes a label for the student and a deferred correction of that step's reward. The student's
-guess for an audited state is recorded before it learns the label (during the cold start too,
-when the stand-in is paid instead), so the audit agreement is an honest measure of its
-fidelity. Audits have their share of the budget; the calls for unsure states have the rest.
+A cache hit is free and always taken, and kept as a label (the student fits again only once a
+few labels were news to it: fresh answers, or hits it would have answered otherwise). Otherwise
+the reward student answers, and the LLM is asked in a worker thread when the student is unsure,
+or for a random audit slice, as long as the calls stay within the budget (a share of the steps
+so far). An answer that arrives after its step becomes a label for the student and a deferred
+correction of that step's reward. The student's guess for an audited state is recorded before
+it learns the label (during the cold start too, when the stand-in is paid instead), so the
+audit agreement is an honest measure of its fidelity. Audits have their share of the budget;
+the calls for unsure states have the rest.
 """
 
 from __future__ import annotations
@@ -148,7 +150,11 @@ class AmortizedLabeller:
         x, mask = self._features(request)
         hit = self._lookup(request)
         if hit is not None:
-            self._learn(x, mask, hit)
+            # a cache hit is an answer the model gave before: a label always, a reason to fit
+            # only when the student would have answered otherwise (most hits it already knows)
+            known = (self.student.labels >= self.min_labels and hit.valid
+                     and self.student.predict(x, mask).best == hit.best)
+            self._learn(x, mask, hit, news=not known)
             self.sources["cache"] += 1
             return Label(hit, "cache")
         cold = self.student.labels < self.min_labels
@@ -212,11 +218,13 @@ class AmortizedLabeller:
         self.sources["llm"] += 1
         self.answered_in_time += 1
 
-    def _learn(self, x: np.ndarray, mask: np.ndarray, d: Decision) -> None:
+    def _learn(self, x: np.ndarray, mask: np.ndarray, d: Decision, news: bool = True) -> None:
+        """Keep ``d`` as a label; after ``fit_every`` labels that are news (a fresh answer, or
+        a cache hit the student got wrong), fit."""
         if not d.valid:
             return
         self.student.add(x, mask, d.best, d.second)
-        self._unfit += 1
+        self._unfit += news
         if self._unfit >= self.fit_every:
             self.student.fit(self.fit_steps)
             self._unfit = 0

@@ -124,6 +124,8 @@ class Prediction:
 
 
 class _Member(nn.Module):
+    """One member's layout: how a student's weights are initialised and saved."""
+
     def __init__(self, hidden: int, inputs: int = N_FEATURES) -> None:
         super().__init__()
         self.body = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(),
@@ -131,9 +133,67 @@ class _Member(nn.Module):
         self.best = nn.Linear(hidden, len(ACTIONS))
         self.second = nn.Linear(hidden, len(ACTIONS))
 
+
+# a member's parameters in ``_Member`` order (the saved layout), one stacked tensor each
+_LAYERS = ("body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias",
+           "best.weight", "best.bias", "second.weight", "second.bias")
+
+
+class _Ensemble(nn.Module):
+    """Every member at once: each ``_Member`` parameter stacked over the members, so one
+    batched matmul runs them all (the same sums as member by member, a few times fewer ops)."""
+
+    def __init__(self, members: list[_Member]) -> None:
+        super().__init__()
+        self.size = len(members)
+        self.weights = nn.ParameterList(
+            nn.Parameter(torch.stack([m.state_dict()[k] for m in members]).detach().clone())
+            for k in _LAYERS)
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.body(x)
-        return self.best(h), self.second(h)
+        """``x``: (members, batch, features) -> each member's (best, second) logits."""
+        w1, b1, w2, b2, wb, bb, ws, bs = self.weights
+        h = torch.relu(torch.baddbmm(b1[:, None], x, w1.transpose(1, 2)))
+        h = torch.relu(torch.baddbmm(b2[:, None], h, w2.transpose(1, 2)))
+        return (torch.baddbmm(bb[:, None], h, wb.transpose(1, 2)),
+                torch.baddbmm(bs[:, None], h, ws.transpose(1, 2)))
+
+    def member_state(self) -> dict[str, torch.Tensor]:
+        """The saved layout: ``ModuleList`` of ``_Member`` keys (``"0.body.0.weight"``, ...)."""
+        return {f"{i}.{k}": w[i].detach().clone()
+                for i in range(self.size) for k, w in zip(_LAYERS, self.weights, strict=True)}
+
+    def load_member_state(self, state: dict[str, torch.Tensor]) -> None:
+        with torch.no_grad():
+            for k, w in zip(_LAYERS, self.weights, strict=True):
+                w.copy_(torch.stack([state[f"{i}.{k}"] for i in range(self.size)]))
+
+
+def _opt_to_members(opt_state: dict[str, Any], size: int) -> dict[str, Any]:
+    """An Adam state over the stacked tensors as the saved one over each member's own: param
+    ``i * len(_LAYERS) + k`` is member i's layer k."""
+    state = {}
+    for k in range(len(_LAYERS)):
+        st = opt_state["state"].get(k)
+        if st is None:
+            continue
+        for i in range(size):
+            state[i * len(_LAYERS) + k] = {
+                n: (v.clone() if n == "step" else v[i].clone()) for n, v in st.items()}
+    groups = [{**g, "params": list(range(size * len(_LAYERS)))} for g in opt_state["param_groups"]]
+    return {"state": state, "param_groups": groups}
+
+
+def _opt_from_members(saved: dict[str, Any], size: int) -> dict[str, Any]:
+    state = {}
+    for k in range(len(_LAYERS)):
+        per = [saved["state"].get(i * len(_LAYERS) + k) for i in range(size)]
+        if any(p is None for p in per):
+            continue
+        state[k] = {n: (per[0][n].clone() if n == "step" else torch.stack([p[n] for p in per]))
+                    for n in per[0]}
+    groups = [{**g, "params": list(range(len(_LAYERS)))} for g in saved["param_groups"]]
+    return {"state": state, "param_groups": groups}
 
 
 class RewardStudent:
@@ -155,7 +215,7 @@ class RewardStudent:
         self._gen = torch.Generator().manual_seed(seed)
         torch_state = torch.random.get_rng_state()
         torch.manual_seed(seed)
-        self.members = nn.ModuleList(_Member(hidden, n_features) for _ in range(members))
+        self.members = _Ensemble([_Member(hidden, n_features) for _ in range(members)])
         torch.random.set_rng_state(torch_state)  # the agent's own randomness stays as it was
         self.opt = torch.optim.Adam(self.members.parameters(), lr=lr)
         self.x: list[np.ndarray] = []
@@ -163,6 +223,8 @@ class RewardStudent:
         self.best: list[int] = []
         self.second: list[int] = []  # -1: no second answer given
         self.updates = 0
+        self._stacked: tuple[torch.Tensor, ...] | None = None  # the labels as tensors
+        self._stacked_n = 0
 
     @property
     def labels(self) -> int:
@@ -177,26 +239,42 @@ class RewardStudent:
         self.best.append(ACTIONS.index(best))
         self.second.append(ACTIONS.index(second) if second in ACTIONS else -1)
 
+    def _tensors(self) -> tuple[torch.Tensor, ...]:
+        """The labels as tensors, extended with the labels added since the last fit."""
+        n = self.labels
+        if self._stacked is None or self._stacked_n > n:
+            self._stacked, self._stacked_n = None, 0
+        if self._stacked_n < n:
+            new = slice(self._stacked_n, n)
+            parts = (torch.from_numpy(np.stack(self.x[new])),
+                     torch.from_numpy(np.stack(self.mask[new])),
+                     torch.tensor(self.best[new]), torch.tensor(self.second[new]))
+            self._stacked = parts if self._stacked is None else tuple(
+                torch.cat([a, b]) for a, b in zip(self._stacked, parts, strict=True))
+            self._stacked_n = n
+        return self._stacked
+
     def fit(self, steps: int = 30, batch: int = 64) -> None:
         """A few Adam steps; each member sees its own bootstrap draw of the labels."""
         n = self.labels
         if n == 0:
             return
-        x = torch.from_numpy(np.stack(self.x))
-        mask = torch.from_numpy(np.stack(self.mask))
-        best = torch.tensor(self.best)
-        second = torch.tensor(self.second)
+        x, mask, best, second = self._tensors()
+        size = self.members.size
         for _ in range(steps):
-            loss = torch.zeros(())
-            for m in self.members:
-                idx = torch.randint(n, (min(batch, n),), generator=self._gen)
-                lb, ls = m(x[idx])
-                lb = lb.masked_fill(~mask[idx], -1e9)
-                loss = loss + nn.functional.cross_entropy(lb, best[idx])
-                has = second[idx] >= 0
-                if bool(has.any()):
-                    ls = ls.masked_fill(~mask[idx], -1e9)
-                    loss = loss + 0.5 * nn.functional.cross_entropy(ls[has], second[idx][has])
+            idx = torch.randint(n, (size, min(batch, n)), generator=self._gen)
+            lb, ls = self.members(x[idx])
+            m, b, s = mask[idx], best[idx], second[idx]
+            lb = lb.masked_fill(~m, -1e9)
+            ls = ls.masked_fill(~m, -1e9)
+            # each member's mean over its own draw, summed over the members
+            loss = nn.functional.cross_entropy(lb.flatten(0, 1), b.flatten(),
+                                               reduction="none").view(size, -1).mean(1).sum()
+            has = s >= 0
+            if bool(has.any()):
+                ce2 = nn.functional.cross_entropy(ls.flatten(0, 1), s.clamp(min=0).flatten(),
+                                                  reduction="none").view(size, -1)
+                loss = loss + 0.5 * ((ce2 * has).sum(1) / has.sum(1).clamp(min=1)).sum()
             self.opt.zero_grad()
             loss.backward()
             self.opt.step()
@@ -204,30 +282,27 @@ class RewardStudent:
 
     @torch.no_grad()
     def predict(self, x: np.ndarray, mask: np.ndarray) -> Prediction:
-        xt = torch.from_numpy(x)[None]
+        size = self.members.size
+        lb, ls = self.members(torch.from_numpy(x)[None, None].expand(size, 1, -1))
         mt = torch.from_numpy(mask)[None]
-        pb, ps, firsts = [], [], []
-        for m in self.members:
-            lb, ls = m(xt)
-            p = torch.softmax(lb.masked_fill(~mt, -1e9), -1)[0]
-            pb.append(p)
-            ps.append(torch.softmax(ls.masked_fill(~mt, -1e9), -1)[0])
-            firsts.append(int(p.argmax()))
-        mean = torch.stack(pb).mean(0)
+        pb = torch.softmax(lb[:, 0].masked_fill(~mt, -1e9), -1)
+        firsts = pb.argmax(-1)
+        mean = pb.mean(0)
         best = int(mean.argmax())
-        second_p = torch.stack(ps).mean(0)
+        second_p = torch.softmax(ls[:, 0].masked_fill(~mt, -1e9), -1).mean(0)
         if mask.sum() > 1:
             second_p[best] = -1.0
         second = int(second_p.argmax())
         return Prediction(best=ACTIONS[best], second=ACTIONS[second],
                           confidence=float(mean[best]),
-                          disagreement=sum(f != best for f in firsts) / len(firsts))
+                          disagreement=float((firsts != best).sum()) / size)
 
     def state(self) -> dict[str, Any]:
         return {"version": FEATURES_VERSION, "lookahead_version": LOOKAHEAD_VERSION,
                 "n_features": self.n_features, "identity": self.identity,
-                "config": self.config, "weights": self.members.state_dict(),
-                "opt": self.opt.state_dict(), "updates": self.updates,
+                "config": self.config, "weights": self.members.member_state(),
+                "opt": _opt_to_members(self.opt.state_dict(), self.members.size),
+                "updates": self.updates,
                 "x": np.stack(self.x) if self.x else np.zeros((0, self.n_features), np.float32),
                 "mask": np.stack(self.mask) if self.mask else np.zeros((0, len(ACTIONS)), bool),
                 "best": list(self.best), "second": list(self.second)}
@@ -253,8 +328,8 @@ class RewardStudent:
                               f"run asks {identity!r}; use a student of the same backend, model "
                               "and prompt")
         student = cls(identity, **st["config"])
-        student.members.load_state_dict(st["weights"])
-        student.opt.load_state_dict(st["opt"])
+        student.members.load_member_state(st["weights"])
+        student.opt.load_state_dict(_opt_from_members(st["opt"], student.members.size))
         student.updates = int(st["updates"])
         student.x = list(st["x"])
         student.mask = list(st["mask"])
