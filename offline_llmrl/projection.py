@@ -109,17 +109,18 @@ def target_lane(scene: Scene, action: str) -> int:
 
 
 def _obstacles(scene: Scene) -> dict[int, list[tuple[float, float, float]]]:
-    """Per lane: ``(x0, speed, enters_at)`` of each neighbour, x0 relative to the ego (+ ahead)."""
+    """Per lane: ``(x0, velocity, enters_at)`` of each neighbour, x0 relative to the ego (+
+    ahead), its velocity along the ego's direction (negative: oncoming)."""
     merging: dict[str, int] = scene.extra.get("merging", {})
     out: dict[int, list[tuple[float, float, float]]] = {lv.index: [] for lv in scene.lanes}
 
     def add(nb: Neighbour | None, sign: float, lane: int) -> None:
         if nb is None:
             return
-        out[lane].append((sign * nb.distance, nb.speed, 0.0))
+        out[lane].append((sign * nb.distance, nb.velocity, 0.0))
         to = merging.get(nb.id)
         if to is not None and to in out and to != lane:
-            out[to].append((sign * nb.distance, nb.speed, MERGE_ENTER_S))
+            out[to].append((sign * nb.distance, nb.velocity, MERGE_ENTER_S))
 
     for lv in scene.lanes:
         add(lv.ahead, 1.0, lv.index)
@@ -155,9 +156,13 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
                 if t < enters:
                     continue
                 gap = x0 + vo * t - x  # + : the other car is ahead
-                if gap <= 0 and lane == lane0:
+                # where it was a step before: at a closing speed of two-way traffic (50 m/s
+                # and more) a car crosses the ego's length within one step
+                before = x0 + vo * (t - DT) - (x - v * DT)
+                crossed = before >= VEHICLE_LENGTH and gap <= -VEHICLE_LENGTH
+                if gap <= 0 and lane == lane0 and not crossed:
                     continue  # a car behind in the own lane brakes for the ego (IDM)
-                if abs(gap) < VEHICLE_LENGTH and crash_s is None:
+                if (abs(gap) < VEHICLE_LENGTH or crossed) and crash_s is None:
                     crash_s = t
                 free = abs(gap) - VEHICLE_LENGTH
                 if gap > 0:  # ahead

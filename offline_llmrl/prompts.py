@@ -167,7 +167,11 @@ def _lane(i: int | None) -> str:
     return "None" if i is None else f"lane_{i}"
 
 
-def _vehicle_line(lane: int, nb: Neighbour, where: str) -> str:
+def _vehicle_line(lane: int, nb: Neighbour, where: str, ego_speed: float) -> str:
+    if nb.oncoming:  # closing speed only where it closes: ahead (behind, it drives away)
+        closing = f", closing at {ego_speed + nb.speed:.1f}m/s" if where == "in front of" else ""
+        return (f"{nb.id} is oncoming at {nb.speed:.1f}m/s on lane_{lane}, {nb.distance:.1f} m "
+                f"{where} ego car{closing}")
     return (f"{nb.id} is driving at {nb.speed:.1f}m/s on lane_{lane}, {nb.distance:.1f} m "
             f"{where} ego car")
 
@@ -190,9 +194,9 @@ def describe(scene: Scene) -> str:
     for lv in scene.lanes:
         found = []
         if lv.ahead:
-            found.append(_vehicle_line(lv.index, lv.ahead, "in front of"))
+            found.append(_vehicle_line(lv.index, lv.ahead, "in front of", ego.speed))
         if lv.behind:
-            found.append(_vehicle_line(lv.index, lv.behind, "behind"))
+            found.append(_vehicle_line(lv.index, lv.behind, "behind", ego.speed))
         elif lv.behind_seen is not None:  # the observation looked only this far behind
             found.append(f"no car within {lv.behind_seen:g} m behind ego car; "
                          "farther behind is not observed")
@@ -237,7 +241,10 @@ def _gap(d: float) -> str:
     return next(label for limit, label in _GAPS if d < limit)
 
 
-def _relative(v_other: float, v_ego: float) -> str:
+def _relative(nb: Neighbour, v_ego: float) -> str:
+    if nb.oncoming:
+        return "oncoming"
+    v_other = nb.speed
     if v_other < v_ego - 1.0:
         return "slower"
     return "faster" if v_other > v_ego + 1.0 else "same speed"
@@ -297,11 +304,11 @@ def _compact_lanes(scene: Scene) -> list[str]:
         lv = scene.lane(idx)
         if lv is None:
             continue
-        parts = [f"car {_gap(lv.ahead.distance)} ahead, {_relative(lv.ahead.speed, ego.speed)}"
+        parts = [f"car {_gap(lv.ahead.distance)} ahead, {_relative(lv.ahead, ego.speed)}"
                  if lv.ahead else "no car ahead"]
         if idx != ego.lane:
             parts.append(f"car {_gap(lv.behind.distance)} behind, "
-                         f"{_relative(lv.behind.speed, ego.speed)}" if lv.behind
+                         f"{_relative(lv.behind, ego.speed)}" if lv.behind
                          else _nobody_behind(lv))
         lines.append(f"{label}: {'; '.join(parts)}.")
     return lines

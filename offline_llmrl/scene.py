@@ -48,7 +48,21 @@ class Neighbour:
 
     id: str
     distance: float  # [m] longitudinal gap, centre to centre along the lane, always >= 0
-    speed: float  # [m/s]
+    speed: float  # [m/s], its magnitude
+    oncoming: bool = False  # driving against the ego's direction (two-way traffic)
+
+    @property
+    def velocity(self) -> float:
+        """[m/s] along the ego's direction of travel: negative for oncoming traffic, so that
+        ``ego speed - velocity`` is the closing speed for every rule and projection."""
+        return -self.speed if self.oncoming else self.speed
+
+    def to_dict(self) -> dict[str, Any]:
+        """``oncoming`` only where it is true: a one-way road's scenes read as before."""
+        d = asdict(self)
+        if not self.oncoming:
+            del d["oncoming"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -101,8 +115,8 @@ class Scene:
             "lanes": [
                 {
                     "index": lv.index,
-                    "ahead": asdict(lv.ahead) if lv.ahead else None,
-                    "behind": asdict(lv.behind) if lv.behind else None,
+                    "ahead": lv.ahead.to_dict() if lv.ahead else None,
+                    "behind": lv.behind.to_dict() if lv.behind else None,
                     **({} if lv.behind_seen is None else {"behind_seen_m": lv.behind_seen}),
                 }
                 for lv in self.lanes
@@ -191,12 +205,13 @@ class Scene:
         width = LANE_WIDTH * lanes
         ego_y, ego_vx, ego_vy = o[0, 2] * width, o[0, 3] * V_RANGE, o[0, 4] * V_RANGE
         ego_lane = int(np.clip(round(ego_y / LANE_WIDTH), 0, lanes - 1))
-        seen = []  # (row, gap signed, y, speed, lateral speed)
+        seen = []  # (row, gap signed, y, speed, lateral speed, driving against the ego)
         for r in range(1, len(o)):
             if o[r, 0] < 0.5:
                 continue
             vx, vy = ego_vx + o[r, 3] * V_RANGE, ego_vy + o[r, 4] * V_RANGE
-            seen.append((r, o[r, 1] * X_RANGE, ego_y + o[r, 2] * width, math.hypot(vx, vy), vy))
+            seen.append((r, o[r, 1] * X_RANGE, ego_y + o[r, 2] * width, math.hypot(vx, vy), vy,
+                         vx < 0))
         merging: dict[str, int] = {}
         views = []
         for k in range(lanes):
@@ -226,7 +241,7 @@ def _observed(v: tuple | None) -> Neighbour | None:
     if v is None or abs(v[1]) > VIEW_RANGE:
         return None
     return Neighbour(id=f"veh{v[0]}", distance=round(abs(float(v[1])), 3),
-                     speed=round(float(v[3]), 3))
+                     speed=round(float(v[3]), 3), oncoming=bool(v[5]))
 
 
 def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:
@@ -244,11 +259,15 @@ def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:
 def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, int]) -> Neighbour | None:
     if vehicle is None:
         return None
-    gap = abs(float(lane.local_coordinates(vehicle.position)[0] - s_ego))
+    s_v = float(lane.local_coordinates(vehicle.position)[0])
+    gap = abs(s_v - s_ego)
     if gap > VIEW_RANGE:
         return None
+    # oncoming: heading against the lane the ego reads it in (two-way-v0's opposite lane lies
+    # on the ego's left lane, and highway-env's neighbour_vehicles returns its cars there)
+    against = math.cos(float(vehicle.heading) - float(lane.heading_at(s_v))) < 0
     return Neighbour(id=f"veh{ids.get(id(vehicle), -1)}", distance=round(gap, 3),
-                     speed=round(float(vehicle.speed), 3))
+                     speed=round(float(vehicle.speed), 3), oncoming=bool(against))
 
 
 def accelerate_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEFAULT_HEADWAYS
@@ -256,14 +275,14 @@ def accelerate_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEF
     if ahead is None:
         return True
     return ahead.distance - 2 * VEHICLE_LENGTH > h.accelerate * (
-        ego_speed + h.accel_delta - ahead.speed)
+        ego_speed + h.accel_delta - ahead.velocity)
 
 
 def keep_speed_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEFAULT_HEADWAYS
                     ) -> bool:
     if ahead is None:
         return True
-    return ahead.distance - 2 * VEHICLE_LENGTH > h.keep_speed * (ego_speed - ahead.speed)
+    return ahead.distance - 2 * VEHICLE_LENGTH > h.keep_speed * (ego_speed - ahead.velocity)
 
 
 def decelerate_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEFAULT_HEADWAYS
@@ -271,7 +290,7 @@ def decelerate_safe(ego_speed: float, ahead: Neighbour | None, h: Headways = DEF
     if ahead is None:
         return True
     return ahead.distance - VEHICLE_LENGTH > h.decelerate * (
-        ego_speed - ahead.speed - h.decel_delta)
+        ego_speed - ahead.velocity - h.decel_delta)
 
 
 def lane_change_safe(ego_speed: float, target: LaneView | None,
@@ -282,10 +301,10 @@ def lane_change_safe(ego_speed: float, target: LaneView | None,
     ok = True
     if target.ahead is not None:
         ok &= target.ahead.distance - VEHICLE_LENGTH > h.lane_change * (
-            ego_speed - target.ahead.speed)
+            ego_speed - target.ahead.velocity)
     if target.behind is not None:
         ok &= target.behind.distance - VEHICLE_LENGTH > h.lane_change * (
-            target.behind.speed - ego_speed)
+            target.behind.velocity - ego_speed)
     return bool(ok)
 
 

@@ -102,10 +102,23 @@ def test_a_server_whose_port_was_taken_meanwhile_starts_on_another(tmp_path, mon
         ports = iter([busy, free_port()])
         monkeypatch.setattr(llm_server, "_free_port", lambda: next(ports))
         log = tmp_path / "llm-server.log"
+        monkeypatch.setenv("OFFLINE_LLMRL_THREADS", "1")
         with LlamaServer(MODEL, None, log, timeout_s=120) as server:
             assert f":{busy}/" not in server.url
+            # no threads given: the in-process backend's setting, not every core
+            args = list(server.proc.args)
+            assert args[args.index("--n_threads") + 1] == "1"
             urllib.request.urlopen(f"{server.url}/models", timeout=5).close()
         assert "address already in use" in log.read_text(errors="replace").lower()
+
+
+@needs_llama_server
+def test_a_bad_thread_setting_stops_the_server_before_it_starts(tmp_path, monkeypatch):
+    monkeypatch.setenv("OFFLINE_LLMRL_THREADS", "two")
+    log = tmp_path / "llm-server.log"
+    with pytest.raises(BackendError, match="OFFLINE_LLMRL_THREADS='two' is not a thread count"):
+        LlamaServer(MODEL, None, log).start()
+    assert not log.exists()
 
 
 def _cli_env(tmp_path: Path) -> dict[str, str]:

@@ -17,7 +17,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from offline_llmrl.backends.llama import resolve_model
+from offline_llmrl.backends.llama import default_threads, resolve_model
 from offline_llmrl.config import default_prompt
 from offline_llmrl.experiments.grid import ExperimentError, Grid
 
@@ -107,8 +107,9 @@ class LlamaServer:
                "--n_ctx", str(self.n_ctx)]
         if self.adapter is not None:
             cmd += ["--lora_path", str(self.adapter)]
-        if self.n_threads:
-            cmd += ["--n_threads", str(self.n_threads)]
+        # the in-process backend's threads where none are given (OFFLINE_LLMRL_THREADS, else
+        # up to 2), not llama.cpp's own default of every core
+        cmd += ["--n_threads", str(self.n_threads or default_threads())]
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         log = self.log_path.open("ab")
         start = log.tell()

@@ -48,7 +48,7 @@ LAST_ACTIONS = (*ACTIONS, None)
 def _neighbour(nb: Neighbour | None, ego_speed: float) -> list[float]:
     if nb is None:
         return [0.0, 1.0, 0.0]
-    rel = max(-3.0, min(3.0, (nb.speed - ego_speed) / REL_SPEED_SCALE))
+    rel = max(-3.0, min(3.0, (nb.velocity - ego_speed) / REL_SPEED_SCALE))  # oncoming: < 0
     return [1.0, min(nb.distance, VIEW_RANGE) / VIEW_RANGE, rel]
 
 
