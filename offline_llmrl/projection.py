@@ -124,6 +124,8 @@ def _obstacles(scene: Scene) -> dict[int, list[tuple[float, float, float]]]:
 
     for lv in scene.lanes:
         add(lv.ahead, 1.0, lv.index)
+        if lv.ends_in is not None:  # the lane's end: a standing car there
+            add(Neighbour(id="lane end", distance=lv.ends_in, speed=0.0), 1.0, lv.index)
         add(lv.behind, -1.0, lv.index)
     return out
 
@@ -156,10 +158,11 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
                 if t < enters:
                     continue
                 gap = x0 + vo * t - x  # + : the other car is ahead
-                # where it was a step before: at a closing speed of two-way traffic (50 m/s
-                # and more) a car crosses the ego's length within one step
+                # ahead a step before and now level or behind: the ego ran into it, however
+                # far it moved in one step (two-way traffic closes at 50 m/s and more, a
+                # standing car or a lane's end at the ego's whole speed)
                 before = x0 + vo * (t - DT) - (x - v * DT)
-                crossed = before >= VEHICLE_LENGTH and gap <= -VEHICLE_LENGTH
+                crossed = before > 0 >= gap
                 if gap <= 0 and lane == lane0 and not crossed:
                     continue  # a car behind in the own lane brakes for the ego (IDM)
                 if (abs(gap) < VEHICLE_LENGTH or crossed) and crash_s is None:

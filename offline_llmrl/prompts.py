@@ -168,6 +168,8 @@ def _lane(i: int | None) -> str:
 
 
 def _vehicle_line(lane: int, nb: Neighbour, where: str, ego_speed: float) -> str:
+    if nb.id.startswith("obstacle"):  # a standing object on the road (a ramp's end)
+        return f"{nb.id} stands on lane_{lane}, {nb.distance:.1f} m {where} ego car"
     if nb.oncoming:  # closing speed only where it closes: ahead (behind, it drives away)
         closing = f", closing at {ego_speed + nb.speed:.1f}m/s" if where == "in front of" else ""
         return (f"{nb.id} is oncoming at {nb.speed:.1f}m/s on lane_{lane}, {nb.distance:.1f} m "
@@ -200,6 +202,11 @@ def describe(scene: Scene) -> str:
         elif lv.behind_seen is not None:  # the observation looked only this far behind
             found.append(f"no car within {lv.behind_seen:g} m behind ego car; "
                          "farther behind is not observed")
+        if lv.ends_in is not None:
+            found.append(f"lane_{lv.index} ends {lv.ends_in:.1f} m in front of ego car")
+        if lv.exit_in is not None:
+            found.append(f"lane_{lv.index} turns off the road (an exit) {lv.exit_in:.1f} m in "
+                         "front of ego car")
         if found:
             lines.append(f"- lane_{lv.index}: " + "; ".join(found))
         else:
@@ -306,6 +313,10 @@ def _compact_lanes(scene: Scene) -> list[str]:
             continue
         parts = [f"car {_gap(lv.ahead.distance)} ahead, {_relative(lv.ahead, ego.speed)}"
                  if lv.ahead else "no car ahead"]
+        if lv.ends_in is not None:
+            parts.insert(0, f"lane ends in {_gap(lv.ends_in)}")
+        if lv.exit_in is not None:
+            parts.insert(0, f"exit lane, leaves the road in {_gap(lv.exit_in)}")
         if idx != ego.lane:
             parts.append(f"car {_gap(lv.behind.distance)} behind, "
                          f"{_relative(lv.behind, ego.speed)}" if lv.behind

@@ -6,7 +6,7 @@ Everything here is pure: the same env state gives the same ``Scene`` and the sam
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -74,6 +74,11 @@ class LaneView:
     # read from a Kinematics observation sees only vehicles less than 2 lengths behind, so
     # ``behind is None`` there means "nobody within that distance", not "nobody behind".
     behind_seen: float | None = field(default=None, compare=False)
+    # [m] from the ego to where this lane ends (a merge ramp), where that is within the view
+    # range; None: it goes on. The rules treat the end as a standing car.
+    ends_in: float | None = None
+    # [m] from the ego to where this lane turns off the road (an exit); not an obstacle
+    exit_in: float | None = None
 
 
 @dataclass(frozen=True)
@@ -118,6 +123,8 @@ class Scene:
                     "ahead": lv.ahead.to_dict() if lv.ahead else None,
                     "behind": lv.behind.to_dict() if lv.behind else None,
                     **({} if lv.behind_seen is None else {"behind_seen_m": lv.behind_seen}),
+                    **({} if lv.ends_in is None else {"ends_in_m": lv.ends_in}),
+                    **({} if lv.exit_in is None else {"exit_in_m": lv.exit_in}),
                 }
                 for lv in self.lanes
             ],
@@ -133,7 +140,8 @@ class Scene:
         return cls(
             ego=Ego(**data["ego"]),
             lanes=tuple(
-                LaneView(lv["index"], nb(lv["ahead"]), nb(lv["behind"]), lv.get("behind_seen_m"))
+                LaneView(lv["index"], nb(lv["ahead"]), nb(lv["behind"]), lv.get("behind_seen_m"),
+                         lv.get("ends_in_m"), lv.get("exit_in_m"))
                 for lv in data["lanes"]
             ),
             safety=Safety(**data["safety"]),
@@ -152,7 +160,9 @@ class Scene:
         network = road.network
         ego_lane_index = ego.lane_index
         side = sorted(network.all_side_lanes(ego_lane_index), key=lambda li: li[2])
-        ids = {id(v): i for i, v in enumerate(road.vehicles)}
+        # vehicles by their index on the road; standing objects (a merge ramp's end) by theirs
+        ids = {id(v): f"veh{i}" for i, v in enumerate(road.vehicles)}
+        ids.update({id(o): f"obstacle{i}" for i, o in enumerate(getattr(road, "objects", ()))})
         lanes = []
         merging: dict[str, int] = {}  # neighbours changing lane: id -> the lane they move to
         for lane_index in side:
@@ -162,12 +172,15 @@ class Scene:
             for v in (front, rear):
                 to = getattr(v, "target_lane_index", None)
                 if v is not None and to is not None and to[2] != v.lane_index[2]:
-                    merging[f"veh{ids.get(id(v), -1)}"] = int(to[2])
+                    merging[ids.get(id(v), "veh-1")] = int(to[2])
+            ends_in, exit_in = _lane_end(network, lane_index, s_ego)
             lanes.append(
                 LaneView(
                     index=lane_index[2],
                     ahead=_neighbour(front, lane, s_ego, ids),
                     behind=_neighbour(rear, lane, s_ego, ids),
+                    ends_in=ends_in,
+                    exit_in=exit_in,
                 )
             )
         lanes_t = tuple(lanes)
@@ -244,6 +257,41 @@ def _observed(v: tuple | None) -> Neighbour | None:
                      speed=round(float(v[3]), 3), oncoming=bool(v[5]))
 
 
+def _lane_end(network: Any, lane_index: tuple, s_ego: float) -> tuple[float | None, float | None]:
+    """``(ends_in, exit_in)`` [m] from ``s_ego`` along lane ``lane_index``: where it ends (the
+    road goes on with fewer lanes: a merge ramp), or where it turns off the road (a segment of
+    another lane index starts where it stops: an exit), following the next segments while one
+    still has a lane of that index. None, None where it goes on past the view range (every lane
+    of a straight highway, a roundabout's ring) or where the whole road stops (the end of a
+    finite env's road is no lane ending)."""
+    _from, _to, k = lane_index
+    lane = network.get_lane(lane_index)
+    remaining = float(lane.length) - s_ego
+    while remaining <= VIEW_RANGE:
+        after = network.graph.get(_to, {})
+        nexts = [n for n, lanes in after.items() if len(lanes) > k]
+        if not nexts:
+            if not after:
+                return None, None
+            end = np.asarray(lane.position(lane.length, 0.0))
+            turns = any(np.linalg.norm(np.asarray(o.position(0.0, 0.0)) - end) < 1.0
+                        for lanes in after.values() for o in lanes)
+            at = round(max(remaining, 0.0), 3)
+            return (None, at) if turns else (at, None)
+        _from, _to = _to, nexts[0]
+        lane = network.get_lane((_from, _to, k))
+        remaining += float(lane.length)
+    return None, None
+
+
+def lead(lv: LaneView) -> Neighbour | None:
+    """The lane's nearest obstacle ahead: its car ahead, or its end where that comes first (a
+    standing car there: highway-env puts an obstacle at a merge ramp's end)."""
+    if lv.ends_in is None or (lv.ahead is not None and lv.ahead.distance <= lv.ends_in):
+        return lv.ahead
+    return Neighbour(id="lane end", distance=lv.ends_in, speed=0.0)
+
+
 def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:
     """What the look-ahead needs beyond the text: the ego's tracked and allowed speeds, and
     which neighbours are changing lane (not part of the JSON form or any prompt)."""
@@ -256,7 +304,7 @@ def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:
     return out
 
 
-def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, int]) -> Neighbour | None:
+def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, str]) -> Neighbour | None:
     if vehicle is None:
         return None
     s_v = float(lane.local_coordinates(vehicle.position)[0])
@@ -266,7 +314,7 @@ def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, int]) -> Ne
     # oncoming: heading against the lane the ego reads it in (two-way-v0's opposite lane lies
     # on the ego's left lane, and highway-env's neighbour_vehicles returns its cars there)
     against = math.cos(float(vehicle.heading) - float(lane.heading_at(s_v))) < 0
-    return Neighbour(id=f"veh{ids.get(id(vehicle), -1)}", distance=round(gap, 3),
+    return Neighbour(id=ids.get(id(vehicle), "veh-1"), distance=round(gap, 3),
                      speed=round(float(vehicle.speed), 3), oncoming=bool(against))
 
 
@@ -309,7 +357,9 @@ def lane_change_safe(ego_speed: float, target: LaneView | None,
 
 
 def assess(ego: Ego, lanes: tuple[LaneView, ...], h: Headways = DEFAULT_HEADWAYS) -> Safety:
-    by_index = {lv.index: lv for lv in lanes}
+    # a lane's end counts as a standing car ahead in it (``lead``)
+    by_index = {lv.index: (lv if lv.ends_in is None else replace(lv, ahead=lead(lv)))
+                for lv in lanes}
     ahead = by_index[ego.lane].ahead if ego.lane in by_index else None
     return Safety(
         lane_left=lane_change_safe(ego.speed, by_index.get(ego.lane - 1), h),
