@@ -1,0 +1,55 @@
+"""scripts/screens.py on synthetic runs whose answer is known: a cell that crashes far less
+than the env DQN meets the collision target, one that does not misses it by what it says."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("screens", ROOT / "scripts" / "screens.py")
+screens = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(screens)
+
+
+def _run(rng, crash: float, ret: float, lanes: float) -> dict:
+    eps = [{"seed": 10_000 + i, "crashed": bool(rng.random() < crash),
+            "lane_changes": int(rng.poisson(lanes)), "return": float(rng.normal(ret, 2.0))}
+           for i in range(50)]
+    return {"episodes": 50, "eval_seed": 10_000, "per_episode": eps,
+            "mean_env_reward": float(np.mean([e["return"] for e in eps]))}
+
+
+def test_targets_from_a_synthetic_screen(tmp_path):
+    rng = np.random.default_rng(3)
+    spec = {"name": "s", "reference": "dqn-env", "cells": [
+        {"name": "dqn-env", "label": "env DQN"}, {"name": "ppo-env", "label": "env PPO"},
+        {"name": "safe", "label": "safe"}, {"name": "risky", "label": "risky"},
+        {"name": "empty", "label": "never run"}]}
+    want = {"dqn-env": (0.6, 18.0, 5.0), "ppo-env": (0.25, 20.0, 1.0),
+            "safe": (0.02, 22.0, 1.0), "risky": (0.5, 18.5, 5.0)}
+    (tmp_path / "cells").mkdir()
+    (tmp_path / "grid.yml").write_text(yaml.safe_dump(spec))
+    for cell, (crash, ret, lanes) in want.items():
+        for seed in range(5):
+            d = tmp_path / "cells" / f"{cell}__seed{seed}"
+            d.mkdir()
+            (d / "eval.json").write_text(json.dumps(_run(rng, crash, ret, lanes)))
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ")
+            for line in screens.screens(tmp_path) if line.startswith("| ") and "`" in line}
+    safe, risky = rows["safe (`safe`)"], rows["risky (`risky`)"]
+    assert safe[1] == "5" and safe[-3] == "met"
+    assert safe[-2].startswith("met: 1.2")  # 22 against 18
+    assert safe[-1].startswith("met: 0.2")  # 1 lane change against 5
+    assert risky[-3].startswith("missed: 0.")
+    assert "not below the env DQN's" in risky[-3] and "above PPO-env's" in risky[-3]
+    assert risky[-2].startswith("missed: 1.0") and risky[-1].startswith("missed: 1.0")
+    # the difference from the env DQN has an interval, and excludes zero for the safe cell
+    low, high = (float(x) for x in safe[3].split("[")[1].rstrip("]").split(","))
+    assert high < 0 and low > -0.8
+    assert rows["env DQN (`dqn-env`)"][-1].rstrip(" |") == "baseline"
+    assert rows["never run (`empty`)"][1] == "0"
