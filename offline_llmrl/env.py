@@ -11,7 +11,7 @@ import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway envs)
 from gymnasium.envs.registration import load_env_creator
 
-from offline_llmrl.actions import ACTION_NAMES
+from offline_llmrl.actions import ACTIONS
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.fastsim import DEFAULT_SIM, SimError, check_sim, make_envpool_env
 
@@ -23,7 +23,20 @@ class EnvError(OfflineLLMRLError):
 
 
 def env_ids() -> list[str]:
-    return sorted(k for k in gym.registry if k.startswith(("highway", "merge", "roundabout")))
+    """highway-env's envs that act with discrete meta-actions (their default config says so):
+    the ones the scene, the prompts and the rewards read."""
+    out = []
+    for k in sorted(gym.registry):
+        spec = gym.registry[k]
+        if not str(spec.entry_point).startswith("highway_env."):
+            continue
+        try:
+            action = default_config(k).get("action", {})
+        except Exception:  # noqa: BLE001 - an env whose config cannot be read is not offered
+            continue
+        if action.get("type") == "DiscreteMetaAction":
+            out.append(k)
+    return out
 
 
 def default_config(env_id: str) -> dict[str, Any]:
@@ -130,10 +143,14 @@ def make_raw_env(env_id: str, config: dict[str, Any] | None = None,
         return make_envpool_env(env_id, config, seed)
     env = gym.make(env_id, config=config, render_mode=render_mode)
     actions = getattr(env.unwrapped.action_type, "actions", None)
-    if actions != ACTION_NAMES:
+    if not isinstance(actions, dict) or not set(actions.values()) <= set(ACTIONS):
+        space = env.action_space
         env.close()
-        raise EnvError(f"{env_id} acts with {actions or env.action_space}, not highway's five "
-                       f"meta-actions that the rewards score; choose one of {', '.join(env_ids())}")
+        what = (f"continuous actions ({space})" if isinstance(space, gym.spaces.Box)
+                else f"{actions or space}")
+        raise EnvError(f"{env_id} acts with {what}, not highway-env's discrete meta-actions "
+                       f"that the scene, the prompts and the rewards read; choose one of "
+                       f"{', '.join(env_ids())}")
     return env
 
 

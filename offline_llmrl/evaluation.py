@@ -18,7 +18,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from offline_llmrl.actions import ACTION_NAMES
+from offline_llmrl.actions import env_actions
 from offline_llmrl.backends.rules import rank
 from offline_llmrl.env import episode_steps, make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
@@ -93,6 +93,7 @@ def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
     records: list[dict[str, Any]] = []
     speeds, headway_s = [], []
     agree = steps = 0
+    names = env_actions(env)  # the env's own indices
     scenes: list[Scene] = []
 
     def act(obs: Any) -> int:
@@ -104,7 +105,7 @@ def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
         ep_speeds: list[float] = []
         ep_headways: list[float] = []
         for action, r, _, _, _ in episode_steps(env, act, seed + ep):
-            scene, name = scenes[-1], ACTION_NAMES[action]
+            scene, name = scenes[-1], names[action]
             ep_agree += name == rank(scene, headways)[0]
             changes += is_lane_change(name, scene)
             h = time_headway(scene)

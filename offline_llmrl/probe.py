@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from contextlib import closing
 from typing import Any
 
-from offline_llmrl.actions import ACTION_INDEX, ACTIONS
+from offline_llmrl.actions import ACTIONS, env_action_index
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.prompts import PromptTemplate
@@ -67,11 +67,13 @@ def rollout_scenes(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
     env = make_raw_env(env_id, {"duration": 20, **(config or {})})
     env.reset(seed=seed)
     out: list[tuple[Scene, str]] = []
+    index = env_action_index(env)  # the env's own actions (highway's five, in ACTIONS order)
+    acts = tuple(index)
     last = "IDLE"
     while len(out) < n:
         out.append((Scene.from_env(env), last))
-        last = rng.choice(ACTIONS)
-        _, _, term, trunc, _ = env.step(ACTION_INDEX[last])
+        last = rng.choice(acts)
+        _, _, term, trunc, _ = env.step(index[last])
         if term or trunc:
             env.reset(seed=rng.randrange(1 << 20))
             last = "IDLE"

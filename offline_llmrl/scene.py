@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from offline_llmrl.actions import ACTION_NAMES, ACTIONS
+from offline_llmrl.actions import ACTIONS, env_actions
 from offline_llmrl.fastsim import CHANGING_LANE_VY, LANE_WIDTH, ON_LANE, V_RANGE, X_RANGE
 
 VEHICLE_LENGTH = 5.0  # [m], the reference code's L
@@ -185,7 +185,8 @@ class Scene:
             )
         lanes_t = tuple(lanes)
         ego_v = Ego(lane=ego_lane_index[2], x=float(ego.position[0]), speed=float(ego.speed))
-        available = tuple(ACTION_NAMES[a] for a in sorted(uenv.get_available_actions()))
+        names = env_actions(uenv)  # the env's own indices (intersection-v0: 0 is SLOWER)
+        available = tuple(names[a] for a in sorted(uenv.get_available_actions()))
         return cls(
             ego=ego_v,
             lanes=lanes_t,

@@ -236,7 +236,7 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
                         assert d.second in scene.available_actions
                         assert d.second != d.best or len(scene.available_actions) == 1
             n += 1
-            _, _, term, trunc, _ = env.step(rng.randrange(5))
+            _, _, term, trunc, _ = env.step(rng.randrange(env.action_space.n))
             if term or trunc:
                 break
     for env in envs.values():

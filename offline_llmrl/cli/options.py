@@ -37,7 +37,7 @@ def read_yaml(path: Path | None, what: str = "highway-env config keys") -> dict[
 
 def scene_at(env_id: str, seed: int, steps: int, config: dict[str, Any]) -> Scene:
     """The scene after ``steps`` IDLE steps from a seeded reset."""
-    from offline_llmrl.actions import ACTION_INDEX
+    from offline_llmrl.actions import env_action_index
     from offline_llmrl.env import make_raw_env
 
     non_negative(steps, "--steps")
@@ -45,7 +45,7 @@ def scene_at(env_id: str, seed: int, steps: int, config: dict[str, Any]) -> Scen
     env = make_raw_env(env_id, config)
     env.reset(seed=seed)
     for _ in range(steps):
-        env.step(ACTION_INDEX["IDLE"])
+        env.step(env_action_index(env)["IDLE"])
     scene = Scene.from_env(env)
     env.close()
     return scene

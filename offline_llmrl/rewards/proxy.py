@@ -26,7 +26,7 @@ from typing import Any
 import gymnasium as gym
 from stable_baselines3.common.monitor import Monitor
 
-from offline_llmrl.actions import ACTION_NAMES
+from offline_llmrl.actions import env_actions
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.rewards.episode import Episode, EpisodeStats, StepFact
 from offline_llmrl.rewards.judges import Judge, Verdict
@@ -72,6 +72,7 @@ class ProxyRewardWrapper(gym.Wrapper):
                  w_env: float = 0.0, w_proxy: float = 1.0, credit: str = "last",
                  pool: Executor | None = None, max_pending: int = MAX_PENDING) -> None:
         super().__init__(env)
+        self.action_names = env_actions(env)  # the env's own indices
         if max_pending < 1:
             raise ProxyError(f"max_pending must be at least 1, got {max_pending}")
         self.max_pending = max_pending
@@ -106,7 +107,7 @@ class ProxyRewardWrapper(gym.Wrapper):
         if self._scene is None or self.episode is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         self.collect_late()
-        a = ACTION_NAMES[int(action)]
+        a = self.action_names[int(action)]
         before = self._scene
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         after = Scene.from_env(self.env)

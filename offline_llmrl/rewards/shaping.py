@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 from stable_baselines3.common.monitor import Monitor
 
-from offline_llmrl.actions import ACTION_NAMES
+from offline_llmrl.actions import env_actions
 from offline_llmrl.decision import Decision
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.prompts import PromptTemplate
@@ -57,6 +57,7 @@ class LLMRewardWrapper(gym.Wrapper):
                  labeller: AmortizedLabeller | None = None,
                  pool: ThreadPoolExecutor | None = None) -> None:
         super().__init__(env)
+        self.action_names = env_actions(env)  # the env's own indices
         spec = reward_spec(reward)
         if spec.per != "step":
             raise RewardError(f"reward {reward!r} is paid per episode; build it with make_proxy_env")
@@ -197,7 +198,7 @@ class LLMRewardWrapper(gym.Wrapper):
     def step(self, action):
         if self._scene is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = ACTION_NAMES[int(action)]
+        a = self.action_names[int(action)]
         changes_lane = is_lane_change(a, self._scene)
         tm = self.timing
         t0 = time.perf_counter()

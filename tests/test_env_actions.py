@@ -1,0 +1,96 @@
+"""Each env acts with its own meta-actions: intersection-v0's SLOWER, IDLE, FASTER (indices
+0-2) are read, prompted, scored and evaluated by the env's own indices; continuous envs are
+refused in one line that says why."""
+
+from __future__ import annotations
+
+import pytest
+
+from offline_llmrl.actions import ACTION_NAMES, env_action_index, env_actions
+from offline_llmrl.backends.rules import RulesBackend, rank
+from offline_llmrl.env import EnvError, env_ids, make_raw_env
+from offline_llmrl.evaluation import evaluate_policy
+from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.rewards.shaping import make_shaped_env
+from offline_llmrl.scene import Scene
+
+TEMPLATE = PromptTemplate.load("default")
+LONGITUDINAL = {0: "SLOWER", 1: "IDLE", 2: "FASTER"}
+
+
+def test_the_offered_envs_are_the_discrete_meta_action_ones():
+    ids = env_ids()
+    assert {"intersection-v0", "two-way-v0", "exit-v0", "u-turn-v0", "merge-v0"} <= set(ids)
+    assert not [i for i in ids if "multi-agent" in i or i.startswith(("racetrack", "parking"))]
+
+
+@pytest.mark.parametrize("env_id", ["racetrack-v0", "parking-v0"])
+def test_a_continuous_env_is_refused_saying_why(env_id):
+    with pytest.raises(EnvError) as e:
+        make_raw_env(env_id)
+    msg = str(e.value)
+    assert "\n" not in msg and "acts with continuous actions (Box(" in msg
+    assert "discrete meta-actions" in msg and "intersection-v0" in msg
+
+
+def test_intersection_scenes_offer_only_its_own_actions():
+    env = make_raw_env("intersection-v0", {"duration": 8})
+    assert env_actions(env) == LONGITUDINAL
+    seen = set()
+    for seed in range(3):
+        env.reset(seed=seed)
+        for i in range(6):
+            scene = Scene.from_env(env)
+            own = {LONGITUDINAL[a] for a in env.unwrapped.get_available_actions()}
+            assert set(scene.available_actions) == own
+            seen |= own
+            text = TEMPLATE.render(scene, "IDLE").messages[-1]["content"]
+            offered = text.split("Available Actions:")[1]
+            assert "LANE_LEFT" not in offered and "LANE_RIGHT" not in offered
+            _, _, term, trunc, _ = env.step(i % 3)
+            if term or trunc:
+                break
+    env.close()
+    assert seen == {"SLOWER", "IDLE", "FASTER"}
+
+
+def test_the_shaped_reward_scores_the_envs_own_action():
+    """Index 0 is SLOWER in intersection-v0 (LANE_LEFT on the highway): doing what the rules
+    rank first, by the env's own index, earns the absolute reward's full point."""
+    env = make_shaped_env("intersection-v0", {"duration": 8}, RulesBackend(), "absolute",
+                          TEMPLATE, overlap=False)
+    index = env_action_index(env)
+    scored = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for i in range(5):
+            scene = Scene.from_env(env)
+            best = rank(scene)[0]
+            other = next(a for a in scene.available_actions if a != best)
+            action = best if i % 2 else other
+            _, reward, term, trunc, _ = env.step(index[action])
+            assert reward == (1.0 if action == best else 0.0), (action, best, reward)
+            scored += 1
+            if term or trunc:
+                break
+    env.close()
+    assert scored >= 8
+
+
+def test_evaluation_reads_the_policys_action_by_the_envs_own_index():
+    env = make_raw_env("intersection-v0", {"duration": 6})
+    index = env_action_index(env)
+
+    def rules_policy(_obs):
+        return index[rank(Scene.from_env(env))[0]]
+
+    out = evaluate_policy(rules_policy, env, episodes=2, seed=10_000)
+    env.close()
+    assert out["rules_agreement"] == 1.0
+    assert out["lane_changes_per_episode"] == 0.0
+
+
+def test_highway_keeps_its_five():
+    env = make_raw_env("highway-fast-v0")
+    assert env_actions(env) == ACTION_NAMES
+    env.close()
