@@ -145,8 +145,8 @@ BAD = {
     "seed": (["ask", "--seed", "-1"], "--seed must be >= 0, got -1"),
     "out": (["train", "--backend", "rules", "--out", "{unwritable}"], "cannot make the run folder"),
     "cache": (["ask", "--backend", "llama"], "is not a decision cache"),
-    "env": (["train", "--env", "intersection-v2", "--backend", "rules", "--out", "{out}"],
-            "intersection-v2 acts with {0: 'SLOWER', 1: 'IDLE', 2: 'FASTER'}"),
+    "env": (["train", "--env", "racetrack-v0", "--backend", "rules", "--out", "{out}"],
+            "racetrack-v0 acts with continuous actions (Box("),
 }
 
 
