@@ -118,6 +118,10 @@ def check_config(env_id: str, config: dict[str, Any]) -> None:
             raise EnvError(f"{env_id} config {key}: expected a finite number, got {value!r}")
         if got == "a number" and key in RANGES:
             _in_range(env_id, key, value)
+        if key == "lanes_count" and env_id.startswith("exit") and value < 2:
+            raise EnvError(f"{env_id} config lanes_count={value!r} is not allowed; the exit road "
+                           "needs at least 2 lanes (highway-env places its traffic in the lanes "
+                           "beside lane 0, and one lane gives it none)")
         if key == "reward_speed_range" and not (
                 len(value) == 2 and all(_kind(v) == "a number" for v in value)
                 and value[0] < value[1]):

@@ -94,3 +94,9 @@ def test_highway_keeps_its_five():
     env = make_raw_env("highway-fast-v0")
     assert env_actions(env) == ACTION_NAMES
     env.close()
+
+
+def test_an_exit_road_of_one_lane_is_refused_before_highway_env_fails_on_it():
+    with pytest.raises(EnvError, match="the exit road needs at least 2 lanes"):
+        make_raw_env("exit-v0", {"lanes_count": 1})
+    make_raw_env("exit-v0", {"lanes_count": 2}).close()

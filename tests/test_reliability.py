@@ -145,8 +145,8 @@ BAD = {
     "seed": (["ask", "--seed", "-1"], "--seed must be >= 0, got -1"),
     "out": (["train", "--backend", "rules", "--out", "{unwritable}"], "cannot make the run folder"),
     "cache": (["ask", "--backend", "llama"], "is not a decision cache"),
-    "env": (["train", "--env", "racetrack-v0", "--backend", "rules", "--out", "{out}"],
-            "racetrack-v0 acts with continuous actions (Box("),
+    "env": (["train", "--env", "racetrack-v1", "--backend", "rules", "--out", "{out}"],
+            "racetrack-v1 acts with continuous actions (Box("),
 }
 
 
@@ -206,7 +206,8 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
     while n < 1000:
         env_id = rng.choice(env_ids())
         keys = default_config(env_id)
-        config = {k: v for k, v in (("lanes_count", rng.choice((1, 2, 3, 5, 8))),
+        lanes = (2, 3, 5, 8) if env_id.startswith("exit") else (1, 2, 3, 5, 8)  # exit: >= 2
+        config = {k: v for k, v in (("lanes_count", rng.choice(lanes)),
                                     ("vehicles_count", rng.choice((0, 30, 100))),
                                     ("duration", 12), ("simulation_frequency", 5)) if k in keys}
         key = (env_id, *sorted(config.items()))
