@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -145,7 +146,11 @@ def make_raw_env(env_id: str, config: dict[str, Any] | None = None,
             raise SimError("EnvPool's envs do not render here; record videos with "
                            "--sim highway-env")
         return make_envpool_env(env_id, config, seed)
-    env = gym.make(env_id, config=config, render_mode=render_mode)
+    with warnings.catch_warnings():
+        # gymnasium's "environment merge-v0 is out of date" on every older id the user chose:
+        # a line on stderr before any answer, and before a one-line error
+        warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
+        env = gym.make(env_id, config=config, render_mode=render_mode)
     actions = getattr(env.unwrapped.action_type, "actions", None)
     if not isinstance(actions, dict) or not set(actions.values()) <= set(ACTIONS):
         space = env.action_space

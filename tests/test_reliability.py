@@ -145,8 +145,8 @@ BAD = {
     "seed": (["ask", "--seed", "-1"], "--seed must be >= 0, got -1"),
     "out": (["train", "--backend", "rules", "--out", "{unwritable}"], "cannot make the run folder"),
     "cache": (["ask", "--backend", "llama"], "is not a decision cache"),
-    "env": (["train", "--env", "racetrack-v1", "--backend", "rules", "--out", "{out}"],
-            "racetrack-v1 acts with continuous actions (Box("),
+    "env": (["train", "--env", "racetrack-v0", "--backend", "rules", "--out", "{out}"],
+            "racetrack-v0 acts with continuous actions (Box("),
 }
 
 
