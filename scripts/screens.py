@@ -51,10 +51,10 @@ def _matrix(runs: dict[str, dict], key: str) -> list[list[float]]:
     return [[float(e[key]) for e in ev["per_episode"]] for ev in runs.values()]
 
 
-def _figures(runs: dict[str, dict]) -> dict:
-    iqm, _ = iqm_and_mean([ev["mean_env_reward"] for ev in runs.values()])
-    return {"runs": len(runs), "iqm": iqm, "collision": rate(_matrix(runs, "crashed")),
-            "lanes": rate(_matrix(runs, "lane_changes"))}
+def _figures(runs: dict[str, dict], reps: int | None = None) -> dict:
+    iqm, _ = iqm_and_mean([ev["mean_env_reward"] for ev in runs.values()], reps)
+    return {"runs": len(runs), "iqm": iqm, "collision": rate(_matrix(runs, "crashed"), reps),
+            "lanes": rate(_matrix(runs, "lane_changes"), reps)}
 
 
 def _targets(f: dict, ref: dict, ppo: dict | None) -> list[str]:
@@ -77,13 +77,14 @@ def _targets(f: dict, ref: dict, ppo: dict | None) -> list[str]:
     return out
 
 
-def screens(grid: Path) -> list[str]:
+def screens(grid: Path, reps: int | None = None) -> list[str]:
+    """The table's lines; ``reps`` bootstrap resamples per interval (the stats default)."""
     spec = yaml.safe_load((grid / "grid.yml").read_text())
     ref_name = spec.get("reference", "dqn-env")
     cells = [(c["name"], c.get("label", c["name"])) for c in spec["cells"]]
     runs = {name: _runs(grid, name) for name, _ in cells}
     check_protocol({k: v for r in runs.values() for k, v in r.items()}, what="grid")
-    figs = {name: _figures(r) for name, r in runs.items() if r}
+    figs = {name: _figures(r, reps) for name, r in runs.items() if r}
     ref, ppo = figs.get(ref_name), figs.get("ppo-env")
     lines = ["| cell | runs | collision rate | minus env DQN | return IQM | minus env DQN | "
              "lane changes / episode | collision target | return target | lane-change target |",
@@ -98,10 +99,11 @@ def screens(grid: Path) -> list[str]:
         if ref is not None and name != ref_name and f["runs"] >= 2 and ref["runs"] >= 2:
             d_col = format_interval(compare_rates(_matrix(runs[name], "crashed"),
                                                   _matrix(runs[ref_name], "crashed"),
-                                                  "lower").difference)
+                                                  "lower", reps).difference)
             d_ret = format_interval(compare_scores(
                 [ev["mean_env_reward"] for ev in runs[name].values()],
-                [ev["mean_env_reward"] for ev in runs[ref_name].values()], "higher").difference, 2)
+                [ev["mean_env_reward"] for ev in runs[ref_name].values()], "higher",
+                reps).difference, 2)
         targets = (["baseline"] * 3 if name in (ref_name, "ppo-env") or ref is None
                    else _targets(f, ref, ppo))
         lines.append(f"| {label} (`{name}`) | {f['runs']} | {format_interval(f['collision'])} | "

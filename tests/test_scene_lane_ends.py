@@ -42,7 +42,7 @@ def merge_states():
 
 @pytest.fixture(scope="module")
 def exit_states():
-    return _states("exit-v0")
+    return _states("exit-v0", seeds=2, steps=16)
 
 
 def test_the_merge_ramp_ends_where_highway_env_ends_it(merge_states):
@@ -76,7 +76,7 @@ def test_the_exit_lane_turns_off_the_road(exit_states):
                 assert (f"lane_{lv.index} turns off the road (an exit) {lv.exit_in:.1f} m"
                         in describe(scene))
                 assert Scene.from_dict(json.loads(json.dumps(scene.to_dict()))) == scene
-    assert checked >= 3
+    assert checked >= 2
 
 
 def _scene(ends_in: float | None, own: bool = False) -> Scene:

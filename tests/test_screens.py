@@ -40,7 +40,7 @@ def test_targets_from_a_synthetic_screen(tmp_path):
             d.mkdir()
             (d / "eval.json").write_text(json.dumps(_run(rng, crash, ret, lanes)))
     rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ")
-            for line in screens.screens(tmp_path) if line.startswith("| ") and "`" in line}
+            for line in screens.screens(tmp_path, reps=400) if line.startswith("| ") and "`" in line}
     safe, risky = rows["safe (`safe`)"], rows["risky (`risky`)"]
     assert safe[1] == "5" and safe[-3] == "met"
     assert safe[-2].startswith("met: 1.2")  # 22 against 18

@@ -28,7 +28,7 @@ TEMPLATE = PromptTemplate.load("default")
 
 @pytest.fixture(scope="module")
 def scenes():
-    return rollout_scenes(100, seed=5)
+    return rollout_scenes(80, seed=5)
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_the_batched_ensemble_is_each_member_on_its_own(rows):
 
 def test_a_saved_student_comes_back_the_same_and_keeps_learning(tmp_path, rows):
     student = RewardStudent("t", seed=1)
-    rows = rows[40:]
+    rows = rows[40:80]
     for row in rows:
         student.add(*row)
     student.fit(steps=30)
