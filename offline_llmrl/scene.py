@@ -16,6 +16,9 @@ from offline_llmrl.fastsim import CHANGING_LANE_VY, LANE_WIDTH, ON_LANE, V_RANGE
 
 VEHICLE_LENGTH = 5.0  # [m], the reference code's L
 VIEW_RANGE = 200.0  # [m], neighbours farther than this are not reported
+# [m/s] a car is oncoming only when it moves against the ego faster than this: a stopped
+# (crashed) car is no oncoming traffic, whatever rounding leaves of its speed
+ONCOMING_MIN_SPEED = 0.5
 
 
 @dataclass(frozen=True)
@@ -225,7 +228,7 @@ class Scene:
                 continue
             vx, vy = ego_vx + o[r, 3] * V_RANGE, ego_vy + o[r, 4] * V_RANGE
             seen.append((r, o[r, 1] * X_RANGE, ego_y + o[r, 2] * width, math.hypot(vx, vy), vy,
-                         vx < 0))
+                         vx < -ONCOMING_MIN_SPEED))
         merging: dict[str, int] = {}
         views = []
         for k in range(lanes):
@@ -314,7 +317,8 @@ def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, str]) -> Ne
         return None
     # oncoming: heading against the lane the ego reads it in (two-way-v0's opposite lane lies
     # on the ego's left lane, and highway-env's neighbour_vehicles returns its cars there)
-    against = math.cos(float(vehicle.heading) - float(lane.heading_at(s_v))) < 0
+    against = (math.cos(float(vehicle.heading) - float(lane.heading_at(s_v))) < 0
+               and float(vehicle.speed) > ONCOMING_MIN_SPEED)
     return Neighbour(id=ids.get(id(vehicle), "veh-1"), distance=round(gap, 3),
                      speed=round(float(vehicle.speed), 3), oncoming=bool(against))
 
