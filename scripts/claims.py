@@ -37,6 +37,7 @@ from offline_llmrl.experiments.stats import (  # noqa: E402
     format_interval,
     iqm_and_mean,
     iqm_note,
+    per_episode,
     rate,
 )
 
@@ -64,10 +65,6 @@ def protocol(cells: Mapping[str, Runs]) -> tuple[int, int]:
     check_protocol(every, what="the cells compared")
     first = next(iter(every.values()))
     return int(first["episodes"]), int(first["eval_seed"])
-
-
-def per_episode(runs: Runs, key: str) -> list[list[float]]:
-    return [[float(r[key]) for r in ev["per_episode"]] for ev in runs.values()]
 
 
 def returns(runs: Runs) -> list[float]:

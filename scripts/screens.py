@@ -34,6 +34,7 @@ from offline_llmrl.experiments.stats import (  # noqa: E402
     compare_scores,
     format_interval,
     iqm_and_mean,
+    per_episode,
     rate,
 )
 
@@ -47,14 +48,10 @@ def _runs(grid: Path, cell: str) -> dict[str, dict]:
             for p in sorted((grid / "cells").glob(f"{cell}__seed*/eval.json"))}
 
 
-def _matrix(runs: dict[str, dict], key: str) -> list[list[float]]:
-    return [[float(e[key]) for e in ev["per_episode"]] for ev in runs.values()]
-
-
 def _figures(runs: dict[str, dict], reps: int | None = None) -> dict:
     iqm, _ = iqm_and_mean([ev["mean_env_reward"] for ev in runs.values()], reps)
-    return {"runs": len(runs), "iqm": iqm, "collision": rate(_matrix(runs, "crashed"), reps),
-            "lanes": rate(_matrix(runs, "lane_changes"), reps)}
+    return {"runs": len(runs), "iqm": iqm, "collision": rate(per_episode(runs, "crashed"), reps),
+            "lanes": rate(per_episode(runs, "lane_changes"), reps)}
 
 
 def _targets(f: dict, ref: dict, ppo: dict | None) -> list[str]:
@@ -97,8 +94,8 @@ def screens(grid: Path, reps: int | None = None) -> list[str]:
         f = figs[name]
         d_col = d_ret = "—"
         if ref is not None and name != ref_name and f["runs"] >= 2 and ref["runs"] >= 2:
-            d_col = format_interval(compare_rates(_matrix(runs[name], "crashed"),
-                                                  _matrix(runs[ref_name], "crashed"),
+            d_col = format_interval(compare_rates(per_episode(runs[name], "crashed"),
+                                                  per_episode(runs[ref_name], "crashed"),
                                                   "lower", reps).difference)
             d_ret = format_interval(compare_scores(
                 [ev["mean_env_reward"] for ev in runs[name].values()],

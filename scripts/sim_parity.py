@@ -29,6 +29,7 @@ from offline_llmrl.experiments.stats import (  # noqa: E402
     compare_scores,
     format_interval,
     iqm_and_mean,
+    per_episode,
     rate,
 )
 
@@ -40,10 +41,6 @@ def _runs(grid: Path, cell: str) -> dict[str, dict]:
     for path in sorted((grid / "cells").glob(f"{cell}__seed*/eval.json")):
         out[path.parent.name] = json.loads(path.read_text())
     return out
-
-
-def _matrix(runs: dict[str, dict], key: str) -> list[list[float]]:
-    return [[float(e[key]) for e in ev["per_episode"]] for ev in runs.values()]
 
 
 def _verdict(cmp, bad: str) -> str:
@@ -70,12 +67,12 @@ def parity(grid: Path) -> tuple[list[str], dict[str, bool]]:
         for sim, runs in (("EnvPool", x), ("highway-env", y)):
             iqm, _ = iqm_and_mean([ev["mean_env_reward"] for ev in runs.values()])
             lines.append(f"| {label} | {sim} | {len(runs)} | {format_interval(iqm, 2)} | "
-                         f"{format_interval(rate(_matrix(runs, 'crashed')))} | "
-                         f"{format_interval(rate(_matrix(runs, 'lane_changes')), 2)} |")
+                         f"{format_interval(rate(per_episode(runs, 'crashed')))} | "
+                         f"{format_interval(rate(per_episode(runs, 'lane_changes')), 2)} |")
         ret = compare_scores([ev["mean_env_reward"] for ev in x.values()],
                              [ev["mean_env_reward"] for ev in y.values()], "higher")
-        col = compare_rates(_matrix(x, "crashed"), _matrix(y, "crashed"), "lower")
-        lane = compare_rates(_matrix(x, "lane_changes"), _matrix(y, "lane_changes"), "lower")
+        col = compare_rates(per_episode(x, "crashed"), per_episode(y, "crashed"), "lower")
+        lane = compare_rates(per_episode(x, "lane_changes"), per_episode(y, "lane_changes"), "lower")
         v_ret, v_col = _verdict(ret, "lower"), _verdict(col, "higher")
         ok[prefix] = "worse" not in (v_ret, v_col) and "not measured" not in (v_ret, v_col)
         notes.append(

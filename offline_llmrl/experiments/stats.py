@@ -322,6 +322,12 @@ def compare_rates(x: Sequence[Sequence[float]], y: Sequence[Sequence[float]],
 PROTOCOL = ("episodes", "eval_seed")
 
 
+def per_episode(runs: Mapping[str, Mapping[str, Any]], key: str) -> list[list[float]]:
+    """One row per run (name -> its ``eval.json``): ``key`` of each of its episodes, the
+    matrix ``rate`` and ``compare_rates`` take."""
+    return [[float(e[key]) for e in ev["per_episode"]] for ev in runs.values()]
+
+
 def _protocol(ev: Mapping[str, Any]) -> tuple[Any, ...]:
     eps = ev.get("per_episode")
     return (*(ev.get(k) for k in PROTOCOL),
