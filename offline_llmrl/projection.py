@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from offline_llmrl.scene import VEHICLE_LENGTH, Neighbour, Scene
+from offline_llmrl.scene import VEHICLE_LENGTH, Neighbour, Scene, lane_end
 
 KP_A = 1 / 0.6  # [1/s], highway-env's ControlledVehicle speed gain
 DEFAULT_TARGET_SPEEDS = (20.0, 25.0, 30.0)  # [m/s], MDPVehicle's
@@ -124,8 +124,7 @@ def _obstacles(scene: Scene) -> dict[int, list[tuple[float, float, float]]]:
 
     for lv in scene.lanes:
         add(lv.ahead, 1.0, lv.index)
-        if lv.ends_in is not None:  # the lane's end: a standing car there
-            add(Neighbour(id="lane end", distance=lv.ends_in, speed=0.0), 1.0, lv.index)
+        add(lane_end(lv), 1.0, lv.index)  # its end, a standing car there
         add(lv.behind, -1.0, lv.index)
     return out
 

@@ -288,12 +288,19 @@ def _lane_end(network: Any, lane_index: tuple, s_ego: float) -> tuple[float | No
     return None, None
 
 
+def lane_end(lv: LaneView) -> Neighbour | None:
+    """The lane's end as a standing car there (highway-env puts an obstacle at a merge ramp's
+    end); None where the lane goes on."""
+    return None if lv.ends_in is None else Neighbour(id="lane end", distance=lv.ends_in,
+                                                     speed=0.0)
+
+
 def lead(lv: LaneView) -> Neighbour | None:
-    """The lane's nearest obstacle ahead: its car ahead, or its end where that comes first (a
-    standing car there: highway-env puts an obstacle at a merge ramp's end)."""
-    if lv.ends_in is None or (lv.ahead is not None and lv.ahead.distance <= lv.ends_in):
+    """The lane's nearest obstacle ahead: its car ahead, or its end where that comes first."""
+    end = lane_end(lv)
+    if end is None or (lv.ahead is not None and lv.ahead.distance <= end.distance):
         return lv.ahead
-    return Neighbour(id="lane end", distance=lv.ends_in, speed=0.0)
+    return end
 
 
 def _controls(ego: Any, merging: dict[str, int]) -> dict[str, Any]:
