@@ -63,6 +63,17 @@ cells:
     label: "DQN, combined, bundled model, LLM weight c=3"
     reward: {name: combined, weights: {c: 3.0}}
     llm: {backend: llama, prompt: student-default}
+  - name: dqn-llm-lookahead-c3
+    label: "DQN, combined, bundled model with the look-ahead-taught adapter and prompt, LLM weight c=3"
+    reward: {name: combined, weights: {c: 3.0}}
+    llm:
+      backend: llama
+      prompt: student-lookahead-default
+      options: {adapter: models/adapters/highway-135m-lookahead.gguf}
+  - name: dqn-llm-c5
+    label: "DQN, combined, bundled model, LLM weight c=5"
+    reward: {name: combined, weights: {c: 5.0}}
+    llm: {backend: llama, prompt: student-default}
 tables:
   - title: "Safety screens: trained on EnvPool, evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

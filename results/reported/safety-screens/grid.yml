@@ -154,6 +154,47 @@ cells:
       prompt: student-default
     hyperparams: {}
   max_seeds: null
+- name: dqn-llm-lookahead-c3
+  label: DQN, combined, bundled model with the look-ahead-taught adapter and prompt,
+    LLM weight c=3
+  config:
+    env_id: highway-fast-v0
+    timesteps: 20000
+    algo: dqn
+    sim: envpool
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    reward:
+      name: combined
+      weights:
+        c: 3.0
+    llm:
+      backend: llama
+      prompt: student-lookahead-default
+      options:
+        adapter: models/adapters/highway-135m-lookahead.gguf
+    hyperparams: {}
+  max_seeds: null
+- name: dqn-llm-c5
+  label: DQN, combined, bundled model, LLM weight c=5
+  config:
+    env_id: highway-fast-v0
+    timesteps: 20000
+    algo: dqn
+    sim: envpool
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    reward:
+      name: combined
+      weights:
+        c: 5.0
+    llm:
+      backend: llama
+      prompt: student-default
+    hyperparams: {}
+  max_seeds: null
 tables:
 - title: 'Safety screens: trained on EnvPool, evaluated on highway-env'
   cells:
