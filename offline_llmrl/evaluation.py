@@ -22,6 +22,7 @@ from offline_llmrl.actions import env_actions
 from offline_llmrl.backends.rules import rank
 from offline_llmrl.env import episode_steps, make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.junction import success as scenario_success
 from offline_llmrl.rewards.judges import JUDGES, make_judge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
@@ -122,11 +123,16 @@ def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
             "share_headway_under_1s": (sum(h < 1.0 for h in ep_headways) / len(ep_headways)
                                        if ep_headways else 0.0),
             "rules_agreement": ep_agree / n if n else 0.0})
+        won = scenario_success(env.unwrapped)
+        if won is not None:  # the scenario's own measure (merge passed, exit reached, ...)
+            records[-1]["success"] = won
         speeds += ep_speeds
         headway_s += ep_headways
         agree += ep_agree
         steps += n
     returns = [r["return"] for r in records]
+    scored = [r["success"] for r in records if "success" in r]
+    extra = {"success_rate": sum(scored) / len(scored)} if scored else {}
     return {
         "episodes": episodes,
         "eval_seed": seed,
@@ -141,6 +147,7 @@ def evaluate_policy(policy: Policy, env: gym.Env, episodes: int, seed: int,
                                    if headway_s else 0.0),
         "mean_episode_length": statistics.fmean(r["length"] for r in records),
         "rules_agreement": agree / steps if steps else 0.0,
+        **extra,
         "per_episode": records,
     }
 

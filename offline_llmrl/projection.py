@@ -9,7 +9,7 @@ lanes. No env copy is stepped, so a projection costs well under a millisecond.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from offline_llmrl.scene import VEHICLE_LENGTH, Neighbour, Scene, lane_end
 
@@ -126,11 +126,51 @@ def _obstacles(scene: Scene) -> dict[int, list[tuple[float, float, float]]]:
         add(lv.ahead, 1.0, lv.index)
         add(lane_end(lv), 1.0, lv.index)  # its end, a standing car there
         add(lv.behind, -1.0, lv.index)
+    for c in scene.crossings:  # a car ahead on the route, beyond the ego's road
+        if c.ahead and not c.gives_way and scene.ego.lane in out:
+            out[scene.ego.lane].append((c.distance, c.speed, 0.0))
     return out
 
 
+def _crossing_margins(scene: Scene, x: float, v: float, t: float, horizon: Horizon
+                      ) -> tuple[bool, float, float]:
+    """At time ``t``, the ego ``x`` metres along its path at speed ``v``: whether it touches a
+    crossing car (both within a length of the point where their paths meet; the crossing
+    keeps its speed, one that gives way is left out), and the worst shortfalls below the
+    time-to-collision margin (the ego closing on a point the other occupies) and the rear
+    margin (the other closing on a point the ego occupies), 0 to 1."""
+    touch, worst_ttc, worst_rear = False, 0.0, 0.0
+    for c in scene.crossings:
+        if c.gives_way or c.ahead:
+            continue
+        ego_to = c.distance - x  # + : the point is still ahead of the ego
+        them_to = c.their_distance - c.speed * t
+        if abs(ego_to) < VEHICLE_LENGTH and abs(them_to) < VEHICLE_LENGTH:
+            touch = True
+        elif abs(them_to) < VEHICLE_LENGTH and ego_to > 0 and v > 0.1:
+            ttc = (ego_to - VEHICLE_LENGTH) / v
+            worst_ttc = max(worst_ttc, 1 - max(ttc, 0.0) / horizon.ttc)
+        elif abs(ego_to) < VEHICLE_LENGTH and them_to > 0 and c.speed > 0.1:
+            gap = (them_to - VEHICLE_LENGTH) / c.speed
+            worst_rear = max(worst_rear, 1 - max(gap, 0.0) / horizon.rear)
+    return touch, worst_ttc, worst_rear
+
+
+JUNCTION_SECONDS = 5.0  # [s]
+
+
+def horizon_for(scene: Scene, horizon: Horizon) -> Horizon:
+    """The style's horizon, looking at least ``JUNCTION_SECONDS`` ahead where crossing traffic
+    meets the ego's path: at a junction's speeds a few seconds reach only the first metres."""
+    if scene.crossings and horizon.seconds < JUNCTION_SECONDS:
+        return replace(horizon, seconds=JUNCTION_SECONDS)
+    return horizon
+
+
 def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projection:
-    """Follow ``action`` for ``horizon.seconds`` and score what happens."""
+    """Follow ``action`` for ``horizon.seconds`` (``horizon_for`` the scene) and score what
+    happens."""
+    horizon = horizon_for(scene, horizon)
     lane0, lane1 = scene.ego.lane, target_lane(scene, action)
     v_target = target_speed(scene, action)
     obstacles = _obstacles(scene)
@@ -181,6 +221,11 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
                     rear = max(free, 0.0) / vo
                     min_rear = rear if min_rear is None else min(min_rear, rear)
                     worst_rear = max(worst_rear, 1 - rear / horizon.rear)
+        if scene.crossings:
+            touch, c_ttc, c_rear = _crossing_margins(scene, x, v, t, horizon)
+            if touch and crash_s is None:
+                crash_s = t
+            worst_ttc, worst_rear = max(worst_ttc, c_ttc), max(worst_rear, c_rear)
         margin_cost += (TTC * worst_ttc + HEADWAY * worst_hw + REAR * worst_rear) * DT
         worst = max(worst, worst_ttc, worst_hw, worst_rear)
     speeds = target_speeds(scene)

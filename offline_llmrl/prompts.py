@@ -15,14 +15,23 @@ from offline_llmrl.actions import ACTION_TEXT
 from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import data_dir
-from offline_llmrl.projection import LEVELS, STYLE_HORIZONS, Horizon, rank_projections
+from offline_llmrl.projection import (
+    LEVELS,
+    STYLE_HORIZONS,
+    Horizon,
+    horizon_for,
+    rank_projections,
+)
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
     STYLE_HEADWAYS,
+    Crossing,
     Headways,
     LaneView,
     Neighbour,
+    Route,
     Scene,
+    crossing_clear,
     room,
     safe_actions,
     safety_with,
@@ -212,6 +221,7 @@ def describe(scene: Scene) -> str:
         else:
             lines.append(f"- lane_{lv.index}: There is no car driving on lane_{lv.index}, "
                          "this lane is safe")
+    lines += _junction_lines(scene)
     lines += [
         "",
         "Safety Assessment for Lane Changes:",
@@ -221,7 +231,12 @@ def describe(scene: Scene) -> str:
         "Safety Assessment in Current Lane:",
     ]
     lead = scene.current.ahead
-    with_ = f" with {lead.id}" if lead else " (no car ahead)"
+    # the crossing named: the first that the ego at its speed meets within the headway
+    hazards = [c for c in scene.crossings if not c.gives_way]
+    crossing = next((c for c in hazards if not crossing_clear(ego.speed, c)),
+                    hazards[0] if hazards else None)
+    with_ = (f" with {lead.id}" if lead else f" with crossing {crossing.id}" if crossing
+             else " (no car ahead)")
     lines += [
         f"- Acceleration conflict: acceleration is {_safe_word(s.accelerate).lower()}{with_}",
         f"- Keep speed conflict: keep lane with current speed is "
@@ -229,6 +244,44 @@ def describe(scene: Scene) -> str:
         f"- Deceleration conflict: deceleration is {_safe_word(s.decelerate).lower()}{with_}",
     ]
     return "\n".join(lines)
+
+
+_TURN_TEXT = {"straight": "straight on", "left": "turn left", "right": "turn right",
+              "u-turn": "turn back"}
+
+
+def _route_text(r: Route, gap=lambda d: f"{d:.1f} m") -> str:
+    """Where the route goes through the junction, with distances written by ``gap``."""
+    if r.junction == "roundabout":
+        way = f"take exit {r.exit_number} ({_TURN_TEXT[r.turn]})"
+    else:
+        way = _TURN_TEXT[r.turn]
+    where = (f"{r.junction} in {gap(r.enter_in)}" if r.enter_in is not None
+             else f"in the {r.junction}")
+    text = f"{where}: {way}, leaving it in {gap(r.leave_in)}"
+    if r.give_way:
+        text += ("; give way to vehicles in the roundabout" if r.junction == "roundabout"
+                 else "; give way to the road with priority")
+    return text
+
+
+def _junction_lines(scene: Scene) -> list[str]:
+    """The route through the junction and the crossing traffic, where the scene has them."""
+    lines: list[str] = []
+    if scene.route is not None:
+        lines += ["", "Route:", f"- {_route_text(scene.route)}"]
+    if scene.crossings:
+        lines += ["", "Crossing Traffic:"]
+        for c in scene.crossings:
+            if c.ahead:
+                lines.append(f"- {c.id} drives {c.distance:.1f} m ahead on ego car's route at "
+                             f"{c.speed:.1f}m/s")
+                continue
+            yields = "it gives way to ego car" if c.gives_way else "it does not give way"
+            lines.append(f"- {c.id}'s path meets ego car's path {c.distance:.1f} m ahead; {c.id} "
+                         f"is {c.their_distance:.1f} m from that point at {c.speed:.1f}m/s; "
+                         f"{yields}")
+    return lines
 
 
 def _safe_word(flag: bool | None) -> str:
@@ -297,7 +350,8 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
         if len(changes) == 2 and a in changes and changes[a] > min(changes.values()):
             mark += ", more room"
         marks.append(f"{a} ({mark})")
-    lines.append(f"Actions, {horizon.seconds:g} s ahead: " + ", ".join(marks) + ".")
+    seconds = horizon_for(scene, horizon).seconds  # longer where crossing traffic is
+    lines.append(f"Actions, {seconds:g} s ahead: " + ", ".join(marks) + ".")
     return "\n".join(lines)
 
 
@@ -322,7 +376,31 @@ def _compact_lanes(scene: Scene) -> list[str]:
                          f"{_relative(lv.behind, ego.speed)}" if lv.behind
                          else _nobody_behind(lv))
         lines.append(f"{label}: {'; '.join(parts)}.")
+    if scene.route is not None:
+        lines.append(f"Route: {_route_text(scene.route, _gap)}.")
+    hazards = [c for c in scene.crossings if not c.gives_way]
+    for c in hazards[:COMPACT_CROSSINGS]:
+        if c.ahead:
+            lines.append(f"Crossing: car {_gap(c.distance)} ahead on your route, "
+                         f"{_relative(Neighbour(c.id, c.distance, c.speed), ego.speed)}.")
+        else:
+            lines.append(f"Crossing: a car meets your path {_gap(c.distance)} ahead, "
+                         f"{_arrival(c, ego.speed)}.")
     return lines
+
+
+COMPACT_CROSSINGS = 2  # the compact scene names the nearest crossings that do not give way
+
+
+def _arrival(c: Crossing, v_ego: float) -> str:
+    """When the crossing car reaches the meeting point, against the ego at its speed: within
+    the lane-change headway of it is "with you"."""
+    t_them = c.their_distance / c.speed if c.speed > 0.1 else (
+        0.0 if c.their_distance < 5.0 else float("inf"))
+    t_ego = c.distance / v_ego if v_ego > 0.1 else float("inf")
+    if abs(t_them - t_ego) < DEFAULT_HEADWAYS.lane_change:
+        return "reaching it about when you do"
+    return "reaching it before you" if t_them < t_ego else "reaching it after you"
 
 
 def _nobody_behind(lv: LaneView) -> str:

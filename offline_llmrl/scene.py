@@ -13,12 +13,14 @@ import numpy as np
 
 from offline_llmrl.actions import ACTIONS, env_actions
 from offline_llmrl.fastsim import CHANGING_LANE_VY, LANE_WIDTH, ON_LANE, V_RANGE, X_RANGE
+from offline_llmrl.junction import Crossing, Route, crossings, has_junction, route
 
 VEHICLE_LENGTH = 5.0  # [m], the reference code's L
 VIEW_RANGE = 200.0  # [m], neighbours farther than this are not reported
 # [m/s] a car is oncoming only when it moves against the ego faster than this: a stopped
 # (crashed) car is no oncoming traffic, whatever rounding leaves of its speed
 ONCOMING_MIN_SPEED = 0.5
+MIN_HEADWAY_SPEED = 0.1  # [m/s]: below it a time headway says nothing (a stopped car)
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,10 @@ class Scene:
     available_actions: tuple[str, ...]
     crashed: bool = field(default=False, compare=False)  # not part of the JSON form
     extra: dict[str, Any] = field(default_factory=dict, compare=False)
+    # at a junction (roundabout, intersection): the ego's way through it, and the vehicles
+    # whose paths meet the ego's outside its lanes; a road without junctions has neither
+    route: Route | None = None
+    crossings: tuple[Crossing, ...] = ()
 
     @property
     def current(self) -> LaneView:
@@ -131,6 +137,8 @@ class Scene:
                 }
                 for lv in self.lanes
             ],
+            **({} if self.route is None else {"route": self.route.to_dict()}),
+            **({"crossings": [c.to_dict() for c in self.crossings]} if self.crossings else {}),
             "safety": asdict(self.safety),
             "available_actions": list(self.available_actions),
         }
@@ -149,6 +157,8 @@ class Scene:
             ),
             safety=Safety(**data["safety"]),
             available_actions=tuple(data["available_actions"]),
+            route=Route(**{"exit_number": None, **data["route"]}) if data.get("route") else None,
+            crossings=tuple(Crossing(**c) for c in data.get("crossings", ())),
         )
 
     @classmethod
@@ -168,10 +178,12 @@ class Scene:
         ids.update({id(o): f"obstacle{i}" for i, o in enumerate(getattr(road, "objects", ()))})
         lanes = []
         merging: dict[str, int] = {}  # neighbours changing lane: id -> the lane they move to
+        in_lanes: set[int] = set()  # the lanes' neighbours: no crossing traffic
         for lane_index in side:
             lane = network.get_lane(lane_index)
             s_ego = lane.local_coordinates(ego.position)[0]
             front, rear = road.neighbour_vehicles(ego, lane_index)
+            in_lanes.update(id(v) for v in (front, rear) if v is not None)
             for v in (front, rear):
                 to = getattr(v, "target_lane_index", None)
                 if v is not None and to is not None and to[2] != v.lane_index[2]:
@@ -190,13 +202,17 @@ class Scene:
         ego_v = Ego(lane=ego_lane_index[2], x=float(ego.position[0]), speed=float(ego.speed))
         names = env_actions(uenv)  # the env's own indices (intersection-v0: 0 is SLOWER)
         available = tuple(names[a] for a in sorted(uenv.get_available_actions()))
+        junction = has_junction(network)
+        crossing = crossings(road, ego, ids, in_lanes) if junction else ()
         return cls(
             ego=ego_v,
             lanes=lanes_t,
-            safety=assess(ego_v, lanes_t, headways),
+            safety=assess(ego_v, lanes_t, headways, crossing),
             available_actions=available,
             crashed=bool(ego.crashed),
             extra=_controls(ego, merging),
+            route=route(road, ego) if junction else None,
+            crossings=crossing,
         )
 
 
@@ -368,17 +384,47 @@ def lane_change_safe(ego_speed: float, target: LaneView | None,
     return bool(ok)
 
 
-def assess(ego: Ego, lanes: tuple[LaneView, ...], h: Headways = DEFAULT_HEADWAYS) -> Safety:
+CROSSING_HORIZON = 6.0  # [s] a crossing farther off than this, for both, decides nothing yet
+
+
+def crossing_clear(speed: float, c: Crossing, h: Headways = DEFAULT_HEADWAYS) -> bool:
+    """Whether the ego, driving on at ``speed``, passes the point where ``c``'s path meets its
+    own at least ``h.lane_change`` seconds apart from ``c`` (joining or crossing a stream is a
+    lane change into it). A crossing that gives way, or that neither reaches within
+    ``CROSSING_HORIZON``, is clear; the ego stopped before the point is clear."""
+    if c.gives_way:
+        return True
+    if c.ahead:  # a car ahead on the route beyond the ego's road: the headway rule
+        return keep_speed_safe(speed, Neighbour(c.id, c.distance, c.speed), h)
+    t_ego = c.distance / speed if speed > MIN_HEADWAY_SPEED else math.inf
+    t_them = c.their_distance / c.speed if c.speed > MIN_HEADWAY_SPEED else (
+        0.0 if c.their_distance < VEHICLE_LENGTH else math.inf)  # standing there, or not coming
+    if min(t_ego, t_them) > CROSSING_HORIZON:
+        return True
+    return abs(t_ego - t_them) >= h.lane_change
+
+
+def assess(ego: Ego, lanes: tuple[LaneView, ...], h: Headways = DEFAULT_HEADWAYS,
+           crossings: tuple[Crossing, ...] = ()) -> Safety:
     # a lane's end counts as a standing car ahead in it (``lead``)
     by_index = {lv.index: (lv if lv.ends_in is None else replace(lv, ahead=lead(lv)))
                 for lv in lanes}
     ahead = by_index[ego.lane].ahead if ego.lane in by_index else None
+    v = ego.speed
+
+    def clear(speed: float) -> bool:
+        return all(crossing_clear(speed, c, h) for c in crossings)
+
+    # slowing down is safe where it clears every crossing, or stops the ego short of them
+    stops_short = all(c.gives_way or decelerate_safe(
+        v, Neighbour(c.id, c.distance, c.speed if c.ahead else 0.0), h) for c in crossings)
     return Safety(
-        lane_left=lane_change_safe(ego.speed, by_index.get(ego.lane - 1), h),
-        lane_right=lane_change_safe(ego.speed, by_index.get(ego.lane + 1), h),
-        accelerate=accelerate_safe(ego.speed, ahead, h),
-        keep_speed=keep_speed_safe(ego.speed, ahead, h),
-        decelerate=decelerate_safe(ego.speed, ahead, h),
+        lane_left=lane_change_safe(v, by_index.get(ego.lane - 1), h),
+        lane_right=lane_change_safe(v, by_index.get(ego.lane + 1), h),
+        accelerate=accelerate_safe(v, ahead, h) and clear(v + h.accel_delta),
+        keep_speed=keep_speed_safe(v, ahead, h) and clear(v),
+        decelerate=decelerate_safe(v, ahead, h) and (clear(max(v - h.decel_delta, 0.0))
+                                                      or stops_short),
     )
 
 
@@ -397,7 +443,9 @@ def target_room(scene: Scene, lane_change: str) -> float:
 
 def safety_with(scene: Scene, headways: Headways) -> Safety:
     """The scene's safety assessment under ``headways`` (the stored one for the default)."""
-    return scene.safety if headways == DEFAULT_HEADWAYS else assess(scene.ego, scene.lanes, headways)
+    if headways == DEFAULT_HEADWAYS:
+        return scene.safety
+    return assess(scene.ego, scene.lanes, headways, scene.crossings)
 
 
 def safe_actions(scene: Scene, safety: Safety | None = None) -> dict[str, bool]:
@@ -414,7 +462,6 @@ def safe_actions(scene: Scene, safety: Safety | None = None) -> dict[str, bool]:
 
 
 LANE_CHANGES = ("LANE_LEFT", "LANE_RIGHT")
-MIN_HEADWAY_SPEED = 0.1  # [m/s]: below it a time headway says nothing (a stopped car)
 
 
 def is_lane_change(action: str, scene: Scene) -> bool:

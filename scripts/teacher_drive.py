@@ -1,6 +1,7 @@
 """The rule backends as drivers: each drives highway-fast-v0 by its own first answer.
 
     python scripts/teacher_drive.py --episodes 30 --seed 300 --json
+    python scripts/teacher_drive.py --styles default --envs roundabout-v0,intersection-v0
 
 How safe a teacher is bounds how safe an agent shaped towards it can be. Same seeded episodes
 for every driver; the metrics are the evaluation's (env return, collisions, lane changes,
@@ -20,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from offline_llmrl.actions import ACTION_INDEX  # noqa: E402
+from offline_llmrl.actions import env_action_index  # noqa: E402
 from offline_llmrl.backends.lookahead import rank as lookahead_rank  # noqa: E402
 from offline_llmrl.backends.rules import rank as rules_rank  # noqa: E402
 from offline_llmrl.env import episode_steps, make_raw_env  # noqa: E402
@@ -33,30 +34,49 @@ DRIVERS = {
 }
 
 
+def _idm_constants() -> dict:
+    """highway-env's IDM constants: intersection-v0 rewrites some on the class itself
+    (``DISTANCE_WANTED``, the comfortable accelerations), so they are put back after each
+    drive and no env's figures depend on the envs driven before it."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    return {k: v for k, v in vars(IDMVehicle).items() if k.isupper()}
+
+
 def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> dict:
-    env = make_raw_env(env_id)
+    """Each episode in a fresh env, so that it depends on its seed only (an env reused across
+    episodes carries state from one to the next in some of highway-env's scenarios)."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    constants = _idm_constants()
     returns, speeds, times = [], [], []
     crashes = lane_changes = 0
-
-    def act(obs):
-        nonlocal lane_changes
-        scene = Scene.from_env(env)
-        t0 = time.perf_counter()
-        action = ranker(scene)[0]
-        times.append(time.perf_counter() - t0)
-        lane_changes += is_lane_change(action, scene)
-        return ACTION_INDEX[action]
-
     try:
         for ep in range(episodes):
+            env = make_raw_env(env_id)
+            index = env_action_index(env)  # the env's own action indices (intersection: 3)
+
+            def act(obs, env=env, index=index):
+                nonlocal lane_changes
+                scene = Scene.from_env(env)
+                t0 = time.perf_counter()
+                action = ranker(scene)[0]
+                times.append(time.perf_counter() - t0)
+                lane_changes += is_lane_change(action, scene)
+                return index[action]
+
             total = 0.0
-            for _, r, *_ in episode_steps(env, act, seed + ep):
-                total += r
-                speeds.append(float(env.unwrapped.vehicle.speed))
-            crashes += bool(env.unwrapped.vehicle.crashed)
+            try:
+                for _, r, *_ in episode_steps(env, act, seed + ep):
+                    total += r
+                    speeds.append(float(env.unwrapped.vehicle.speed))
+                crashes += bool(env.unwrapped.vehicle.crashed)
+            finally:
+                env.close()
             returns.append(total)
     finally:
-        env.close()
+        for k, v in constants.items():
+            setattr(IDMVehicle, k, v)
     return {"episodes": episodes, "mean_env_reward": round(statistics.fmean(returns), 3),
             "collision_rate": round(crashes / episodes, 3),
             "lane_changes_per_episode": round(lane_changes / episodes, 2),
@@ -69,18 +89,23 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--seed", type=int, default=300, help="first episode seed")
     ap.add_argument("--styles", default="default,conservative,aggressive")
+    ap.add_argument("--envs", default="highway-fast-v0",
+                    help="comma-separated env ids, each driven on the same seeded episodes")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     res: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores",
-                 "env": "highway-fast-v0", "seed": args.seed, "drivers": {}}
-    for style in args.styles.split(","):
-        for name, make in DRIVERS.items():
-            res["drivers"][f"{name}-{style}"] = drive(make(style), args.episodes, args.seed)
+                 "seed": args.seed, "envs": {}}
+    for env_id in args.envs.split(","):
+        drivers = res["envs"].setdefault(env_id, {})
+        for style in args.styles.split(","):
+            for name, make in DRIVERS.items():
+                drivers[f"{name}-{style}"] = drive(make(style), args.episodes, args.seed, env_id)
     if args.json:
         print(json.dumps(res, indent=2))
         return
-    for k, v in res["drivers"].items():
-        print(f"{k:24s} " + "  ".join(f"{m} {x}" for m, x in v.items()))
+    for env_id, drivers in res["envs"].items():
+        for k, v in drivers.items():
+            print(f"{env_id:18s} {k:24s} " + "  ".join(f"{m} {x}" for m, x in v.items()))
 
 
 if __name__ == "__main__":

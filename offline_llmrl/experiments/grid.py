@@ -51,6 +51,9 @@ METRICS: dict[str, tuple[str, str]] = {
     "yes_rate_llama": ("Yes (bundled judge)",
                        "judged Yes by the bundled judge [share of episodes]"),
     "lane_changes_per_min": ("lane changes / min", "lane changes [per minute driven]"),
+    # a scenario's own success (offline_llmrl.junction.success): merge passed, roundabout
+    # left by an exit, intersection crossed, exit taken
+    "success_rate": ("success", "scenario success [share of episodes]"),
 }
 DEFAULT_METRICS = ("mean_env_reward", "collision_rate", "mean_speed", "lane_changes_per_episode",
                    "mean_time_headway", "rules_agreement")

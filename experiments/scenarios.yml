@@ -1,0 +1,82 @@
+# Beyond the straight highway: per scenario, DQN on the env reward against DQN on the combined
+# reward from the bundled model (amortized by its reward student), trained and evaluated on
+# highway-env's own env (the scene reads junctions from its road; EnvPool's observation does
+# not), 20k steps (HighwayEnv's own DQN example length), 50 held-out episodes a run, with the
+# scenario's success (offline_llmrl.junction.success) beside collision and return.
+#   offline-llmrl experiment scenarios --jobs 2 --no-video
+name: scenarios
+title: "Scenarios: merge, roundabout, exit, two-way and intersection"
+description: >
+  DQN on each scenario's env reward against DQN on the combined reward from the bundled model,
+  trained and evaluated on highway-env with fixed held-out seeds; the scenario's own success
+  measure (merge passed, roundabout left by an exit, exit taken, intersection crossed) beside
+  the collision rate and the return.
+seeds: [0, 1, 2, 3, 4]
+episodes: 50
+eval_seed: 10000
+# the report compares every cell with this one; read each scenario's pair side by side
+reference: merge-env
+defaults:
+  timesteps: 20000
+  algo: dqn
+  sim: highway-env
+  eval_sim: highway-env
+  checkpoint_every: 0
+  save_replay_buffer: false
+hyperparams: {}
+cells:
+  - name: merge-env
+    label: "merge: DQN, env reward"
+    env_id: merge-v0
+    reward: {name: env}
+    llm: {backend: none}
+  - name: merge-llm
+    label: "merge: DQN, combined, bundled model"
+    env_id: merge-v0
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+  - name: roundabout-env
+    label: "roundabout: DQN, env reward"
+    env_id: roundabout-v0
+    reward: {name: env}
+    llm: {backend: none}
+  - name: roundabout-llm
+    label: "roundabout: DQN, combined, bundled model"
+    env_id: roundabout-v0
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+  - name: exit-env
+    label: "exit: DQN, env reward"
+    env_id: exit-v0
+    reward: {name: env}
+    llm: {backend: none}
+  - name: exit-llm
+    label: "exit: DQN, combined, bundled model"
+    env_id: exit-v0
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+  - name: two-way-env
+    label: "two-way: DQN, env reward"
+    env_id: two-way-v0
+    reward: {name: env}
+    llm: {backend: none}
+  - name: two-way-llm
+    label: "two-way: DQN, combined, bundled model"
+    env_id: two-way-v0
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+  - name: intersection-env
+    label: "intersection: DQN, env reward"
+    env_id: intersection-v0
+    reward: {name: env}
+    llm: {backend: none}
+  - name: intersection-llm
+    label: "intersection: DQN, combined, bundled model"
+    env_id: intersection-v0
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-default}
+tables:
+  - title: "Scenarios: trained and evaluated on highway-env"
+    metrics: [mean_env_reward, collision_rate, success_rate, lane_changes_per_episode,
+              mean_speed, train_wall_s]
+figures: [eval_reward, behaviour, intervals]

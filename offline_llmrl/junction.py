@@ -1,0 +1,332 @@
+"""Junctions read from highway-env's road: the ego's route through them, and crossing traffic.
+
+The straight highway has no junction, and its scenes have neither (nothing here runs there).
+At an intersection or a roundabout a car that matters need not be in any of the ego's lanes:
+it crosses the ego's path, or joins it (the ring at the ego's entry). Each vehicle's path is
+followed along the road, lane by lane as its route plans it, and where the ego's path and
+another's come closer than ``MEET`` the two meet: the ``Crossing`` records how far each has to
+that point. Pure: the same road state gives the same route and crossings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+PATH_RANGE = 80.0  # [m] how far each path is followed (the ego's and every other's)
+PATH_STEP = 1.0  # [m] sampling along a path
+MEET = 2.5  # [m] paths heading alike (or head-on) closer than this meet: within one lane
+# [m] paths at an angle closer than this meet: two 5 x 2 m cars at an angle touch with their
+# centres up to 2 half-diagonals (5.4 m) apart; highway-env's own conflict check is as wide
+MEET_ACROSS = 4.5
+PARALLEL = math.radians(30)  # headings closer than this at the meeting point: one stream
+BODY = 5.0  # [m] a vehicle's length: a car that close behind the ego on its path follows it
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """A vehicle whose path meets the ego's ahead, outside the ego's lanes."""
+
+    id: str
+    distance: float  # [m] along the ego's path to where the paths meet
+    their_distance: float  # [m] along its own path to that point
+    speed: float  # [m/s]
+    gives_way: bool  # the road's rules stop it for the ego (a lower-priority road), no hazard
+    # it drives ahead of the ego on the ego's own path, heading alike (beyond the ego's road:
+    # in the junction, or on the road after it): a car to follow, not one to cross
+    ahead: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        if not self.ahead:
+            del d["ahead"]
+        return d
+
+
+@dataclass(frozen=True)
+class Route:
+    """Where the ego's route takes it through the next junction."""
+
+    junction: str  # "roundabout" | "intersection"
+    turn: str  # "left" | "right" | "straight" | "u-turn": the road it leaves on, against its own
+    enter_in: float | None  # [m] to the junction; None: in it
+    leave_in: float  # [m] to where the route leaves it
+    exit_number: int | None  # a roundabout's exits, counted from the entry: take this one
+    give_way: bool  # the ego gives way where it enters (the ring, a road of higher priority)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        if d["exit_number"] is None:
+            del d["exit_number"]
+        return d
+
+
+def has_junction(network: Any) -> bool:
+    """A node where roads branch or meet: a straight highway (one road) has none."""
+    graph = network.graph
+    into: dict[str, int] = {}
+    for _from, nexts in graph.items():
+        if len(nexts) > 1:
+            return True
+        for _to in nexts:
+            into[_to] = into.get(_to, 0) + 1
+    return any(n > 1 for n in into.values())
+
+
+def _remaining_route(vehicle: Any) -> list[tuple]:
+    """The roads after the vehicle's current one, as its route plans them."""
+    route = list(getattr(vehicle, "route", None) or ())
+    here = tuple(vehicle.lane_index[:2])
+    for i, step in enumerate(route):
+        if tuple(step[:2]) == here:
+            return route[i + 1:]
+    return route if route and route[0][0] == here[1] else []
+
+
+def _next_lane_id(network: Any, _from: str, _to: str, k: int, nxt: str, want: int | None,
+                  end: np.ndarray) -> int:
+    """highway-env's ``next_lane_given_next_road``: the same lane where the lane counts agree,
+    else the lane closest to where the last one ended."""
+    lanes = network.graph[_to][nxt]
+    if want is not None:
+        return min(int(want), len(lanes) - 1)
+    if len(network.graph[_from][_to]) == len(lanes):
+        return min(k, len(lanes) - 1)
+    return min(range(len(lanes)), key=lambda i: lanes[i].distance(end))
+
+
+def _segments(network: Any, vehicle: Any, length: float) -> list[tuple[tuple, float, float]]:
+    """``(lane_index, s_from, s_to)`` along the vehicle's path for ``length`` metres: its lane
+    from where it is, then the roads of its route (or, without one, the only road onward)."""
+    _from, _to, k = vehicle.lane_index
+    lane = network.get_lane(vehicle.lane_index)
+    s0 = float(lane.local_coordinates(vehicle.position)[0])
+    out = [((_from, _to, k), max(s0, 0.0), float(lane.length))]
+    total = float(lane.length) - s0
+    route = _remaining_route(vehicle)
+    while total < length:
+        if route:
+            step = route.pop(0)
+            if step[0] != _to or step[1] not in network.graph.get(_to, {}):
+                break
+            nxt, want = step[1], step[2]
+        else:
+            onward = list(network.graph.get(_to, {}))
+            if len(onward) != 1:
+                break  # the road ends, or branches where no route says which way
+            nxt, want = onward[0], None
+        end = np.asarray(lane.position(lane.length, 0.0))
+        k = _next_lane_id(network, _from, _to, k, nxt, want, end)
+        _from, _to = _to, nxt
+        lane = network.get_lane((_from, _to, k))
+        out.append(((_from, _to, k), 0.0, float(lane.length)))
+        total += float(lane.length)
+    return out
+
+
+def path(network: Any, vehicle: Any, length: float = PATH_RANGE) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ``PATH_STEP`` metres along the vehicle's path (from where it is), and the
+    heading at each."""
+    pts, heads = [], []
+    for index, s_from, s_to in _segments(network, vehicle, length):
+        lane = network.get_lane(index)
+        for s in np.arange(s_from, s_to, PATH_STEP):
+            pts.append(lane.position(float(s), 0.0))
+            heads.append(lane.heading_at(float(s)))
+            if len(pts) * PATH_STEP >= length:
+                return np.asarray(pts, float), np.asarray(heads, float)
+    if not pts:
+        return np.zeros((0, 2)), np.zeros(0)
+    return np.asarray(pts, float), np.asarray(heads, float)
+
+
+def _angle(a: float, b: float) -> float:
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+def meeting(ego_path: tuple[np.ndarray, np.ndarray], other_path: tuple[np.ndarray, np.ndarray]
+            ) -> tuple[float, float, bool] | None:
+    """``(ego's distance, other's distance, ahead)`` [m] to the first point of the ego's path
+    that the other's comes within ``MEET`` of; ``ahead``: the other is there already, heading
+    as the ego's path does. None where they never meet, or where the other follows the ego in
+    its stream (it meets the ego's path at the ego, heading alike)."""
+    (pe, he), (po, ho) = ego_path, other_path
+    if not len(pe) or not len(po):
+        return None
+    d = np.linalg.norm(pe[:, None, :] - po[None, :, :], axis=2)
+    turn = np.abs((he[:, None] - ho[None, :] + math.pi) % (2 * math.pi) - math.pi)
+    alike = turn < PARALLEL
+    along = alike | (turn > math.pi - PARALLEL)
+    near = d < np.where(along, MEET, MEET_ACROSS)
+    near[: int(BODY / PATH_STEP)] &= ~alike[: int(BODY / PATH_STEP)]  # followers: not met
+    hits = np.argwhere(near)
+    if not len(hits):
+        return None
+    # the meeting point: the closest pair of the first run of near points along the ego's path
+    i0 = hits[0][0]
+    run = hits[hits[:, 0] <= i0 + int(2 * MEET_ACROSS / PATH_STEP)]
+    i, j = min(run, key=lambda ij: (d[ij[0], ij[1]], ij[0]))
+    ego_d, their_d = i * PATH_STEP, j * PATH_STEP
+    return round(float(ego_d), 3), round(float(their_d), 3), bool(alike[i, j] and their_d < BODY)
+
+
+def _regulated(road: Any) -> bool:
+    return callable(getattr(road, "enforce_road_rules", None))
+
+
+def _gives_way(road: Any, ego: Any, other: Any, their_distance: float) -> bool:
+    """Whether highway-env's rules stop ``other`` for the ego in time: only a regulated road
+    (the intersection) stops anyone, only a controlled vehicle that is not an agent, when
+    ``RegulatedRoad.respect_priorities`` makes it the one to yield, and only where it can still
+    stop short of the meeting point braking at its comfortable deceleration."""
+    if not _regulated(road) or not hasattr(other, "target_lane_index"):
+        return False
+    if type(other).__name__ == "MDPVehicle" or not hasattr(other, "route"):
+        return False
+    if road.respect_priorities(ego, other) is not other:
+        return False
+    brake = abs(float(getattr(other, "COMFORT_ACC_MIN", -3.0))) or 3.0
+    return their_distance - BODY > float(other.speed) ** 2 / (2 * brake)
+
+
+def crossings(road: Any, ego: Any, ids: dict[int, str], skip: set[int]) -> tuple[Crossing, ...]:
+    """Every vehicle outside ``skip`` (the lanes' neighbours) whose path meets the ego's within
+    ``PATH_RANGE``, nearest meeting point first."""
+    network = road.network
+    mine = path(network, ego)
+    own_road = tuple(ego.lane_index[:2])  # its lanes show that road's cars
+    out = []
+    for v in road.vehicles:
+        if v is ego or id(v) in skip or not hasattr(v, "lane_index"):
+            continue
+        if tuple(v.lane_index[:2]) == own_road:
+            continue
+        if np.linalg.norm(np.asarray(v.position) - np.asarray(ego.position)) > 2 * PATH_RANGE:
+            continue
+        met = meeting(mine, path(network, v))
+        if met is None:
+            continue
+        out.append(Crossing(id=ids.get(id(v), "veh-1"), distance=met[0], their_distance=met[1],
+                            speed=round(float(v.speed), 3), gives_way=_gives_way(road, ego, v, met[1]),
+                            ahead=met[2]))
+    return tuple(sorted(out, key=lambda c: (c.distance, c.their_distance, c.id)))
+
+
+def _ring(network: Any) -> set[tuple[str, str]]:
+    """The roads of a roundabout's ring: circular roads that lead back to themselves through
+    circular roads only."""
+    circ = {(a, b) for a, nexts in network.graph.items() for b, lanes in nexts.items()
+            if lanes and type(lanes[0]).__name__ == "CircularLane"}
+    ring = set()
+    for a, b in circ:
+        seen, todo = set(), [b]
+        while todo:
+            n = todo.pop()
+            if n == a:
+                ring.add((a, b))
+                break
+            if n in seen:
+                continue
+            seen.add(n)
+            todo += [c for c in network.graph.get(n, {}) if (n, c) in circ]
+    return ring
+
+
+def _crossroads(network: Any) -> set[str]:
+    """Nodes where a road branches three ways or more: an intersection (an exit's fork is two)."""
+    return {n for n, nexts in network.graph.items() if len(nexts) >= 3}
+
+
+def route(road: Any, ego: Any) -> Route | None:
+    """The ego's way through the next junction on its route, a roundabout's ring or an
+    intersection, where it reaches it within ``PATH_RANGE``; None elsewhere."""
+    network = road.network
+    segs = _segments(network, ego, 4 * PATH_RANGE)
+    ring, cross = _ring(network), _crossroads(network)
+    starts, at = [], 0.0  # metres from the ego to each segment's start
+    for _index, s_from, s_to in segs:
+        starts.append(at)
+        at += s_to - s_from
+    inside: list[int] = []
+    for n, (index, _a, _b) in enumerate(segs):
+        if (tuple(index[:2]) in ring) if ring else (index[0] in cross):
+            inside.append(n)
+        elif inside:
+            break
+    if not inside or starts[inside[0]] > PATH_RANGE:
+        return None
+    first, last = inside[0], inside[-1]
+    kind = "roundabout" if ring else "intersection"
+    approach = network.get_lane(segs[first - 1][0] if first > 0 else segs[0][0])
+    # the turn: from the road before the junction to the one after it, each read on its
+    # straight part where it has one (a roundabout's entries and exits curve into the ring)
+    h0 = _straight_heading(network, segs[:first][::-1], at_end=True)
+    if h0 is None:
+        h0 = approach.heading_at(approach.length if first > 0 else segs[0][1])
+    h1 = _straight_heading(network, segs[last + 1:], at_end=False)
+    if h1 is None:
+        end = network.get_lane(segs[last][0])
+        h1 = end.heading_at(end.length)
+    exit_number = (sum(len(network.graph.get(segs[n][0][1], {})) > 1 for n in inside)
+                   if kind == "roundabout" else None)
+    give_way = kind == "roundabout" or _outranked(network, cross, approach)
+    return Route(junction=kind, turn=_turn(h0, h1),
+                 enter_in=None if first == 0 else round(starts[first], 3),
+                 leave_in=round(starts[last] + segs[last][2] - segs[last][1], 3),
+                 exit_number=exit_number, give_way=bool(give_way))
+
+
+def _straight_heading(network: Any, segs: list, at_end: bool) -> float | None:
+    for index, _a, _b in segs:
+        lane = network.get_lane(index)
+        if type(lane).__name__ == "StraightLane":
+            return float(lane.heading_at(lane.length if at_end else 0.0))
+    return None
+
+
+def _outranked(network: Any, cross: set[str], approach: Any) -> bool:
+    """At an intersection, whether a road into it has higher priority than the ego's."""
+    mine = getattr(approach, "priority", 0)
+    return any(b in cross and lanes and getattr(lanes[0], "priority", 0) > mine
+               for nexts in network.graph.values() for b, lanes in nexts.items())
+
+
+def _turn(h0: float, h1: float) -> str:
+    """The direction change from heading ``h0`` to ``h1``, in highway-env's frame (y points
+    down on screen, so a positive heading change turns right)."""
+    d = (h1 - h0 + math.pi) % (2 * math.pi) - math.pi
+    if abs(d) < math.radians(30):
+        return "straight"
+    if abs(d) > math.radians(150):
+        return "u-turn"
+    return "right" if d > 0 else "left"
+
+
+def success(uenv: Any) -> bool | None:
+    """The scenario's own success at the end of an episode, None where it has none beyond not
+    crashing (the straight highway, two-way traffic): the merge passed (the ego on the road
+    after the ramp's end), the roundabout left by an exit, the intersection crossed (highway-
+    env's own ``has_arrived``), the exit taken (its own ``_is_success``). A crash is no success.
+    """
+    ego = uenv.vehicle
+    network = uenv.road.network
+    arrived = getattr(uenv, "has_arrived", None)
+    if callable(arrived):
+        return bool(arrived(ego)) and not ego.crashed
+    reached = getattr(uenv, "_is_success", None)
+    if callable(reached) and type(uenv).__name__.startswith("Exit"):
+        return bool(reached()) and not ego.crashed
+    ring = _ring(network)
+    if ring:  # on a road out of the ring, or the road after it
+        nodes = {a for a, _b in ring}
+        exits = {(a, b) for a, nexts in network.graph.items() for b in nexts
+                 if a in nodes and (a, b) not in ring}
+        beyond = {(b, c) for _a, b in exits for c in network.graph.get(b, {})}
+        here = tuple(ego.lane_index[:2])
+        return (here in exits or here in beyond) and not ego.crashed
+    if type(uenv).__name__.startswith("Merge"):
+        return ego.lane_index[0] == "c" and not ego.crashed
+    return None
