@@ -127,33 +127,34 @@ def _segments(network: Any, vehicle: Any, length: float) -> list[tuple[tuple, fl
     return out
 
 
-def path(network: Any, vehicle: Any, length: float = PATH_RANGE) -> tuple[np.ndarray, np.ndarray]:
-    """Points every ``PATH_STEP`` metres along the vehicle's path (from where it is), and the
-    heading at each."""
-    pts, heads = [], []
+def path(network: Any, vehicle: Any, length: float = PATH_RANGE
+         ) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
+    """Points every ``PATH_STEP`` metres along the vehicle's path (from where it is), the
+    heading at each, and the lane each lies on."""
+    pts, heads, lanes = [], [], []
     for index, s_from, s_to in _segments(network, vehicle, length):
         lane = network.get_lane(index)
         for s in np.arange(s_from, s_to, PATH_STEP):
             pts.append(lane.position(float(s), 0.0))
             heads.append(lane.heading_at(float(s)))
+            lanes.append(index)
             if len(pts) * PATH_STEP >= length:
-                return np.asarray(pts, float), np.asarray(heads, float)
+                return np.asarray(pts, float), np.asarray(heads, float), lanes
     if not pts:
-        return np.zeros((0, 2)), np.zeros(0)
-    return np.asarray(pts, float), np.asarray(heads, float)
+        return np.zeros((0, 2)), np.zeros(0), []
+    return np.asarray(pts, float), np.asarray(heads, float), lanes
 
 
 def _angle(a: float, b: float) -> float:
     return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
 
 
-def meeting(ego_path: tuple[np.ndarray, np.ndarray], other_path: tuple[np.ndarray, np.ndarray]
-            ) -> tuple[float, float, bool] | None:
+def meeting(ego_path: tuple, other_path: tuple) -> tuple[float, float, bool] | None:
     """``(ego's distance, other's distance, ahead)`` [m] to the first point of the ego's path
     that the other's comes within ``MEET`` of; ``ahead``: the other is there already, heading
     as the ego's path does. None where they never meet, or where the other follows the ego in
     its stream (it meets the ego's path at the ego, heading alike)."""
-    (pe, he), (po, ho) = ego_path, other_path
+    (pe, he), (po, ho) = ego_path[:2], other_path[:2]
     if not len(pe) or not len(po):
         return None
     d = np.linalg.norm(pe[:, None, :] - po[None, :, :], axis=2)
@@ -177,16 +178,19 @@ def _regulated(road: Any) -> bool:
     return callable(getattr(road, "enforce_road_rules", None))
 
 
-def _gives_way(road: Any, ego: Any, other: Any, their_distance: float) -> bool:
+def _gives_way(road: Any, ego_lane: Any, other: Any, other_lane: Any, distance: float,
+               their_distance: float) -> bool:
     """Whether highway-env's rules stop ``other`` for the ego in time: only a regulated road
-    (the intersection) stops anyone, only a controlled vehicle that is not an agent, when
-    ``RegulatedRoad.respect_priorities`` makes it the one to yield, and only where it can still
-    stop short of the meeting point braking at its comfortable deceleration."""
+    (the intersection) stops anyone, only a controlled vehicle that is not an agent, where
+    ``RegulatedRoad.respect_priorities`` makes it the one to yield on the lanes both will be
+    on where their paths meet (lower priority; equal, the one farther from the point), and only
+    where it can still stop short of the point braking at its comfortable deceleration."""
     if not _regulated(road) or not hasattr(other, "target_lane_index"):
         return False
     if type(other).__name__ == "MDPVehicle" or not hasattr(other, "route"):
         return False
-    if road.respect_priorities(ego, other) is not other:
+    mine, theirs = getattr(ego_lane, "priority", 0), getattr(other_lane, "priority", 0)
+    if theirs > mine or (theirs == mine and their_distance <= distance):
         return False
     brake = abs(float(getattr(other, "COMFORT_ACC_MIN", -3.0))) or 3.0
     return their_distance - BODY > float(other.speed) ** 2 / (2 * brake)
@@ -206,12 +210,15 @@ def crossings(road: Any, ego: Any, ids: dict[int, str], skip: set[int]) -> tuple
             continue
         if np.linalg.norm(np.asarray(v.position) - np.asarray(ego.position)) > 2 * PATH_RANGE:
             continue
-        met = meeting(mine, path(network, v))
+        theirs = path(network, v)
+        met = meeting(mine, theirs)
         if met is None:
             continue
+        i, j = int(round(met[0] / PATH_STEP)), int(round(met[1] / PATH_STEP))
+        yields = _gives_way(road, network.get_lane(mine[2][i]), v,
+                            network.get_lane(theirs[2][j]), met[0], met[1])
         out.append(Crossing(id=ids.get(id(v), "veh-1"), distance=met[0], their_distance=met[1],
-                            speed=round(float(v.speed), 3), gives_way=_gives_way(road, ego, v, met[1]),
-                            ahead=met[2]))
+                            speed=round(float(v.speed), 3), gives_way=yields, ahead=met[2]))
     return tuple(sorted(out, key=lambda c: (c.distance, c.their_distance, c.id)))
 
 
