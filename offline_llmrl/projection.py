@@ -162,7 +162,8 @@ JUNCTION_SECONDS = 5.0  # [s]
 def horizon_for(scene: Scene, horizon: Horizon) -> Horizon:
     """The style's horizon, looking at least ``JUNCTION_SECONDS`` ahead where crossing traffic
     meets the ego's path: at a junction's speeds a few seconds reach only the first metres."""
-    if scene.crossings and horizon.seconds < JUNCTION_SECONDS:
+    crossing = any(not c.ahead for c in scene.crossings)  # a car ahead on the route: no
+    if crossing and horizon.seconds < JUNCTION_SECONDS:
         return replace(horizon, seconds=JUNCTION_SECONDS)
     return horizon
 
