@@ -145,10 +145,6 @@ def path(network: Any, vehicle: Any, length: float = PATH_RANGE
     return np.asarray(pts, float), np.asarray(heads, float), lanes
 
 
-def _angle(a: float, b: float) -> float:
-    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
-
-
 def meeting(ego_path: tuple, other_path: tuple) -> tuple[float, float, bool] | None:
     """``(ego's distance, other's distance, ahead)`` [m] to the first point of the ego's path
     that the other's comes within ``MEET`` of; ``ahead``: the other is there already, heading

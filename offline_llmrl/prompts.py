@@ -31,6 +31,7 @@ from offline_llmrl.scene import (
     Neighbour,
     Route,
     Scene,
+    arrival_times,
     crossing_clear,
     room,
     safe_actions,
@@ -395,9 +396,7 @@ COMPACT_CROSSINGS = 2  # the compact scene names the nearest crossings that do n
 def _arrival(c: Crossing, v_ego: float) -> str:
     """When the crossing car reaches the meeting point, against the ego at its speed: within
     the lane-change headway of it is "with you"."""
-    t_them = c.their_distance / c.speed if c.speed > 0.1 else (
-        0.0 if c.their_distance < 5.0 else float("inf"))
-    t_ego = c.distance / v_ego if v_ego > 0.1 else float("inf")
+    t_ego, t_them = arrival_times(v_ego, c)
     if abs(t_them - t_ego) < DEFAULT_HEADWAYS.lane_change:
         return "reaching it about when you do"
     return "reaching it before you" if t_them < t_ego else "reaching it after you"

@@ -387,6 +387,15 @@ def lane_change_safe(ego_speed: float, target: LaneView | None,
 CROSSING_HORIZON = 6.0  # [s] a crossing farther off than this, for both, decides nothing yet
 
 
+def arrival_times(speed: float, c: Crossing) -> tuple[float, float]:
+    """``(ego, other)`` seconds to the point where ``c``'s path meets the ego's, the ego at
+    ``speed``: infinite for one (almost) stopped, 0 for a crossing car standing at the point."""
+    t_ego = c.distance / speed if speed > MIN_HEADWAY_SPEED else math.inf
+    t_them = c.their_distance / c.speed if c.speed > MIN_HEADWAY_SPEED else (
+        0.0 if c.their_distance < VEHICLE_LENGTH else math.inf)  # standing there, or not coming
+    return t_ego, t_them
+
+
 def crossing_clear(speed: float, c: Crossing, h: Headways = DEFAULT_HEADWAYS) -> bool:
     """Whether the ego, driving on at ``speed``, passes the point where ``c``'s path meets its
     own at least ``h.lane_change`` seconds apart from ``c`` (joining or crossing a stream is a
@@ -396,9 +405,7 @@ def crossing_clear(speed: float, c: Crossing, h: Headways = DEFAULT_HEADWAYS) ->
         return True
     if c.ahead:  # a car ahead on the route beyond the ego's road: the headway rule
         return keep_speed_safe(speed, Neighbour(c.id, c.distance, c.speed), h)
-    t_ego = c.distance / speed if speed > MIN_HEADWAY_SPEED else math.inf
-    t_them = c.their_distance / c.speed if c.speed > MIN_HEADWAY_SPEED else (
-        0.0 if c.their_distance < VEHICLE_LENGTH else math.inf)  # standing there, or not coming
+    t_ego, t_them = arrival_times(speed, c)
     if min(t_ego, t_them) > CROSSING_HORIZON:
         return True
     return abs(t_ego - t_them) >= h.lane_change
