@@ -313,9 +313,13 @@ def success(uenv: Any) -> bool | None:
     crashing (the straight highway, two-way traffic): the merge passed (the ego on the road
     after the ramp's end), the roundabout left by an exit, the intersection crossed (highway-
     env's own ``has_arrived``), the exit taken (its own ``_is_success``). A crash is no success.
+    None also on a simulator without highway-env's road graph (EnvPool's ports).
     """
+    road = getattr(uenv, "road", None)
+    if road is None:
+        return None
     ego = uenv.vehicle
-    network = uenv.road.network
+    network = road.network
     arrived = getattr(uenv, "has_arrived", None)
     if callable(arrived):
         return bool(arrived(ego)) and not ego.crashed

@@ -11,6 +11,7 @@ import pytest
 
 from offline_llmrl.actions import env_action_index
 from offline_llmrl.env import make_raw_env
+from offline_llmrl.fastsim import envpool_available, make_envpool_env
 from offline_llmrl.junction import MEET, MEET_ACROSS, PATH_STEP, Crossing, success
 from offline_llmrl.projection import project, rank_projections
 from offline_llmrl.prompts import describe, describe_compact, describe_lookahead
@@ -300,3 +301,15 @@ def test_the_evaluation_reports_a_scenarios_success_and_the_highway_none():
     res = evaluate_policy(lambda obs: 1, highway, episodes=1, seed=10_000)
     highway.close()
     assert "success_rate" not in res and "success" not in res["per_episode"][0]
+
+
+@pytest.mark.skipif(not envpool_available(), reason="envpool is not installed")
+def test_an_evaluation_on_envpool_has_no_scenario_success():
+    """EnvPool's ports have no road graph to judge a scenario by: no success, and no error."""
+    from offline_llmrl.evaluation import evaluate_policy
+
+    env = make_envpool_env("highway-fast-v0", {"duration": 3})
+    assert success(env.unwrapped) is None
+    res = evaluate_policy(lambda obs: 1, env, episodes=1, seed=10_000)
+    env.close()
+    assert res["episodes"] == 1 and "success_rate" not in res

@@ -48,6 +48,8 @@ def finetune(
     threads: int = typer.Option(2, help="CPU threads"),
     verify: int = typer.Option(4, help="held-out states to compare llama.cpp with PEFT on"),
     eval_states: int = typer.Option(None, help="held-out states to probe (default: all)"),
+    cap: int = typer.Option(None, help="decide: at most this many training examples per style "
+                                       "and target action (default: no cap)"),
     report: Path = typer.Option(None, help="write the report as JSON here"),
     hf_out: Path = typer.Option(None, help="also write the base with the adapter folded in "
                                            "as a Hugging Face folder (transformers backend)"),
@@ -69,6 +71,8 @@ def finetune(
         raise typer.BadParameter("need at least 10 episodes", param_hint="--episodes")
     options = {k: v for k, v in (("model", teacher_model), ("base_url", teacher_base_url))
                if v is not None}
+    if cap is not None and cap < 1:
+        raise typer.BadParameter("keep at least one example per target", param_hint="--cap")
     if states < 2:
         raise typer.BadParameter("need at least 2 states", param_hint="--states")
     base = model or default_model_path()
@@ -90,7 +94,7 @@ def finetune(
                       seed=seed, holdout=holdout, settings=settings, verify=verify,
                       eval_states=eval_states, report_path=report, log=typer.echo,
                       teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
-                      hf_out=hf_out)
+                      hf_out=hf_out, cap=cap)
     except FinetuneError as e:
         raise typer.BadParameter(str(e)) from None
     if as_json:

@@ -153,9 +153,12 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
 
 
 def build_examples(scenes: list[Scene], variants: list[str], format_chat: Any,
-                   seed: int = 0, teachers: dict[str, Any] | None = None) -> list[Example]:
+                   seed: int = 0, teachers: dict[str, Any] | None = None,
+                   cap: int | None = None) -> list[Example]:
     """One example per state and variant, the teacher's best action as the target; answers the
-    teacher marks invalid (a failed or unreadable call) are left out."""
+    teacher marks invalid (a failed or unreadable call) are left out. ``cap``: at most this many
+    examples of one variant and target (a seeded draw keeps which), so that a large state sample
+    adds the rare targets (lane changes) without as many steps on the common ones."""
     rng = random.Random(seed)
     templates = {v: PromptTemplate.load(v) for v in variants}
     teachers = teachers or make_teachers(variants)
@@ -175,4 +178,18 @@ def build_examples(scenes: list[Scene], variants: list[str], format_chat: Any,
                 continue
             seen.add((context, best))
             out.append(Example(context=context, answer=best + '"}', variant=v, action=best))
-    return out
+    return out if cap is None else cap_examples(out, cap, seed)
+
+
+def cap_examples(examples: list[Example], cap: int, seed: int = 0) -> list[Example]:
+    """At most ``cap`` examples per (variant, target), drawn with ``seed``; order kept."""
+    if cap < 1:
+        raise FinetuneError(f"cap {cap}: keep at least one example per target (--cap 1 or more)")
+    by_key: dict[tuple[str, str], list[int]] = {}
+    for i, ex in enumerate(examples):
+        by_key.setdefault((ex.variant, ex.action), []).append(i)
+    rng = random.Random(seed)
+    keep = set()
+    for idx in by_key.values():
+        keep.update(idx if len(idx) <= cap else rng.sample(idx, cap))
+    return [ex for i, ex in enumerate(examples) if i in keep]

@@ -39,9 +39,10 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
              eval_states: int | None = None, progress: bool = True, report_path: Path | None = None,
              log: Any = print, teacher: str = "rules", teacher_prompt: str | None = None,
              teacher_options: dict[str, Any] | None = None,
-             hf_out: Path | None = None) -> dict[str, Any]:
+             hf_out: Path | None = None, cap: int | None = None) -> dict[str, Any]:
     """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
-    measure against the same teacher; returns a report."""
+    measure against the same teacher; returns a report. ``cap``: at most this many examples
+    per style and target."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     settings = settings or TrainSettings(seed=seed)
@@ -54,7 +55,7 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
     train_scenes, held = split_states(scenes, holdout, seed)
     log(f"states: {len(train_scenes)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
     renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
-    examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers)
+    examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers, cap)
     if not examples:
         raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
     del renderer
@@ -64,6 +65,7 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         "teacher": {v: t.model_id for v, t in teachers.items()},
         "styles": {v: teacher_style(v) for v in variants},
         "states": states, "train_states": len(train_scenes), "held_out_states": len(held),
+        "cap": cap,
         "examples": len(examples), "targets": {f"{v}:{a}": c for (v, a), c in sorted(targets.items())},
         "settings": asdict(settings), "train": {k: v for k, v in asdict(result).items()
                                                  if k != "losses"},

@@ -1,0 +1,37 @@
+"""The fine-tune's example cap: the rare targets are all kept, the common ones cut to the cap."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import pytest
+
+from offline_llmrl.finetune.data import Example, FinetuneError, cap_examples
+
+
+def _examples() -> list[Example]:
+    out = []
+    for variant, counts in (("student-default", {"IDLE": 40, "SLOWER": 12, "LANE_LEFT": 3}),
+                            ("student-aggressive", {"FASTER": 25, "LANE_RIGHT": 2})):
+        for action, n in counts.items():
+            out += [Example(f"{variant}/{action}/{i}", action + '"}', variant, action)
+                    for i in range(n)]
+    return out
+
+
+def test_the_cap_cuts_each_style_and_target_on_its_own_and_keeps_the_rare_ones():
+    capped = cap_examples(_examples(), 10, seed=1)
+    counts = Counter((e.variant, e.action) for e in capped)
+    assert counts == {("student-default", "IDLE"): 10, ("student-default", "SLOWER"): 10,
+                      ("student-default", "LANE_LEFT"): 3, ("student-aggressive", "FASTER"): 10,
+                      ("student-aggressive", "LANE_RIGHT"): 2}
+    # a seeded draw, in the original order
+    assert capped == cap_examples(_examples(), 10, seed=1)
+    assert cap_examples(_examples(), 10, seed=2) != capped
+    order = [e.context for e in _examples()]
+    assert [e.context for e in capped] == sorted((e.context for e in capped), key=order.index)
+
+
+def test_a_cap_under_one_is_refused():
+    with pytest.raises(FinetuneError, match="at least one"):
+        cap_examples(_examples(), 0)
