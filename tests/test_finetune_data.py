@@ -35,3 +35,18 @@ def test_the_cap_cuts_each_style_and_target_on_its_own_and_keeps_the_rare_ones()
 def test_a_cap_under_one_is_refused():
     with pytest.raises(FinetuneError, match="at least one"):
         cap_examples(_examples(), 0)
+
+
+def test_bf16_autocast_only_where_the_cpu_multiplies_bf16(tmp_path):
+    """bfloat16 autocast is many times slower on a CPU without AMX or AVX512-BF16 (a scalar
+    kernel on one thread), so the default turns it on only where the flags show one."""
+    from offline_llmrl.finetune.lora import TrainSettings, cpu_has_bf16
+
+    for flags, has in (("fpu sse2 avx2 fma", False), ("avx2 avx512f avx512_bf16", True),
+                       ("avx2 amx_tile amx_bf16", True)):
+        info = tmp_path / "cpuinfo"
+        info.write_text(f"processor\t: 0\nmodel name\t: x\nflags\t\t: {flags}\n\nprocessor\t: 1\n")
+        assert cpu_has_bf16(str(info)) is has
+    assert cpu_has_bf16(str(tmp_path / "missing")) is False
+    assert TrainSettings(bf16=False).bf16 is False and TrainSettings(bf16=True).bf16 is True
+    assert TrainSettings().bf16 is cpu_has_bf16()

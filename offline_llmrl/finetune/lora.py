@@ -44,7 +44,25 @@ class TrainSettings:
     max_steps: int | None = None
     seed: int = 0
     threads: int = 2
-    bf16: bool = True  # autocast matmuls to bfloat16: several times faster where the CPU has AMX
+    # autocast matmuls to bfloat16: several times faster where the CPU has AMX or AVX512-BF16,
+    # and many times slower where it has neither (torch falls back to a scalar kernel on one
+    # thread: minutes a step on an AVX2-only CPU). None: on where the CPU has them.
+    bf16: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.bf16 is None:
+            self.bf16 = cpu_has_bf16()
+
+
+def cpu_has_bf16(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    """Whether the CPU multiplies bfloat16 in hardware (AMX or AVX512-BF16), from its flags."""
+    try:
+        text = Path(cpuinfo).read_text()
+    except OSError:
+        return False
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines()
+                  if line.startswith("flags")), [])
+    return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
 @dataclass
