@@ -17,7 +17,7 @@ defaults:
   timesteps: 2000
   algo: dqn
   checkpoint_every: 0
-  reward: {name: combined}
+  reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
   llm: {backend: llama, prompt: student-default, student: fresh}
 hyperparams: {}
 cells:

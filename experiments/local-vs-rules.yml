@@ -16,7 +16,7 @@ defaults:
   env_id: highway-fast-v0
   timesteps: 1500
   algo: dqn
-  reward: {name: combined}
+  reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
   llm: {prompt: student-default}
   checkpoint_every: 0
 hyperparams: {}

@@ -25,6 +25,8 @@ defaults:
   checkpoint_every: 0
   save_replay_buffer: false
 hyperparams: {}
+# The weights a cell leaves out come from configs/rewards.yml (c = 3 since these screens); the
+# cells pin c = 1, the weights they were run with.
 cells:
   - name: dqn-env
     label: "DQN, env reward"
@@ -36,28 +38,28 @@ cells:
     reward: {name: env}
     llm: {backend: none}
   - name: dqn-llm
-    label: "DQN, combined, bundled model (today's default: rules-taught adapter)"
-    reward: {name: combined}
+    label: "DQN, combined, bundled model (the default before these screens: the rules-taught adapter, c=1)"
+    reward: {name: combined, weights: {c: 1.0}}
     llm: {backend: llama, prompt: student-default}
   - name: dqn-llm-lookahead
     label: "DQN, combined, bundled model with the look-ahead-taught adapter and prompt"
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}
     llm:
       backend: llama
       prompt: student-lookahead-default
       options: {adapter: models/adapters/highway-135m-lookahead.gguf}
   - name: dqn-lookahead
     label: "DQN, combined, the look-ahead backend itself (no model: the teacher's ceiling)"
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}
     llm: {backend: lookahead}
   - name: ppo-llm
     label: "PPO, combined, bundled model (default adapter)"
     algo: ppo
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}
     llm: {backend: llama, prompt: student-default}
   - name: dqn-llm-b4
     label: "DQN, combined, bundled model, collision weight b=4"
-    reward: {name: combined, weights: {b: 4.0}}
+    reward: {name: combined, weights: {b: 4.0, c: 1.0}}
     llm: {backend: llama, prompt: student-default}
   - name: dqn-llm-c3
     label: "DQN, combined, bundled model, LLM weight c=3"

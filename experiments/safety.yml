@@ -27,15 +27,15 @@ cells:
     llm: {backend: none}
   - name: combined-rules
     label: "combined, rules (a=b=c=1, the paper's weights)"
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
     llm: {backend: rules}
   - name: combined-lookahead
     label: "combined, look-ahead (a=b=c=1)"
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
     llm: {backend: lookahead}
   - name: llama-lookahead
     label: "combined, bundled model re-taught by the look-ahead (amortized, a=b=c=1)"
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
     llm:
       backend: llama
       prompt: student-lookahead-default
@@ -43,7 +43,7 @@ cells:
   # screening cells: the weights one at a time, on the first seed only
   - name: combined-lookahead-b4
     label: "combined, look-ahead, collision weight b=4 (screen, 1 seed)"
-    reward: {name: combined, weights: {b: 4.0}}
+    reward: {name: combined, weights: {b: 4.0, c: 1.0}}
     llm: {backend: lookahead}
     max_seeds: 1
   - name: combined-lookahead-c3

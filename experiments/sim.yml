@@ -36,12 +36,12 @@ cells:
   - name: llm-highway-env
     label: "DQN, combined reward (bundled model), trained on highway-env"
     sim: highway-env
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
     llm: {backend: llama, prompt: student-default}
   - name: llm-envpool
     label: "DQN, combined reward (bundled model), trained on EnvPool"
     sim: envpool
-    reward: {name: combined}
+    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
     llm: {backend: llama, prompt: student-default}
 tables:
   - title: "Training sim against evaluation on highway-env"

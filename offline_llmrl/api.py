@@ -89,7 +89,7 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         reward: ``combined``, ``absolute``, ``next-best``, ``env`` (paid per step) or ``proxy``
             (an episode verdict).
         prompt: a prompt variant's name or folder; ``None`` gives ``train``'s default
-            (``student-default`` for the bundled llama model with its adapter, else
+            (``student-lookahead-default`` for the bundled llama model with its adapter, else
             ``default``).
         llm_budget: the share of steps that may ask the model; ``None`` gives ``train``'s
             default (0.05 for a model backend, with the reward student answering the rest;
@@ -99,7 +99,8 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         sim: what simulates: ``"highway-env"`` or ``"envpool"`` (EnvPool's C++ port, the
             scene read from its observation); ``None`` gives ``train``'s default.
         env_config: highway-env config overrides, such as ``{"lanes_count": 4}``.
-        weights: the combined reward's weights (``a``, ``b``, ``c``, ``v_min``, ``v_max``).
+        weights: the combined reward's weights (``a``, ``b``, ``c``, ``v_min``, ``v_max``);
+            those left out come from ``configs/rewards.yml`` (c = 3) and the env.
         objective: the proxy reward's objective (a ``prompts/proxy/`` name or a folder).
         settings: any other ``TrainConfig`` setting in its nested layout, such as
             ``{"llm": {"cache": False}, "reward": {"credit": "spread"}}``.

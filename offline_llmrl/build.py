@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from offline_llmrl.backends import LLM_BACKENDS, Backend, backend_from_name
 from offline_llmrl.cache import CachedBackend, DecisionCache
-from offline_llmrl.config import FRESH, TrainConfig
+from offline_llmrl.config import FRESH, TrainConfig, llm_options
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.fastsim import EnvPoolBatch
 from offline_llmrl.paths import cache_path
@@ -36,7 +36,8 @@ from offline_llmrl.rewards.student import RewardStudent, n_features, shipped_stu
 def build_backend(cfg: TrainConfig) -> Backend | None:
     """The per-step decision backend of a run (under the decision cache where it pays)."""
     llm = cfg.llm
-    backend = backend_from_name(llm.backend, style=cfg.template.style, **llm.options)
+    backend = backend_from_name(llm.backend, style=cfg.template.style,
+                                **llm_options(llm.backend, llm.prompt, llm.options))
     if backend is not None and llm.cache and llm.backend in LLM_BACKENDS:
         backend = CachedBackend(backend, DecisionCache(cache_path()))
     return backend

@@ -19,7 +19,14 @@ from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.fastsim import DEFAULT_SIM, check_sim
 from offline_llmrl.hyperparams import check_frequencies, check_hyperparams
-from offline_llmrl.models import default_adapter_path, default_model_path
+from offline_llmrl.models import (
+    ADAPTER_FILE,
+    DEFAULT_PROMPT,
+    RULES_ADAPTER_FILE,
+    adapter_file_for,
+    default_adapter_path,
+    default_model_path,
+)
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
 from offline_llmrl.rewards.amortized import COLD, DEFAULT_BUDGET, check_audit_share
@@ -80,17 +87,34 @@ class LLMConfig:
         return DEFAULT_BUDGET if self.backend in LLM_BACKENDS else 1.0
 
 
+def _bundled(model: str | Path | None) -> bool:
+    return model is None or Path(model).resolve() == default_model_path().resolve()
+
+
 def default_prompt(prompt: str | None, backend: str, model: str | Path | None = None,
                    adapter: str | None = None) -> str:
-    """The prompt when none is given: the ``student-*`` prompts where the shipped adapter is
-    applied (it learned them), else ``default``."""
+    """The prompt when none is given: the one the shipped adapter learned where it is applied
+    (``student-lookahead-default``; ``student-default`` for the rules-taught adapter), else
+    ``default``."""
     if prompt is not None:
         return prompt
     if backend == "llama" and adapter != "none":
-        bundled = model is None or Path(model).resolve() == default_model_path().resolve()
-        if (adapter is not None or bundled) and default_adapter_path() is not None:
-            return "student-default"
+        if (adapter is not None or _bundled(model)) and default_adapter_path() is not None:
+            if adapter is not None and Path(adapter).name == RULES_ADAPTER_FILE:
+                return "student-default"
+            return DEFAULT_PROMPT
     return "default"
+
+
+def llm_options(backend: str, prompt: str | None, options: dict[str, Any]) -> dict[str, Any]:
+    """The options a backend is built from: the bundled model with no adapter named gets the
+    shipped adapter that learned ``prompt`` (``models.adapter_file_for``), so a run on a
+    ``student-<style>`` prompt keeps the rules-taught adapter it was taught on."""
+    if backend != "llama" or options.get("adapter") is not None or not _bundled(options.get("model")):
+        return options
+    file = adapter_file_for(prompt)
+    shipped = default_adapter_path(file) if file != ADAPTER_FILE else None
+    return {**options, "adapter": str(shipped)} if shipped is not None else options
 
 
 # the flat keys of config.yml before the sections: key -> (section, key in the section)

@@ -135,7 +135,9 @@ def check_gguf(path: Path) -> None:
                          f"{FETCH_HINT} to restore the bundled one")
 
 
-ADAPTER_FILE = "highway-135m.gguf"  # the driving decision (student-* prompts)
+ADAPTER_FILE = "highway-135m-lookahead.gguf"  # the driving decision, taught by the look-ahead
+RULES_ADAPTER_FILE = "highway-135m.gguf"  # the same, taught by the rules driver (student-<style>)
+DEFAULT_PROMPT = "student-lookahead-default"  # what the default adapter learned to read
 JUDGE_ADAPTER_FILE = "highway-135m-judge.gguf"  # the episode verdict (proxy/student-* prompts)
 
 
@@ -150,10 +152,23 @@ def default_adapter_path(file: str = ADAPTER_FILE) -> Path | None:
     return path if path.exists() else None
 
 
+def adapter_file_for(prompt: str | None) -> str:
+    """The shipped decision adapter that learned ``prompt``: the rules-taught one for the
+    ``student-<style>`` prompts, the look-ahead-taught default for ``student-lookahead-<style>``
+    and every other prompt."""
+    name = Path(str(prompt)).name if prompt else ""
+    if name.startswith("student-") and not name.startswith("student-lookahead-"):
+        return RULES_ADAPTER_FILE
+    return ADAPTER_FILE
+
+
 def default_judge_adapter_path() -> Path | None:
     """The shipped adapter that taught the bundled model to judge episodes, if there is one."""
     return default_adapter_path(JUDGE_ADAPTER_FILE)
 
 
 def shipped_adapters() -> list[Path]:
-    return [p for p in (default_adapter_path(), default_judge_adapter_path()) if p is not None]
+    """The decision adapters (the look-ahead-taught default, the rules-taught one) and the
+    judge's, those this installation has."""
+    return [p for p in (default_adapter_path(), default_adapter_path(RULES_ADAPTER_FILE),
+                        default_judge_adapter_path()) if p is not None]

@@ -1,6 +1,6 @@
 """Fit the reward student shipped for the bundled model under one prompt, on its own labels.
 
-    python scripts/fit_student.py --prompt student-default --states 3000
+    python scripts/fit_student.py --prompt student-lookahead-default --states 3000
 
 The bundled model is fixed, so its reward student can be fit once and shipped: an amortized run
 then pays a faithful reward from its first step instead of an untrained student's guess. This
@@ -27,6 +27,7 @@ from offline_llmrl.actions import ACTION_INDEX, ACTIONS  # noqa: E402
 from offline_llmrl.backends import backend_from_name  # noqa: E402
 from offline_llmrl.backends.rules import RulesBackend  # noqa: E402
 from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
+from offline_llmrl.config import llm_options  # noqa: E402
 from offline_llmrl.env import make_raw_env  # noqa: E402
 from offline_llmrl.paths import cache_path  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
@@ -74,7 +75,7 @@ def episodes(n_states: int, seed: int, env_id: str, template: PromptTemplate):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--prompt", default="student-default")
+    ap.add_argument("--prompt", default="student-lookahead-default")
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--env", default="highway-fast-v0")
@@ -84,13 +85,8 @@ def main() -> None:
                     / "models" / "students")
     args = ap.parse_args()
     template = PromptTemplate.load(args.prompt)
-    options = {"n_threads": args.threads}
-    if template.scene_format == "lookahead":
-        from offline_llmrl.models import default_adapter_path
-
-        adapter = default_adapter_path("highway-135m-lookahead.gguf")
-        if adapter is not None:
-            options["adapter"] = str(adapter)
+    # the shipped adapter that learned the prompt, as a training run picks it
+    options = llm_options("llama", template.name, {"n_threads": args.threads})
     backend = CachedBackend(backend_from_name("llama", style=template.style, **options),
                             DecisionCache(cache_path()))
     identity = student_identity(backend, template, "one")

@@ -96,22 +96,25 @@ def test_a_model_file_is_named_by_its_content(tmp_path):
     assert models.file_digest(folder) != one
 
 
-def test_the_bundled_model_finds_its_shipped_student():
-    """The bundled model (by its content: the sha256 its wheel is checked by) with the
-    adapter merged, under the student-default prompt: the pre-fit student in models/students/
-    is found and loads."""
+@pytest.mark.parametrize("adapter_file,prompt", [
+    (models.ADAPTER_FILE, models.DEFAULT_PROMPT), (models.RULES_ADAPTER_FILE, "student-default")])
+def test_the_bundled_model_finds_its_shipped_student(adapter_file, prompt):
+    """The bundled model (by its content: the sha256 its wheel is checked by) with each shipped
+    decision adapter merged, under the prompt that adapter learned (the one a run picks it for):
+    the pre-fit student in models/students/ is found and loads."""
     from offline_llmrl.backends.llama import model_identity
 
-    path, adapter = models.default_model_path(), models.default_adapter_path()
+    path, adapter = models.default_model_path(), models.default_adapter_path(adapter_file)
     if adapter is None:
         pytest.skip("no shipped adapter")
+    assert models.adapter_file_for(prompt) == adapter_file
     if path.exists():
         assert models.file_digest(path) == models.SMOLLM2.sha256
         model_id = model_identity(path, adapter, merged=True)
     else:  # not fetched: the content is the one its wheel is checked by
         model_id = (f"{models.SMOLLM2.file}:{models.SMOLLM2.sha256[:12]}+{adapter.name}:"
                     f"{models.sha256_file(adapter)[:12]}+merged")
-    ident = student_identity(_Backend(model_id), PromptTemplate.load("student-default"), "one")
+    ident = student_identity(_Backend(model_id), PromptTemplate.load(prompt), "one")
     found = shipped_student(ident)
     assert found is not None and found.name == shipped_name(ident), ident
     assert RewardStudent.load(found, ident).labels > 1000

@@ -27,7 +27,12 @@ from offline_llmrl.finetune.data import (  # noqa: E402
 )
 from offline_llmrl.finetune.export import export_adapter, export_hf  # noqa: E402
 from offline_llmrl.finetune.lora import TrainSettings, load_hf, train_lora  # noqa: E402
-from offline_llmrl.models import default_adapter_path, default_model_path  # noqa: E402
+from offline_llmrl.models import (  # noqa: E402
+    ADAPTER_FILE,
+    RULES_ADAPTER_FILE,
+    default_adapter_path,
+    default_model_path,
+)
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 
@@ -91,10 +96,10 @@ def test_tiny_finetune_exports_an_adapter_llama_applies(tmp_path):
 
 
 def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
-    adapter = default_adapter_path()
+    """The rules-taught adapter, on the student-<style> prompts it learned."""
+    adapter = default_adapter_path(RULES_ADAPTER_FILE)
     if adapter is None or not default_model_path().exists():
         pytest.skip("no shipped adapter or bundled model")
-    assert LlamaBackend(default_model_path()).adapter_path == adapter
     scenes = sample_states(30, seed=HOLDOUT_SEED)
     res = agreement(scenes, list(SHIPPED_FLOOR), default_model_path(), adapter)
     for variant, floor in SHIPPED_FLOOR.items():
@@ -109,7 +114,7 @@ def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
 
 # the look-ahead adapter on the same 30 states, against the look-ahead teacher of each style:
 # measured 0.90, 0.93, 0.97; the floors sit a little below
-LOOKAHEAD_ADAPTER = Path(__file__).parents[1] / "models" / "adapters" / "highway-135m-lookahead.gguf"
+LOOKAHEAD_ADAPTER = Path(__file__).parents[1] / "models" / "adapters" / ADAPTER_FILE
 LOOKAHEAD_FLOOR = {"student-lookahead-default": 0.8, "student-lookahead-conservative": 0.85,
                    "student-lookahead-aggressive": 0.85}
 
@@ -117,6 +122,8 @@ LOOKAHEAD_FLOOR = {"student-lookahead-default": 0.8, "student-lookahead-conserva
 def test_lookahead_adapter_agrees_with_the_lookahead_teacher():
     if not LOOKAHEAD_ADAPTER.exists() or not default_model_path().exists():
         pytest.skip("no look-ahead adapter or bundled model")
+    # the default: a bundled-model backend with no adapter named loads it
+    assert LlamaBackend(default_model_path(), merged=False).adapter_path == LOOKAHEAD_ADAPTER
     variants = list(LOOKAHEAD_FLOOR)
     res = agreement(sample_states(30, seed=HOLDOUT_SEED), variants, default_model_path(),
                    LOOKAHEAD_ADAPTER, teachers=make_teachers(variants, "lookahead"))

@@ -14,6 +14,7 @@ from offline_llmrl.finetune.check import last_logits_llama  # noqa: E402
 from offline_llmrl.finetune.data import HOLDOUT_SEED, prefill_for  # noqa: E402
 from offline_llmrl.merge import MERGED_KEY, merge_lora, merged_path  # noqa: E402
 from offline_llmrl.models import (  # noqa: E402
+    DEFAULT_PROMPT,
     ModelError,
     default_adapter_path,
     default_model_path,
@@ -66,7 +67,7 @@ def test_backend_loads_the_merged_file_and_answers_as_the_adapter_at_load(merged
     slow = LlamaBackend(link, merged=False)
     assert slow.merged_path is None and slow.adapter_path == fast.adapter_path
     plain = LlamaBackend(link, adapter="none")
-    template = PromptTemplate.load("student-default")
+    template = PromptTemplate.load(DEFAULT_PROMPT)
     gaps, moved, same = [], [], 0
     scenes = sample_states(12, seed=HOLDOUT_SEED)
     for scene in scenes:

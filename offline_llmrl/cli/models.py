@@ -19,7 +19,7 @@ def models_fetch(dest: Path = typer.Option(None, help="folder (default: models/)
 
     path = fetch(dest)
     typer.echo(str(path))
-    for shipped in shipped_adapters() if merge else []:  # the decision and the judge adapter
+    for shipped in shipped_adapters() if merge else []:  # the decision adapters and the judge
         from offline_llmrl.merge import find_merged, merge_lora
 
         typer.echo(str(find_merged(path, shipped) or merge_lora(path, shipped)))

@@ -34,7 +34,7 @@ from offline_llmrl.cli.options import (
     read_yaml,
     scene_at,
 )
-from offline_llmrl.config import default_prompt
+from offline_llmrl.config import default_prompt, llm_options
 
 
 @app.command()
@@ -96,10 +96,10 @@ def ask(
         raise CliError("`ask` needs a backend that decides; choose one of rules, llama, openai")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
     snap = scene_at(env, seed, steps, read_yaml(config))
-    b = backend_from_name(backend, style=template.style,
-                     **backend_options(model, threads, n_ctx, adapter, base_url, on_llm_error,
-                                       n_batch, reasoning_tokens, gpu_layers=gpu_layers,
-                                       device=device))
+    b = backend_from_name(backend, style=template.style, **llm_options(
+        backend, template.name, backend_options(model, threads, n_ctx, adapter, base_url,
+                                                on_llm_error, n_batch, reasoning_tokens,
+                                                gpu_layers=gpu_layers, device=device)))
     if not no_cache and backend in LLM_BACKENDS:
         b = CachedBackend(b, DecisionCache(cache_path()))
     d = b.decide(template.render(snap, None, check_mode(mode)))
@@ -142,9 +142,13 @@ def train(
     base_url: str = BaseUrlOpt,
     threads: int = ThreadsOpt,
     n_ctx: int = NCtxOpt,
-    weight_a: float = typer.Option(None, "--a", help="combined reward: speed weight (1)"),
-    weight_b: float = typer.Option(None, "--b", help="combined reward: collision weight (1)"),
-    weight_c: float = typer.Option(None, "--c", help="combined reward: LLM weight (1)"),
+    weight_a: float = typer.Option(None, "--a", help="combined reward: speed weight "
+                                                     "(default: configs/rewards.yml, 1)"),
+    weight_b: float = typer.Option(None, "--b", help="combined reward: collision weight "
+                                                     "(default: configs/rewards.yml, 1)"),
+    weight_c: float = typer.Option(None, "--c", help="combined reward: LLM weight "
+                                                     "(default: configs/rewards.yml, 3; the "
+                                                     "paper's: 1)"),
     hyperparams: Path = typer.Option(None, help="YAML of SB3 hyperparameter overrides"),
     no_cache: bool = NoCacheOpt,
     no_overlap: bool = typer.Option(False, "--no-overlap", help="no LLM call in a worker thread"),
@@ -297,9 +301,9 @@ def probe(
     positive(states, "--states")
     non_negative(seed, "--seed")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
-    b = backend_from_name(backend, style=template.style,
-                     **backend_options(model, threads, None, adapter, base_url,
-                                       gpu_layers=gpu_layers, device=device))
+    b = backend_from_name(backend, style=template.style, **llm_options(
+        backend, template.name, backend_options(model, threads, None, adapter, base_url,
+                                                gpu_layers=gpu_layers, device=device)))
     res = run_probe(b, sample_states(states, seed), template)
     if as_json:
         typer.echo(json.dumps(res))

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from offline_llmrl.backends.llama import default_threads, resolve_model
-from offline_llmrl.config import default_prompt
+from offline_llmrl.config import default_prompt, llm_options
 from offline_llmrl.experiments.grid import ExperimentError, Grid
 
 SERVER_LOG = "llm-server.log"
@@ -40,7 +40,11 @@ def server_model(grid: Grid) -> tuple[Path, Path | None, int | None]:
                               "pass --backend llama, or leave --llm-server out")
     found = {}
     for c in cells:
-        opts = c.config["llm"].get("options", {})
+        llm = c.config["llm"]
+        opts = llm.get("options", {})
+        prompt = llm.get("prompt") or default_prompt(None, "llama", opts.get("model"),
+                                                     opts.get("adapter"))
+        opts = llm_options("llama", prompt, opts)
         found[c.name] = (*resolve_model(opts.get("model"), opts.get("adapter")),
                          opts.get("n_threads"))
     first = next(iter(found.values()))

@@ -21,7 +21,7 @@ from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError, reward_spec
 from offline_llmrl.rewards.amortized import AmortizedLabeller, Label
 from offline_llmrl.rewards.episode import EpisodeStats
-from offline_llmrl.rewards.step import CombinedWeights, step_reward
+from offline_llmrl.rewards.step import CombinedWeights, default_weights, step_reward
 from offline_llmrl.scene import Scene, is_lane_change
 
 
@@ -263,10 +263,12 @@ class LLMRewardWrapper(gym.Wrapper):
 
 
 def combined_weights(env: gym.Env, weights: dict[str, float] | None = None) -> CombinedWeights:
-    """The combined reward's weights; the speed range defaults to the env's reward_speed_range."""
+    """The combined reward's weights: ``weights`` over the shipped defaults
+    (``configs/rewards.yml``); the speed range defaults to the env's reward_speed_range."""
     lo, hi = env.unwrapped.config.get("reward_speed_range", [20, 30])
     try:
-        return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi), **(weights or {})})
+        return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi), **default_weights(),
+                                  **(weights or {})})
     except TypeError:
         known = ", ".join(CombinedWeights.__dataclass_fields__)
         raise RewardError(f"unknown combined-reward weight in {sorted(weights or {})}; "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,13 +30,41 @@ def sigmoid(x: float) -> float:
 
 @dataclass(frozen=True)
 class CombinedWeights:
-    """``sigmoid(a*(v-vmin)/(vmax-vmin) - b*collision + c*llm_reward)``; equal weights."""
+    """``sigmoid(a*(v-vmin)/(vmax-vmin) - b*collision + c*llm_reward)``.
+
+    The class's own values are the paper's equal weights; a training run takes its defaults from
+    the shipped ``configs/rewards.yml`` (``default_weights``) instead.
+    """
 
     a: float = 1.0
     b: float = 1.0
     c: float = 1.0
     v_min: float = 20.0
     v_max: float = 30.0
+
+
+WEIGHT_KEYS = ("a", "b", "c")  # the weights configs/rewards.yml sets (the speed range is the env's)
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_weights() -> tuple[tuple[str, float], ...]:
+    import yaml
+
+    from offline_llmrl.paths import data_dir
+
+    table = yaml.safe_load((data_dir("configs") / "rewards.yml").read_text()) or {}
+    combined_table = table.get("combined") or {}
+    unknown = sorted(set(combined_table) - set(WEIGHT_KEYS))
+    if unknown:
+        raise ValueError(f"configs/rewards.yml: unknown combined weight {unknown[0]!r}; "
+                         f"use {', '.join(WEIGHT_KEYS)}")
+    return tuple((k, float(combined_table.get(k, getattr(CombinedWeights, k))))
+                 for k in WEIGHT_KEYS)
+
+
+def default_weights() -> dict[str, float]:
+    """The combined reward's a, b and c when a run names none: ``configs/rewards.yml``."""
+    return dict(_shipped_weights())
 
 
 def combined(speed: float, collision: bool, llm_reward: float,

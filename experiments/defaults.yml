@@ -1,0 +1,52 @@
+# The defaults of `train --backend llama --reward combined` against the env reward, 10 seeds:
+# the look-ahead-taught adapter of the bundled model, its prompt and pre-fit reward student, and
+# the combined reward's weights from configs/rewards.yml (c = 3), as a plain `train` run takes
+# them. Every cell trains 20k steps on EnvPool's port of highway-fast-v0 and is evaluated on
+# highway-env's own env, 50 held-out episodes a run.
+#   offline-llmrl experiment defaults --jobs 2 --no-video
+# The cells name their backends: do not pass --backend to this grid.
+name: defaults
+title: "The default LLM-shaped agent against the env reward (10 seeds, trained on EnvPool)"
+description: >
+  DQN and PPO on the env reward against DQN and PPO on the combined reward from the bundled
+  model with its shipped defaults: the look-ahead-taught adapter and its prompt
+  (student-lookahead-default), the reward student fitted for them, and the weights of
+  configs/rewards.yml. Trained on EnvPool, evaluated on highway-env's highway-fast-v0 with
+  fixed held-out seeds.
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+episodes: 50         # evaluation episodes per run
+eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
+reference: dqn-env
+defaults:
+  env_id: highway-fast-v0
+  timesteps: 20000
+  algo: dqn
+  sim: envpool
+  eval_sim: highway-env
+  checkpoint_every: 0
+  save_replay_buffer: false
+hyperparams: {}
+cells:
+  - name: dqn-env
+    label: "DQN, env reward"
+    reward: {name: env}
+    llm: {backend: none}
+  - name: ppo-env
+    label: "PPO, env reward"
+    algo: ppo
+    reward: {name: env}
+    llm: {backend: none}
+  - name: dqn-llm
+    label: "DQN, combined reward, bundled model (the defaults)"
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-default}
+  - name: ppo-llm
+    label: "PPO, combined reward, bundled model (the defaults)"
+    algo: ppo
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-default}
+tables:
+  - title: "The default LLM-shaped agent: trained on EnvPool, evaluated on highway-env"
+    metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,
+              mean_time_headway, rules_agreement, train_wall_s]
+figures: [eval_reward, behaviour, intervals]
