@@ -1,6 +1,6 @@
 # The combined reward's weights: sigmoid(a * speed term - b * collision + c * LLM term), the speed
 # term scaled to [0, 1] over the env's reward_speed_range. A run's --a/--b/--c (or an experiment
-# cell's reward.weights) replace these, and its config.yml records the weights it trained with.
+# cell's reward.weights) replace these, and its summary.json records the weights it trained with.
 #
 # c = 3, not the paper's equal weights (a = b = c = 1): in the safety screens (20k steps on
 # EnvPool, 5 seeds x 50 held-out episodes on highway-env, results/reported/safety-screens/) the

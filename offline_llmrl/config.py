@@ -21,8 +21,8 @@ from offline_llmrl.fastsim import DEFAULT_SIM, check_sim
 from offline_llmrl.hyperparams import check_frequencies, check_hyperparams
 from offline_llmrl.models import (
     ADAPTER_FILE,
+    ADAPTER_PROMPTS,
     DEFAULT_PROMPT,
-    RULES_ADAPTER_FILE,
     adapter_file_for,
     default_adapter_path,
     default_model_path,
@@ -100,9 +100,8 @@ def default_prompt(prompt: str | None, backend: str, model: str | Path | None = 
         return prompt
     if backend == "llama" and adapter != "none":
         if (adapter is not None or _bundled(model)) and default_adapter_path() is not None:
-            if adapter is not None and Path(adapter).name == RULES_ADAPTER_FILE:
-                return "student-default"
-            return DEFAULT_PROMPT
+            return ADAPTER_PROMPTS.get(Path(adapter).name if adapter else ADAPTER_FILE,
+                                       DEFAULT_PROMPT)
     return "default"
 
 

@@ -139,6 +139,8 @@ ADAPTER_FILE = "highway-135m-lookahead.gguf"  # the driving decision, taught by 
 RULES_ADAPTER_FILE = "highway-135m.gguf"  # the same, taught by the rules driver (student-<style>)
 DEFAULT_PROMPT = "student-lookahead-default"  # what the default adapter learned to read
 JUDGE_ADAPTER_FILE = "highway-135m-judge.gguf"  # the episode verdict (proxy/student-* prompts)
+# the prompt a run on each shipped decision adapter gets when it names none (the one it learned)
+ADAPTER_PROMPTS = {ADAPTER_FILE: DEFAULT_PROMPT, RULES_ADAPTER_FILE: "student-default"}
 
 
 def default_adapter_path(file: str = ADAPTER_FILE) -> Path | None:

@@ -390,7 +390,7 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         "eval_sim": cfg.eval_sim,  # what evaluates
     }
     if cfg.reward.name == "combined":  # the shipped defaults (configs/rewards.yml) under its own
-        summary["reward_weights"] = {**default_weights(), **cfg.reward.weights}
+        summary["reward_weights"] = default_weights(cfg.reward.weights)
     summary.update(run.episodes_summary())
     if labeller is not None:
         summary["reward_student"] = {**labeller.summary(), "warmup_total_s": round(warm_s, 2),

@@ -267,8 +267,8 @@ def combined_weights(env: gym.Env, weights: dict[str, float] | None = None) -> C
     (``configs/rewards.yml``); the speed range defaults to the env's reward_speed_range."""
     lo, hi = env.unwrapped.config.get("reward_speed_range", [20, 30])
     try:
-        return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi), **default_weights(),
-                                  **(weights or {})})
+        return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi),
+                                  **default_weights(weights)})
     except TypeError:
         known = ", ".join(CombinedWeights.__dataclass_fields__)
         raise RewardError(f"unknown combined-reward weight in {sorted(weights or {})}; "

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from offline_llmrl.decision import Decision
+from offline_llmrl.rewards import RewardError
 
 
 def absolute(action: str, d: Decision) -> float:
@@ -56,15 +57,16 @@ def _shipped_weights() -> tuple[tuple[str, float], ...]:
     combined_table = table.get("combined") or {}
     unknown = sorted(set(combined_table) - set(WEIGHT_KEYS))
     if unknown:
-        raise ValueError(f"configs/rewards.yml: unknown combined weight {unknown[0]!r}; "
-                         f"use {', '.join(WEIGHT_KEYS)}")
+        raise RewardError(f"configs/rewards.yml: unknown combined weight {unknown[0]!r}; "
+                          f"use {', '.join(WEIGHT_KEYS)}")
     return tuple((k, float(combined_table.get(k, getattr(CombinedWeights, k))))
                  for k in WEIGHT_KEYS)
 
 
-def default_weights() -> dict[str, float]:
-    """The combined reward's a, b and c when a run names none: ``configs/rewards.yml``."""
-    return dict(_shipped_weights())
+def default_weights(weights: dict[str, float] | None = None) -> dict[str, float]:
+    """The combined reward's a, b and c from ``configs/rewards.yml``, with ``weights`` (a run's
+    own, any of a, b, c, v_min, v_max) over them."""
+    return {**dict(_shipped_weights()), **(weights or {})}
 
 
 def combined(speed: float, collision: bool, llm_reward: float,
