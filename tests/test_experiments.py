@@ -259,7 +259,7 @@ def test_safety_grid_names_its_backends_and_screens_on_one_seed():
     assert X.train_config(cells["dqn-env"], 0).timesteps == 20000 and safety.seeds == [0, 1, 2]
     screens = {n for n, c in cells.items() if c.max_seeds == 1}
     assert screens == {"combined-lookahead-b4", "combined-lookahead-c3"}
-    assert cells["combined-lookahead-b4"].config["reward"]["weights"] == {"b": 4.0}
+    assert cells["combined-lookahead-b4"].config["reward"]["weights"] == {"b": 4.0, "c": 1.0}
 
 
 @pytest.mark.slow

@@ -113,7 +113,9 @@ def test_wrapper_numbers(reward, overlap):
                 assert shaped == (hit or (0.5 if name == order[1] else 0.0))
             else:
                 v = min(max((vehicle.speed - 20.0) / 10.0, 0.0), 1.0)
-                expected = 1.0 / (1.0 + math.exp(-(v - float(vehicle.crashed) + hit)))
+                w = R.default_weights()
+                expected = 1.0 / (1.0 + math.exp(-(w["a"] * v - w["b"] * float(vehicle.crashed)
+                                                   + w["c"] * hit)))
                 assert shaped == pytest.approx(expected, rel=1e-12)
         shaped_sum += shaped
         env_sum += info["env_reward"]
