@@ -29,9 +29,15 @@ from offline_llmrl.models import (
 )
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
-from offline_llmrl.rewards.amortized import COLD, DEFAULT_BUDGET, check_audit_share
 from offline_llmrl.rewards.objectives import Objective
-from offline_llmrl.rewards.proxy import DEFAULT_CREDIT, check_credit, proxy_weights
+from offline_llmrl.rewards.settings import (
+    COLD,
+    DEFAULT_BUDGET,
+    DEFAULT_CREDIT,
+    check_audit_share,
+    check_credit,
+    proxy_weights,
+)
 
 ALGO_NAMES = ("dqn", "ppo")
 STUDENT_FILE = "reward_student.pt"  # in the run folder

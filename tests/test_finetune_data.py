@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections import Counter
 
 import pytest
@@ -50,3 +51,15 @@ def test_bf16_autocast_only_where_the_cpu_multiplies_bf16(tmp_path):
     assert cpu_has_bf16(str(tmp_path / "missing")) is False
     assert TrainSettings(bf16=False).bf16 is False and TrainSettings(bf16=True).bf16 is True
     assert TrainSettings().bf16 is cpu_has_bf16()
+
+
+def test_threads_follow_the_environment_where_none_are_given(monkeypatch):
+    """A fine-tune or its check given no thread count takes ``OFFLINE_LLMRL_THREADS`` (one per
+    test worker), not a fixed two that oversubscribes the cores under ``pytest -n``."""
+    from offline_llmrl.finetune.lora import TrainSettings
+
+    monkeypatch.setenv("OFFLINE_LLMRL_THREADS", "3")
+    assert TrainSettings().threads == 3
+    assert TrainSettings(threads=5).threads == 5
+    monkeypatch.delenv("OFFLINE_LLMRL_THREADS")
+    assert TrainSettings().threads == min(2, os.cpu_count() or 1)

@@ -49,6 +49,30 @@ def test_fifty_varied_scenes_give_valid_decisions(backend, scenes):
         assert d.raw == f'{{"decision": "{d.best}"}}'
 
 
+def test_logits_after_a_held_prefix_are_a_fresh_evaluations_bit_for_bit(backend, scenes):
+    """``last_logits_llama`` evaluates only what the KV cache does not hold (the shared system
+    prompt is kept from call to call, and a request asked twice is evaluated again only in its
+    last tokens); the logits are those of a fresh evaluation of the whole context."""
+    from offline_llmrl.finetune.check import last_logits_llama
+
+    llm = backend.llm
+    template = PromptTemplate.load("student-lookahead-default")
+    contexts = [backend.format_chat(template.render(s, "IDLE").messages) for s in scenes[:3]]
+
+    def fresh(context: str) -> np.ndarray:
+        llm.reset()
+        llm.eval(llm.tokenize(context.encode(), add_bos=False, special=True))
+        return np.ctypeslib.as_array(llm._ctx.get_logits(), shape=(llm.n_vocab(),)).copy()
+
+    want = [fresh(c) for c in contexts]
+    llm.reset()
+    for i in (0, 1, 1, 2, 0):
+        got = last_logits_llama(backend, contexts[i])
+        assert np.array_equal(got, want[i]), i
+    # what the cache holds afterwards is the last context, whole
+    assert llm.n_tokens == len(llm.tokenize(contexts[0].encode(), add_bos=False, special=True))
+
+
 def test_paper_prompt_is_valid_too(backend, scenes):
     template = PromptTemplate.load("default")
     for s in scenes[:3]:

@@ -193,8 +193,10 @@ def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
 @pytest.mark.slow
 def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
     """1,000 seeded states: 1-8 lanes, 0-100 vehicles, every offered env, every prompt variant
-    in both answer modes, decided by the rules backend. The simulation runs at 5 Hz: stepping
-    the traffic is the cost here, and the test is about the scenes, not the dynamics."""
+    in both answer modes, decided by the rules backend. The simulation runs at 2 Hz, two frames
+    a step (the lowest the intersection's regulation allows): stepping the traffic is the cost
+    here (at 5 Hz four fifths of the test's time, the exit env half a second a step with 100
+    vehicles), and the test is about the scenes, not the dynamics."""
     rng = random.Random(0)
     templates = [PromptTemplate.load(v) for v in variants()]
     rules = RulesBackend()
@@ -209,7 +211,7 @@ def test_fuzzed_scenes_never_break_the_prompts_or_the_rules():
         lanes = (2, 3, 5, 8) if env_id.startswith("exit") else (1, 2, 3, 5, 8)  # exit: >= 2
         config = {k: v for k, v in (("lanes_count", rng.choice(lanes)),
                                     ("vehicles_count", rng.choice((0, 30, 100))),
-                                    ("duration", 12), ("simulation_frequency", 5)) if k in keys}
+                                    ("duration", 12), ("simulation_frequency", 2)) if k in keys}
         key = (env_id, *sorted(config.items()))
         if key not in envs:
             envs[key] = make_raw_env(env_id, config)

@@ -120,6 +120,32 @@ def test_scoring_without_outlines(hf: TransformersBackend,
 
 
 @needs_model
+def test_a_gguf_is_dequantised_once_and_the_kept_folder_holds_its_weights(hf) -> None:
+    """The first load de-quantises the GGUF into ``models/hf/``; a second backend loads that
+    folder (nothing is written again) and is the same model; the folder's token embedding is
+    the GGUF's, de-quantised by gguf itself."""
+    import numpy as np
+    import torch
+    from gguf import GGUFReader
+    from gguf.quants import dequantize
+
+    from offline_llmrl.models import dequantized_folder, file_digest, models_dir
+
+    folder = dequantized_folder(MODEL)
+    assert folder.parent == models_dir() / "hf"
+    assert folder.name == f"{MODEL.stem}-{file_digest(MODEL)[:12]}"
+    written = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    assert "config.json" in written and "tokenizer.json" in written
+    again = TransformersBackend(model=MODEL)
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == written
+    assert again.model_id == hf.model_id
+    embd = next(t for t in GGUFReader(str(MODEL)).tensors if t.name == "token_embd.weight")
+    got = again.model.get_input_embeddings().weight.detach()
+    want = dequantize(embd.data, embd.tensor_type).reshape(got.shape)
+    assert torch.equal(got, torch.from_numpy(np.ascontiguousarray(want, dtype=np.float32)))
+
+
+@needs_model
 def test_local_hf_folder(hf: TransformersBackend, tmp_path: Path,
                          requests: dict[str, list[DecisionRequest]]) -> None:
     import torch

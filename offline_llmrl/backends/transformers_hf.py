@@ -66,13 +66,16 @@ class TransformersBackend:
             torch.set_num_threads(int(n_threads))
         transformers.utils.logging.disable_progress_bar()
         load: dict[str, Any] = {"local_files_only": True}
-        if path.is_file():
-            if _missing("gguf"):
-                raise BackendError("loading a GGUF file in transformers needs gguf: pip install gguf")
-            where, load["gguf_file"] = str(path.parent), path.name
-        else:
-            where = str(path)
         try:
+            if path.is_file():
+                if _missing("gguf"):
+                    raise BackendError("loading a GGUF file in transformers needs gguf: "
+                                       "pip install gguf")
+                from offline_llmrl.models import dequantized_folder
+
+                where = str(dequantized_folder(path))  # de-quantised once, then loaded from there
+            else:
+                where = str(path)
             self.tokenizer = transformers.AutoTokenizer.from_pretrained(where, **load)
             self.model = transformers.AutoModelForCausalLM.from_pretrained(
                 where, **load, **({"dtype": getattr(torch, dtype)} if dtype else {}))

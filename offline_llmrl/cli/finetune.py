@@ -45,7 +45,8 @@ def finetune(
     batch: int = typer.Option(8, help="sequences per step"),
     epochs: float = typer.Option(1.0),
     max_steps: int = typer.Option(None, help="stop after this many steps"),
-    threads: int = typer.Option(2, help="CPU threads"),
+    threads: int = typer.Option(
+        None, help="CPU threads (default: OFFLINE_LLMRL_THREADS, else up to 2)"),
     verify: int = typer.Option(4, help="held-out states to compare llama.cpp with PEFT on"),
     eval_states: int = typer.Option(None, help="held-out states to probe (default: all)"),
     cap: int = typer.Option(None, help="decide: at most this many training examples per style "

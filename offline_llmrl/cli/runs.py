@@ -184,11 +184,11 @@ def train(
 ):
     """Train an agent; the run folder holds the model, config, logs and checkpoints."""
     from offline_llmrl.config import TrainConfig
-    from offline_llmrl.runs import RunFolder
-    from offline_llmrl.train import train as run_train
 
     positive(timesteps, "--timesteps")
     if resume is not None:
+        from offline_llmrl.runs import RunFolder
+
         folder = RunFolder(resume)
         if not folder.is_run(allow_checkpoint=True):
             folder.require()  # says what a run folder needs
@@ -224,6 +224,9 @@ def train(
         cfg = TrainConfig.from_dict({k: v for k, v in given.items() if v is not None})
         out_dir = out or Path("runs") / (f"{cfg.env_id}__{cfg.algo}__{cfg.reward.name}__"
                                          f"{cfg.llm.backend}__{cfg.seed}")
+    # SB3 and torch load only once the settings are known good: a bad one is refused at once
+    from offline_llmrl.train import train as run_train
+
     summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv,
                         log_line=lambda m: typer.echo(m, err=True))
     typer.echo(json.dumps(summary, indent=2))

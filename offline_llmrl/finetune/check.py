@@ -42,17 +42,27 @@ def last_logits_hf(model: Any, tok: Any, context: str) -> np.ndarray:
 
 
 def last_logits_llama(backend: Any, context: str) -> np.ndarray:
-    """Next-token logits of the llama backend after ``context``, from a fresh KV state."""
+    """Next-token logits of the llama backend after ``context``. The tokens its KV cache already
+    holds from the last call or decision (the shared system prompt, the same request) are kept,
+    as llama.cpp's own generate keeps them, and only the rest is evaluated: at least the last
+    two tokens, since a batch of one token takes another kernel whose logits differ from a fresh
+    evaluation's by up to 0.5 (measured), where two or more give them bit for bit."""
     llm = backend.llm
     tokens = llm.tokenize(context.encode(), add_bos=False, special=True)
-    llm.reset()
-    llm.eval(tokens)
+    held = llm.input_ids[:llm.n_tokens]
+    keep = 0
+    for a, b in zip(held, tokens[:-2], strict=False):
+        if a != b:
+            break
+        keep += 1
+    llm.n_tokens = keep  # eval() drops the KV cache from here on
+    llm.eval(tokens[keep:])
     # without logits_all the Python-side score buffer is not filled; read the context's own
     return np.ctypeslib.as_array(llm._ctx.get_logits(), shape=(llm.n_vocab(),)).astype(np.float32)
 
 
 def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, scenes: list[Scene],
-                  variants: list[str], threads: int = 2) -> dict[str, Any]:
+                  variants: list[str], threads: int | None = None) -> dict[str, Any]:
     """The exported adapter under llama.cpp answers as the PEFT model does, and moves logits."""
     from offline_llmrl.backends.llama import LlamaBackend
 
@@ -77,7 +87,8 @@ def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, sce
 
 
 def agreement(scenes: list[Scene], variants: list[str], model: Path, adapter: Path | str,
-             threads: int = 2, teachers: dict[str, Any] | None = None) -> dict[str, Any]:
+              threads: int | None = None, teachers: dict[str, Any] | None = None,
+              ) -> dict[str, Any]:
     """Per-style agreement with its teacher, and whether the style text changes the answers."""
     from offline_llmrl.backends.llama import LlamaBackend
 

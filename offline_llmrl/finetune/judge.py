@@ -286,7 +286,8 @@ def _by_driver(rows: list[JudgedEpisode], got: list[bool], name: str) -> dict[st
     return {k: {"episodes": n, "agreement": round(s / n, 4)} for k, (n, s) in sorted(out.items())}
 
 
-def llama_judge(model: Path, adapter: Path | str, threads: int = 2) -> Callable[[Objective], Judge]:
+def llama_judge(model: Path, adapter: Path | str, threads: int | None = None
+                ) -> Callable[[Objective], Judge]:
     """The bundled-judge factory for ``evaluate_judge``: one model, no cache (so it is timed)."""
     from offline_llmrl.backends.llama import LlamaBackend
     from offline_llmrl.rewards.judges import LLMJudge

@@ -16,14 +16,18 @@ TARGET_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj"
 
 
 def load_hf(model_path: Path) -> tuple[Any, Any]:
-    """The GGUF base dequantized to fp32 by transformers, with its tokenizer."""
+    """The GGUF base dequantized to fp32 by transformers, with its tokenizer (from the folder
+    ``models.dequantized_folder`` keeps, so only the first load de-quantises)."""
     import os
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    tok = AutoTokenizer.from_pretrained(str(model_path.parent), gguf_file=model_path.name)
-    model = AutoModelForCausalLM.from_pretrained(str(model_path.parent), gguf_file=model_path.name)
+    from offline_llmrl.models import dequantized_folder
+
+    folder = str(dequantized_folder(model_path))
+    tok = AutoTokenizer.from_pretrained(folder, local_files_only=True)
+    model = AutoModelForCausalLM.from_pretrained(folder, local_files_only=True)
     return model, tok
 
 
@@ -43,7 +47,9 @@ class TrainSettings:
     epochs: float = 1.0
     max_steps: int | None = None
     seed: int = 0
-    threads: int = 2
+    # torch's threads, and llama.cpp's where the pipeline renders and checks: None is
+    # OFFLINE_LLMRL_THREADS, else up to 2 (backends.llama.default_threads)
+    threads: int | None = None
     # autocast matmuls to bfloat16: several times faster where the CPU has AMX or AVX512-BF16,
     # and many times slower where it has neither (torch falls back to a scalar kernel on one
     # thread: minutes a step on an AVX2-only CPU). None: on where the CPU has them.
@@ -52,6 +58,10 @@ class TrainSettings:
     def __post_init__(self) -> None:
         if self.bf16 is None:
             self.bf16 = cpu_has_bf16()
+        if self.threads is None:
+            from offline_llmrl.backends.llama import default_threads
+
+            self.threads = default_threads()
 
 
 def cpu_has_bf16(cpuinfo: str = "/proc/cpuinfo") -> bool:

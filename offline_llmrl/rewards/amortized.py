@@ -29,6 +29,7 @@ from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
 from offline_llmrl.rewards.episode import SOURCES
+from offline_llmrl.rewards.settings import COLD, DEFAULT_BUDGET, check_audit_share
 from offline_llmrl.rewards.student import (
     RewardStudent,
     available_mask,
@@ -36,22 +37,6 @@ from offline_llmrl.rewards.student import (
     n_features,
     scene_features,
 )
-
-DEFAULT_BUDGET = 0.05  # share of steps that may call a model backend
-# what a step is paid while the student has fewer than ``min_labels`` labels: ``rules`` the
-# prompt's deterministic twin (the rules driver of its style, or the look-ahead driver for a
-# look-ahead scene), ``none`` no LLM term (the env reward); never the untrained student's guess
-COLD = ("rules", "none")
-
-
-def check_audit_share(budget: float, audit: float) -> None:
-    """The audits take their share of the budget first: an audit share at or above the budget
-    leaves unsure states no call at all (every step audited under a budget of every step asks
-    them all, and is allowed)."""
-    if audit > 0 and audit >= budget and not budget >= 1.0:
-        raise RewardError(f"the audit share {audit} is at or above the LLM budget {budget}: "
-                          "no call would be left for the states the student is unsure of; "
-                          "lower the audit share or raise --llm-budget")
 
 
 def prompt_digest(template: PromptTemplate, mode: str) -> str:

@@ -31,26 +31,8 @@ from offline_llmrl.env import make_raw_env
 from offline_llmrl.rewards.episode import Episode, EpisodeStats, StepFact
 from offline_llmrl.rewards.judges import Judge, Verdict
 from offline_llmrl.rewards.objectives import Objective, ProxyError
+from offline_llmrl.rewards.settings import check_credit, proxy_weights
 from offline_llmrl.scene import Scene, is_lane_change
-
-CREDITS = ("last", "spread")
-DEFAULT_CREDIT = "last"  # with gamma 0.97 for proxy runs (configs/<algo>.yml ``proxy:``)
-
-
-def check_credit(credit: str) -> str:
-    if credit not in CREDITS:
-        raise ProxyError(f"unknown proxy credit {credit!r}; choose one of {', '.join(CREDITS)}")
-    return credit
-
-
-def proxy_weights(weights: dict[str, float] | None) -> tuple[float, float]:
-    """(w_env, w_proxy) from ``{"env": ..., "proxy": ...}``; proxy reward only by default."""
-    w = dict(weights or {})
-    unknown = sorted(set(w) - {"env", "proxy"})
-    if unknown:
-        raise ProxyError(f"unknown proxy weight {unknown[0]!r}; use env and proxy")
-    return float(w.get("env", 0.0)), float(w.get("proxy", 1.0))
-
 
 MAX_PENDING = 2  # episodes that may wait for their verdict while the next one is driven
 
