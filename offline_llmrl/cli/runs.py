@@ -224,7 +224,9 @@ def train(
         cfg = TrainConfig.from_dict({k: v for k, v in given.items() if v is not None})
         out_dir = out or Path("runs") / (f"{cfg.env_id}__{cfg.algo}__{cfg.reward.name}__"
                                          f"{cfg.llm.backend}__{cfg.seed}")
-    # SB3 and torch load only once the settings are known good: a bad one is refused at once
+    # SB3 and torch load only once the settings are known good: a bad one is refused in about
+    # two seconds, not five (train validates again; the second costs one env construction)
+    cfg.validate()
     from offline_llmrl.train import train as run_train
 
     summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv,
