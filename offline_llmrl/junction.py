@@ -127,22 +127,46 @@ def _segments(network: Any, vehicle: Any, length: float) -> list[tuple[tuple, fl
     return out
 
 
+def _centre_line(lane: Any, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points and headings of ``lane``'s centre line at the longitudinal positions ``s``: the
+    formulas of highway-env's ``StraightLane`` and ``CircularLane``, over the whole array at
+    once (point by point they were most of a junction scene's cost); any other lane (a sine
+    or poly lane, a subclass) asks the lane itself, point by point."""
+    from highway_env.road.lane import CircularLane, StraightLane
+
+    if type(lane) is StraightLane:
+        pts = np.asarray(lane.start, float) + s[:, None] * np.asarray(lane.direction, float)
+        return pts, np.full(len(s), float(lane.heading))
+    if type(lane) is CircularLane:
+        phi = lane.direction * s / lane.radius + lane.start_phase
+        pts = np.asarray(lane.center, float) + lane.radius * np.stack(
+            [np.cos(phi), np.sin(phi)], axis=1)
+        return pts, phi + np.pi / 2 * lane.direction
+    pts = np.asarray([lane.position(float(x), 0.0) for x in s], float).reshape(-1, 2)
+    return pts, np.asarray([lane.heading_at(float(x)) for x in s], float)
+
+
 def path(network: Any, vehicle: Any, length: float = PATH_RANGE
          ) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
     """Points every ``PATH_STEP`` metres along the vehicle's path (from where it is), the
     heading at each, and the lane each lies on."""
+    n_max = int(math.ceil(length / PATH_STEP))  # the points that make up ``length``
     pts, heads, lanes = [], [], []
+    n = 0
     for index, s_from, s_to in _segments(network, vehicle, length):
-        lane = network.get_lane(index)
-        for s in np.arange(s_from, s_to, PATH_STEP):
-            pts.append(lane.position(float(s), 0.0))
-            heads.append(lane.heading_at(float(s)))
-            lanes.append(index)
-            if len(pts) * PATH_STEP >= length:
-                return np.asarray(pts, float), np.asarray(heads, float), lanes
+        s = np.arange(s_from, s_to, PATH_STEP)[: n_max - n]
+        if not len(s):
+            continue
+        p, h = _centre_line(network.get_lane(index), s)
+        pts.append(p)
+        heads.append(h)
+        lanes += [index] * len(s)
+        n += len(s)
+        if n >= n_max:
+            break
     if not pts:
         return np.zeros((0, 2)), np.zeros(0), []
-    return np.asarray(pts, float), np.asarray(heads, float), lanes
+    return np.concatenate(pts), np.concatenate(heads), lanes
 
 
 def meeting(ego_path: tuple, other_path: tuple) -> tuple[float, float, bool] | None:
@@ -153,7 +177,12 @@ def meeting(ego_path: tuple, other_path: tuple) -> tuple[float, float, bool] | N
     (pe, he), (po, ho) = ego_path[:2], other_path[:2]
     if not len(pe) or not len(po):
         return None
-    d = np.linalg.norm(pe[:, None, :] - po[None, :, :], axis=2)
+    # paths whose bounding boxes lie farther apart than the widest meeting distance never meet
+    if (np.any(pe.min(axis=0) - po.max(axis=0) > MEET_ACROSS)
+            or np.any(po.min(axis=0) - pe.max(axis=0) > MEET_ACROSS)):
+        return None
+    diff = pe[:, None, :] - po[None, :, :]
+    d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
     turn = np.abs((he[:, None] - ho[None, :] + math.pi) % (2 * math.pi) - math.pi)
     alike = turn < PARALLEL
     along = alike | (turn > math.pi - PARALLEL)
@@ -165,7 +194,7 @@ def meeting(ego_path: tuple, other_path: tuple) -> tuple[float, float, bool] | N
     # the meeting point: the closest pair of the first run of near points along the ego's path
     i0 = hits[0][0]
     run = hits[hits[:, 0] <= i0 + int(2 * MEET_ACROSS / PATH_STEP)]
-    i, j = min(run, key=lambda ij: (d[ij[0], ij[1]], ij[0]))
+    i, j = run[np.lexsort((run[:, 0], d[run[:, 0], run[:, 1]]))[0]]  # nearest, then earliest
     ego_d, their_d = i * PATH_STEP, j * PATH_STEP
     return round(float(ego_d), 3), round(float(their_d), 3), bool(alike[i, j] and their_d < BODY)
 

@@ -12,7 +12,16 @@ import pytest
 from offline_llmrl.actions import env_action_index
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.fastsim import envpool_available, make_envpool_env
-from offline_llmrl.junction import MEET, MEET_ACROSS, PATH_STEP, Crossing, success
+from offline_llmrl.junction import (
+    MEET,
+    MEET_ACROSS,
+    PATH_RANGE,
+    PATH_STEP,
+    Crossing,
+    _segments,
+    path,
+    success,
+)
 from offline_llmrl.projection import project, rank_projections
 from offline_llmrl.prompts import describe, describe_compact, describe_lookahead
 from offline_llmrl.scene import (
@@ -169,6 +178,30 @@ def test_each_crossing_meets_the_ego_where_highway_env_drives_them():
             assert np.linalg.norm(p_ego - p_them) < MEET_ACROSS + 2 * PATH_STEP, c
             checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("env_id", ["roundabout-v0", "intersection-v0", "u-turn-v0", "merge-v0"])
+def test_a_path_is_its_lanes_own_points_and_headings(env_id):
+    """``path`` computes straight and circular lanes' centre lines over whole arrays; every
+    point, heading and lane is what highway-env's own ``lane.position`` and ``heading_at``
+    give point by point, bit for bit, for every vehicle of seeded states."""
+    n = int(np.ceil(PATH_RANGE / PATH_STEP))
+    paths = 0
+    for _, uenv in _live_states(env_id, seeds=2, steps=4):
+        network = uenv.road.network
+        for v in uenv.road.vehicles:
+            if not hasattr(v, "lane_index"):
+                continue
+            want = [(network.get_lane(i).position(float(x), 0.0),
+                     network.get_lane(i).heading_at(float(x)), i)
+                    for i, a, b in _segments(network, v, PATH_RANGE)
+                    for x in np.arange(a, b, PATH_STEP)][:n]
+            pts, heads, lanes = path(network, v)
+            assert np.array_equal(pts, np.asarray([w[0] for w in want], float).reshape(-1, 2))
+            assert np.array_equal(heads, np.asarray([w[1] for w in want], float))
+            assert lanes == [w[2] for w in want]
+            paths += 1
+    assert paths >= 8
 
 
 def test_a_straight_highway_has_no_junction():
