@@ -84,6 +84,17 @@ def compare(x: Runs, y: Runs, key: str | None, side: str, reps: int | None = Non
     return out
 
 
+def simulators(cells: Mapping[str, Runs]) -> str:
+    """Which simulator trained the runs and which evaluated them, from their ``eval.json``
+    (older files without the keys: highway-env both, the only one there was)."""
+    seen = sorted({(ev.get("sim", "highway-env"), ev.get("eval_sim", "highway-env"))
+                   for runs in cells.values() for ev in runs.values()})
+    return "; ".join(f"trained on {t}, evaluated on {e}" for t, e in seen)
+
+
+RQ1_CELLS = ("dqn-env", "ppo-env", "dqn-llm", "ppo-llm")
+
+
 def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
     cells = load_cells(grid)
     episodes, seed = protocol(cells)
@@ -92,8 +103,8 @@ def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
     n = {c: len(v) for c, v in cells.items()}
     lines = [f"Grid `{grid.as_posix()}` ({spec.get('title', '')}): "
              + ", ".join(f"{c} {k} runs" for c, k in n.items())
-             + f", {episodes} evaluation episodes per run from seed {seed}; "
-             + iqm_note(list(n.values())) + ".", ""]
+             + f", {episodes} evaluation episodes per run from seed {seed}, "
+             + simulators(cells) + "; " + iqm_note(list(n.values())) + ".", ""]
     if n and min(n.values()) < 5:
         lines += [f"With {min(n.values())} runs a cell, the interval of a difference spans almost "
                   "every resample (the expanded percentile), and *reproduced* on the return "
@@ -102,7 +113,7 @@ def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
                   "95 % level needs about 10 runs a cell.", ""]
     lines += ["| agent | runs | return IQM | return mean | collision rate | lane changes / ep |",
               "| --- | --- | --- | --- | --- | --- |"]
-    for c in ("dqn-env", "ppo-env", "dqn-llm"):
+    for c in RQ1_CELLS:
         if c not in cells:
             continue
         iqm, mean = iqm_and_mean(returns(cells[c]), reps) or (None, None)
@@ -122,6 +133,15 @@ def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
                        "dqn-llm - dqn-env", compare(llm, dqn, "lane_changes", "lower", reps)))
         claims.append(("Safety-aware: the LLM-shaped DQN crashes less often than the env DQN",
                        "dqn-llm - dqn-env", compare(llm, dqn, "crashed", "lower", reps)))
+    ppo_llm, ppo = cells.get("ppo-llm", {}), cells.get("ppo-env", {})
+    if ppo_llm and ppo:  # the paper's agents are DQN and PPO: the same claims for PPO
+        claims.append(("RQ1: the combined LLM reward gives PPO a higher evaluation return than "
+                       "PPO on the env reward", "ppo-llm - ppo-env",
+                       compare(ppo_llm, ppo, None, "higher", reps)))
+        claims.append(("More human-like: the LLM-shaped PPO changes lanes less than the env PPO",
+                       "ppo-llm - ppo-env", compare(ppo_llm, ppo, "lane_changes", "lower", reps)))
+        claims.append(("Safety-aware: the LLM-shaped PPO crashes less often than the env PPO",
+                       "ppo-llm - ppo-env", compare(ppo_llm, ppo, "crashed", "lower", reps)))
     lines += ["| claim | X - Y | difference (95 % interval) | P(improvement) | verdict |",
               "| --- | --- | --- | --- | --- |"]
     for text, pair, cmp in claims:
@@ -161,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             "a few values, and its interval may have no width. The table's intervals: the plain "
             "95 % percentile bootstrap of one cell (rliable's over runs for the return; runs, "
             "then episodes within them, for the rates).", "",
-            "## RQ1 and behaviour (bundled model, amortized, 20k steps)", ""]
+            "## RQ1 and behaviour", ""]
     try:
         text += rq1_rows(rq1, args.reps)
     except StatsError as e:
@@ -175,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         if grid is None:
             text.append(f"- **{name.upper()}** ({what}): not measured under the 50-episode "
                         f"protocol yet. Command: `offline-llmrl experiment {name} --backend "
-                        f"lookahead --timesteps 20000 --seeds 0-4 --jobs 2`.")
+                        f"llama --timesteps 20000 --sim envpool --seeds 0-9 --jobs 2 "
+                        f"--no-video`.")
         else:
             text.append(f"- **{name.upper()}**: see `{grid}`.")
     args.out.write_text("\n".join(text) + "\n")

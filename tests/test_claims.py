@@ -101,17 +101,29 @@ def _grid(root: Path, cells: dict[str, dict[str, dict]]) -> Path:
 def test_claims_md_from_a_synthetic_grid(tmp_path, capsys):
     rng = np.random.default_rng(5)
     cells = {"dqn-env": cell(rng, "dqn-env", 3, 0.6, 18.0),
-             "dqn-llm": cell(rng, "dqn-llm", 3, 0.1, 24.0)}
+             "dqn-llm": cell(rng, "dqn-llm", 3, 0.1, 24.0),
+             "ppo-env": cell(rng, "ppo-env", 3, 0.3, 20.0),
+             "ppo-llm": cell(rng, "ppo-llm", 3, 0.3, 20.0)}
+    for ev in cells["ppo-llm"].values():  # trained on another simulator
+        ev["sim"] = "envpool"
     grid = _grid(tmp_path / "g", cells)
     crashes = {c: np.mean([[e["crashed"] for e in ev["per_episode"]] for ev in runs.values()])
                for c, runs in cells.items()}
     out = tmp_path / "CLAIMS.md"
     assert claims.main(["--rq1", str(grid), "--out", str(out), "--reps", "300"]) == 0
     md = out.read_text()
-    assert "dqn-env 3 runs, dqn-llm 3 runs, 50 evaluation episodes per run from seed 10000" in md
+    assert ("dqn-env 3 runs, dqn-llm 3 runs, ppo-env 3 runs, ppo-llm 3 runs, 50 evaluation "
+            "episodes per run from seed 10000, trained on envpool, evaluated on highway-env; "
+            "trained on highway-env, evaluated on highway-env;") in md
     assert "with 3 run(s) a cell's IQM trims nothing and is the mean of its runs" in md
     rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines()
-            if line.startswith("| Safety") or line.startswith("| RQ1")}
+            if line.startswith(("| Safety", "| RQ1", "| More"))}
+    assert len(rows) == 7  # two return claims for DQN, then three claims each for DQN and PPO
+    assert md.count("| ppo-llm | 3 |") == 1
+    # PPO on the two rewards is one distribution here: no claim of it is reproduced
+    ppo_rows = [v for v in rows.values() if "| ppo-llm - ppo-env |" in v]
+    assert len(ppo_rows) == 3
+    assert all("**not reproduced" in v for v in ppo_rows)
     safety = rows["Safety-aware: the LLM-shaped DQN crashes less often than the env DQN"]
     assert f"rate {crashes['dqn-llm'] - crashes['dqn-env']:.3f} [" in safety
     assert "P(X < Y) = 1.000 [1.000, 1.000]" in safety
