@@ -174,6 +174,33 @@ def test_named_grids_are_shipped_and_parse():
         X.validate(g)
 
 
+def test_the_ten_seed_grids_measure_the_settled_defaults():
+    """defaults, rq2-10 and rq3-10: 10 seeds x 20k steps trained on EnvPool, evaluated on 50
+    held-out highway-env episodes, every LLM cell the bundled model with a look-ahead prompt;
+    rq2-10's combined-c3 and rq3-10's default style train exactly as the defaults grid's
+    dqn-llm does, so its runs can stand in for theirs."""
+    from offline_llmrl.rewards.step import default_weights
+
+    grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10")}
+    cfgs = {}
+    for name, g in grids.items():
+        X.validate(g)
+        assert g.seeds == list(range(10)) and g.episodes == 50 and g.eval_seed == 10_000
+        for c in g.cells:
+            cfg = X.train_config(c, 0)
+            assert (cfg.timesteps, cfg.sim, cfg.eval_sim) == (20000, "envpool", "highway-env")
+            if cfg.llm.backend != "none":
+                assert cfg.llm.backend == "llama" and cfg.llm.prompt.startswith("student-lookahead-")
+            cfgs[name, c.name] = cfg
+    base = cfgs["defaults", "dqn-llm"]
+    for twin in (cfgs["rq2-10", "combined-c3"], cfgs["rq3-10", "student-lookahead-default"]):
+        assert default_weights(twin.reward.weights) == default_weights(base.reward.weights)
+        assert (twin.algo, twin.reward.name, twin.llm.prompt, twin.llm.budget, twin.hyperparams) \
+            == (base.algo, base.reward.name, base.llm.prompt, base.llm.budget, base.hyperparams)
+    assert {c.name for c in grids["rq2-10"].cells} == {
+        "absolute", "next-best", "combined-c0.5", "combined-c1", "combined-c3"}
+
+
 @pytest.mark.slow
 def test_overrides_touch_only_llm_cells_and_split_hyperparams():
     g = X.override(X.load_grid("rq1"), backend="llama", timesteps=80, seeds=[3, 4], episodes=7,
