@@ -11,7 +11,8 @@ vehicles), the ego's speed and crash, and the ego's target-speed index, tracked 
 as highway-env's ``MDPVehicle`` sets it. ``kinematics()`` hands that to ``Scene.from_env``.
 
 Only the straight highway (``highway-v0``, ``highway-fast-v0``) is read right from the
-observation; EnvPool's other ports are refused here with the reason.
+observation; EnvPool's other ports are refused here with the reason (``NOT_READ``: what each
+one observes leaves out the road or the vehicles the scene needs).
 """
 
 from __future__ import annotations
@@ -29,6 +30,23 @@ from offline_llmrl.errors import OfflineLLMRLError
 SIMS = ("highway-env", "envpool")
 DEFAULT_SIM = "highway-env"
 PORTED = ("highway-fast-v0", "highway-v0")  # EnvPool ports whose scene the observation reads
+# EnvPool 1.2.5's other ports of highway-env, and why the scene cannot be read from what they
+# observe (their observation is fixed: none takes an ``observation`` setting)
+NOT_READ = {
+    "merge-v0": ("its observation is 5 vehicles of Kinematics with the ego's x clipped at "
+                 "200 m: the ramp and where it ends (230-310 m) are not in it"),
+    "roundabout-v0": ("its observation is 5 vehicles of Kinematics: neither the ring nor the "
+                      "route of each car (which exit it takes), so no crossing can be found"),
+    "exit-v0": ("its observation (highway-env's ExitObservation, unclipped) places the ego "
+                "relative to the exit, which a scene could be read from, but that reading is "
+                "not built yet"),
+    "intersection-v0": ("its observation is 15 vehicles of Kinematics with headings but not "
+                        "their routes, so whose path crosses the ego's is not in it"),
+    "two-way-v0": ("its observation is a 3 x 3 x 5 time-to-collision grid: no vehicle, so no "
+                   "oncoming car, is in it"),
+    "u-turn-v0": ("its observation is a 3 x 3 x 16 time-to-collision grid: no vehicle is in "
+                  "it"),
+}
 SCENE_VEHICLES = 15  # rows of the observation the scene reads (the agent's own keep their count)
 LANE_WIDTH = 4.0  # [m], highway-env's AbstractLane.DEFAULT_WIDTH
 MAX_SPEED = 40.0  # [m/s], highway-env's Vehicle.MAX_SPEED: the normalization ranges
@@ -117,9 +135,9 @@ def envpool_settings(env_id: str, config: dict[str, Any] | None = None
     made."""
     envpool = _envpool()
     if env_id not in PORTED:
-        raise SimError(f"--sim envpool trains {', '.join(PORTED)}: the scene is read from "
-                       f"EnvPool's observation only on the straight highway, not {env_id}; "
-                       "train it with --sim highway-env")
+        why = NOT_READ.get(env_id, "EnvPool reads the scene on the straight highway only")
+        raise SimError(f"--sim envpool trains {', '.join(PORTED)}, not {env_id}: {why}; train "
+                       "it with --sim highway-env")
     config = dict(config or {})
     kw: dict[str, Any] = {}
     agent_n = 5

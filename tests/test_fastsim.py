@@ -239,6 +239,44 @@ def test_an_env_envpool_does_not_read_is_one_line(tmp_path):
         envpool_settings("highway-fast-v0", {"controlled_vehicles": 2})
 
 
+# what each port EnvPool does not read observes, as NOT_READ says: (shape of one env's
+# observation, whether the ego's normalized x stays within [-1, 1] as it drives)
+OBSERVES = {"merge-v0": ((5, 5), True), "roundabout-v0": ((5, 5), True),
+            "exit-v0": ((15, 7), False), "intersection-v0": ((15, 7), True),
+            "two-way-v0": ((3, 3, 5), None), "u-turn-v0": ((3, 3, 16), None)}
+
+
+@pytest.mark.parametrize("env_id", sorted(OBSERVES))
+def test_each_port_envpool_does_not_read_is_refused_with_what_it_observes(env_id):
+    """The reason in each refusal holds for EnvPool itself: the observation's shape (a 5- or
+    15-row Kinematics table, or a time-to-collision grid), and whether the ego's x is clipped
+    (merge: it reaches 1.0, 200 m, before the ramp ends) or not (exit: highway-env's
+    ExitObservation places it relative to the exit)."""
+    import envpool
+
+    from offline_llmrl.fastsim import NOT_READ
+
+    with pytest.raises(SimError, match="not " + env_id) as err:
+        envpool_settings(env_id, {})
+    assert NOT_READ[env_id] in str(err.value) and "--sim highway-env" in str(err.value)
+    shape, clipped = OBSERVES[env_id]
+    env = envpool.make(env_id, env_type="gymnasium", num_envs=1, seed=0)
+    obs, _ = env.reset()
+    assert obs.shape[1:] == shape
+    if clipped is not None:
+        faster = 2 if env_id.startswith("intersection") else ACTION_INDEX["FASTER"]
+        xs = [float(obs[0, 0, 1])]
+        for _ in range(30):
+            obs, _, term, trunc, _ = env.step(np.array([faster]))
+            xs.append(float(obs[0, 0, 1]))
+            if term[0] or trunc[0]:
+                break
+        assert (max(abs(x) for x in xs) <= 1.0) is clipped, xs
+        if env_id == "merge-v0":
+            assert max(xs) == 1.0, xs  # 200 m and on: clipped, the merge zone not in view
+    env.close()
+
+
 @pytest.mark.slow
 def test_an_unknown_sim_is_one_line(tmp_path):
     res = _cli(["train", "--sim", "carla", "--out", "run"], tmp_path)
