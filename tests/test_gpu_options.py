@@ -114,10 +114,11 @@ def test_cuda_without_a_gpu_is_a_one_line_error():
 
 
 def _next_logits(backend: LlamaBackend, prompt: str) -> np.ndarray:
-    backend.llm.reset()
-    backend._complete(prompt, None, 1)
-    llm = backend.llm
-    return np.ctypeslib.as_array(llm._ctx.get_logits(), shape=(llm.n_vocab(),)).copy()
+    """The logits after ``prompt``; what the KV cache holds of it from the decision just made is
+    kept (bit for bit a fresh evaluation's: tests/test_llama_backend.py)."""
+    from offline_llmrl.finetune.check import last_logits_llama
+
+    return last_logits_llama(backend, prompt).copy()
 
 
 @pytest.mark.llama
