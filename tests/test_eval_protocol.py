@@ -329,3 +329,35 @@ def test_a_released_cell_reproduces_its_row_and_the_report_rebuilds(grid_out, tm
     assert "over --max-mb" in capsys.readouterr().err and not (tmp_path / "small").exists()
     assert cli("release", grid_out, tmp_path / "dry", "--dry-run") == 0
     assert "would release 4 runs" in capsys.readouterr().out and not (tmp_path / "dry").exists()
+
+
+@pytest.mark.slow
+def test_a_policy_only_release_is_smaller_and_reproduces_its_row(grid_out, tmp_path, capsys):
+    """``release --policy-only``: each model.zip without its optimizer's state, every other
+    entry byte for byte, and ``evaluate --check`` still reproduces the run's eval.json."""
+    import io
+    import zipfile
+
+    import torch
+
+    full = release(grid_out, tmp_path / "full", log=lambda _: None)
+    assert cli("release", grid_out, tmp_path / "lean", "--policy-only") == 0
+    capsys.readouterr()
+    for c in ("dqn-env", "combined"):
+        for s in SEEDS:
+            src, lean = X.run_dir(grid_out, c, s) / "model.zip", X.run_dir(tmp_path / "lean", c, s)
+            assert (lean / "model.zip").stat().st_size < src.stat().st_size
+            with zipfile.ZipFile(src) as a, zipfile.ZipFile(lean / "model.zip") as b:
+                assert a.namelist() == b.namelist()
+                # Adam's two moments per weight were the optimizer file's bulk (a released
+                # 20k agent: 1.21 MB DQN and 1.79 MB PPO zips become 0.61 MB)
+                was, now = (z.getinfo("policy.optimizer.pth").file_size for z in (a, b))
+                assert now < 0.5 * was, (was, now)
+                assert all(a.read(n) == b.read(n) for n in a.namelist()
+                           if n != "policy.optimizer.pth")
+                state = torch.load(io.BytesIO(b.read("policy.optimizer.pth")), weights_only=True)
+                assert state["state"] == {} and state["param_groups"]
+    assert full.runs == len(SEEDS) * 2
+    cell = X.run_dir(tmp_path / "lean", "combined", 1)
+    assert cli("evaluate", cell, "--check") == 0
+    assert "matches" in capsys.readouterr().out

@@ -120,13 +120,17 @@ def release(
     max_mb: float = typer.Option(30.0, "--max-mb", help="refuse a release of run files heavier "
                                  "than this (0: no limit)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="only measure what would be copied"),
+    policy_only: bool = typer.Option(False, "--policy-only", help="each model.zip without its "
+                                     "optimizer's state: the same policy and evaluation, about "
+                                     "half the size; a run continued from it restarts Adam"),
 ):
     """Copy each finished run's model.zip, config.yml, summary.json, eval.json and episodes.csv
     (no replay buffer, checkpoints or logs) and the grid to DEST, and build its report there."""
     from offline_llmrl.experiments.release import folder_bytes, mb
     from offline_llmrl.experiments.release import release as run_release
 
-    rel = run_release(out, dest, max_mb=max_mb, dry_run=dry_run, log=typer.echo)
+    rel = run_release(out, dest, max_mb=max_mb, dry_run=dry_run, log=typer.echo,
+                      policy_only=policy_only)
     if dry_run:
         typer.echo(f"would release {rel.runs} runs to {dest}: {mb(rel.bytes)} of run files")
     else:

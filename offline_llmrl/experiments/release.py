@@ -2,13 +2,18 @@
 checkpoints, TensorBoard logs or videos, in the experiment folder layout, so that
 ``offline-llmrl evaluate <dest>/cells/<cell>__seed<k>`` reproduces its eval.json and
 ``offline-llmrl report <dest>`` rebuilds the tables (as rl-baselines3-zoo publishes agents).
+``policy_only``: each ``model.zip`` without its optimizer's moments (Adam's two per weight,
+most of a small agent's file): the policy, and so every evaluation figure, is the same, and SB3
+loads it as before; only a run continued from it starts its optimizer afresh.
 """
 
 from __future__ import annotations
 
+import io
 import shutil
+import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from offline_llmrl.experiments.grid import ExperimentError, load_experiment, run_dir
@@ -26,20 +31,48 @@ class Release:
     files: list[tuple[Path, Path]]  # (source, destination)
     bytes: int  # the run files copied
     total_bytes: int | None = None  # the whole release folder, report included (after writing)
+    rewritten: dict[Path, bytes] = field(default_factory=dict)  # destination -> its new bytes
+
+    def size(self, src: Path, dst: Path) -> int:
+        return len(self.rewritten[dst]) if dst in self.rewritten else src.stat().st_size
 
     def by_file(self) -> dict[str, int]:
         sizes: dict[str, int] = {}
-        for src, _ in self.files:
-            sizes[src.name] = sizes.get(src.name, 0) + src.stat().st_size
+        for src, dst in self.files:
+            sizes[src.name] = sizes.get(src.name, 0) + self.size(src, dst)
         return sizes
+
+
+OPTIMIZER = "policy.optimizer.pth"  # SB3's optimizer state_dict inside model.zip
+
+
+def without_optimizer_state(model_zip: Path) -> bytes:
+    """``model_zip`` with its optimizer's per-weight state emptied (``state: {}``, the state of
+    an optimizer that has taken no step; its ``param_groups``, the settings, kept); every
+    other entry byte for byte, in its order."""
+    import torch
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(model_zip) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == OPTIMIZER:
+                state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+                state["state"] = {}
+                buf = io.BytesIO()
+                torch.save(state, buf)
+                data = buf.getvalue()
+            dst.writestr(info, data)
+    return out.getvalue()
 
 
 def mb(n: int) -> str:
     return f"{n / 1e6:.2f} MB"
 
 
-def plan_release(out: Path, dest: Path) -> Release:
-    """The files of every finished run of the experiment folder ``out`` and where they go."""
+def plan_release(out: Path, dest: Path, policy_only: bool = False) -> Release:
+    """The files of every finished run of the experiment folder ``out`` and where they go
+    (``policy_only``: each model.zip's new bytes, without its optimizer's state)."""
     out, dest = Path(out), Path(dest)
     grid = load_experiment(out)
     if dest.resolve() == out.resolve():
@@ -60,7 +93,12 @@ def plan_release(out: Path, dest: Path) -> Release:
                       if (folder.path / name).is_file()]
     if not runs:
         raise ExperimentError(f"{out} has no finished run to release; run the grid first")
-    return Release(dest=dest, runs=runs, files=files, bytes=sum(s.stat().st_size for s, _ in files))
+    rel = Release(dest=dest, runs=runs, files=files, bytes=0)
+    if policy_only:
+        rel.rewritten = {dst: without_optimizer_state(src) for src, dst in files
+                         if src.name == "model.zip"}
+    rel.bytes = sum(rel.size(src, dst) for src, dst in files)
+    return rel
 
 
 def folder_bytes(path: Path) -> int:
@@ -68,11 +106,11 @@ def folder_bytes(path: Path) -> int:
 
 
 def release(out: Path, dest: Path, max_mb: float = MAX_MB, dry_run: bool = False,
-            log: Callable[[str], None] = print) -> Release:
+            log: Callable[[str], None] = print, policy_only: bool = False) -> Release:
     """Copy the release files of ``out``'s finished runs and its grid.yml to ``dest`` and build
     the report there from them (no videos). Refused, before anything is written, when the run
     files weigh more than ``max_mb`` (0: no limit); ``dry_run`` only measures."""
-    rel = plan_release(out, dest)
+    rel = plan_release(out, dest, policy_only)
     sizes = ", ".join(f"{k} {mb(v)}" for k, v in sorted(rel.by_file().items()))
     log(f"{rel.runs} runs, {len(rel.files)} files, {mb(rel.bytes)} ({sizes})")
     if max_mb and rel.bytes > max_mb * 1e6:
@@ -82,7 +120,11 @@ def release(out: Path, dest: Path, max_mb: float = MAX_MB, dry_run: bool = False
         return rel
     for src, dst in rel.files:
         dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(src, dst)
+        if dst in rel.rewritten:
+            dst.write_bytes(rel.rewritten[dst])
+            shutil.copystat(src, dst)
+        else:
+            shutil.copy2(src, dst)
     shutil.copy2(Path(out) / "grid.yml", Path(dest) / "grid.yml")
     build_report(dest, video=False, log=log)
     rel.total_bytes = folder_bytes(dest)
