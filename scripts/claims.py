@@ -194,9 +194,9 @@ def main(argv: list[str] | None = None) -> int:
                               "and speed")):
         if grid is None:
             text.append(f"- **{name.upper()}** ({what}): not measured under the 50-episode "
-                        f"protocol yet. Command: `offline-llmrl experiment {name} --backend "
-                        f"llama --timesteps 20000 --sim envpool --seeds 0-9 --jobs 2 "
-                        f"--no-video`.")
+                        f"protocol yet. Command (10 seeds, the bundled model with the "
+                        f"defaults, trained on EnvPool): `offline-llmrl experiment {name}-10 "
+                        f"--jobs 2 --no-video`.")
         else:
             text.append(f"- **{name.upper()}**: see `{grid}`.")
     args.out.write_text("\n".join(text) + "\n")
