@@ -4,8 +4,9 @@
 # 20k steps trained on EnvPool, each run evaluated on 50 held-out highway-env episodes.
 #   offline-llmrl experiment rq2-10 --jobs 2 --no-video
 # About 10 minutes a run, two at a time on 2 cores: 50 runs, about 4 hours (it resumes).
-# combined-c3 is the defaults grid's dqn-llm cell (the same settings): copy its runs into
-# cells/ and the grid skips them.
+# combined-c3 is the defaults grid's dqn-llm cell, setting for setting: copy its runs into
+# cells/ (results/defaults/cells/dqn-llm__seed<k> to cells/combined-c3__seed<k>) and the grid
+# skips them.
 name: rq2-10
 title: "RQ2: which shaping wins? (bundled model, 10 seeds, trained on EnvPool)"
 description: >
@@ -34,11 +35,14 @@ cells:
   - name: next-best
     label: next-best
     reward: {name: next-best}
+  - name: combined-c3
+    label: "combined, c=3 (the default: configs/rewards.yml)"
+    reward: {name: combined}  # no weights given, as the defaults grid's dqn-llm
   - name: combined-c{c}
     label: combined, c={c}
     reward: {name: combined, weights: {a: 1.0, b: 1.0, c: 1.0}}
     sweep:
-      reward.weights.c: [0.5, 1.0, 3.0]
+      reward.weights.c: [0.5, 1.0]
 tables:
   - title: "RQ2a: absolute vs next-best vs combined (c = 1, the paper's; c = 3, the default)"
     cells: [absolute, next-best, combined-c1, combined-c3]

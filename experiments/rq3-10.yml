@@ -4,8 +4,8 @@
 # each run evaluated on 50 held-out highway-env episodes.
 #   offline-llmrl experiment rq3-10 --jobs 2 --no-video
 # About 10 minutes a run, two at a time on 2 cores: 30 runs, about 2.5 hours (it resumes).
-# The default style is the defaults grid's dqn-llm cell (the same settings): copy its runs into
-# cells/ and the grid skips them. Only the default style has a pre-fit reward student: the
+# The default style is the defaults grid's dqn-llm cell, setting for setting: copy its runs
+# into cells/ (to cells/student-lookahead-default__seed<k>) and the grid skips them. Only the default style has a pre-fit reward student: the
 # other two start cold, paid by the look-ahead driver of their style until theirs has labels.
 name: rq3-10
 title: "RQ3: does the prompt change behaviour? (bundled model, 10 seeds, trained on EnvPool)"

@@ -177,8 +177,9 @@ def test_named_grids_are_shipped_and_parse():
 def test_the_ten_seed_grids_measure_the_settled_defaults():
     """defaults, rq2-10 and rq3-10: 10 seeds x 20k steps trained on EnvPool, evaluated on 50
     held-out highway-env episodes, every LLM cell the bundled model with a look-ahead prompt;
-    rq2-10's combined-c3 and rq3-10's default style train exactly as the defaults grid's
-    dqn-llm does, so its runs can stand in for theirs."""
+    rq2-10's combined-c3 and rq3-10's default style are the defaults grid's dqn-llm setting
+    for setting, so its finished runs, copied in, are skipped as theirs (a run whose
+    config.yml differs is refused by the runner)."""
     from offline_llmrl.rewards.step import default_weights
 
     grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10")}
@@ -193,10 +194,10 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
                 assert cfg.llm.backend == "llama" and cfg.llm.prompt.startswith("student-lookahead-")
             cfgs[name, c.name] = cfg
     base = cfgs["defaults", "dqn-llm"]
+    assert default_weights(base.reward.weights)["c"] == 3.0
     for twin in (cfgs["rq2-10", "combined-c3"], cfgs["rq3-10", "student-lookahead-default"]):
-        assert default_weights(twin.reward.weights) == default_weights(base.reward.weights)
-        assert (twin.algo, twin.reward.name, twin.llm.prompt, twin.llm.budget, twin.hyperparams) \
-            == (base.algo, base.reward.name, base.llm.prompt, base.llm.budget, base.hyperparams)
+        # setting for setting, as the runner compares a finished run's config.yml with its cell
+        assert twin.to_dict() == base.to_dict()
     assert {c.name for c in grids["rq2-10"].cells} == {
         "absolute", "next-best", "combined-c0.5", "combined-c1", "combined-c3"}
 
