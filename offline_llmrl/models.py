@@ -11,6 +11,7 @@ import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import models_dir
@@ -79,6 +80,15 @@ def file_digest(path: Path) -> str:
     return known
 
 
+def drop_gguf_quantizer(model: Any) -> None:
+    """A transformers model loaded from a GGUF holds de-quantised weights already, but keeps
+    the GGUF quantizer's marker, which makes ``save_pretrained`` refuse it: drop the marker."""
+    model.hf_quantizer = None
+    model.is_quantized = False
+    if hasattr(model.config, "quantization_config"):
+        del model.config.quantization_config
+
+
 def dequantized_folder(gguf: Path) -> Path:
     """The GGUF de-quantised by transformers, saved once as a local HF folder and loaded from
     there after: parsing the GGUF's vocabulary and de-quantising its tensors cost about a
@@ -109,11 +119,7 @@ def dequantized_folder(gguf: Path) -> Path:
         scratch = Path(tempfile.mkdtemp(prefix=f"{folder.name}-"))
         atexit.register(shutil.rmtree, scratch, True)
         folder = scratch
-    # the weights are de-quantised already: drop the marker that blocks saving (as export_hf)
-    model.hf_quantizer = None
-    model.is_quantized = False
-    if hasattr(model.config, "quantization_config"):
-        del model.config.quantization_config
+    drop_gguf_quantizer(model)
     tok.save_pretrained(scratch)
     model.save_pretrained(scratch, safe_serialization=True)
     if scratch != folder:

@@ -9,6 +9,7 @@ import numpy as np
 
 from offline_llmrl.finetune.data import FinetuneError
 from offline_llmrl.merge import write_gguf
+from offline_llmrl.models import drop_gguf_quantizer
 
 # llama.cpp tensor names of the projections lora.TARGET_MODULES trains
 GGUF_NAMES = {"q_proj": "attn_q", "k_proj": "attn_k", "v_proj": "attn_v", "o_proj": "attn_output",
@@ -74,11 +75,7 @@ def export_hf(peft_model: Any, tok: Any, out_dir: Path, dtype: str = "bfloat16")
     out_dir = Path(out_dir)
     merged = peft_model.merge_and_unload()
     merged = merged.to(getattr(torch, dtype))
-    # loaded from GGUF, the weights are already dequantized: drop the marker that blocks saving
-    merged.hf_quantizer = None
-    merged.is_quantized = False
-    if hasattr(merged.config, "quantization_config"):
-        del merged.config.quantization_config
+    drop_gguf_quantizer(merged)  # loaded from a GGUF: the marker that blocks saving
     merged.save_pretrained(str(out_dir), safe_serialization=True)
     tok.save_pretrained(str(out_dir))
     return out_dir
