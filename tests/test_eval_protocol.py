@@ -333,8 +333,9 @@ def test_a_released_cell_reproduces_its_row_and_the_report_rebuilds(grid_out, tm
 
 @pytest.mark.slow
 def test_a_policy_only_release_is_smaller_and_reproduces_its_row(grid_out, tmp_path, capsys):
-    """``release --policy-only``: each model.zip without its optimizer's state, every other
-    entry byte for byte, and ``evaluate --check`` still reproduces the run's eval.json."""
+    """``release --policy-only``: each model.zip without its optimizer's state and with DQN's
+    target network stored as its online one, every other entry byte for byte, and
+    ``evaluate --check`` still reproduces the run's eval.json."""
     import io
     import zipfile
 
@@ -350,13 +351,28 @@ def test_a_policy_only_release_is_smaller_and_reproduces_its_row(grid_out, tmp_p
             with zipfile.ZipFile(src) as a, zipfile.ZipFile(lean / "model.zip") as b:
                 assert a.namelist() == b.namelist()
                 # Adam's two moments per weight were the optimizer file's bulk (a released
-                # 20k agent: 1.21 MB DQN and 1.79 MB PPO zips become 0.61 MB)
+                # 20k agent: a 1.79 MB PPO zip becomes 0.61 MB, a 1.21 MB DQN zip 0.32 MB)
                 was, now = (z.getinfo("policy.optimizer.pth").file_size for z in (a, b))
                 assert now < 0.5 * was, (was, now)
                 assert all(a.read(n) == b.read(n) for n in a.namelist()
-                           if n != "policy.optimizer.pth")
+                           if n not in ("policy.optimizer.pth", "policy.pth"))
                 state = torch.load(io.BytesIO(b.read("policy.optimizer.pth")), weights_only=True)
                 assert state["state"] == {} and state["param_groups"]
+                # DQN's target network is stored as its online network: written once, so the
+                # policy file halves; the online weights, which act, are the trained ones
+                was_p, now_p = (torch.load(io.BytesIO(z.read("policy.pth")), weights_only=True)
+                                for z in (a, b))
+                assert was_p.keys() == now_p.keys()
+                online = [k for k in was_p if k.startswith("q_net.")]
+                assert online and all(torch.equal(was_p[k], now_p[k]) for k in online)
+                assert any(not torch.equal(was_p[k], was_p["q_net_target." + k[6:]])
+                           for k in online)  # trained: the two differed before
+                assert all(torch.equal(now_p["q_net_target." + k[6:]], now_p[k])
+                           for k in online)
+                size = [z.getinfo("policy.pth").file_size for z in (a, b)]
+                target = sum(v.numel() * v.element_size() for k, v in was_p.items()
+                             if k.startswith("q_net_target."))
+                assert size[0] - size[1] >= 0.9 * target, (size, target)
     assert full.runs == len(SEEDS) * 2
     cell = X.run_dir(tmp_path / "lean", "combined", 1)
     assert cli("evaluate", cell, "--check") == 0

@@ -3,8 +3,11 @@ checkpoints, TensorBoard logs or videos, in the experiment folder layout, so tha
 ``offline-llmrl evaluate <dest>/cells/<cell>__seed<k>`` reproduces its eval.json and
 ``offline-llmrl report <dest>`` rebuilds the tables (as rl-baselines3-zoo publishes agents).
 ``policy_only``: each ``model.zip`` without its optimizer's moments (Adam's two per weight,
-most of a small agent's file): the policy, and so every evaluation figure, is the same, and SB3
-loads it as before; only a run continued from it starts its optimizer afresh.
+most of a small agent's file) and, for DQN, with its target network stored as the online
+network's weights (one copy on disk: the target is only read by a training step, and SB3 copies
+the online weights over it every ``target_update_interval`` steps anyway). The policy, and so
+every evaluation figure, is the same, and SB3 loads it as before; only a run continued from it
+starts its optimizer afresh, from a freshly synced target.
 """
 
 from __future__ import annotations
@@ -44,12 +47,30 @@ class Release:
 
 
 OPTIMIZER = "policy.optimizer.pth"  # SB3's optimizer state_dict inside model.zip
+POLICY = "policy.pth"  # the policy's state_dict
+TARGET, ONLINE = "q_net_target.", "q_net."  # DQN's two networks in it
+
+
+def _target_as_online(state: dict) -> bool:
+    """Point each of DQN's target-network entries at the online network's tensor of the same
+    layer (torch.save then writes the weights once); False where ``state`` is no DQN policy."""
+    targets = [k for k in state if k.startswith(TARGET)]
+    online = {ONLINE + k[len(TARGET):] for k in targets}
+    if not targets or not online <= state.keys():
+        return False
+    for k in targets:
+        if state[k].shape != state[ONLINE + k[len(TARGET):]].shape:
+            return False
+    for k in targets:
+        state[k] = state[ONLINE + k[len(TARGET):]]
+    return True
 
 
 def without_optimizer_state(model_zip: Path) -> bytes:
     """``model_zip`` with its optimizer's per-weight state emptied (``state: {}``, the state of
-    an optimizer that has taken no step; its ``param_groups``, the settings, kept); every
-    other entry byte for byte, in its order."""
+    an optimizer that has taken no step; its ``param_groups``, the settings, kept) and a DQN
+    policy's target network stored as its online network; every other entry byte for byte, in
+    its order."""
     import torch
 
     out = io.BytesIO()
@@ -62,6 +83,12 @@ def without_optimizer_state(model_zip: Path) -> bytes:
                 buf = io.BytesIO()
                 torch.save(state, buf)
                 data = buf.getvalue()
+            elif info.filename == POLICY:
+                state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+                if _target_as_online(state):
+                    buf = io.BytesIO()
+                    torch.save(state, buf)
+                    data = buf.getvalue()
             dst.writestr(info, data)
     return out.getvalue()
 
