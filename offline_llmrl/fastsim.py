@@ -37,9 +37,9 @@ NOT_READ = {
                  "200 m: the ramp and where it ends (230-310 m) are not in it"),
     "roundabout-v0": ("its observation is 5 vehicles of Kinematics: neither the ring nor the "
                       "route of each car (which exit it takes), so no crossing can be found"),
-    "exit-v0": ("its observation (highway-env's ExitObservation, unclipped) places the ego "
-                "relative to the exit, which a scene could be read from, but that reading is "
-                "not built yet"),
+    "exit-v0": ("its port starts every episode from one fixed scene whatever the seed (the "
+                "ego at 30 m in the left lane, 20 cars at set places and speeds), so an agent "
+                "trained on it learns one episode, not highway-env's random traffic"),
     "intersection-v0": ("its observation is 15 vehicles of Kinematics with headings but not "
                         "their routes, so whose path crosses the ego's is not in it"),
     "two-way-v0": ("its observation is a 3 x 3 x 5 time-to-collision grid: no vehicle, so no "

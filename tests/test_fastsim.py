@@ -20,6 +20,7 @@ from offline_llmrl.build import BatchedVecEnv, build_backend, build_env
 from offline_llmrl.config import TrainConfig
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.fastsim import (
+    NOT_READ,
     SCENE_VEHICLES,
     EnvPoolBatch,
     SimError,
@@ -230,6 +231,35 @@ def test_a_setting_envpool_lacks_is_one_line_and_no_run_folder(tmp_path, config,
     assert not run.exists()
 
 
+def test_envpools_exit_port_starts_every_episode_from_one_scene():
+    """Why exit-v0 is refused although its observation places the ego relative to the exit:
+    EnvPool's port draws nothing at reset, so envs of different seeds, and each env's next
+    episode, start from the same scene and, under the same actions, stay in it (highway-env's
+    exit-v0 draws its traffic). Were that to change, the reading could be built."""
+    import envpool
+
+    assert "one fixed scene" in NOT_READ["exit-v0"]
+    runs = []
+    for seed in (0, 1, 12345):
+        env = envpool.make("exit-v0", env_type="gymnasium", num_envs=2, seed=seed)
+        obs, _ = env.reset()
+        frames = [obs]
+        for a in (ACTION_INDEX["FASTER"], ACTION_INDEX["LANE_RIGHT"], ACTION_INDEX["IDLE"]) * 3:
+            obs, *_ = env.step(np.array([a, a]))
+            frames.append(obs)
+        frames.append(env.reset()[0])  # the next episode
+        env.close()
+        runs.append(np.stack(frames))
+    assert all(np.array_equal(run[:, 0], run[:, 1]) for run in runs)  # envs of one pool
+    assert all(np.array_equal(runs[0], run) for run in runs[1:])  # pools of other seeds
+    assert np.array_equal(runs[0][0], runs[0][-1])  # the next episode starts as the first
+    assert not np.array_equal(runs[0][0], runs[0][5])  # and the scene moves: a real episode
+    # highway-fast-v0's port draws its traffic: seeds give other scenes
+    a, b = (envpool.make("highway-fast-v0", env_type="gymnasium", num_envs=1, seed=s).reset()[0]
+            for s in (0, 1))
+    assert not np.array_equal(a, b)
+
+
 @pytest.mark.slow
 def test_an_env_envpool_does_not_read_is_one_line(tmp_path):
     res = _cli(["train", "--sim", "envpool", "--env", "merge-v0", "--out", "run"], tmp_path)
@@ -251,10 +281,9 @@ def test_each_port_envpool_does_not_read_is_refused_with_what_it_observes(env_id
     """The reason in each refusal holds for EnvPool itself: the observation's shape (a 5- or
     15-row Kinematics table, or a time-to-collision grid), and whether the ego's x is clipped
     (merge: it reaches 1.0, 200 m, before the ramp ends) or not (exit: highway-env's
-    ExitObservation places it relative to the exit)."""
+    ExitObservation places it relative to the exit; exit-v0 is refused for its fixed reset,
+    tested below)."""
     import envpool
-
-    from offline_llmrl.fastsim import NOT_READ
 
     with pytest.raises(SimError, match="not " + env_id) as err:
         envpool_settings(env_id, {})
