@@ -1,6 +1,7 @@
 """The paper's claims, point by point, from committed grid folders: results/reported/CLAIMS.md.
 
-    python scripts/claims.py --rq1 results/reported/rq1-5seed [--rq2 DIR] [--rq3 DIR]
+    python scripts/claims.py --rq1 results/reported/defaults [--rq2 results/reported/rq2-10]
+        [--rq3 results/reported/rq3-10]
 
 Reads every run's ``eval.json`` (50 held-out episodes each, every episode kept) under
 ``<grid>/cells/`` and decides each claim from the 95 % bootstrap interval of the difference
@@ -95,34 +96,70 @@ def simulators(cells: Mapping[str, Runs]) -> str:
 RQ1_CELLS = ("dqn-env", "ppo-env", "dqn-llm", "ppo-llm")
 
 
-def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
-    cells = load_cells(grid)
+Claim = tuple[str, str, Comparison]  # (the claim, "X - Y", the comparison)
+
+
+def grid_header(grid: Path, cells: Mapping[str, Runs]) -> list[str]:
+    """The grid, its runs per cell, the protocol and the simulators, and a warning where a
+    cell has too few runs for a verdict at the 95 % level."""
     episodes, seed = protocol(cells)
-    llm, dqn = cells.get("dqn-llm", {}), cells.get("dqn-env", {})
     spec = yaml.safe_load((grid / "grid.yml").read_text())
     n = {c: len(v) for c, v in cells.items()}
     lines = [f"Grid `{grid.as_posix()}` ({spec.get('title', '')}): "
-             + ", ".join(f"{c} {k} runs" for c, k in n.items())
+             + ", ".join(f"{c} {k} run{'' if k == 1 else 's'}" for c, k in n.items())
              + f", {episodes} evaluation episodes per run from seed {seed}, "
              + simulators(cells) + "; " + iqm_note(list(n.values())) + ".", ""]
     if n and min(n.values()) < 5:
-        lines += [f"With {min(n.values())} runs a cell, the interval of a difference spans almost "
+        lines += [f"With {min(n.values())} run{'' if min(n.values()) == 1 else 's'} a cell, "
+                  "the interval of a difference spans almost "
                   "every resample (the expanded percentile), and *reproduced* on the return "
                   "means that every run of X beats every run of Y, which two cells of one "
                   "distribution do by chance once in 20 at 3 runs against 3. A verdict at the "
                   "95 % level needs about 10 runs a cell.", ""]
-    lines += ["| agent | runs | return IQM | return mean | collision rate | lane changes / ep |",
-              "| --- | --- | --- | --- | --- | --- |"]
-    for c in RQ1_CELLS:
+    return lines
+
+
+# per-episode figures a table may show beside the return: (column, eval.json key, digits)
+COLUMNS = {"collision": ("collision rate", "crashed", 3),
+           "lanes": ("lane changes / ep", "lane_changes", 2),
+           "headway": ("time headway [s]", "mean_time_headway", 2),
+           "speed": ("speed [m/s]", "mean_speed", 2)}
+
+
+def cell_table(cells: Mapping[str, Runs], order: tuple[str, ...], columns: tuple[str, ...],
+               reps: int | None = None) -> list[str]:
+    """One row per cell of ``order`` that has runs: the IQM and mean of the runs' returns and
+    each per-episode figure of ``columns`` over runs x episodes, with 95 % intervals."""
+    heads = [COLUMNS[c][0] for c in columns]
+    lines = ["| agent | runs | return IQM | return mean | " + " | ".join(heads) + " |",
+             "| --- | --- | --- | --- | " + " | ".join("---" for _ in heads) + " |"]
+    for c in order:
         if c not in cells:
             continue
         iqm, mean = iqm_and_mean(returns(cells[c]), reps) or (None, None)
-        coll = rate(per_episode(cells[c], "crashed"), reps, names=list(cells[c]))
-        lanes = rate(per_episode(cells[c], "lane_changes"), reps, names=list(cells[c]))
-        lines.append(f"| {c} | {n[c]} | {format_interval(iqm, 2)} | {format_interval(mean, 2)} | "
-                     f"{format_interval(coll)} | {format_interval(lanes, 2)} |")
-    lines.append("")
-    claims: list[tuple[str, str, Comparison]] = []
+        figures = [format_interval(rate(per_episode(cells[c], COLUMNS[k][1]), reps,
+                                        names=list(cells[c])), COLUMNS[k][2]) for k in columns]
+        lines.append(f"| {c} | {len(cells[c])} | {format_interval(iqm, 2)} | "
+                     f"{format_interval(mean, 2)} | " + " | ".join(figures) + " |")
+    return lines + [""]
+
+
+def claim_table(claims: list[Claim]) -> list[str]:
+    lines = ["| claim | X - Y | difference (95 % interval) | P(improvement) | verdict |",
+             "| --- | --- | --- | --- | --- |"]
+    for text, pair, cmp in claims:
+        sign = ">" if cmp.side == "higher" else "<"
+        digits = 3 if cmp.what == "rate" else 2
+        lines.append(f"| {text} | {pair} | {cmp.what} {format_interval(cmp.difference, digits)} | "
+                     f"P(X {sign} Y) = {format_interval(cmp.improvement)} | **{cmp.verdict}** |")
+    return lines
+
+
+def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
+    cells = load_cells(grid)
+    llm, dqn = cells.get("dqn-llm", {}), cells.get("dqn-env", {})
+    lines = grid_header(grid, cells) + cell_table(cells, RQ1_CELLS, ("collision", "lanes"), reps)
+    claims: list[Claim] = []
     for ref in ("dqn-env", "ppo-env"):
         if llm and ref in cells:
             claims.append((f"RQ1: the combined LLM reward gives a higher evaluation return than "
@@ -142,14 +179,83 @@ def rq1_rows(grid: Path, reps: int | None = None) -> list[str]:
                        "ppo-llm - ppo-env", compare(ppo_llm, ppo, "lane_changes", "lower", reps)))
         claims.append(("Safety-aware: the LLM-shaped PPO crashes less often than the env PPO",
                        "ppo-llm - ppo-env", compare(ppo_llm, ppo, "crashed", "lower", reps)))
-    lines += ["| claim | X - Y | difference (95 % interval) | P(improvement) | verdict |",
-              "| --- | --- | --- | --- | --- |"]
-    for text, pair, cmp in claims:
-        sign = ">" if cmp.side == "higher" else "<"
-        digits = 3 if cmp.what == "rate" else 2
-        lines.append(f"| {text} | {pair} | {cmp.what} {format_interval(cmp.difference, digits)} | "
-                     f"P(X {sign} Y) = {format_interval(cmp.improvement)} | **{cmp.verdict}** |")
-    return lines
+    return lines + claim_table(claims)
+
+
+RQ2_CELLS = ("absolute", "next-best", "combined-c0.5", "combined-c1", "combined-c3")
+# the paper's RQ2 claims on the return: (claim, X, Y)
+RQ2_CLAIMS = (
+    ("RQ2: the precise answer (absolute: 1 for the model's answer) gives a higher return than "
+     "two answers (next-best: 0.5 for the second)", "absolute", "next-best"),
+    ("RQ2: the combined reward (c = 1, the paper's) gives a higher return than the absolute "
+     "LLM reward alone", "combined-c1", "absolute"),
+    ("RQ2: equal weights (c = 1 = a = b) give a higher return than a lighter LLM weight "
+     "(c = 0.5)", "combined-c1", "combined-c0.5"),
+    ("RQ2: equal weights (c = 1 = a = b) give a higher return than a heavier LLM weight "
+     "(c = 3, this package's default)", "combined-c1", "combined-c3"),
+)
+
+
+def measured(cells: Mapping[str, Runs], *names: str) -> bool:
+    """Whether each of ``names`` has at least 2 runs: fewer give no interval."""
+    return all(len(cells.get(c, {})) >= 2 for c in names)
+
+
+def not_measured(text: str, x: str, y: str, cells: Mapping[str, Runs]) -> str:
+    return (f"| {text} | {x} - {y} | not measured yet ({len(cells.get(x, {}))} and "
+            f"{len(cells.get(y, {}))} runs; a verdict needs at least 2 each) | | |")
+
+
+def rq2_rows(grid: Path, reps: int | None = None) -> list[str]:
+    """RQ2, which shaping wins: the return of each reward, and the combined reward's LLM weight
+    c against the env weights (a speed, b collision, both 1)."""
+    cells = load_cells(grid)
+    lines = grid_header(grid, cells) + cell_table(cells, RQ2_CELLS, ("collision", "lanes"), reps)
+    table = claim_table([(text, f"{x} - {y}", compare(cells[x], cells[y], None, "higher", reps))
+                         for text, x, y in RQ2_CLAIMS if measured(cells, x, y)])
+    missing = [not_measured(text, x, y, cells) for text, x, y in RQ2_CLAIMS
+               if not measured(cells, x, y)]
+    return lines + table + missing
+
+
+RQ3_CELLS = ("student-lookahead-default", "student-lookahead-conservative",
+             "student-lookahead-aggressive")
+CONSERVATIVE, AGGRESSIVE = "student-lookahead-conservative", "student-lookahead-aggressive"
+# RQ3: the driving style of the prompt shows in the agent: (claim, per-episode key, side of
+# the conservative style's agent against the aggressive one's)
+RQ3_CLAIMS = (
+    ("RQ3: the conservative prompt's agent changes lanes less than the aggressive prompt's",
+     "lane_changes", "lower"),
+    ("RQ3: the conservative prompt's agent keeps a longer time headway than the aggressive "
+     "prompt's", "mean_time_headway", "higher"),
+    ("RQ3: the conservative prompt's agent drives slower than the aggressive prompt's",
+     "mean_speed", "lower"),
+    ("RQ3: the conservative prompt's agent crashes less often than the aggressive prompt's",
+     "crashed", "lower"),
+)
+
+
+def rq3_rows(grid: Path, reps: int | None = None) -> list[str]:
+    """RQ3, does the prompt change behaviour: the conservative style's agent against the
+    aggressive style's on lane changes, headway, speed and collisions."""
+    cells = load_cells(grid)
+    lines = grid_header(grid, cells) + cell_table(
+        cells, RQ3_CELLS, ("collision", "lanes", "headway", "speed"), reps)
+    pair = f"{CONSERVATIVE.removeprefix('student-lookahead-')} - " \
+           f"{AGGRESSIVE.removeprefix('student-lookahead-')}"
+    if not measured(cells, CONSERVATIVE, AGGRESSIVE):
+        return lines + claim_table([]) + [not_measured(text, CONSERVATIVE, AGGRESSIVE, cells)
+                                          for text, _, _ in RQ3_CLAIMS]
+    return lines + claim_table([(text, pair, compare(cells[CONSERVATIVE], cells[AGGRESSIVE],
+                                                      key, side, reps))
+                                for text, key, side in RQ3_CLAIMS])
+
+
+def relative(grid: Path, root: Path) -> Path:
+    """``grid`` as written in CLAIMS.md: relative to the repository where it lies in it."""
+    if grid.is_absolute() and grid.resolve().is_relative_to(root):
+        return grid.resolve().relative_to(root)
+    return grid
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -161,9 +267,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reps", type=int, default=REPS, help="bootstrap resamples")
     args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1]
-    rq1 = args.rq1
-    if rq1.is_absolute() and rq1.resolve().is_relative_to(root):
-        rq1 = rq1.resolve().relative_to(root)
     text = ["# The paper's claims, point by point", "",
             "Made by `python scripts/claims.py " + " ".join(sys.argv[1:] if argv is None else argv)
             + "` from the committed runs' `eval.json` files. Each verdict comes from the 95 % "
@@ -182,23 +285,25 @@ def main(argv: list[str] | None = None) -> int:
             "95 % percentile bootstrap of one cell (rliable's over runs for the return; runs, "
             "then episodes within them, for the rates).", "",
             "## RQ1 and behaviour", ""]
+    sections = (("rq2", args.rq2, rq2_rows, "RQ2: which shaping wins",
+                 "absolute against next-best, and the LLM weight c of the combined reward "
+                 "(equal weights best)"),
+                ("rq3", args.rq3, rq3_rows, "RQ3: does the prompt change behaviour",
+                 "prompt variants change lane changes, headway and speed"))
     try:
-        text += rq1_rows(rq1, args.reps)
+        text += rq1_rows(relative(args.rq1, root), args.reps)
+        for name, grid, rows, title, what in sections:
+            text += ["", f"## {title}", ""]
+            if grid is None:
+                text.append(f"- **{name.upper()}** ({what}): not measured under the 50-episode "
+                            f"protocol yet. Command (10 seeds, the bundled model with the "
+                            f"defaults, trained on EnvPool): `offline-llmrl experiment "
+                            f"{name}-10 --jobs 2 --no-video`.")
+            else:
+                text += rows(relative(grid, root), args.reps)
     except StatsError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    text += ["", "## RQ2 and RQ3", ""]
-    for name, grid, what in (("rq2", args.rq2, "absolute against next-best, and the LLM weight "
-                              "c of the combined reward (equal weights best)"),
-                             ("rq3", args.rq3, "prompt variants change lane changes, headway "
-                              "and speed")):
-        if grid is None:
-            text.append(f"- **{name.upper()}** ({what}): not measured under the 50-episode "
-                        f"protocol yet. Command (10 seeds, the bundled model with the "
-                        f"defaults, trained on EnvPool): `offline-llmrl experiment {name}-10 "
-                        f"--jobs 2 --no-video`.")
-        else:
-            text.append(f"- **{name.upper()}**: see `{grid}`.")
     args.out.write_text("\n".join(text) + "\n")
     print(args.out.read_text())
     return 0

@@ -137,3 +137,59 @@ def test_claims_md_from_a_synthetic_grid(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: cell dqn-llm mixes evaluation protocols") and "\n" not in err
     assert "dqn-llm__seed2: 20 episodes from seed 10000" in err
+
+
+def styled(rng, name: str, seeds: int, lanes: float, headway: float, speed: float,
+           ret: float = 20.0) -> dict[str, dict]:
+    """A cell whose runs drive in a style: per-episode lane changes, headway and speed around
+    the given means (each run its own mean), crashes at 0.2, returns around ``ret``."""
+    runs = cell(rng, name, seeds, 0.2, ret)
+    for ev in runs.values():
+        mu = (rng.normal(lanes, 0.2), rng.normal(headway, 0.1), rng.normal(speed, 0.3))
+        for e in ev["per_episode"]:
+            e["lane_changes"] = int(rng.poisson(max(mu[0], 0.0)))
+            e["mean_time_headway"] = float(rng.normal(mu[1], 0.3))
+            e["mean_speed"] = float(rng.normal(mu[2], 1.0))
+    return runs
+
+
+def test_claims_md_decides_rq2_and_rq3_from_their_grids(tmp_path):
+    """RQ2's return claims and RQ3's behaviour claims, each from its grid: a real difference is
+    reproduced, one distribution is not, the reverse is called reversed, and a cell with too
+    few runs is listed as not measured, naming its runs."""
+    rng = np.random.default_rng(7)
+    rq1 = _grid(tmp_path / "rq1", {"dqn-env": cell(rng, "dqn-env", 10, 0.5, 19.0),
+                                   "dqn-llm": cell(rng, "dqn-llm", 10, 0.15, 21.0)})
+    rq2 = _grid(tmp_path / "rq2", {
+        "absolute": cell(rng, "absolute", 10, 0.2, 24.0),  # far above next-best: reproduced
+        "next-best": cell(rng, "next-best", 10, 0.2, 18.0),
+        "combined-c1": cell(rng, "combined-c1", 10, 0.2, 18.0),  # below absolute: reversed
+        "combined-c3": cell(rng, "combined-c3", 10, 0.2, 18.0),  # c1's twin: not reproduced
+        "combined-c0.5": cell(rng, "combined-c0.5", 1, 0.2, 18.0),  # one run: not measured
+    })
+    rq3 = _grid(tmp_path / "rq3", {
+        "student-lookahead-conservative": styled(rng, "student-lookahead-conservative", 10,
+                                                 lanes=0.5, headway=2.0, speed=20.0),
+        "student-lookahead-aggressive": styled(rng, "student-lookahead-aggressive", 10,
+                                               lanes=3.0, headway=1.0, speed=20.0)})
+    out = tmp_path / "CLAIMS.md"
+    assert claims.main(["--rq1", str(rq1), "--rq2", str(rq2), "--rq3", str(rq3), "--out",
+                        str(out), "--reps", "300"]) == 0
+    md = out.read_text()
+    rows = {line.split(" | ")[1]: line for line in md.splitlines()
+            if line.startswith(("| RQ2", "| RQ3"))}
+    assert "**reproduced**" in rows["absolute - next-best"]
+    assert "**reversed" in rows["combined-c1 - absolute"]
+    assert "**not reproduced" in rows["combined-c1 - combined-c3"]
+    assert "not measured yet (10 and 1 runs" in rows["combined-c1 - combined-c0.5"]
+    assert "combined-c0.5 1 run," in md and "| combined-c0.5 | 1 |" in md
+    rq3_rows = [line for line in md.splitlines() if line.startswith("| RQ3")]
+    assert len(rq3_rows) == 4
+    verdict = {r.split(" | ")[0]: r.rsplit("**", 2)[1] for r in rq3_rows}
+    lanes, headway, speed, crashes = (verdict[k] for k in verdict)
+    assert (lanes, headway) == ("reproduced", "reproduced")  # the styles differ here
+    assert speed.startswith("not reproduced") and crashes.startswith("not reproduced")
+    assert "| time headway [s] | speed [m/s] |" in md
+    # a grid not given: the command that measures it
+    assert claims.main(["--rq1", str(rq1), "--out", str(out), "--reps", "300"]) == 0
+    assert "`offline-llmrl experiment rq3-10 --jobs 2 --no-video`" in out.read_text()
