@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import shutil
 import subprocess
@@ -9,6 +10,8 @@ import sys
 import tempfile
 import threading
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -89,15 +92,47 @@ def drop_gguf_quantizer(model: Any) -> None:
         del model.config.quantization_config
 
 
+@contextmanager
+def gguf_parsed_once() -> Iterator[None]:
+    """Within the block, transformers' GGUF loading parses each file once and builds gguf's
+    tensor-name map once per architecture and depth. Unpatched, it parses the file anew for
+    the tokenizer's config, the model's config and its weights (the reader walks the 49k-entry
+    vocabulary and merges in Python: about 20 s a parse on 2 cores) and rebuilds the name map
+    for each of the model's 397 modules (about 30 s in all). The reader is read-only (a
+    memory map), so sharing one is safe; the names are what ``gguf`` looks up at each call,
+    restored on leaving."""
+    try:
+        import gguf
+    except ImportError:  # transformers then says what to install
+        yield
+        return
+    reader_cls, name_map = gguf.GGUFReader, gguf.get_tensor_name_map
+    readers: dict[tuple[str, str], Any] = {}
+
+    def reader(path: Any, mode: str = "r") -> Any:
+        key = (str(Path(path).resolve()), mode)
+        if key not in readers:
+            readers[key] = reader_cls(path, mode)
+        return readers[key]
+
+    gguf.GGUFReader = reader
+    gguf.get_tensor_name_map = functools.lru_cache(maxsize=None)(name_map)
+    try:
+        yield
+    finally:
+        gguf.GGUFReader, gguf.get_tensor_name_map = reader_cls, name_map
+        readers.clear()
+
+
 def dequantized_folder(gguf: Path) -> Path:
-    """The GGUF de-quantised by transformers, saved once as a local HF folder and loaded from
-    there after: parsing the GGUF's vocabulary and de-quantising its tensors cost about a
-    minute a load on 2 cores, the saved folder seconds. The folder sits in ``models/hf/`` under
-    the file's name and the first 12 hex digits of its sha256, so another model (or the same
-    name re-exported) gets its own; it is written whole to a scratch folder beside it, then
-    renamed, so a process that stops part way or a second one converting at the same time
-    leaves no half-written folder. Where ``models/`` is not writable, the folder goes to a
-    scratch folder of this process and is not kept."""
+    """The GGUF de-quantised by transformers (each file parsed once: ``gguf_parsed_once``),
+    saved once as a local HF folder and loaded from there after: parsing the GGUF's vocabulary
+    and de-quantising its tensors cost about 25 s on 2 cores, the saved folder under a second.
+    The folder sits in ``models/hf/`` under the file's name and the first 12 hex digits of its
+    sha256, so another model (or the same name re-exported) gets its own; it is written whole
+    to a scratch folder beside it, then renamed, so a process that stops part way or a second
+    one converting at the same time leaves no half-written folder. Where ``models/`` is not
+    writable, the folder goes to a scratch folder of this process and is not kept."""
     import os
 
     gguf = Path(gguf)
@@ -108,8 +143,9 @@ def dequantized_folder(gguf: Path) -> Path:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    tok = AutoTokenizer.from_pretrained(str(gguf.parent), gguf_file=gguf.name)
-    model = AutoModelForCausalLM.from_pretrained(str(gguf.parent), gguf_file=gguf.name)
+    with gguf_parsed_once():
+        tok = AutoTokenizer.from_pretrained(str(gguf.parent), gguf_file=gguf.name)
+        model = AutoModelForCausalLM.from_pretrained(str(gguf.parent), gguf_file=gguf.name)
     try:
         root.mkdir(parents=True, exist_ok=True)
         scratch = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=root))

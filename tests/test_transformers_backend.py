@@ -145,6 +145,37 @@ def test_a_gguf_is_dequantised_once_and_the_kept_folder_holds_its_weights(hf) ->
     assert torch.equal(got, torch.from_numpy(np.ascontiguousarray(want, dtype=np.float32)))
 
 
+def test_within_gguf_parsed_once_each_file_is_parsed_once_and_gguf_is_restored(tmp_path):
+    """What ``dequantized_folder`` loads under: every ``gguf.GGUFReader`` of one file, however
+    the path is written, is the one parsed reader, and the tensor-name map is built once per
+    architecture and depth; on leaving, gguf's own names are back and parse anew."""
+    import numpy as np
+
+    gguf = pytest.importorskip("gguf")
+    from offline_llmrl.models import gguf_parsed_once
+
+    path = tmp_path / "tiny.gguf"
+    w = gguf.GGUFWriter(str(path), "llama")
+    w.add_block_count(2)
+    w.add_tensor("token_embd.weight", np.arange(12, dtype=np.float32).reshape(4, 3))
+    w.write_header_to_file()
+    w.write_kv_data_to_file()
+    w.write_tensors_to_file()
+    w.close()
+    reader_cls, name_map = gguf.GGUFReader, gguf.get_tensor_name_map
+    with gguf_parsed_once():
+        first = gguf.GGUFReader(path)
+        assert isinstance(first, reader_cls)
+        assert gguf.GGUFReader(str(path)) is first
+        assert gguf.GGUFReader(os.path.relpath(path)) is first
+        assert [t.name for t in first.tensors] == ["token_embd.weight"]
+        names = gguf.get_tensor_name_map(gguf.MODEL_ARCH.LLAMA, 2)
+        assert gguf.get_tensor_name_map(gguf.MODEL_ARCH.LLAMA, 2) is names
+        assert gguf.get_tensor_name_map(gguf.MODEL_ARCH.LLAMA, 3) is not names
+    assert (gguf.GGUFReader, gguf.get_tensor_name_map) == (reader_cls, name_map)
+    assert gguf.GGUFReader(path) is not gguf.GGUFReader(path)
+
+
 @needs_model
 def test_local_hf_folder(hf: TransformersBackend, tmp_path: Path,
                          requests: dict[str, list[DecisionRequest]]) -> None:
