@@ -175,14 +175,15 @@ def test_named_grids_are_shipped_and_parse():
 
 
 def test_the_ten_seed_grids_measure_the_settled_defaults():
-    """defaults, rq2-10 and rq3-10: 10 seeds x 20k steps trained on EnvPool, evaluated on 50
-    held-out highway-env episodes, every LLM cell the bundled model with a look-ahead prompt;
-    rq2-10's combined-c3 and rq3-10's default style are the defaults grid's dqn-llm setting
-    for setting, so its finished runs, copied in, are skipped as theirs (a run whose
-    config.yml differs is refused by the runner)."""
+    """defaults, rq2-10, rq3-10 and safety-10: 10 seeds x 20k steps trained on EnvPool,
+    evaluated on 50 held-out highway-env episodes, every LLM cell the bundled model with a
+    look-ahead prompt; rq2-10's combined-c3, rq3-10's default style and safety-10's dqn-llm are
+    the defaults grid's dqn-llm setting for setting (safety-10's dqn-env its dqn-env), so its
+    finished runs, copied in, are skipped as theirs (a run whose config.yml differs is refused
+    by the runner)."""
     from offline_llmrl.rewards.step import default_weights
 
-    grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10")}
+    grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10", "safety-10")}
     cfgs = {}
     for name, g in grids.items():
         X.validate(g)
@@ -190,14 +191,23 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         for c in g.cells:
             cfg = X.train_config(c, 0)
             assert (cfg.timesteps, cfg.sim, cfg.eval_sim) == (20000, "envpool", "highway-env")
-            if cfg.llm.backend != "none":
-                assert cfg.llm.backend == "llama" and cfg.llm.prompt.startswith("student-lookahead-")
+            if cfg.llm.backend == "llama":
+                assert cfg.llm.prompt.startswith("student-lookahead-")
+            else:  # the model-free backends only in the safety grid
+                assert cfg.llm.backend == "none" or name == "safety-10"
             cfgs[name, c.name] = cfg
     base = cfgs["defaults", "dqn-llm"]
     assert default_weights(base.reward.weights)["c"] == 3.0
-    for twin in (cfgs["rq2-10", "combined-c3"], cfgs["rq3-10", "student-lookahead-default"]):
+    for twin in (cfgs["rq2-10", "combined-c3"], cfgs["rq3-10", "student-lookahead-default"],
+                 cfgs["safety-10", "dqn-llm"]):
         # setting for setting, as the runner compares a finished run's config.yml with its cell
         assert twin.to_dict() == base.to_dict()
+    assert cfgs["safety-10", "dqn-env"].to_dict() == cfgs["defaults", "dqn-env"].to_dict()
+    shaped = {c: cfgs["safety-10", c] for c in ("dqn-rules", "dqn-lookahead")}
+    assert {c: cfg.llm.backend for c, cfg in shaped.items()} == {"dqn-rules": "rules",
+                                                                 "dqn-lookahead": "lookahead"}
+    # the same reward and weights as the default agent: only the backend differs
+    assert all(cfg.reward == base.reward for cfg in shaped.values())
     assert {c.name for c in grids["rq2-10"].cells} == {
         "absolute", "next-best", "combined-c0.5", "combined-c1", "combined-c3"}
 
