@@ -1,6 +1,7 @@
 """Fit the reward student shipped for the bundled model under one prompt, on its own labels.
 
     python scripts/fit_student.py --prompt student-lookahead-default --states 3000
+    python scripts/fit_student.py --prompt student-lookahead-default --mode two   (next-best)
 
 The bundled model is fixed, so its reward student can be fit once and shipped: an amortized run
 then pays a faithful reward from its first step instead of an untrained student's guess. This
@@ -9,7 +10,9 @@ a machine that labelled them once), from episodes of the training env driven thr
 actions, the rules driver with 30 % random actions, and a driver that mostly speeds up, so the
 fast, close states a learning agent meets are there), split by episode: the student is fit on
 the first 80 % of the episodes and scored on the rest. It writes
-``models/students/<identity hash>.pt`` and ``.report.json`` beside it.
+``models/students/<identity hash>.pt`` and ``.report.json`` beside it. ``--mode two`` fits the
+student of the next-best reward, which asks the model for its answer and a second one: the
+student learns both, and the report scores the second answer too.
 """
 
 from __future__ import annotations
@@ -81,6 +84,9 @@ def main() -> None:
     ap.add_argument("--env", default="highway-fast-v0")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--fit-steps", type=int, default=1500)
+    ap.add_argument("--mode", choices=("one", "two"), default="one",
+                    help="one: the answer (absolute, combined); two: the answer and a second "
+                    "one (next-best)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1]
                     / "models" / "students")
     args = ap.parse_args()
@@ -89,27 +95,31 @@ def main() -> None:
     options = llm_options("llama", template.name, {"n_threads": args.threads})
     backend = CachedBackend(backend_from_name("llama", style=template.style, **options),
                             DecisionCache(cache_path()))
-    identity = student_identity(backend, template, "one")
+    identity = student_identity(backend, template, args.mode)
     t0 = time.perf_counter()
     rows = []
     for i, (ep, scene, last) in enumerate(episodes(args.states, args.seed, args.env, template)):
-        d = backend.decide(template.render(scene, last))
+        d = backend.decide(template.render(scene, last, args.mode))
         if d.valid:
             rows.append((ep, scene_features(scene, last, *feature_spec(template)),
-                         available_mask(scene), d.best))
+                         available_mask(scene), d.best,
+                         d.second if args.mode == "two" else None))
         if (i + 1) % 250 == 0:
             print(f"{i + 1} states labelled, {time.perf_counter() - t0:.0f} s", flush=True)
     label_s = time.perf_counter() - t0
     cut = int(0.8 * (rows[-1][0] + 1))
+    if cut == 0:
+        sys.exit(f"error: {len(rows)} states come from {rows[-1][0] + 1} episode(s), too few to "
+                 "hold any out; raise --states (3000 is the shipped students')")
     train = [r for r in rows if r[0] < cut]
     held = [r for r in rows if r[0] >= cut]
     student = RewardStudent(identity, seed=args.seed, n_features=n_features(template))
-    for _, x, mask, best in train:
-        student.add(x, mask, best, None)
+    for _, x, mask, best, second in train:
+        student.add(x, mask, best, second)
     student.fit(steps=args.fit_steps)
-    preds = [student.predict(x, m) for _, x, m, _ in held]
-    agree = sum(p.best == b for p, (_, _, _, b) in zip(preds, held, strict=True)) / len(held)
-    confident = [(p, b) for p, (_, _, _, b) in zip(preds, held, strict=True)
+    preds = [student.predict(x, m) for _, x, m, _, _ in held]
+    agree = sum(p.best == r[3] for p, r in zip(preds, held, strict=True)) / len(held)
+    confident = [(p, r[3]) for p, r in zip(preds, held, strict=True)
                  if p.confidence >= 0.9 and p.disagreement == 0]
     shares = {a: round(sum(r[3] == a for r in rows) / len(rows), 4) for a in ACTIONS}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -126,6 +136,10 @@ def main() -> None:
         "held_out_confident_agreement": (round(sum(p.best == b for p, b in confident)
                                                / len(confident), 4) if confident else None),
         "answer_shares": shares,
+        "mode": args.mode,
+        **({"held_out_second_agreement": round(
+            sum(p.second == r[4] for p, r in zip(preds, held, strict=True)) / len(held), 4)}
+           if args.mode == "two" else {}),
         "command": " ".join(["python", "scripts/fit_student.py", *sys.argv[1:]]),
     }
     (args.out / name).with_suffix(".report.json").write_text(json.dumps(report, indent=2) + "\n")
