@@ -229,14 +229,25 @@ def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
     if default_judge_adapter_path() is None or not default_model_path().exists():
         pytest.skip("no shipped judge adapter or bundled model")
     data = load_episodes(JUDGE_HELDOUT)
-    judges = {}
+    judges, verdicts = {}, {}
+
+    class Recorded:
+        """The judge, each verdict kept by its episode (the checks below reuse them)."""
+
+        def __init__(self, name: str, judge):
+            self.name, self.inner, self.objective = name, judge, judge.objective
+
+        def judge(self, episode, messages):
+            v = self.inner.judge(episode, messages)
+            verdicts[self.name, id(episode)] = v
+            return v
 
     def bundled(obj: Objective):
         # the judge a proxy run gets: the bundled model, its judge adapter, no cache
         name = obj.name.removeprefix("student-")
         judges[name] = make_judge("llama", Objective.load(name), cache=False)
         assert judges[name].objective.name == obj.name
-        return judges[name]
+        return Recorded(name, judges[name])
 
     res = evaluate_judge(data, bundled)
     for name, floor in JUDGE_FLOOR.items():
@@ -250,10 +261,9 @@ def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
     rule = Objective.load("conservative").rule
     slow = [d.episode for d in data if [k for k, _ in RulesJudge(rule).broken(d.episode)] ==
             ["speed"]]
-    obj = judges["conservative"].objective
     assert len(slow) >= 3
-    assert not any(judges["conservative"].judge(ep, obj.messages(obj.episode_text(ep))).yes
-                   for ep in slow)
+    assert all(("conservative", id(ep)) in verdicts for ep in slow)  # each judged above
+    assert not any(verdicts["conservative", id(ep)].yes for ep in slow)
     for j in judges.values():
         j.close()
 
