@@ -419,6 +419,34 @@ def test_rerun_skips_finished_and_resumes_killed_runs(rq1, tmp_path, capsys):
     check_outputs(out, X.load_experiment(out), [0, 1], videos=True)
 
 
+@pytest.mark.slow
+def test_a_grid_run_in_chunks_of_seeds_is_reported_and_released_whole(rq1, tmp_path, capsys):
+    """``--seeds 1`` after ``--seeds 0,1`` (or 0-4 after 5-9): grid.yml keeps the earlier
+    chunk's seeds beside the new one's, so the report and a release cover every finished run,
+    not the last chunk's; a run of the grid with other settings records its own seeds only."""
+    from offline_llmrl.experiments.release import plan_release
+
+    out = tmp_path / "out"
+    shutil.copytree(rq1, out)
+    capsys.readouterr()
+    run_grid_cli(tmp_path, "rq1", "--out", out, "--timesteps", "64", "--seeds", "1",
+                 "--episodes", "1")
+    log = capsys.readouterr().out
+    assert "trained" not in log and log.count("finished before, skipped") == 3
+    grid = X.load_experiment(out)
+    assert grid.seeds == [0, 1]
+    check_outputs(out, grid, [0, 1], videos=True)  # results.csv: both seeds' runs
+    assert plan_release(out, tmp_path / "rel").runs == 6
+    # another setting (here the episodes): the record is that run's grid, not a union
+    from offline_llmrl.experiments.runner import recorded_grid
+
+    same = dict(timesteps=64, episodes=1, hyperparams=TINY)  # as run_grid_cli ran it
+    assert recorded_grid(X.override(X.load_grid("rq1"), seeds=[3], **same), out)["seeds"] == [
+        0, 1, 3]
+    other = X.override(X.load_grid("rq1"), seeds=[1], **{**same, "episodes": 2})
+    assert recorded_grid(other, out)["seeds"] == [1]
+
+
 def _as_written_before_the_sections(run: Path) -> float:
     """Rewrite a finished cell as an older version wrote it; returns its agreement figure."""
     cfg = yaml.safe_load((run / "config.yml").read_text())

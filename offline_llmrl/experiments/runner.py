@@ -296,6 +296,25 @@ class GridResult:
     tasks: int
 
 
+def recorded_grid(grid: Grid, out: Path) -> dict[str, Any]:
+    """What ``out/grid.yml`` records for a run of ``grid``: the grid, with the seeds an earlier
+    run of the same grid in that folder recorded kept beside its own, so a grid run in chunks
+    (``--seeds 0-4``, then ``--seeds 5-9``) is reported and released whole. Where anything but
+    the seeds differs (another grid, timesteps, episodes), the new grid alone."""
+    new = grid.to_dict()
+    path = Path(out) / "grid.yml"
+    try:
+        old = yaml.safe_load(path.read_text()) if path.is_file() else None
+    except yaml.YAMLError:
+        old = None
+    if not isinstance(old, dict) or not isinstance(old.get("seeds"), list):
+        return new
+    if {k: v for k, v in old.items() if k != "seeds"} == {k: v for k, v in new.items()
+                                                          if k != "seeds"}:
+        new["seeds"] = sorted(set(old["seeds"]) | set(new["seeds"]))
+    return new
+
+
 def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
              address: str | None = None, log: Log = print,
              argv: list[str] | None = None, cells: list[str] | None = None) -> GridResult:
@@ -329,7 +348,7 @@ def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
         if status != "done" or (t["video"] and find_video(Path(t["run"])) is None):
             todo.append(t)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "grid.yml").write_text(yaml.safe_dump(grid.to_dict(), sort_keys=False))
+    (out / "grid.yml").write_text(yaml.safe_dump(recorded_grid(grid, out), sort_keys=False))
     skipped = len(tasks) - len(todo)
     if skipped:
         log(f"{skipped} of {len(tasks)} runs already finished in {out}; skipping them")
