@@ -54,16 +54,22 @@ TARGET, ONLINE = "q_net_target.", "q_net."  # DQN's two networks in it
 def _target_as_online(state: dict) -> bool:
     """Point each of DQN's target-network entries at the online network's tensor of the same
     layer (torch.save then writes the weights once); False where ``state`` is no DQN policy."""
-    targets = [k for k in state if k.startswith(TARGET)]
-    online = {ONLINE + k[len(TARGET):] for k in targets}
-    if not targets or not online <= state.keys():
+    pairs = {k: ONLINE + k[len(TARGET):] for k in state if k.startswith(TARGET)}
+    if not pairs or any(o not in state or state[o].shape != state[t].shape
+                        for t, o in pairs.items()):
         return False
-    for k in targets:
-        if state[k].shape != state[ONLINE + k[len(TARGET):]].shape:
-            return False
-    for k in targets:
-        state[k] = state[ONLINE + k[len(TARGET):]]
+    for t, o in pairs.items():
+        state[t] = state[o]
     return True
+
+
+def _emptied_optimizer(state: dict) -> bool:
+    state["state"] = {}
+    return True
+
+
+# the entries of model.zip rewritten, and how (each edit says whether it changed the state)
+EDITS = {OPTIMIZER: _emptied_optimizer, POLICY: _target_as_online}
 
 
 def without_optimizer_state(model_zip: Path) -> bytes:
@@ -77,15 +83,10 @@ def without_optimizer_state(model_zip: Path) -> bytes:
     with zipfile.ZipFile(model_zip) as src, zipfile.ZipFile(out, "w") as dst:
         for info in src.infolist():
             data = src.read(info)
-            if info.filename == OPTIMIZER:
+            edit = EDITS.get(info.filename)
+            if edit is not None:
                 state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-                state["state"] = {}
-                buf = io.BytesIO()
-                torch.save(state, buf)
-                data = buf.getvalue()
-            elif info.filename == POLICY:
-                state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-                if _target_as_online(state):
+                if edit(state):
                     buf = io.BytesIO()
                     torch.save(state, buf)
                     data = buf.getvalue()
