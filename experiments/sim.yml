@@ -3,6 +3,10 @@
 # (the reference) under the 50-episode held-out protocol, whichever sim trained it.
 #   offline-llmrl experiment sim --seeds 0-4 --jobs 2
 # The highway-env cells cost 17-32 minutes a run on 2 cores, the EnvPool cells 1-6.
+# The combined-reward cells are the default LLM-shaped agent (the defaults grid's dqn-llm: the
+# bundled model with its look-ahead prompt and pre-fit student, the default weights), the
+# EnvPool one setting for setting: copy results/defaults/cells/dqn-llm__seed<k> to
+# cells/llm-envpool__seed<k> for k in 0-4 and the grid skips them.
 name: sim
 title: "Simulators: training on EnvPool against highway-env, evaluated on highway-env"
 description: >
@@ -36,13 +40,13 @@ cells:
   - name: llm-highway-env
     label: "DQN, combined reward (bundled model), trained on highway-env"
     sim: highway-env
-    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
-    llm: {backend: llama, prompt: student-default}
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-default}
   - name: llm-envpool
     label: "DQN, combined reward (bundled model), trained on EnvPool"
     sim: envpool
-    reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
-    llm: {backend: llama, prompt: student-default}
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-default}
 tables:
   - title: "Training sim against evaluation on highway-env"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,

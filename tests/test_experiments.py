@@ -210,6 +210,16 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     assert all(cfg.reward == base.reward for cfg in shaped.values())
     assert {c.name for c in grids["rq2-10"].cells} == {
         "absolute", "next-best", "combined-c0.5", "combined-c1", "combined-c3"}
+    # the simulators' parity grid measures the same two agents: its EnvPool cells are the
+    # defaults grid's, its highway-env cells differ from them in the training sim alone
+    sim = X.load_grid("sim")
+    X.validate(sim)
+    par = {c.name: X.train_config(c, 0).to_dict() for c in sim.cells}
+    assert par["env-envpool"] == cfgs["defaults", "dqn-env"].to_dict()
+    assert par["llm-envpool"] == base.to_dict()
+    for agent in ("env", "llm"):
+        assert {**par[f"{agent}-highway-env"], "sim": "envpool"} == par[f"{agent}-envpool"]
+        assert par[f"{agent}-highway-env"]["sim"] == "highway-env"
 
 
 @pytest.mark.slow
