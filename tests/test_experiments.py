@@ -220,6 +220,15 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     for agent in ("env", "llm"):
         assert {**par[f"{agent}-highway-env"], "sim": "envpool"} == par[f"{agent}-envpool"]
         assert par[f"{agent}-highway-env"]["sim"] == "highway-env"
+    # the conservative prompt read again on training seeds no grid above used, under the same
+    # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
+    held = X.load_grid("conservative-heldout")
+    X.validate(held)
+    assert held.seeds == list(range(10, 20)) and (held.episodes, held.eval_seed) == (50, 10_000)
+    assert not set(held.seeds) & {s for g in grids.values() for s in g.seeds}
+    twin = {c.name: X.train_config(c, 0).to_dict() for c in held.cells}
+    assert twin["dqn-env"] == cfgs["defaults", "dqn-env"].to_dict()
+    assert twin["dqn-llm-conservative"] == cfgs["rq3-10", "student-lookahead-conservative"].to_dict()
 
 
 @pytest.mark.slow

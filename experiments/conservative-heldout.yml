@@ -1,0 +1,41 @@
+# Held-out training seeds for the conservative prompt: at 10 seeds of rq3-10 (seeds 0-9) the
+# bundled model with the look-ahead conservative prompt gave the safest DQN of the 10-seed
+# grids. A prompt picked from a grid's seeds is read on the seeds it was picked with; this grid
+# trains new agents, on training seeds 10-19 that no grid used, against the env DQN on the same
+# seeds, under the same protocol (20k steps on EnvPool, 50 highway-env episodes from seed 10000).
+#   offline-llmrl experiment conservative-heldout --jobs 2 --no-video
+# About 5 minutes a run two at a time (20 runs, about 50 min on 2 cores).
+name: conservative-heldout
+title: "The conservative prompt on held-out training seeds (10-19, trained on EnvPool)"
+description: >
+  DQN on the combined reward from the bundled model with the look-ahead conservative prompt
+  (rq3-10's student-lookahead-conservative cell, setting for setting) against DQN on the env
+  reward (the defaults grid's dqn-env), both on training seeds 10-19, which no other grid
+  trained. Trained on EnvPool, evaluated on highway-env's highway-fast-v0.
+seeds: [10, 11, 12, 13, 14, 15, 16, 17, 18, 19]
+episodes: 50         # evaluation episodes per run
+eval_seed: 10000     # episode i from seed 10000 + i (evaluate.EVAL_SEED): every grid's episodes
+reference: dqn-env
+defaults:
+  env_id: highway-fast-v0
+  timesteps: 20000
+  algo: dqn
+  sim: envpool
+  eval_sim: highway-env
+  checkpoint_every: 0
+  save_replay_buffer: false
+hyperparams: {}
+cells:
+  - name: dqn-env
+    label: "DQN, env reward"
+    reward: {name: env}
+    llm: {backend: none}
+  - name: dqn-llm-conservative
+    label: "DQN, combined reward, bundled model, look-ahead conservative prompt"
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-conservative}
+tables:
+  - title: "The conservative prompt on held-out training seeds"
+    metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,
+              mean_time_headway, rules_agreement]
+figures: [eval_reward, behaviour, intervals]
