@@ -59,7 +59,7 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-default
     hyperparams: {}
   max_seeds: null
 - name: llm-envpool
@@ -76,7 +76,7 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-default
     hyperparams: {}
   max_seeds: null
 tables:
@@ -93,7 +93,7 @@ tables:
 figures:
 - eval_reward
 - intervals
-video: false
-source: experiments/sim.yml
+video: true
+source: /work/main/experiments/sim.yml
 judges: null
 reference: env-highway-env

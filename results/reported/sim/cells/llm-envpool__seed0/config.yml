@@ -15,7 +15,7 @@ reward:
   credit: last
 llm:
   backend: llama
-  prompt: student-default
+  prompt: student-lookahead-default
   scene: null
   options: {}
   cache: true

@@ -1,9 +1,11 @@
 env_id: highway-fast-v0
 algo: dqn
 timesteps: 20000
-seed: 1
+seed: 4
 n_envs: 1
 env_config: {}
+sim: envpool
+eval_sim: highway-env
 hyperparams: {}
 reward:
   name: combined
@@ -13,7 +15,7 @@ reward:
   credit: last
 llm:
   backend: llama
-  prompt: student-default
+  prompt: student-lookahead-default
   scene: null
   options: {}
   cache: true
