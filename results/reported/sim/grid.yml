@@ -93,7 +93,7 @@ tables:
 figures:
 - eval_reward
 - intervals
-video: true
+video: false
 source: /work/main/experiments/sim.yml
 judges: null
 reference: env-highway-env
