@@ -4,7 +4,7 @@
 # trains new agents, on training seeds 10-19 that no grid used, against the env DQN on the same
 # seeds, under the same protocol (20k steps on EnvPool, 50 highway-env episodes from seed 10000).
 #   offline-llmrl experiment conservative-heldout --jobs 2 --no-video
-# About 5 minutes a run two at a time (20 runs, about 50 min on 2 cores).
+# 150-350 s a run two at a time: its 20 runs took 40 min on 2 cores (measured).
 name: conservative-heldout
 title: "The conservative prompt on held-out training seeds (10-19, trained on EnvPool)"
 description: >

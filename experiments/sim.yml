@@ -5,7 +5,7 @@
 # The highway-env cells cost 17-32 minutes a run on 2 cores, the EnvPool cells 1-6.
 # The combined-reward cells are the default LLM-shaped agent (the defaults grid's dqn-llm: the
 # bundled model with its look-ahead prompt and pre-fit student, the default weights), the
-# EnvPool one setting for setting: copy results/defaults/cells/dqn-llm__seed<k> to
+# EnvPool one setting for setting: copy results/reported/defaults/cells/dqn-llm__seed<k> to
 # cells/llm-envpool__seed<k> for k in 0-4 and the grid skips them.
 name: sim
 title: "Simulators: training on EnvPool against highway-env, evaluated on highway-env"
