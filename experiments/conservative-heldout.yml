@@ -4,7 +4,9 @@
 # trains new agents, on training seeds 10-19 that no grid used, against the env DQN on the same
 # seeds, under the same protocol (20k steps on EnvPool, 50 highway-env episodes from seed 10000).
 #   offline-llmrl experiment conservative-heldout --jobs 2 --no-video
-# 150-350 s a run two at a time: its 20 runs took 40 min on 2 cores (measured).
+# 150-350 s a run two at a time: its 20 runs took 40 min on 2 cores (measured). They ran
+# before the conservative prompt had a pre-fit reward student (cold start, as in rq3-10); a
+# rerun now starts from the shipped one.
 name: conservative-heldout
 title: "The conservative prompt on held-out training seeds (10-19, trained on EnvPool)"
 description: >

@@ -1,5 +1,6 @@
 # The defaults of `train --backend llama --reward combined` against the env reward, 10 seeds:
-# the look-ahead-taught adapter of the bundled model, its prompt and pre-fit reward student, and
+# the look-ahead-taught adapter of the bundled model, its conservative look-ahead prompt (the
+# default since RQ3 at 10 seeds and the conservative-heldout grid) and pre-fit reward student, and
 # the combined reward's weights from configs/rewards.yml (c = 3), as a plain `train` run takes
 # them. Every cell trains 20k steps on EnvPool's port of highway-fast-v0 and is evaluated on
 # highway-env's own env, 50 held-out episodes a run.
@@ -9,8 +10,8 @@ name: defaults
 title: "The default LLM-shaped agent against the env reward (10 seeds, trained on EnvPool)"
 description: >
   DQN and PPO on the env reward against DQN and PPO on the combined reward from the bundled
-  model with its shipped defaults: the look-ahead-taught adapter and its prompt
-  (student-lookahead-default), the reward student fitted for them, and the weights of
+  model with its shipped defaults: the look-ahead-taught adapter and its conservative prompt
+  (student-lookahead-conservative), the reward student fitted for them, and the weights of
   configs/rewards.yml. Trained on EnvPool, evaluated on highway-env's highway-fast-v0 with
   fixed held-out seeds.
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
@@ -39,12 +40,12 @@ cells:
   - name: dqn-llm
     label: "DQN, combined reward, bundled model (the defaults)"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative}
   - name: ppo-llm
     label: "PPO, combined reward, bundled model (the defaults)"
     algo: ppo
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative}
 tables:
   - title: "The default LLM-shaped agent: trained on EnvPool, evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

@@ -1,12 +1,13 @@
-# RQ2 at 10 seeds under the settled defaults: which shaping wins on the bundled model? Every
-# cell is the default LLM-shaped agent of `train --backend llama` (the look-ahead-taught adapter,
-# its prompt student-lookahead-default and its pre-fit reward student) with one reward changed;
+# RQ2 at 10 seeds: which shaping wins on the bundled model? Every cell is the LLM-shaped agent
+# that was the default of `train --backend llama` when it ran (the look-ahead-taught adapter,
+# the prompt student-lookahead-default and its pre-fit reward student; the default prompt is now
+# the conservative one, see defaults.yml) with one reward changed;
 # 20k steps trained on EnvPool, each run evaluated on 50 held-out highway-env episodes.
 #   offline-llmrl experiment rq2-10 --jobs 2 --no-video
 # About 10 minutes a run, two at a time on 2 cores: 50 runs, about 4 hours (it resumes).
-# combined-c3 is the defaults grid's dqn-llm cell, setting for setting: copy its runs into
-# cells/ (results/defaults/cells/dqn-llm__seed<k> to cells/combined-c3__seed<k>) and the grid
-# skips them.
+# combined-c3 is rq3-10's student-lookahead-default cell, setting for setting: copy its runs
+# into cells/ (results/reported/rq3-10/cells/student-lookahead-default__seed<k> to
+# cells/combined-c3__seed<k>) and the grid skips them.
 name: rq2-10
 title: "RQ2: which shaping wins? (bundled model, 10 seeds, trained on EnvPool)"
 description: >

@@ -1,12 +1,13 @@
-# RQ3 at 10 seeds under the settled defaults: does the prompt change behaviour on the bundled
-# model? The three look-ahead prompts the default adapter was taught (one style sentence
+# RQ3 at 10 seeds: does the prompt change behaviour on the bundled model? The three look-ahead prompts the default adapter was taught (one style sentence
 # each), DQN on the combined reward with the default weights; 20k steps trained on EnvPool,
 # each run evaluated on 50 held-out highway-env episodes.
 #   offline-llmrl experiment rq3-10 --jobs 2 --no-video
 # About 10 minutes a run, two at a time on 2 cores: 30 runs, about 2.5 hours (it resumes).
-# The default style is the defaults grid's dqn-llm cell, setting for setting: copy its runs
-# into cells/ (to cells/student-lookahead-default__seed<k>) and the grid skips them. Only the default style has a pre-fit reward student: the
-# other two start cold, paid by the look-ahead driver of their style until theirs has labels.
+# The default style's runs are the ones the defaults grid's dqn-llm had while that prompt was
+# the default (the same settings). When this grid ran, only the default style had a pre-fit
+# reward student: the other two started cold, paid by the look-ahead driver of their style
+# until theirs had labels. The conservative style has one now (it is the default prompt), so
+# a rerun of its cell starts from it: that agent is the defaults grid's new dqn-llm.
 name: rq3-10
 title: "RQ3: does the prompt change behaviour? (bundled model, 10 seeds, trained on EnvPool)"
 description: >

@@ -6,16 +6,17 @@
 # held-out highway-env episodes.
 #   offline-llmrl experiment safety-10 --jobs 2 --no-video
 # The rules and look-ahead cells need no model: about 3 minutes a run, two at a time on 2
-# cores, 20 runs in about 35 minutes. dqn-env and dqn-llm are the defaults grid's cells,
-# setting for setting: copy its runs into cells/ (results/defaults/cells/dqn-env__seed<k> and
-# dqn-llm__seed<k>, same names) and the grid skips them.
+# cores, 20 runs in about 35 minutes. dqn-env and dqn-llm are cells of other grids, setting
+# for setting: copy their runs into cells/ (results/reported/defaults/cells/dqn-env__seed<k>,
+# and rq3-10's student-lookahead-default__seed<k> as dqn-llm__seed<k>) and the grid skips them.
 # The cells name their backends: do not pass --backend to this grid.
 name: safety-10
 title: "Safety: shaped rewards against the env reward (10 seeds, trained on EnvPool)"
 description: >
   DQN on the env reward against DQN on the combined reward (the default weights) from the
-  rules backend, the look-ahead backend and the bundled model with its shipped defaults (the
-  look-ahead-taught adapter, its prompt and pre-fit reward student). Trained on EnvPool,
+  rules backend, the look-ahead backend and the bundled model (the look-ahead-taught adapter,
+  the prompt student-lookahead-default, the default when the grid ran, and its pre-fit reward
+  student). Trained on EnvPool,
   evaluated on highway-env's highway-fast-v0 with fixed held-out seeds.
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
 episodes: 50         # evaluation episodes per run

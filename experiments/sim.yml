@@ -3,15 +3,16 @@
 # (the reference) under the 50-episode held-out protocol, whichever sim trained it.
 #   offline-llmrl experiment sim --seeds 0-4 --jobs 2
 # The highway-env cells cost 17-32 minutes a run on 2 cores, the EnvPool cells 1-6.
-# The combined-reward cells are the default LLM-shaped agent (the defaults grid's dqn-llm: the
-# bundled model with its look-ahead prompt and pre-fit student, the default weights), the
-# EnvPool one setting for setting: copy results/reported/defaults/cells/dqn-llm__seed<k> to
+# The combined-reward cells are the LLM-shaped agent that was the default when the grid ran (the
+# bundled model with the prompt student-lookahead-default and its pre-fit student, the default
+# weights; the default prompt is now the conservative one), the EnvPool one setting for
+# setting: copy results/reported/rq3-10/cells/student-lookahead-default__seed<k> to
 # cells/llm-envpool__seed<k> for k in 0-4 and the grid skips them.
 name: sim
 title: "Simulators: training on EnvPool against highway-env, evaluated on highway-env"
 description: >
-  The env DQN and the default combined-reward DQN on the bundled model (amortized by its
-  pre-fit reward student), each trained 20k steps on highway-env's highway-fast-v0 and on
+  The env DQN and the combined-reward DQN on the bundled model with the look-ahead prompt
+  student-lookahead-default (amortized by its pre-fit reward student), each trained 20k steps on highway-env's highway-fast-v0 and on
   EnvPool's C++ port of it, all evaluated on highway-env's highway-fast-v0 with fixed
   held-out seeds.
 seeds: [0, 1, 2, 3, 4]

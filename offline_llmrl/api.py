@@ -89,7 +89,7 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         reward: ``combined``, ``absolute``, ``next-best``, ``env`` (paid per step) or ``proxy``
             (an episode verdict).
         prompt: a prompt variant's name or folder; ``None`` gives ``train``'s default
-            (``student-lookahead-default`` for the bundled llama model with its adapter, else
+            (``student-lookahead-conservative`` for the bundled llama model with its adapter, else
             ``default``).
         llm_budget: the share of steps that may ask the model; ``None`` gives ``train``'s
             default (0.05 for a model backend, with the reward student answering the rest;

@@ -57,12 +57,15 @@ def build_labeller(cfg: TrainConfig, backend: Backend | None,
         return None
     mode = cfg.reward.spec.mode
     identity = student_identity(backend, cfg.template, mode)
+    origin = str(start_from) if start_from is not None else "fresh"
     if start_from is None and cfg.llm.student != FRESH:
         start_from = shipped_student(identity)  # pre-fit for the bundled model and its prompt
+        origin = f"shipped {start_from.name}" if start_from is not None else "fresh"
     student = (RewardStudent.load(start_from, identity) if start_from is not None
                else RewardStudent(identity, seed=cfg.seed, n_features=n_features(cfg.template)))
     labeller = AmortizedLabeller(backend, student, cfg.template, budget=cfg.llm.share,
-                                 audit=cfg.llm.audit, seed=cfg.seed, cold=cfg.llm.cold)
+                                 audit=cfg.llm.audit, seed=cfg.seed, cold=cfg.llm.cold,
+                                 origin=origin)
     if cfg.llm.warmup_labels and not resumed:
         scenes = sample_states(cfg.llm.warmup_labels, seed=cfg.seed, env_id=cfg.env_id)
         labeller.warm_up([cfg.template.render(sc, None, mode) for sc in scenes])

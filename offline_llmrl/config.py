@@ -100,7 +100,7 @@ def _bundled(model: str | Path | None) -> bool:
 def default_prompt(prompt: str | None, backend: str, model: str | Path | None = None,
                    adapter: str | None = None) -> str:
     """The prompt when none is given: the one the shipped adapter learned where it is applied
-    (``student-lookahead-default``; ``student-default`` for the rules-taught adapter), else
+    (``student-lookahead-conservative``; ``student-default`` for the rules-taught adapter), else
     ``default``."""
     if prompt is not None:
         return prompt

@@ -224,7 +224,9 @@ def check_gguf(path: Path) -> None:
 
 ADAPTER_FILE = "highway-135m-lookahead.gguf"  # the driving decision, taught by the look-ahead
 RULES_ADAPTER_FILE = "highway-135m.gguf"  # the same, taught by the rules driver (student-<style>)
-DEFAULT_PROMPT = "student-lookahead-default"  # what the default adapter learned to read
+# what a run on the default adapter reads when it names no prompt: the conservative style of
+# the look-ahead prompts it learned (the safest of RQ3's, and on held-out training seeds)
+DEFAULT_PROMPT = "student-lookahead-conservative"
 JUDGE_ADAPTER_FILE = "highway-135m-judge.gguf"  # the episode verdict (proxy/student-* prompts)
 # the prompt a run on each shipped decision adapter gets when it names none (the one it learned)
 ADAPTER_PROMPTS = {ADAPTER_FILE: DEFAULT_PROMPT, RULES_ADAPTER_FILE: "student-default"}

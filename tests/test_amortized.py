@@ -263,6 +263,7 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     assert sum(st[f"from_{s}"] for s in ("llm", "cache", "student", "cold")) == 120
     # fewer labels than the student needs: paid the rules twin, never the untrained guess
     assert st["student_labels"] < 32 and st["from_student"] == 0 and st["from_cold"] > 0
+    assert st["started_from"] == "fresh"  # llm.student: fresh, though one is shipped
     labels = st["student_labels"]
     rows = (run / "episodes.csv").read_text().splitlines()
     assert "from_student" in rows[0] and "from_cold" in rows[0]
@@ -271,6 +272,7 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     again = train(cfg, run, resume=True, argv=["test", "--resume"])
     assert again["timesteps"] == 180
     ast = again["reward_student"]
+    assert ast["started_from"] == str(run / "reward_student.pt")  # its own, not a fresh one
     assert ast["student_labels"] >= labels
     # the bookkeeping goes on from the first segment: the budget's steps, calls, sources
     assert ast["steps"] == 180 and ast["llm_calls"] >= st["llm_calls"]

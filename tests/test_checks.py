@@ -97,7 +97,8 @@ def test_a_model_file_is_named_by_its_content(tmp_path):
 
 
 @pytest.mark.parametrize("adapter_file,prompt", [
-    (models.ADAPTER_FILE, models.DEFAULT_PROMPT), (models.RULES_ADAPTER_FILE, "student-default")])
+    (models.ADAPTER_FILE, models.DEFAULT_PROMPT), (models.ADAPTER_FILE, "student-lookahead-default"),
+    (models.RULES_ADAPTER_FILE, "student-default")])
 def test_the_bundled_model_finds_its_shipped_student(adapter_file, prompt):
     """The bundled model (by its content: the sha256 its wheel is checked by) with each shipped
     decision adapter merged, under the prompt that adapter learned (the one a run picks it for):
@@ -118,3 +119,16 @@ def test_the_bundled_model_finds_its_shipped_student(adapter_file, prompt):
     found = shipped_student(ident)
     assert found is not None and found.name == shipped_name(ident), ident
     assert RewardStudent.load(found, ident).labels > 1000
+    # a run that names no student starts from it, and its summary says so; a fresh one does not
+    from offline_llmrl.build import build_labeller
+    from offline_llmrl.config import TrainConfig
+
+    for student, origin in ((None, f"shipped {found.name}"), ("fresh", "fresh")):
+        cfg = TrainConfig.from_dict({"reward": {"name": "combined"}, "llm": {
+            "backend": "llama", "prompt": prompt, "student": student}})
+        labeller = build_labeller(cfg, _Backend(model_id))
+        try:
+            assert labeller.summary()["started_from"] == origin
+            assert (labeller.student.labels > 1000) == (student is None)
+        finally:
+            labeller.close()

@@ -75,7 +75,7 @@ def test_the_bundled_model_takes_the_adapter_its_prompt_was_taught_on():
         pytest.skip("the shipped adapters are not in this installation")
     rules = str(models.default_adapter_path(models.RULES_ADAPTER_FILE))
     # the look-ahead-taught default reads its own prompt: nothing to add, the backend's default
-    assert default_prompt(None, "llama") == models.DEFAULT_PROMPT == "student-lookahead-default"
+    assert default_prompt(None, "llama") == models.DEFAULT_PROMPT == "student-lookahead-conservative"
     assert llm_options("llama", models.DEFAULT_PROMPT, {"n_threads": 2}) == {"n_threads": 2}
     assert llm_options("llama", "student-lookahead-aggressive", {}) == {}
     # a student-<style> prompt was learned by the rules-taught adapter: that one is loaded

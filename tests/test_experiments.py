@@ -177,10 +177,14 @@ def test_named_grids_are_shipped_and_parse():
 def test_the_ten_seed_grids_measure_the_settled_defaults():
     """defaults, rq2-10, rq3-10 and safety-10: 10 seeds x 20k steps trained on EnvPool,
     evaluated on 50 held-out highway-env episodes, every LLM cell the bundled model with a
-    look-ahead prompt; rq2-10's combined-c3, rq3-10's default style and safety-10's dqn-llm are
-    the defaults grid's dqn-llm setting for setting (safety-10's dqn-env its dqn-env), so its
-    finished runs, copied in, are skipped as theirs (a run whose config.yml differs is refused
-    by the runner)."""
+    look-ahead prompt. The defaults grid's dqn-llm is what `train --backend llama --reward
+    combined` runs (the default prompt, c = 3), rq3-10's conservative style setting for setting;
+    rq2-10's combined-c3, safety-10's dqn-llm and the sim grid's LLM cells are the agent of the
+    former default prompt (rq3-10's default style), which differs from it in the prompt alone.
+    Twins share finished runs, copied in, which the runner skips as theirs (a run whose
+    config.yml differs is refused)."""
+    from offline_llmrl import models
+    from offline_llmrl.config import TrainConfig, default_prompt
     from offline_llmrl.rewards.step import default_weights
 
     grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10", "safety-10")}
@@ -198,10 +202,16 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
             cfgs[name, c.name] = cfg
     base = cfgs["defaults", "dqn-llm"]
     assert default_weights(base.reward.weights)["c"] == 3.0
-    for twin in (cfgs["rq2-10", "combined-c3"], cfgs["rq3-10", "student-lookahead-default"],
-                 cfgs["safety-10", "dqn-llm"]):
-        # setting for setting, as the runner compares a finished run's config.yml with its cell
-        assert twin.to_dict() == base.to_dict()
+    assert base.llm.prompt == models.DEFAULT_PROMPT == default_prompt(None, "llama")
+    plain = TrainConfig.from_dict({"reward": {"name": "combined"}, "llm": {"backend": "llama"}})
+    assert base.reward == plain.reward and base.llm.student == plain.llm.student is None
+    # setting for setting, as the runner compares a finished run's config.yml with its cell
+    assert cfgs["rq3-10", "student-lookahead-conservative"].to_dict() == base.to_dict()
+    former = cfgs["rq3-10", "student-lookahead-default"]
+    assert former.to_dict() == {**base.to_dict(), "llm": {
+        **base.to_dict()["llm"], "prompt": "student-lookahead-default"}}
+    for twin in (cfgs["rq2-10", "combined-c3"], cfgs["safety-10", "dqn-llm"]):
+        assert twin.to_dict() == former.to_dict()
     assert cfgs["safety-10", "dqn-env"].to_dict() == cfgs["defaults", "dqn-env"].to_dict()
     shaped = {c: cfgs["safety-10", c] for c in ("dqn-rules", "dqn-lookahead")}
     assert {c: cfg.llm.backend for c, cfg in shaped.items()} == {"dqn-rules": "rules",
@@ -210,13 +220,13 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     assert all(cfg.reward == base.reward for cfg in shaped.values())
     assert {c.name for c in grids["rq2-10"].cells} == {
         "absolute", "next-best", "combined-c0.5", "combined-c1", "combined-c3"}
-    # the simulators' parity grid measures the same two agents: its EnvPool cells are the
-    # defaults grid's, its highway-env cells differ from them in the training sim alone
+    # the simulators' parity grid measures two of these agents: its EnvPool cells are the env
+    # DQN and the former default, its highway-env cells differ from them in the training sim alone
     sim = X.load_grid("sim")
     X.validate(sim)
     par = {c.name: X.train_config(c, 0).to_dict() for c in sim.cells}
     assert par["env-envpool"] == cfgs["defaults", "dqn-env"].to_dict()
-    assert par["llm-envpool"] == base.to_dict()
+    assert par["llm-envpool"] == former.to_dict()
     for agent in ("env", "llm"):
         assert {**par[f"{agent}-highway-env"], "sim": "envpool"} == par[f"{agent}-envpool"]
         assert par[f"{agent}-highway-env"]["sim"] == "highway-env"

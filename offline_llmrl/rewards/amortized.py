@@ -77,7 +77,7 @@ class AmortizedLabeller:
                  budget: float = DEFAULT_BUDGET, audit: float = 0.01, seed: int = 0,
                  confidence: float = 0.9, min_labels: int = 32, max_pending: int = 2,
                  fit_every: int = 4, fit_steps: int = 50, cold: str = "rules",
-                 stand_in: Any = None) -> None:
+                 stand_in: Any = None, origin: str = "fresh") -> None:
         if cold not in COLD:
             raise RewardError(f"unknown cold-start answer {cold!r}; choose one of {', '.join(COLD)}")
         check_audit_share(budget, audit)
@@ -85,6 +85,7 @@ class AmortizedLabeller:
             stand_in = backend_from_name("lookahead" if template.scene_format == "lookahead"
                                     else "rules", style=template.style)
         self.cold, self.stand_in = cold, stand_in
+        self.origin = origin  # what the student started from: fresh | shipped <file> | a run's
         self.backend = backend
         self.student = student
         self.headways, self.horizon = feature_spec(template)
@@ -253,6 +254,7 @@ class AmortizedLabeller:
     def summary(self) -> dict[str, Any]:
         return {"budget": self.budget, "steps": self.steps, "llm_calls": self.calls,
                 "llm_in_time": self.answered_in_time, "cold": self.cold,
+                "started_from": self.origin,
                 "llm_share": round(self.calls / self.steps, 4) if self.steps else None,
                 "audits": self.audits, "audit_agreement": self.audit_agreement,
                 "failed_calls": self.failed, "student_labels": self.student.labels,
