@@ -1,9 +1,9 @@
 name: sim
 title: 'Simulators: training on EnvPool against highway-env, evaluated on highway-env'
-description: The env DQN and the default combined-reward DQN on the bundled model
-  (amortized by its pre-fit reward student), each trained 20k steps on highway-env's
-  highway-fast-v0 and on EnvPool's C++ port of it, all evaluated on highway-env's
-  highway-fast-v0 with fixed held-out seeds.
+description: The env DQN and the combined-reward DQN on the bundled model with the
+  look-ahead prompt student-lookahead-default (amortized by its pre-fit reward student),
+  each trained 20k steps on highway-env's highway-fast-v0 and on EnvPool's C++ port
+  of it, all evaluated on highway-env's highway-fast-v0 with fixed held-out seeds.
 seeds:
 - 0
 - 1
