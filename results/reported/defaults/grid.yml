@@ -2,9 +2,9 @@ name: defaults
 title: The default LLM-shaped agent against the env reward (10 seeds, trained on EnvPool)
 description: 'DQN and PPO on the env reward against DQN and PPO on the combined reward
   from the bundled model with its shipped defaults: the look-ahead-taught adapter
-  and its prompt (student-lookahead-default), the reward student fitted for them,
-  and the weights of configs/rewards.yml. Trained on EnvPool, evaluated on highway-env''s
-  highway-fast-v0 with fixed held-out seeds.'
+  and its conservative prompt (student-lookahead-conservative), the reward student
+  fitted for them, and the weights of configs/rewards.yml. Trained on EnvPool, evaluated
+  on highway-env''s highway-fast-v0 with fixed held-out seeds.'
 seeds:
 - 0
 - 1
@@ -65,7 +65,7 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-lookahead-default
+      prompt: student-lookahead-conservative
     hyperparams: {}
   max_seeds: null
 - name: ppo-llm
@@ -82,7 +82,7 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-lookahead-default
+      prompt: student-lookahead-conservative
     hyperparams: {}
   max_seeds: null
 tables:

@@ -15,7 +15,7 @@ reward:
   credit: last
 llm:
   backend: llama
-  prompt: student-lookahead-default
+  prompt: student-lookahead-conservative
   scene: null
   options: {}
   cache: true
