@@ -14,6 +14,7 @@ eval_seed: 10000
 reference: cold-rules
 defaults:
   env_id: highway-fast-v0
+  sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
   timesteps: 2000
   algo: dqn
   checkpoint_every: 0

@@ -14,6 +14,7 @@ eval_seed: 10000     # episode i from seed 10000 + i, held out from training (ev
 reference: dqn-rules
 defaults:
   env_id: highway-fast-v0
+  sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
   timesteps: 1500
   algo: dqn
   reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released

@@ -20,6 +20,7 @@ judges:
   by: [rules, llama]
 defaults:
   env_id: highway-fast-v0
+  sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
   timesteps: 5000
   algo: dqn
   checkpoint_every: 0

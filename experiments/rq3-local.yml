@@ -15,6 +15,7 @@ eval_seed: 10000     # episode i from seed 10000 + i, held out from training (ev
 reference: student-default
 defaults:
   env_id: highway-fast-v0
+  sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
   timesteps: 1500
   llm: {backend: llama}
   algo: dqn

@@ -12,6 +12,7 @@ eval_seed: 10000     # episode i from seed 10000 + i, held out from training (ev
 reference: default
 defaults:
   env_id: highway-fast-v0
+  sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
   timesteps: 1000
   llm: {backend: rules}
   algo: dqn

@@ -16,6 +16,7 @@ eval_seed: 10000     # episode i from seed 10000 + i, held out from training (ev
 reference: dqn-env
 defaults:
   env_id: highway-fast-v0
+  sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
   timesteps: 20000
   algo: dqn
   checkpoint_every: 0

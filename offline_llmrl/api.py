@@ -97,7 +97,8 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         seed: the run's seed (the reward student's and the audit's random streams; EnvPool's
             env is made with it).
         sim: what simulates: ``"highway-env"`` or ``"envpool"`` (EnvPool's C++ port, the
-            scene read from its observation); ``None`` gives ``train``'s default.
+            scene read from its observation); ``None`` gives ``train``'s default: EnvPool for
+            ``highway-fast-v0`` and ``highway-v0`` where it is installed, else highway-env.
         env_config: highway-env config overrides, such as ``{"lanes_count": 4}``.
         weights: the combined reward's weights (``a``, ``b``, ``c``, ``v_min``, ``v_max``);
             those left out come from ``configs/rewards.yml`` (c = 3) and the env.

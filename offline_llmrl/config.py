@@ -17,7 +17,7 @@ from typing import Any
 from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
-from offline_llmrl.fastsim import DEFAULT_SIM, check_sim
+from offline_llmrl.fastsim import check_sim, default_sim
 from offline_llmrl.hyperparams import check_frequencies, check_hyperparams
 from offline_llmrl.models import (
     ADAPTER_FILE,
@@ -141,7 +141,8 @@ class TrainConfig:
     seed: int = 0
     n_envs: int = 1  # envs stepped together (SB3 DummyVecEnv); their LLM requests go out together
     env_config: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides
-    sim: str = DEFAULT_SIM  # what trains: highway-env | envpool (EnvPool's C++ port)
+    sim: str | None = None  # what trains: highway-env | envpool (EnvPool's C++ port); None:
+    # fastsim.default_sim(env_id), EnvPool for the straight highway where it is installed
     eval_sim: str = "highway-env"  # what evaluates: highway-env, the reference, or envpool
     hyperparams: dict[str, Any] = field(default_factory=dict)  # overrides of configs/<algo>.yml
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -150,6 +151,10 @@ class TrainConfig:
     save_replay_buffer: bool = True  # DQN: with the model and each checkpoint, for resume
     torch_threads: int = 1  # the MLPs are tiny: one thread leaves the other cores to env and LLM
     progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        if self.sim is None:
+            self.sim = default_sim(self.env_id)
 
     @classmethod
     def nest(cls, data: dict[str, Any], where: str = "config") -> dict[str, Any]:

@@ -28,7 +28,7 @@ from offline_llmrl.actions import ACTION_INDEX, ACTION_NAMES
 from offline_llmrl.errors import OfflineLLMRLError
 
 SIMS = ("highway-env", "envpool")
-DEFAULT_SIM = "highway-env"
+DEFAULT_SIM = "highway-env"  # the reference: every evaluation, and training where no port is
 PORTED = ("highway-fast-v0", "highway-v0")  # EnvPool ports whose scene the observation reads
 # EnvPool 1.2.5's other ports of highway-env, and why the scene cannot be read from what they
 # observe (their observation is fixed: none takes an ``observation`` setting)
@@ -98,6 +98,15 @@ def envpool_available() -> bool:
         return importlib.util.find_spec("envpool") is not None
     except (ImportError, ValueError):  # a stubbed or half-removed module
         return False
+
+
+def default_sim(env_id: str) -> str:
+    """What trains a run that names no sim: EnvPool's port for the envs in ``PORTED`` where
+    EnvPool is installed (the default set-up installs it), else highway-env. Its agents drive
+    no worse on highway-env's evaluation than highway-env's own (``experiments/sim.yml``,
+    ``scripts/sim_parity.py``), at a fraction of the wall time. The run's ``config.yml``
+    records the sim it resolved to."""
+    return "envpool" if env_id in PORTED and envpool_available() else DEFAULT_SIM
 
 
 def _observation(env_id: str, obs: Any) -> int:

@@ -339,3 +339,21 @@ def test_make_env_on_envpool_is_the_shaped_env_train_uses():
     assert info["llm_source"] == "llm" and info["shaped_reward"] == shaped
     assert info["llm_best"] in ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
     env.close()
+
+
+def test_a_run_that_names_no_sim_trains_on_envpool_where_it_ports_the_env():
+    """The training default: EnvPool for the straight highway it ports (its agents drive no
+    worse on highway-env's evaluation: experiments/sim.yml), highway-env for every other env
+    and wherever EnvPool is not installed; evaluation stays on highway-env."""
+    for data, sim in (({}, "envpool"), ({"env_id": "highway-v0"}, "envpool"),
+                      ({"env_id": "merge-v0"}, "highway-env"),
+                      ({"sim": "highway-env"}, "highway-env")):
+        cfg = TrainConfig.from_dict(data)
+        assert (cfg.sim, cfg.eval_sim) == (sim, "highway-env"), data
+        assert cfg.to_dict()["sim"] == sim  # config.yml records what it resolved to
+    code = ("import sys; sys.modules['envpool'] = None\n"
+            "from offline_llmrl.config import TrainConfig\n"
+            "print(TrainConfig().sim)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0 and res.stdout.strip() == "highway-env", res.stderr

@@ -116,7 +116,9 @@ def test_episode_log(run):
                                                   ("rules", "next-best")])
 def test_build_env_step_rewards(backend, reward):
     """Stepping the training env: raw reward in info, shaped reward per strategy."""
-    cfg = tiny_config(backend=backend, reward=reward, env_config={"duration": 12})
+    # highway-env trains, so the twin's raw rewards are the same floats
+    cfg = tiny_config(backend=backend, reward=reward, env_config={"duration": 12},
+                      sim="highway-env")
     env = build_env(cfg, build_backend(cfg))
     twin = make_raw_env(cfg.env_id, cfg.env_config)
     env.reset(seed=4)
@@ -312,7 +314,7 @@ def test_evaluate_policy_ignores_impossible_lane_changes():
 
 def test_episode_log_ignores_impossible_lane_changes():
     """The ``lane_changes`` column of episodes.csv, on a one-lane road."""
-    cfg = tiny_config(env_config={"lanes_count": 1, "duration": 5})
+    cfg = tiny_config(env_config={"lanes_count": 1, "duration": 5}, sim="highway-env")
     env = build_env(cfg, build_backend(cfg))
     env.reset(seed=0)
     done = False

@@ -22,8 +22,9 @@ def experiment(
     backend: str = typer.Option(None, help="backend of the LLM cells: rules | llama | openai | ..."),
     timesteps: int = typer.Option(None, help="training steps of every cell"),
     sim: str = typer.Option(None, "--sim", help="what trains every cell: highway-env | envpool "
-                            "(default: each cell's sim:, else highway-env); evaluation stays on "
-                            "each cell's eval_sim (highway-env unless set)"),
+                            "(default: each cell's sim:, else EnvPool for the straight highway "
+                            "where installed); evaluation stays on each cell's eval_sim "
+                            "(highway-env unless set)"),
     seeds: str = typer.Option(None, help="seeds, e.g. 0,1,2 or 0-4"),
     episodes: int = typer.Option(None, help="evaluation episodes per run (default: the grid's "
                                  "`episodes:`, 50 where it sets none)"),

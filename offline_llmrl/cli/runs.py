@@ -126,7 +126,9 @@ def train(
     algo: str = typer.Option(None, help="dqn | ppo (default: dqn)"),
     env: str = typer.Option(None, "--env", help="highway-env id (default: highway-fast-v0)"),
     sim: str = typer.Option(None, "--sim", help="what trains: highway-env | envpool (EnvPool's "
-                            "C++ port, about 100x faster a step; default: highway-env)"),
+                            "C++ port, about 100x faster a step; default: envpool for "
+                            "highway-fast-v0 and highway-v0 where EnvPool is installed, else "
+                            "highway-env)"),
     eval_sim: str = typer.Option(None, "--eval-sim", help="what evaluates: highway-env (the "
                                  "reference; default) | envpool"),
     timesteps: int = typer.Option(None, help="environment steps (default: 20000)"),
