@@ -239,6 +239,7 @@ def cold_llama_config(tmp_path: Path, monkeypatch, hyperparams: dict, checkpoint
     return TrainConfig.from_dict({
         "timesteps": 120, "hyperparams": hyperparams, "checkpoint_every": checkpoint_every,
         "progress_bar": False, "env_config": {"duration": 10}, "reward": {"name": "combined"},
+        "sim": "highway-env",  # the episodes these runs' counts were sized on
         "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
                 "student": "fresh"}})
 

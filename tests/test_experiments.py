@@ -612,7 +612,8 @@ def _server_grid(tmp_path: Path, broken: bool = False) -> Path:
     grid = tmp_path / "served.yml"
     grid.write_text(yaml.safe_dump({
         "name": "served", "seeds": [0], "episodes": 1, "video": False,
-        "defaults": {"timesteps": 8, "env_config": {"duration": 4},
+        # highway-env trains: its first scenes differ step to step, so c1 meets no cached one
+        "defaults": {"timesteps": 8, "env_config": {"duration": 4}, "sim": "highway-env",
                      "llm": {"backend": "llama", "prompt": "student-default", "budget": 1.0}},
         # learning_starts below the 8 steps: a DQN that never learns is refused
         "hyperparams": {**TINY, "dqn": {**TINY["dqn"], "learning_starts": 4}}, "cells": cells}))

@@ -509,7 +509,7 @@ def test_ppo_gets_the_spread_verdict_into_its_rollout_before_the_advantages(tmp_
     cfg = TrainConfig.from_dict(dict(
         backend="rules", reward={"name": "proxy", "objective": str(obj), "credit": "spread"},
         algo="ppo", timesteps=80, hyperparams=hp, checkpoint_every=0, progress_bar=False,
-        env_config={"duration": 6}))
+        env_config={"duration": 6}, sim="highway-env"))  # the episode lengths it was sized on
     env = build_env(cfg)  # wired as train() wires a spread proxy run
     model = PPO("MlpPolicy", env=env, seed=0, verbose=0, rollout_buffer_class=DeferredRolloutBuffer,
                 **hp)
