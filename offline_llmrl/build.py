@@ -57,10 +57,11 @@ def build_labeller(cfg: TrainConfig, backend: Backend | None,
         return None
     mode = cfg.reward.spec.mode
     identity = student_identity(backend, cfg.template, mode)
-    origin = str(start_from) if start_from is not None else "fresh"
-    if start_from is None and cfg.llm.student != FRESH:
+    shipped = start_from is None and cfg.llm.student != FRESH
+    if shipped:
         start_from = shipped_student(identity)  # pre-fit for the bundled model and its prompt
-        origin = f"shipped {start_from.name}" if start_from is not None else "fresh"
+    origin = ("fresh" if start_from is None
+              else f"shipped {start_from.name}" if shipped else str(start_from))
     student = (RewardStudent.load(start_from, identity) if start_from is not None
                else RewardStudent(identity, seed=cfg.seed, n_features=n_features(cfg.template)))
     labeller = AmortizedLabeller(backend, student, cfg.template, budget=cfg.llm.share,
