@@ -13,7 +13,8 @@ Decision latency of the two rule backends (rules, lookahead) on the same scenes:
 ``--sims``: the simulators side by side, each a whole ``train`` run (the run folder, the
 wrappers, the reward student, the decision cache cold) of ``--sim-steps`` steps on
 highway-env and on EnvPool, same seed: a DQN on the env reward, on the look-ahead-shaped
-combined reward and on the bundled model's amortized combined reward; the ratio of the wall
+combined reward and on the bundled model's amortized combined reward (the default prompt
+and its shipped reward student, as the main job runs it); the ratio of the wall
 times, and for the model the share of the wall time it spent deciding and of the steps it
 answered.
 """
@@ -37,6 +38,7 @@ from offline_llmrl.build import build_backend, build_env  # noqa: E402
 from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
 from offline_llmrl.config import TrainConfig  # noqa: E402
 from offline_llmrl.decision import ParseError, parse_answer  # noqa: E402
+from offline_llmrl.models import DEFAULT_PROMPT  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 from offline_llmrl.train import hyperparams  # noqa: E402
@@ -192,10 +194,10 @@ def sim_throughput(steps: int, seed: int, threads: int) -> dict:
     variants = {
         "env": ({"name": "env"}, {"backend": "none"}),
         "lookahead": ({"name": "combined"}, {"backend": "lookahead"}),
-        "llama_amortized": ({"name": "combined"}, {"backend": "llama", "prompt": "student-default",
+        "llama_amortized": ({"name": "combined"}, {"backend": "llama", "prompt": DEFAULT_PROMPT,
                                                    "options": {"n_threads": threads}}),
     }
-    out: dict = {"sim_steps": steps}
+    out: dict = {"sim_steps": steps, "threads": threads, "llama_prompt": DEFAULT_PROMPT}
     for name, (reward, llm) in variants.items():
         walls = {}
         for sim in ("highway-env", "envpool"):
@@ -215,6 +217,7 @@ def sim_throughput(steps: int, seed: int, threads: int) -> dict:
                 out[f"{name}_{sim}_model_wall_share"] = round(spent["s"] / walls[sim], 3)
                 out[f"{name}_{sim}_model_step_share"] = st["llm_share"]
                 out[f"{name}_{sim}_budget"] = st["budget"]
+                out[f"{name}_{sim}_student_started_from"] = st.get("started_from")
         out[f"{name}_envpool_speedup"] = round(walls["highway-env"] / walls["envpool"], 2)
     LlamaBackend.decide = decide
     return out

@@ -29,8 +29,10 @@ MIN_SPEED, MAX_SPEED = 20.0, 30.0  # highway-env's default target speeds for the
 
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path, monkeypatch):
-    """No test writes the decision cache in the home folder."""
+    """No test writes the decision cache in the home folder, nor SB3's own logger folder (an
+    empty ``SB3-<time>`` for every model that learns without a log folder) in the system temp."""
     monkeypatch.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "decisions.sqlite"))
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))
 
 
 def build_scene(ego_lane: int = 0, speed: float = 25.0, n_lanes: int = 1,
