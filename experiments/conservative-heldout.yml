@@ -6,7 +6,9 @@
 #   offline-llmrl experiment conservative-heldout --jobs 2 --no-video
 # 150-350 s a run two at a time: its 20 runs took 40 min on 2 cores (measured). They ran
 # before the conservative prompt had a pre-fit reward student (cold start, as in rq3-10); a
-# rerun now starts from the shipped one.
+# rerun now starts from the shipped one. dqn-llm-shipped is what `train --backend llama --reward
+# combined` gives on a fresh set-up (the shipped student, no decision cache: llm.cache false;
+# see student-start.yml), added after the defaults grid.
 name: conservative-heldout
 title: "The conservative prompt on held-out training seeds (10-19, trained on EnvPool)"
 description: >
@@ -36,6 +38,10 @@ cells:
     label: "DQN, combined reward, bundled model, look-ahead conservative prompt"
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative}
+  - name: dqn-llm-shipped
+    label: "DQN, the defaults on a fresh set-up: the shipped reward student, no decision cache"
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-conservative, cache: false}
 tables:
   - title: "The conservative prompt on held-out training seeds"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

@@ -1,10 +1,14 @@
 """Which lever makes the LLM-shaped DQN safer? Every screen cell against the env DQN and PPO.
 
     python scripts/screens.py results/reported/safety-screens [--out .../screens.md]
+    python scripts/screens.py results/reported/student-start --baselines results/reported/defaults
 
 Reads a grid of the ``safety-screens`` kind (``experiments/safety-screens.yml``: every cell
-trained on EnvPool, evaluated on highway-env under the 50-episode held-out protocol). For each
-cell: its collision rate, return IQM and lane changes per episode with 95 % intervals (runs
+trained on EnvPool, evaluated on highway-env under the 50-episode held-out protocol). A grid
+without its own env-reward cells names another with ``--baselines``: that grid's ``dqn-env``
+and ``ppo-env``, which must have run on the same training seeds, are the baselines (first rows).
+
+For each cell: its collision rate, return IQM and lane changes per episode with 95 % intervals (runs
 drawn, then episodes within each drawn run; ``offline_llmrl.experiments.stats``), its
 difference from the env DQN (``reference``, ``dqn-env``), and the targets of the defaults:
 
@@ -74,12 +78,37 @@ def _targets(f: dict, ref: dict, ppo: dict | None) -> list[str]:
     return out
 
 
-def screens(grid: Path, reps: int | None = None) -> list[str]:
-    """The table's lines; ``reps`` bootstrap resamples per interval (the stats default)."""
+def _seeds(runs: dict[str, dict]) -> set[str]:
+    return {name.rsplit("__seed", 1)[1] for name in runs}
+
+
+def screens(grid: Path, reps: int | None = None, baselines: Path | None = None) -> list[str]:
+    """The table's lines; ``reps`` bootstrap resamples per interval (the stats default);
+    ``baselines``: the grid whose ``dqn-env`` and ``ppo-env`` the cells are measured against."""
     spec = yaml.safe_load((grid / "grid.yml").read_text())
     ref_name = spec.get("reference", "dqn-env")
     cells = [(c["name"], c.get("label", c["name"])) for c in spec["cells"]]
     runs = {name: _runs(grid, name) for name, _ in cells}
+    if baselines is not None:
+        base_spec = yaml.safe_load((baselines / "grid.yml").read_text())
+        labels = {c["name"]: c.get("label", c["name"]) for c in base_spec["cells"]}
+        seeds = set().union(*(_seeds(r) for r in runs.values()))
+        base = []
+        for name in ("dqn-env", "ppo-env"):
+            if name in runs:
+                raise SystemExit(f"{grid} has its own {name}; drop --baselines")
+            got = _runs(baselines, name)
+            if name == "dqn-env" and not got:
+                raise SystemExit(f"{baselines} has no finished dqn-env run; name a grid that does")
+            if got and not seeds <= _seeds(got):
+                raise SystemExit(f"{baselines}'s {name} lacks training seeds "
+                                 f"{', '.join(sorted(seeds - _seeds(got), key=int))} of {grid}; "
+                                 "name a grid that ran them")
+            if got:  # the same training seeds as the grid's cells, none beyond
+                runs[name] = {k: v for k, v in got.items() if _seeds({k: v}) <= seeds}
+                base.append((name, f"{labels.get(name, name)}, from {baselines.name}"))
+        cells = base + cells
+        ref_name = "dqn-env"
     check_protocol({k: v for r in runs.values() for k, v in r.items()}, what="grid")
     figs = {name: _figures(r, reps) for name, r in runs.items() if r}
     ref, ppo = figs.get(ref_name), figs.get("ppo-env")
@@ -113,6 +142,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("grid", type=Path)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--baselines", type=Path, default=None,
+                    help="the grid whose dqn-env and ppo-env (same training seeds) are the baselines")
     args = ap.parse_args()
     text = "\n".join([
         "# Safety screens: trained on EnvPool, evaluated on highway-env", "",
@@ -122,7 +153,7 @@ def main() -> None:
         f"at most {MAX_COLLISION:.2f} with the upper end of its interval below the lower end of "
         f"the env DQN's, and at most PPO-env's; return IQM at least {MIN_RETURN_RATIO}x the env "
         f"DQN's; lane changes per episode at most {MAX_LANE_RATIO}x the env DQN's.", "",
-        *screens(args.grid), ""])
+        *screens(args.grid, baselines=args.baselines), ""])
     if args.out:
         args.out.write_text(text)
     print(text)

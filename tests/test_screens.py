@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,3 +54,35 @@ def test_targets_from_a_synthetic_screen(tmp_path):
     assert high < 0 and low > -0.8
     assert rows["env DQN (`dqn-env`)"][-1].rstrip(" |") == "baseline"
     assert rows["never run (`empty`)"][1] == "0"
+
+
+def _grid(root: Path, want: dict, seeds: range, rng) -> Path:
+    (root / "cells").mkdir(parents=True)
+    (root / "grid.yml").write_text(yaml.safe_dump({"name": root.name, "reference": next(iter(want)),
+                                                   "cells": [{"name": c} for c in want]}))
+    for cell, figures in want.items():
+        for seed in seeds:
+            d = root / "cells" / f"{cell}__seed{seed}"
+            d.mkdir()
+            (d / "eval.json").write_text(json.dumps(_run(rng, *figures)))
+    return root
+
+
+def test_a_grid_without_env_cells_is_measured_against_another_grids_on_its_seeds(tmp_path):
+    """--baselines: the other grid's dqn-env and ppo-env on the same training seeds (its runs on
+    other seeds left out) are the reference rows; a grid that lacks a seed is refused."""
+    rng = np.random.default_rng(5)
+    base = _grid(tmp_path / "defaults", {"dqn-env": (0.6, 18.0, 5.0), "ppo-env": (0.25, 20.0, 1.0)},
+                 range(6), rng)
+    grid = _grid(tmp_path / "starts", {"a": (0.02, 22.0, 1.0), "b": (0.5, 18.0, 5.0)}, range(5), rng)
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ")
+            for line in screens.screens(grid, reps=400, baselines=base)
+            if line.startswith("| ") and "`" in line}
+    assert list(rows)[:2] == ["dqn-env, from defaults (`dqn-env`)", "ppo-env, from defaults (`ppo-env`)"]
+    assert rows["dqn-env, from defaults (`dqn-env`)"][1] == "5"  # seed 5 is not the grid's
+    assert rows["a (`a`)"][-3] == "met" and rows["b (`b`)"][-3].startswith("missed")
+    high = float(rows["a (`a`)"][3].split(",")[1].rstrip("]"))
+    assert high < 0  # measured against the env DQN, not against the grid's own reference
+    short = _grid(tmp_path / "short", {"dqn-env": (0.6, 18.0, 5.0)}, range(3), rng)
+    with pytest.raises(SystemExit, match="lacks training seeds 3, 4"):
+        screens.screens(grid, reps=100, baselines=short)
