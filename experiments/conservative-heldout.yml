@@ -8,7 +8,8 @@
 # before the conservative prompt had a pre-fit reward student (cold start, as in rq3-10); a
 # rerun now starts from the shipped one. dqn-llm-shipped is what `train --backend llama --reward
 # combined` gives on a fresh set-up (the shipped student, no decision cache: llm.cache false;
-# see student-start.yml), added after the defaults grid.
+# see student-start.yml), added after the defaults grid; dqn-llm-fresh the same with a fresh
+# student (llm.student: fresh), so the two starts meet under one cache condition.
 name: conservative-heldout
 title: "The conservative prompt on held-out training seeds (10-19, trained on EnvPool)"
 description: >
@@ -42,6 +43,10 @@ cells:
     label: "DQN, the defaults on a fresh set-up: the shipped reward student, no decision cache"
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, cache: false}
+  - name: dqn-llm-fresh
+    label: "DQN, the defaults with a fresh reward student, no decision cache"
+    reward: {name: combined}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
 tables:
   - title: "The conservative prompt on held-out training seeds"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,
