@@ -71,6 +71,25 @@ cells:
       cache: false
     hyperparams: {}
   max_seeds: null
+- name: dqn-llm-fresh
+  label: DQN, the defaults with a fresh reward student, no decision cache
+  config:
+    env_id: highway-fast-v0
+    timesteps: 20000
+    algo: dqn
+    sim: envpool
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    reward:
+      name: combined
+    llm:
+      backend: llama
+      prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
+    hyperparams: {}
+  max_seeds: null
 tables:
 - title: The conservative prompt on held-out training seeds
   cells:
