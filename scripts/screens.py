@@ -105,7 +105,7 @@ def screens(grid: Path, reps: int | None = None, baselines: Path | None = None) 
                                  f"{', '.join(sorted(seeds - _seeds(got), key=int))} of {grid}; "
                                  "name a grid that ran them")
             if got:  # the same training seeds as the grid's cells, none beyond
-                runs[name] = {k: v for k, v in got.items() if _seeds({k: v}) <= seeds}
+                runs[name] = {k: v for k, v in got.items() if k.rsplit("__seed", 1)[1] in seeds}
                 base.append((name, f"{labels.get(name, name)}, from {baselines.name}"))
         cells = base + cells
         ref_name = "dqn-env"

@@ -25,6 +25,21 @@ def _run(rng, crash: float, ret: float, lanes: float) -> dict:
             "mean_env_reward": float(np.mean([e["return"] for e in eps]))}
 
 
+def _grid(root: Path, want: dict, seeds: range, rng, spec: dict | None = None) -> Path:
+    """A grid folder whose cells' runs crash, return and change lanes as ``want`` says;
+    ``spec``: its grid.yml (default: those cells, the first the reference)."""
+    (root / "cells").mkdir(parents=True)
+    spec = spec or {"name": root.name, "reference": next(iter(want)),
+                    "cells": [{"name": c} for c in want]}
+    (root / "grid.yml").write_text(yaml.safe_dump(spec))
+    for cell, figures in want.items():
+        for seed in seeds:
+            d = root / "cells" / f"{cell}__seed{seed}"
+            d.mkdir()
+            (d / "eval.json").write_text(json.dumps(_run(rng, *figures)))
+    return root
+
+
 def test_targets_from_a_synthetic_screen(tmp_path):
     rng = np.random.default_rng(3)
     spec = {"name": "s", "reference": "dqn-env", "cells": [
@@ -33,13 +48,7 @@ def test_targets_from_a_synthetic_screen(tmp_path):
         {"name": "empty", "label": "never run"}]}
     want = {"dqn-env": (0.6, 18.0, 5.0), "ppo-env": (0.25, 20.0, 1.0),
             "safe": (0.02, 22.0, 1.0), "risky": (0.5, 18.5, 5.0)}
-    (tmp_path / "cells").mkdir()
-    (tmp_path / "grid.yml").write_text(yaml.safe_dump(spec))
-    for cell, (crash, ret, lanes) in want.items():
-        for seed in range(5):
-            d = tmp_path / "cells" / f"{cell}__seed{seed}"
-            d.mkdir()
-            (d / "eval.json").write_text(json.dumps(_run(rng, crash, ret, lanes)))
+    _grid(tmp_path, want, range(5), rng, spec)
     rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ")
             for line in screens.screens(tmp_path, reps=400) if line.startswith("| ") and "`" in line}
     safe, risky = rows["safe (`safe`)"], rows["risky (`risky`)"]
@@ -54,18 +63,6 @@ def test_targets_from_a_synthetic_screen(tmp_path):
     assert high < 0 and low > -0.8
     assert rows["env DQN (`dqn-env`)"][-1].rstrip(" |") == "baseline"
     assert rows["never run (`empty`)"][1] == "0"
-
-
-def _grid(root: Path, want: dict, seeds: range, rng) -> Path:
-    (root / "cells").mkdir(parents=True)
-    (root / "grid.yml").write_text(yaml.safe_dump({"name": root.name, "reference": next(iter(want)),
-                                                   "cells": [{"name": c} for c in want]}))
-    for cell, figures in want.items():
-        for seed in seeds:
-            d = root / "cells" / f"{cell}__seed{seed}"
-            d.mkdir()
-            (d / "eval.json").write_text(json.dumps(_run(rng, *figures)))
-    return root
 
 
 def test_a_grid_without_env_cells_is_measured_against_another_grids_on_its_seeds(tmp_path):
