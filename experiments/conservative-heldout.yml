@@ -38,11 +38,11 @@ cells:
   - name: dqn-llm-conservative
     label: "DQN, combined reward, bundled model, look-ahead conservative prompt"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh}
   - name: dqn-llm-shipped
     label: "DQN, the defaults on a fresh set-up: the shipped reward student, no decision cache"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, cache: false}
   - name: dqn-llm-fresh
     label: "DQN, the defaults with a fresh reward student, no decision cache"
     reward: {name: combined}

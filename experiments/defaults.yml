@@ -40,12 +40,12 @@ cells:
   - name: dqn-llm
     label: "DQN, combined reward, bundled model (the defaults)"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
   - name: ppo-llm
     label: "PPO, combined reward, bundled model (the defaults)"
     algo: ppo
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
 tables:
   - title: "The default LLM-shaped agent: trained on EnvPool, evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

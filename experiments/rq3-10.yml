@@ -6,8 +6,8 @@
 # The default style's runs are the ones the defaults grid's dqn-llm had while that prompt was
 # the default (the same settings). When this grid ran, only the default style had a pre-fit
 # reward student: the other two started cold, paid by the look-ahead driver of their style
-# until theirs had labels. The conservative style has one now (it is the default prompt), so
-# a rerun of its cell starts from it: that agent is the defaults grid's new dqn-llm.
+# until theirs had labels, and their cells say so (llm.student: fresh), so a rerun starts them
+# the same way though the conservative style has a pre-fit student now.
 name: rq3-10
 title: "RQ3: does the prompt change behaviour? (bundled model, 10 seeds, trained on EnvPool)"
 description: >
@@ -31,11 +31,16 @@ defaults:
   save_replay_buffer: false
 hyperparams: {}
 cells:
-  - name: "{prompt}"
-    label: "prompt {prompt}"
-    sweep:
-      llm.prompt: [student-lookahead-default, student-lookahead-conservative,
-                   student-lookahead-aggressive]
+  - name: student-lookahead-default
+    label: "prompt student-lookahead-default"
+    llm: {prompt: student-lookahead-default, student: shipped}
+  # these two ran before their prompts had a pre-fit student: they started fresh (cold)
+  - name: student-lookahead-conservative
+    label: "prompt student-lookahead-conservative"
+    llm: {prompt: student-lookahead-conservative, student: fresh}
+  - name: student-lookahead-aggressive
+    label: "prompt student-lookahead-aggressive"
+    llm: {prompt: student-lookahead-aggressive, student: fresh}
 tables:
   - title: "RQ3 on the bundled model: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,

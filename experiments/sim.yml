@@ -42,12 +42,12 @@ cells:
     label: "DQN, combined reward (bundled model), trained on highway-env"
     sim: highway-env
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default}
+    llm: {backend: llama, prompt: student-lookahead-default, student: shipped}
   - name: llm-envpool
     label: "DQN, combined reward (bundled model), trained on EnvPool"
     sim: envpool
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default}
+    llm: {backend: llama, prompt: student-lookahead-default, student: shipped}
 tables:
   - title: "Training sim against evaluation on highway-env"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,

@@ -11,9 +11,9 @@
 # defaults grid's runs: 61-70 % from the cache), and on a new machine most are paid by the
 # student. shipped-cold-cache runs without the cache (llm.cache: false): what `train` gives on
 # a fresh set-up.
-# shipped is the defaults grid's dqn-llm, setting for setting: copy its runs into cells/
-# (results/reported/defaults/cells/dqn-llm__seed<k> to cells/shipped__seed<k>) and the grid
-# skips them.
+# shipped and ppo-shipped are the defaults grid's dqn-llm and ppo-llm from before a fresh
+# student was the default (the defaults grid's git history, setting for setting). Its
+# fresh-cold-cache is the defaults grid's dqn-llm now: the same runs.
 name: student-start
 title: "Where the reward student starts: shipped pre-fit or fresh (bundled model, 10 seeds)"
 description: >
@@ -37,14 +37,18 @@ defaults:
 hyperparams: {}
 cells:
   - name: shipped
-    label: "the shipped pre-fit student (the defaults grid's dqn-llm)"
-    llm: {backend: llama, prompt: student-lookahead-conservative}
+    label: "the shipped pre-fit student, warm cache (the defaults grid's dqn-llm before the fresh default)"
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped}
   - name: shipped-cold-cache
     label: "the shipped student, no decision cache (a new user's first run)"
-    llm: {backend: llama, prompt: student-lookahead-conservative, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, cache: false}
   - name: fresh-cold-cache
     label: "a fresh student, no decision cache: the look-ahead driver pays until it has labels"
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+  - name: ppo-shipped
+    label: "PPO, the shipped student (the defaults grid's ppo-llm before the fresh default)"
+    algo: ppo
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped}
 tables:
   - title: "Where the reward student starts"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

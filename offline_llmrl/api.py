@@ -27,7 +27,7 @@ import gymnasium as gym
 
 from offline_llmrl.backends import Backend
 from offline_llmrl.build import build_backend, build_env, build_labeller
-from offline_llmrl.config import FRESH, STUDENT_FILE, TrainConfig, default_prompt
+from offline_llmrl.config import STUDENT_FILE, TrainConfig, default_prompt
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.evaluation import EVAL_EPISODES, EVAL_SEED, evaluate_policy, evaluate_run
@@ -128,8 +128,8 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
     # the composition of train.train: backend, then reward student, then env
     per_step = cfg.reward.spec.per != "episode"
     backend_ = build_backend(cfg) if per_step else None
-    given = (Path(cfg.llm.student) / STUDENT_FILE
-             if cfg.llm.student not in (None, FRESH) else None)
+    folder = cfg.llm.student_folder
+    given = folder / STUDENT_FILE if folder is not None else None
     labeller = build_labeller(cfg, backend_, given)
     return build_env(cfg, backend_, labeller)
 

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from offline_llmrl.backends import LLM_BACKENDS, Backend, backend_from_name
 from offline_llmrl.cache import CachedBackend, DecisionCache
-from offline_llmrl.config import FRESH, TrainConfig, llm_options
+from offline_llmrl.config import TrainConfig, llm_options
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.fastsim import EnvPoolBatch
 from offline_llmrl.paths import cache_path
@@ -57,7 +57,7 @@ def build_labeller(cfg: TrainConfig, backend: Backend | None,
         return None
     mode = cfg.reward.spec.mode
     identity = student_identity(backend, cfg.template, mode)
-    shipped = start_from is None and cfg.llm.student != FRESH
+    shipped = start_from is None and cfg.llm.starts_shipped
     if shipped:
         start_from = shipped_student(identity)  # pre-fit for the bundled model and its prompt
     origin = ("fresh" if start_from is None

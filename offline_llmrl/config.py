@@ -41,7 +41,8 @@ from offline_llmrl.rewards.settings import (
 
 ALGO_NAMES = ("dqn", "ppo")
 STUDENT_FILE = "reward_student.pt"  # in the run folder
-FRESH = "fresh"  # ``llm.student``: an untrained student, not the one shipped for the model
+FRESH = "fresh"  # ``llm.student`` (the default): an untrained student
+SHIPPED = "shipped"  # ``llm.student``: the one pre-fit for the backend's model and prompt
 
 
 class RunError(OfflineLLMRLError):
@@ -77,10 +78,22 @@ class LLMConfig:
     # model backend, every step for the rules backend; 1.0: the paper's way, every step
     audit: float = 0.01  # share of steps asked whatever the student says, to score it
     warmup_labels: int = 0  # states labelled from random rollouts before training
-    student: str | None = None  # a run folder whose reward student to start from; None: the
-    # one shipped for the backend's model and prompt where there is one; "fresh": an untrained one
+    student: str | None = FRESH  # where the reward student starts: fresh (an untrained one, the
+    # prompt's look-ahead twin paying until it has labels: cold); shipped (the one pre-fit for the
+    # backend's model and prompt where there is one; None, as run folders written before fresh
+    # was the default recorded it, reads the same); or a run folder whose student to continue
     cold: str = "rules"  # paid while the student is untrained: rules (the prompt's deterministic
     # twin) | none (no LLM term); never the untrained student's guess
+
+    @property
+    def student_folder(self) -> Path | None:
+        """The run folder whose reward student to continue, if ``student`` names one."""
+        return None if self.student in (None, FRESH, SHIPPED) else Path(self.student)
+
+    @property
+    def starts_shipped(self) -> bool:
+        """The reward student starts from the one shipped for the model and prompt, if any."""
+        return self.student in (None, SHIPPED)
 
     def amortized(self, reward: RewardSpec) -> bool:
         """The reward student answers most steps: a model backend under a budget below 1."""
@@ -180,6 +193,8 @@ class TrainConfig:
         llm = out.get("llm", {})
         if legacy and llm.get("backend", LLMConfig.backend) in LLM_BACKENDS:
             llm.setdefault("budget", 1.0)  # written before the reward student: every step asked
+        if "student" in llm and llm["student"] is None:
+            llm["student"] = SHIPPED  # written before a fresh student was the default
         for name, section_cls in _SECTIONS.items():
             allowed = {f.name for f in fields(section_cls)}
             unknown = sorted(set(out.get(name, {})) - allowed)
@@ -246,7 +261,7 @@ class TrainConfig:
             raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
         if llm.cold not in COLD:
             raise RunError(f"unknown --cold-start {llm.cold!r}; choose one of {', '.join(COLD)}")
-        if llm.student not in (None, FRESH) and not (Path(llm.student) / STUDENT_FILE).is_file():
+        if llm.student_folder is not None and not (llm.student_folder / STUDENT_FILE).is_file():
             raise RunError(f"--reward-student {llm.student}: no {STUDENT_FILE} there; give a run "
                            "folder trained with a reward student")
         if spec.per == "episode":

@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Progr
 
 from offline_llmrl.build import build_backend, build_env, build_labeller, shaped_envs
 from offline_llmrl.cache import unwrap
-from offline_llmrl.config import FRESH, RunError, TrainConfig
+from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.hyperparams import check_hyperparams, check_learning_starts
 from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards.amortized import AmortizedLabeller
@@ -306,8 +306,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         if note and log_line is not None:
             log_line(note)
     own = run.student_file if resume and run.student_file.is_file() else None
-    given = (RunFolder(Path(cfg.llm.student)).student_file
-             if cfg.llm.student not in (None, FRESH) else None)
+    folder = cfg.llm.student_folder
+    given = RunFolder(folder).student_file if folder is not None else None
     t_warm = time.perf_counter()
     labeller = build_labeller(cfg, backend, own or given, resumed=own is not None)
     warm_s = time.perf_counter() - t_warm

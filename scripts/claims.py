@@ -3,6 +3,13 @@
     python scripts/claims.py --rq1 results/reported/defaults [--rq2 results/reported/rq2-10]
         [--rq3 results/reported/rq3-10]
 
+Two pools of runs, each the cells of one or more grids, X - Y on the return IQM, the collision
+rate and lane changes (printed, CLAIMS.md untouched):
+
+    R=results/reported; python scripts/claims.py \
+        --pool fresh=$R/student-start:fresh-cold-cache,$R/conservative-heldout:dqn-llm-fresh \
+        --pool shipped=$R/student-start:shipped-cold-cache,$R/conservative-heldout:dqn-llm-shipped
+
 Reads every run's ``eval.json`` (50 held-out episodes each, every episode kept) under
 ``<grid>/cells/`` and decides each claim from the 95 % bootstrap interval of the difference
 between the two cells (``offline_llmrl.experiments.stats``; percentiles expanded for few
@@ -83,6 +90,44 @@ def compare(x: Runs, y: Runs, key: str | None, side: str, reps: int | None = Non
                             names=(list(x), list(y)))
     assert out is not None
     return out
+
+
+class PoolError(ValueError):
+    """A --pool that does not name runs: one line naming the fix."""
+
+
+def load_pool(spec: str) -> tuple[str, dict[str, dict]]:
+    """``NAME=GRID:CELL[,GRID:CELL...]``: the pool's name and its runs, each named
+    ``<grid folder>/<run>`` so that cells of one name in two grids stay apart."""
+    name, eq, members = spec.partition("=")
+    if not eq or not name or not members:
+        raise PoolError(f"--pool {spec!r}: write NAME=GRID:CELL[,GRID:CELL...]")
+    runs: dict[str, dict] = {}
+    for member in members.split(","):
+        grid, colon, cell = member.rpartition(":")
+        if not colon or not grid or not cell:
+            raise PoolError(f"--pool {name}: {member!r} is not GRID:CELL")
+        found = load_cells(Path(grid)).get(cell)
+        if not found:
+            raise PoolError(f"--pool {name}: no finished run of cell {cell!r} in {grid} "
+                            f"(cells/{cell}__seed<k>/eval.json)")
+        runs.update({f"{Path(grid).name}/{run}": ev for run, ev in found.items()})
+    return name, runs
+
+
+def pool_rows(x: tuple[str, Runs], y: tuple[str, Runs], reps: int | None = None) -> list[str]:
+    """Each pool's figures, then X - Y on the return IQM, the collision rate and lane changes
+    with the 95 % interval of the difference (``compare``: each pool resampled on its own)."""
+    (xn, xr), (yn, yr) = x, y
+    lines = cell_table({xn: xr, yn: yr}, (xn, yn), ("collision", "lanes"), reps)
+    lines += ["| difference | return IQM | collision rate | lane changes / ep |",
+              "| --- | --- | --- | --- |"]
+    diffs = [compare(xr, yr, None, "higher", reps), compare(xr, yr, "crashed", "lower", reps),
+             compare(xr, yr, "lane_changes", "lower", reps)]
+    cols = [f"{format_interval(c.difference, 3 if i == 1 else 2)} "
+            f"({'covers 0' if c.verdict.startswith('not') else 'excludes 0'})"
+            for i, c in enumerate(diffs)]
+    return lines + [f"| {xn} - {yn} | " + " | ".join(cols) + " |"]
 
 
 def simulators(cells: Mapping[str, Runs]) -> str:
@@ -260,12 +305,28 @@ def relative(grid: Path, root: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rq1", type=Path, required=True)
+    ap.add_argument("--rq1", type=Path)
+    ap.add_argument("--pool", action="append", default=[], metavar="NAME=GRID:CELL[,GRID:CELL]",
+                    help="twice: X - Y between two pools of runs, printed (not CLAIMS.md)")
     ap.add_argument("--rq2", type=Path)
     ap.add_argument("--rq3", type=Path)
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--reps", type=int, default=REPS, help="bootstrap resamples")
     args = ap.parse_args(argv)
+    if args.pool:
+        if len(args.pool) != 2:
+            print("error: --pool twice: X - Y needs two pools", file=sys.stderr)
+            return 2
+        try:
+            print("\n".join(pool_rows(load_pool(args.pool[0]), load_pool(args.pool[1]),
+                                       args.reps)))
+        except (PoolError, StatsError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        return 0
+    if args.rq1 is None:
+        print("error: give --rq1 GRID (the claims) or --pool twice (two pools)", file=sys.stderr)
+        return 2
     root = Path(__file__).resolve().parents[1]
     text = ["# The paper's claims, point by point", "",
             "Made by `python scripts/claims.py " + " ".join(sys.argv[1:] if argv is None else argv)

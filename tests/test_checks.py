@@ -119,16 +119,20 @@ def test_the_bundled_model_finds_its_shipped_student(adapter_file, prompt):
     found = shipped_student(ident)
     assert found is not None and found.name == shipped_name(ident), ident
     assert RewardStudent.load(found, ident).labels > 1000
-    # a run that names no student starts from it, and its summary says so; a fresh one does not
+    # a run that asks for it starts from it, and its summary says so (as does a run folder's
+    # config.yml written before fresh was the default: student null); one that names no
+    # student starts fresh
     from offline_llmrl.build import build_labeller
     from offline_llmrl.config import TrainConfig
 
-    for student, origin in ((None, f"shipped {found.name}"), ("fresh", "fresh")):
+    shipped = f"shipped {found.name}"
+    for llm, origin in (({"student": "shipped"}, shipped), ({"student": None}, shipped),
+                        ({}, "fresh"), ({"student": "fresh"}, "fresh")):
         cfg = TrainConfig.from_dict({"reward": {"name": "combined"}, "llm": {
-            "backend": "llama", "prompt": prompt, "student": student}})
+            "backend": "llama", "prompt": prompt, **llm}})
         labeller = build_labeller(cfg, _Backend(model_id))
         try:
             assert labeller.summary()["started_from"] == origin
-            assert (labeller.student.labels > 1000) == (student is None)
+            assert (labeller.student.labels > 1000) == (origin == shipped)
         finally:
             labeller.close()

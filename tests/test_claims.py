@@ -193,3 +193,32 @@ def test_claims_md_decides_rq2_and_rq3_from_their_grids(tmp_path):
     # a grid not given: the command that measures it
     assert claims.main(["--rq1", str(rq1), "--out", str(out), "--reps", "300"]) == 0
     assert "`offline-llmrl experiment rq3-10 --jobs 2 --no-video`" in out.read_text()
+
+
+def test_two_pools_of_cells_from_two_grids_are_compared(tmp_path, capsys):
+    """--pool: the runs of a cell in two grids pooled (the same cell and seed names kept apart),
+    X - Y found where it is real and covered where there is none; a bad pool is one line."""
+    rng = np.random.default_rng(11)
+    a = _grid(tmp_path / "a", {"x": cell(rng, "x", 10, 0.05, 24.0), "y": cell(rng, "y", 10, 0.4, 18.0)})
+    b = _grid(tmp_path / "b", {"x": cell(rng, "x", 10, 0.05, 24.0), "y": cell(rng, "y", 10, 0.4, 18.0)})
+    name, runs = claims.load_pool(f"X={a}:x,{b}:x")
+    assert name == "X" and len(runs) == 20 and "a/x__seed0" in runs and "b/x__seed0" in runs
+    assert claims.main(["--pool", f"X={a}:x,{b}:x", "--pool", f"Y={a}:y,{b}:y",
+                        "--reps", "300"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("| X - Y |"))
+    ret, crash, _lanes = row.split(" | ")[1:4]
+    assert ret.endswith("(excludes 0)") and float(ret.split()[0]) > 3
+    assert crash.endswith("(excludes 0)") and float(crash.split()[0]) < -0.2
+    assert "| X | 20 |" in out and "| Y | 20 |" in out
+    # the same distribution on both sides: the difference covers zero
+    assert claims.main(["--pool", f"X={a}:x", "--pool", f"Z={b}:x", "--reps", "300"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.startswith("| X - Z |"))
+    assert row.split(" | ")[2].endswith("(covers 0)")
+    for bad, words in (([f"X={a}:x"], "--pool twice"),
+                       ([f"X={a}:nope", f"Y={a}:y"], "no finished run of cell 'nope'"),
+                       ([f"{a}:x", f"Y={a}:y"], "write NAME=GRID:CELL")):
+        assert claims.main([arg for p in bad for arg in ("--pool", p)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert words in err and "\n" not in err, err

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from conftest import cli
 
 from offline_llmrl import evaluation as EV
@@ -258,6 +259,36 @@ def test_reference_key_names_a_cell():
     old = tiny_grid().to_dict()
     del old["reference"]  # grid.yml of an older version
     assert X.Grid.from_dict(old).reference_cell.name == "dqn-env"
+
+
+def test_where_a_reward_student_starts_counts_only_in_a_run_that_has_one(tmp_path):
+    """A run folder written before a fresh reward student was the default says ``student:
+    null``, which reads as the shipped student: an amortized cell that now asks for a fresh one
+    refuses it, a cell with no reward student (the env reward, the rules backend) skips it."""
+    from offline_llmrl.config import TrainConfig
+
+    def folder(name: str, cfg: TrainConfig) -> Path:
+        run = tmp_path / name
+        run.mkdir()
+        saved = cfg.to_dict()
+        saved["llm"]["student"] = None
+        (run / "config.yml").write_text(yaml.safe_dump(saved))
+        (run / "model.zip").write_bytes(b"")
+        return run
+
+    for backend, reward, amortized in (("llama", "combined", True), ("none", "env", False),
+                                       ("rules", "combined", False)):
+        cfg = TrainConfig.from_dict({"reward": {"name": reward}, "llm": {"backend": backend}})
+        assert cfg.llm.student == "fresh"
+        assert cfg.llm.amortized(cfg.reward.spec) == amortized
+        run = folder(f"{backend}-{reward}", cfg)
+        assert TrainConfig.from_dict(yaml.safe_load((run / "config.yml").read_text())
+                                     ).llm.student == "shipped"
+        if amortized:
+            with pytest.raises(X.ExperimentError, match="llm.student='shipped'.*'fresh'"):
+                run_status(run, cfg, EPISODES, 10_000)
+            cfg.llm.student = "shipped"
+        assert run_status(run, cfg, EPISODES, 10_000) == "train"  # no summary: from scratch
 
 
 @pytest.mark.slow

@@ -178,16 +178,18 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     """defaults, rq2-10, rq3-10 and safety-10: 10 seeds x 20k steps trained on EnvPool,
     evaluated on 50 held-out highway-env episodes, every LLM cell the bundled model with a
     look-ahead prompt. The defaults grid's dqn-llm is what `train --backend llama --reward
-    combined` runs (the default prompt, c = 3), rq3-10's conservative style setting for setting;
-    rq2-10's combined-c3, safety-10's dqn-llm and the sim grid's LLM cells are the agent of the
-    former default prompt (rq3-10's default style), which differs from it in the prompt alone.
-    Twins share finished runs, copied in, which the runner skips as theirs (a run whose
-    config.yml differs is refused)."""
+    combined` runs on a fresh set-up (the default prompt, c = 3, a fresh reward student, no
+    decision cache), student-start's fresh-cold-cache setting for setting; rq2-10's
+    combined-c3, safety-10's dqn-llm and the sim grid's LLM cells are the agent of the former
+    default prompt with its shipped student (rq3-10's default style). Twins share finished
+    runs, copied in, which the runner skips as theirs (a run whose config.yml differs is
+    refused)."""
     from offline_llmrl import models
     from offline_llmrl.config import TrainConfig, default_prompt
     from offline_llmrl.rewards.step import default_weights
 
-    grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10", "safety-10")}
+    grids = {name: X.load_grid(name) for name in ("defaults", "rq2-10", "rq3-10", "safety-10",
+                                                  "student-start")}
     cfgs = {}
     for name, g in grids.items():
         X.validate(g)
@@ -204,12 +206,20 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     assert default_weights(base.reward.weights)["c"] == 3.0
     assert base.llm.prompt == models.DEFAULT_PROMPT == default_prompt(None, "llama")
     plain = TrainConfig.from_dict({"reward": {"name": "combined"}, "llm": {"backend": "llama"}})
-    assert base.reward == plain.reward and base.llm.student == plain.llm.student is None
+    assert base.reward == plain.reward and base.llm.student == plain.llm.student == "fresh"
+    # a new machine's decision cache is empty; the grid runs without one, so its runs do not
+    # depend on what this machine asked the model before
+    assert not base.llm.cache and plain.llm.cache
     # setting for setting, as the runner compares a finished run's config.yml with its cell
-    assert cfgs["rq3-10", "student-lookahead-conservative"].to_dict() == base.to_dict()
+    assert cfgs["student-start", "fresh-cold-cache"].to_dict() == base.to_dict()
+    llm = base.to_dict()["llm"]
+    assert cfgs["student-start", "shipped-cold-cache"].to_dict() == {
+        **base.to_dict(), "llm": {**llm, "student": "shipped"}}
+    assert cfgs["rq3-10", "student-lookahead-conservative"].to_dict() == {
+        **base.to_dict(), "llm": {**llm, "cache": True}}
     former = cfgs["rq3-10", "student-lookahead-default"]
     assert former.to_dict() == {**base.to_dict(), "llm": {
-        **base.to_dict()["llm"], "prompt": "student-lookahead-default"}}
+        **llm, "prompt": "student-lookahead-default", "student": "shipped", "cache": True}}
     for twin in (cfgs["rq2-10", "combined-c3"], cfgs["safety-10", "dqn-llm"]):
         assert twin.to_dict() == former.to_dict()
     assert cfgs["safety-10", "dqn-env"].to_dict() == cfgs["defaults", "dqn-env"].to_dict()
@@ -575,7 +585,8 @@ def test_ray_missing_names_the_install(monkeypatch, capsys):
 def test_ray_executor_on_a_local_ray(tmp_path):
     ray = pytest.importorskip("ray", reason="Ray is optional: pip install 'ray[default]'")
     grid = my_grid(tmp_path, [{"name": "llm", "label": "DQN, combined", "reward": "combined"}])
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # a new local cluster, not one a killed run left behind (Ray connects to that by default)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         out = tmp_path / "out"
         run_grid_cli(tmp_path, grid, "--out", out, "--executor", "ray")

@@ -168,9 +168,10 @@ def train(
                                       help="states from random rollouts labelled before "
                                       "training (default: 0)"),
     reward_student: Path = typer.Option(None, "--reward-student",
-                                        help="start from this run folder's reward student "
-                                        "(default: the one shipped for the model and prompt, "
-                                        "if any; fresh: an untrained one)"),
+                                        help="where the reward student starts: fresh (default: "
+                                        "untrained, the prompt's deterministic twin paying "
+                                        "until it has labels), shipped (the one pre-fit for "
+                                        "the model and prompt, if any) or a run folder"),
     cold_start: str = typer.Option(None, "--cold-start",
                                    help="what a step is paid while the reward student is "
                                    "untrained: rules (the prompt's deterministic twin; default) "

@@ -62,9 +62,12 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
         saved = _leaves(folder.load_config().to_dict())
         want = _leaves(cfg.to_dict())
         # where the server listens is not what was run (--llm-server auto picks a free port);
-        # whether the replay buffer was kept does not change what was trained
-        diff = [k for k in want if k not in ("progress_bar", "llm.options", "save_replay_buffer")
-                and saved.get(k) != want[k]]
+        # whether the replay buffer was kept does not change what was trained, nor where a
+        # reward student would start in a run that has none
+        moot = {"progress_bar", "llm.options", "save_replay_buffer"}
+        if not cfg.llm.amortized(cfg.reward.spec):
+            moot.add("llm.student")
+        diff = [k for k in want if k not in moot and saved.get(k) != want[k]]
         if not diff and _no_url(saved.get("llm.options")) != _no_url(want.get("llm.options")):
             diff = ["llm.options"]
         if diff:

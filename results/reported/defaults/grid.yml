@@ -66,6 +66,8 @@ cells:
     llm:
       backend: llama
       prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 - name: ppo-llm
@@ -83,6 +85,8 @@ cells:
     llm:
       backend: llama
       prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 tables:

@@ -21,7 +21,8 @@ episodes: 50
 eval_seed: 10000
 cells:
 - name: shipped
-  label: the shipped pre-fit student (the defaults grid's dqn-llm)
+  label: the shipped pre-fit student, warm cache (the defaults grid's dqn-llm before
+    the fresh default)
   config:
     env_id: highway-fast-v0
     timesteps: 20000
@@ -35,6 +36,7 @@ cells:
     llm:
       backend: llama
       prompt: student-lookahead-conservative
+      student: shipped
     hyperparams: {}
   max_seeds: null
 - name: shipped-cold-cache
@@ -52,6 +54,7 @@ cells:
     llm:
       backend: llama
       prompt: student-lookahead-conservative
+      student: shipped
       cache: false
     hyperparams: {}
   max_seeds: null
@@ -73,6 +76,24 @@ cells:
       prompt: student-lookahead-conservative
       student: fresh
       cache: false
+    hyperparams: {}
+  max_seeds: null
+- name: ppo-shipped
+  label: PPO, the shipped student (the defaults grid's ppo-llm before the fresh default)
+  config:
+    env_id: highway-fast-v0
+    timesteps: 20000
+    algo: ppo
+    sim: envpool
+    eval_sim: highway-env
+    reward:
+      name: combined
+    checkpoint_every: 0
+    save_replay_buffer: false
+    llm:
+      backend: llama
+      prompt: student-lookahead-conservative
+      student: shipped
     hyperparams: {}
   max_seeds: null
 tables:

@@ -18,12 +18,12 @@ llm:
   prompt: student-lookahead-conservative
   scene: null
   options: {}
-  cache: true
+  cache: false
   overlap: true
   budget: null
   audit: 0.01
   warmup_labels: 0
-  student: null
+  student: fresh
   cold: rules
 checkpoint_every: 0
 save_replay_buffer: false

@@ -23,7 +23,7 @@ llm:
   budget: null
   audit: 0.01
   warmup_labels: 0
-  student: null
+  student: shipped
   cold: rules
 checkpoint_every: 0
 save_replay_buffer: false
