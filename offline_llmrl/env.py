@@ -11,12 +11,26 @@ from typing import Any
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the highway envs)
 from gymnasium.envs.registration import load_env_creator
+from highway_env.envs.intersection_env import IntersectionEnv
+from highway_env.vehicle.behavior import IDMVehicle
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.fastsim import DEFAULT_SIM, SimError, check_sim, make_envpool_env
 
 gym.register_envs(highway_env)
+
+# intersection-v0 and -v1 set these on the class of their other vehicles (IDMVehicle) at every
+# reset, so every env made after one in the same process would drive its traffic with the
+# intersection's gaps and accelerations; each other env is made with highway-env's own values
+_IDM_DEFAULTS = {k: getattr(IDMVehicle, k)
+                 for k in ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN")}
+
+
+def restore_vehicle_defaults() -> None:
+    """highway-env's own IDM values on ``IDMVehicle``, as an intersection env leaves them."""
+    for k, v in _IDM_DEFAULTS.items():
+        setattr(IDMVehicle, k, v)
 
 
 class EnvError(OfflineLLMRLError):
@@ -151,6 +165,8 @@ def make_raw_env(env_id: str, config: dict[str, Any] | None = None,
         # a line on stderr before any answer, and before a one-line error
         warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
         env = gym.make(env_id, config=config, render_mode=render_mode)
+    if not isinstance(env.unwrapped, IntersectionEnv):
+        restore_vehicle_defaults()
     actions = getattr(env.unwrapped.action_type, "actions", None)
     if not isinstance(actions, dict) or not set(actions.values()) <= set(ACTIONS):
         space = env.action_space

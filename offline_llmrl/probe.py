@@ -11,9 +11,9 @@ from collections.abc import Iterator
 from contextlib import closing
 from typing import Any
 
-from offline_llmrl.actions import ACTIONS, env_action_index
+from offline_llmrl.actions import ACTIONS, env_action_index, env_actions
 from offline_llmrl.backends.rules import RulesBackend
-from offline_llmrl.env import make_raw_env
+from offline_llmrl.env import default_config, make_raw_env
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.scene import Scene
 
@@ -25,17 +25,27 @@ def varied_episodes(rng: random.Random, env_id: str = "highway-fast-v0") -> Iter
     """Freshly reset envs, one per episode, over several lane counts and densities; the envs
     close when the generator does."""
     envs: dict[tuple[int, float], Any] = {}
+    takes = default_config(env_id)  # a junction's road has no lane count or density to vary
     try:
         while True:
             key = (rng.choice(LANE_COUNTS), rng.choice(DENSITIES))
             if key not in envs:
-                envs[key] = make_raw_env(env_id, {"lanes_count": key[0], "vehicles_density": key[1]})
+                config = {k: v for k, v in (("lanes_count", key[0]), ("vehicles_density", key[1]))
+                          if k in takes}
+                envs[key] = make_raw_env(env_id, config)
             env = envs[key]
             env.reset(seed=rng.randrange(1 << 30))
             yield env
     finally:
         for env in envs.values():
             env.close()
+
+
+def random_action(rng: random.Random, env: Any) -> int:
+    """One of the env's own action indices, drawn by ``rng`` (the five of a lane-changing env
+    draw as ``rng.randrange(5)`` does)."""
+    keys = sorted(env_actions(env))
+    return keys[rng.randrange(len(keys))]
 
 
 def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
@@ -51,7 +61,7 @@ def sample_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
             if len(scenes) >= n:
                 break
             for _ in range(rng.randrange(max_steps)):
-                _, _, term, trunc, _ = env.step(rng.randrange(5))
+                _, _, term, trunc, _ = env.step(random_action(rng, env))
                 if term or trunc:
                     break
             else:

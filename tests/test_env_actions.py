@@ -100,3 +100,29 @@ def test_an_exit_road_of_one_lane_is_refused_before_highway_env_fails_on_it():
     with pytest.raises(EnvError, match="the exit road needs at least 2 lanes"):
         make_raw_env("exit-v0", {"lanes_count": 1})
     make_raw_env("exit-v0", {"lanes_count": 2}).close()
+
+
+def test_an_intersection_env_does_not_change_the_traffic_of_the_envs_made_after_it():
+    """highway-env's intersection env sets its jam distance and accelerations on IDMVehicle
+    itself at every reset; an env made after it in the same process (a grid worker, a mixed
+    fine-tune) drives its traffic as highway-env's own values say, so its states are the same
+    as without the intersection before it."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    def highway_state() -> dict:
+        env = make_raw_env("highway-fast-v0", {"vehicles_density": 2.0})
+        env.reset(seed=3)
+        for _ in range(6):
+            env.step(1)
+        state = Scene.from_env(env).to_dict()
+        env.close()
+        return state
+
+    before = highway_state()
+    junction = make_raw_env("intersection-v0")
+    junction.reset(seed=0)
+    assert (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX) == (7, 6)  # its own values
+    after = highway_state()
+    junction.close()
+    assert (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX) != (7, 6)
+    assert after == before

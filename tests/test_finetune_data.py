@@ -63,3 +63,42 @@ def test_threads_follow_the_environment_where_none_are_given(monkeypatch):
     assert TrainSettings(threads=5).threads == 5
     monkeypatch.delenv("OFFLINE_LLMRL_THREADS")
     assert TrainSettings().threads == min(2, os.cpu_count() or 1)
+
+
+MIX = ["highway-fast-v0", "merge-v0", "intersection-v0"]
+
+
+def test_a_mix_of_envs_shares_the_states_out_and_tags_each_with_its_env():
+    """``finetune --envs``: every env gets its share (the first ones the remainder), each state
+    is one of its env (intersection-v0 acts with SLOWER, IDLE and FASTER only, and its scene
+    has a route), and the draw is seeded."""
+    from offline_llmrl.finetune.data import collect_mixed_states
+
+    tagged = collect_mixed_states(8, MIX, seed=2)
+    assert Counter(e for e, _ in tagged) == {"highway-fast-v0": 3, "merge-v0": 3,
+                                             "intersection-v0": 2}
+    for env_id, scene in tagged:
+        if env_id == "intersection-v0":
+            assert set(scene.available_actions) <= {"SLOWER", "IDLE", "FASTER"}
+            assert scene.route is not None and scene.route.junction == "intersection"
+        else:
+            assert scene.route is None
+    assert [s.to_dict() for _, s in tagged] == [
+        s.to_dict() for _, s in collect_mixed_states(8, MIX, seed=2)]
+    with pytest.raises(FinetuneError, match="at least one env"):
+        collect_mixed_states(8, [])
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--envs", "racetrack-v0"], "racetrack-v0 is not a discrete-action highway-env env"),
+    (["--envs", "merge-v0", "--task", "judge"], "only --task decide samples states"),
+    (["--envs", ",".join(MIX), "--states", "2"], "3 envs need at least as many states"),
+])
+def test_a_bad_env_mix_is_refused_before_any_work(args, words, tmp_path, capsys):
+    from conftest import cli
+
+    out = tmp_path / "adapter"
+    assert cli("finetune", *args, "--out", out, "--report", tmp_path / "r.json") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --envs: ") and "\n" not in err and words in err, err
+    assert not list(tmp_path.iterdir())  # nothing written

@@ -34,6 +34,11 @@ def finetune(
     styles: str = typer.Option("default,conservative,aggressive",
                                help="comma-separated rules styles; each trains student-<style>"),
     states: int = typer.Option(300, help="varied states to sample (train plus held out)"),
+    envs: str = typer.Option(None, "--envs",
+                             help="decide: sample the states from these envs, comma-separated "
+                             "(e.g. highway-fast-v0,merge-v0,roundabout-v0), shared out evenly, "
+                             "and report the held-out agreement per env (default: the straight "
+                             "highway alone)"),
     out: Path = typer.Option(Path("models/adapters/highway-135m"),
                              help="adapter path; .gguf is added"),
     model: Path = typer.Option(None, help="base GGUF (default: the bundled model)"),
@@ -76,6 +81,20 @@ def finetune(
         raise typer.BadParameter("keep at least one example per target", param_hint="--cap")
     if states < 2:
         raise typer.BadParameter("need at least 2 states", param_hint="--states")
+    mix = [e.strip() for e in (envs or "").split(",") if e.strip()] or None
+    if mix is not None:
+        from offline_llmrl.env import env_ids
+
+        if task != "decide":
+            raise FinetuneError("--envs: only --task decide samples states; drop --envs")
+        offered = env_ids()
+        unknown = [e for e in mix if e not in offered]
+        if unknown:
+            raise FinetuneError(f"--envs: {unknown[0]} is not a discrete-action highway-env env; "
+                                f"choose from {', '.join(offered)}")
+        if len(mix) > states:
+            raise FinetuneError(f"--envs: {len(mix)} envs need at least as many states; "
+                                f"raise --states")
     base = model or default_model_path()
     check_gguf(base)
     settings = TrainSettings(rank=rank, alpha=alpha, lr=lr, batch=batch, epochs=epochs,
@@ -95,7 +114,7 @@ def finetune(
                       seed=seed, holdout=holdout, settings=settings, verify=verify,
                       eval_states=eval_states, report_path=report, log=typer.echo,
                       teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
-                      hf_out=hf_out, cap=cap)
+                      hf_out=hf_out, cap=cap, envs=mix)
     except FinetuneError as e:
         raise typer.BadParameter(str(e)) from None
     if as_json:
@@ -111,5 +130,8 @@ def finetune(
     for v, r in res.get("eval", {}).get("styles", {}).items():
         base_r = res["eval_base"]["styles"][v]
         typer.echo(f"{v:22s} agreement {r['agreement']:.3f} (base {base_r['agreement']:.3f})")
+    for e, r in res.get("eval_by_env", {}).items():
+        typer.echo(f"{e:22s} " + ", ".join(f"{v} {s['agreement']:.3f}"
+                                           for v, s in r["styles"].items()))
     if "style_split" in res.get("eval", {}):
         typer.echo(f"style split            {res['eval']['style_split']}")

@@ -12,14 +12,14 @@ from contextlib import closing
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from offline_llmrl.actions import ACTION_INDEX, ACTIONS
+from offline_llmrl.actions import ACTIONS, env_action_index
 from offline_llmrl.backends import REGISTRY, RULE_BACKENDS, backend_class, backend_from_name
 from offline_llmrl.backends.rules import STYLES, rank
 from offline_llmrl.cache import CachedBackend, DecisionCache
 from offline_llmrl.decision import answer_grammar
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import cache_path
-from offline_llmrl.probe import sample_states, varied_episodes
+from offline_llmrl.probe import random_action, sample_states, varied_episodes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.scene import Scene
 
@@ -80,18 +80,32 @@ def rules_rollout_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
                 scenes.append(scene)
                 if len(scenes) >= n:
                     break
-                action = (rng.randrange(5) if rng.random() < epsilon
-                          else ACTION_INDEX[rank(scene, headways)[0]])
+                action = (random_action(rng, env) if rng.random() < epsilon
+                          else env_action_index(env)[rank(scene, headways)[0]])
                 _, _, term, trunc, _ = env.step(action)
                 if term or trunc:
                     break
     return scenes
 
 
-def collect_states(n: int, seed: int = 0) -> list[Scene]:
+def collect_states(n: int, seed: int = 0, env_id: str = "highway-fast-v0") -> list[Scene]:
     """Half random-rollout states (the probe's sampler), half rules-driven rollout states."""
     half = n // 2
-    return sample_states(half, seed) + rules_rollout_states(n - half, seed + 1)
+    return (sample_states(half, seed, env_id=env_id)
+            + rules_rollout_states(n - half, seed + 1, env_id=env_id))
+
+
+def collect_mixed_states(n: int, envs: list[str], seed: int = 0) -> list[tuple[str, Scene]]:
+    """``n`` states shared out over ``envs`` as evenly as whole numbers allow (the first ones
+    take the remainder), each ``collect_states`` of its env and tagged with it; each env's
+    rollouts are seeded apart (``seed + 1000 * k``)."""
+    if not envs:
+        raise FinetuneError("--envs: name at least one env")
+    out: list[tuple[str, Scene]] = []
+    for k, env_id in enumerate(envs):
+        share = n // len(envs) + (k < n % len(envs))
+        out += [(env_id, s) for s in collect_states(share, seed + 1000 * k, env_id)]
+    return out
 
 
 def split_states(scenes: list[T], holdout: float, seed: int = 0) -> tuple[list[T], list[T]]:

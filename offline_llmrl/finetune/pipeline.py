@@ -13,6 +13,7 @@ from offline_llmrl.finetune.check import agreement, verify_export
 from offline_llmrl.finetune.data import (
     FinetuneError,
     build_examples,
+    collect_mixed_states,
     collect_states,
     make_teachers,
     split_states,
@@ -39,10 +40,13 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
              eval_states: int | None = None, progress: bool = True, report_path: Path | None = None,
              log: Any = print, teacher: str = "rules", teacher_prompt: str | None = None,
              teacher_options: dict[str, Any] | None = None,
-             hf_out: Path | None = None, cap: int | None = None) -> dict[str, Any]:
+             hf_out: Path | None = None, cap: int | None = None,
+             envs: list[str] | None = None) -> dict[str, Any]:
     """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
     measure against the same teacher; returns a report. ``cap``: at most this many examples
-    per style and target."""
+    per style and target. ``envs``: states from a mix of these envs (``collect_mixed_states``),
+    and the held-out agreement per env beside the whole (``eval_by_env``); None: the straight
+    highway alone, as before."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     settings = settings or TrainSettings(seed=seed)
@@ -51,8 +55,10 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
     out = Path(out)
     gguf_out = out if out.suffix == ".gguf" else out.with_name(out.name + ".gguf")
     t0 = time.perf_counter()
-    scenes = collect_states(states, seed)
-    train_scenes, held = split_states(scenes, holdout, seed)
+    tagged = (collect_mixed_states(states, envs, seed) if envs
+              else [("highway-fast-v0", s) for s in collect_states(states, seed)])
+    train_tagged, held_tagged = split_states(tagged, holdout, seed)
+    train_scenes, held = [s for _, s in train_tagged], [s for _, s in held_tagged]
     log(f"states: {len(train_scenes)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
     renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
     examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers, cap)
@@ -65,6 +71,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         "teacher": {v: t.model_id for v, t in teachers.items()},
         "styles": {v: teacher_style(v) for v in variants},
         "states": states, "train_states": len(train_scenes), "held_out_states": len(held),
+        **({"envs": {e: {"train_states": sum(t == e for t, _ in train_tagged),
+                         "held_out_states": sum(t == e for t, _ in held_tagged)} for e in envs}}
+           if envs else {}),
         "cap": cap,
         "examples": len(examples), "targets": {f"{v}:{a}": c for (v, a), c in sorted(targets.items())},
         "settings": asdict(settings), "train": {k: v for k, v in asdict(result).items()
@@ -82,6 +91,12 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
                                   teachers)
         report["eval_base"] = agreement(probe_scenes, variants, model, "none", settings.threads,
                                        teachers)
+        if envs:
+            probed = held_tagged[:eval_states] if eval_states else held_tagged
+            report["eval_by_env"] = {
+                e: agreement([s for t, s in probed if t == e], variants, model, gguf_out,
+                             settings.threads, teachers)
+                for e in envs if any(t == e for t, _ in probed)}
     if hf_out:
         report["hf_folder"] = str(export_hf(peft_model, tok, Path(hf_out)))
         log(f"merged Hugging Face folder: {report['hf_folder']}")
