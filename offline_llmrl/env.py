@@ -23,8 +23,7 @@ gym.register_envs(highway_env)
 # intersection-v0 and -v1 set these on the class of their other vehicles (IDMVehicle) at every
 # reset, so every env made after one in the same process would drive its traffic with the
 # intersection's gaps and accelerations; each other env is made with highway-env's own values
-_IDM_DEFAULTS = {k: getattr(IDMVehicle, k)
-                 for k in ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN")}
+_IDM_DEFAULTS = {k: v for k, v in vars(IDMVehicle).items() if k.isupper()}
 
 
 def restore_vehicle_defaults() -> None:

@@ -34,49 +34,34 @@ DRIVERS = {
 }
 
 
-def _idm_constants() -> dict:
-    """highway-env's IDM constants: intersection-v0 rewrites some on the class itself
-    (``DISTANCE_WANTED``, the comfortable accelerations), so they are put back after each
-    drive and no env's figures depend on the envs driven before it."""
-    from highway_env.vehicle.behavior import IDMVehicle
-
-    return {k: v for k, v in vars(IDMVehicle).items() if k.isupper()}
-
-
 def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> dict:
     """Each episode in a fresh env, so that it depends on its seed only (an env reused across
-    episodes carries state from one to the next in some of highway-env's scenarios)."""
-    from highway_env.vehicle.behavior import IDMVehicle
-
-    constants = _idm_constants()
+    episodes carries state from one to the next in some of highway-env's scenarios; the IDM
+    constants intersection-v0 rewrites on the class are put back by ``make_raw_env``)."""
     returns, speeds, times = [], [], []
     crashes = lane_changes = 0
-    try:
-        for ep in range(episodes):
-            env = make_raw_env(env_id)
-            index = env_action_index(env)  # the env's own action indices (intersection: 3)
+    for ep in range(episodes):
+        env = make_raw_env(env_id)
+        index = env_action_index(env)  # the env's own action indices (intersection: 3)
 
-            def act(obs, env=env, index=index):
-                nonlocal lane_changes
-                scene = Scene.from_env(env)
-                t0 = time.perf_counter()
-                action = ranker(scene)[0]
-                times.append(time.perf_counter() - t0)
-                lane_changes += is_lane_change(action, scene)
-                return index[action]
+        def act(obs, env=env, index=index):
+            nonlocal lane_changes
+            scene = Scene.from_env(env)
+            t0 = time.perf_counter()
+            action = ranker(scene)[0]
+            times.append(time.perf_counter() - t0)
+            lane_changes += is_lane_change(action, scene)
+            return index[action]
 
-            total = 0.0
-            try:
-                for _, r, *_ in episode_steps(env, act, seed + ep):
-                    total += r
-                    speeds.append(float(env.unwrapped.vehicle.speed))
-                crashes += bool(env.unwrapped.vehicle.crashed)
-            finally:
-                env.close()
-            returns.append(total)
-    finally:
-        for k, v in constants.items():
-            setattr(IDMVehicle, k, v)
+        total = 0.0
+        try:
+            for _, r, *_ in episode_steps(env, act, seed + ep):
+                total += r
+                speeds.append(float(env.unwrapped.vehicle.speed))
+            crashes += bool(env.unwrapped.vehicle.crashed)
+        finally:
+            env.close()
+        returns.append(total)
     return {"episodes": episodes, "mean_env_reward": round(statistics.fmean(returns), 3),
             "collision_rate": round(crashes / episodes, 3),
             "lane_changes_per_episode": round(lane_changes / episodes, 2),
