@@ -49,8 +49,9 @@ def build_labeller(cfg: TrainConfig, backend: Backend | None,
     """The reward student and its LLM budget, for a model backend under a budget below 1.
 
     ``start_from``: a ``reward_student.pt`` to continue (the run's own on resume, or
-    ``--reward-student``); it must have learned the same backend, model and prompt. Without
-    one, the student shipped for this identity (``models/students/``), else a fresh one.
+    ``--reward-student RUN``); it must have learned the same backend, model and prompt. Without
+    one, a fresh student (``llm.student: fresh``, the default), or the one shipped for this
+    identity (``llm.student: shipped``; ``models/students/``) where there is one.
     ``resumed``: the run's own student, so no warm-up.
     """
     if backend is None or not cfg.llm.amortized(cfg.reward.spec):
