@@ -124,11 +124,12 @@ def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_students_
     env = make_shaped_env("highway-fast-v0", {"duration": 30}, Counting(), "combined", TEMPLATE)
     labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0)
     env.labeller = labeller
-    llm, label, paid = RulesBackend(), labeller.label, []
+    llm, label, paid, warm = RulesBackend(), labeller.label, [], []
 
     def recorded(request):
         x, mask = labeller._features(request)
         guess = labeller.student.predict(x, mask).best  # what the student says before it learns
+        warm.append(labeller.student.labels >= labeller.min_labels)
         out = label(request)
         paid.append(guess == llm.decide(request).best)
         return out
@@ -145,6 +146,11 @@ def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_students_
     assert st["audits"] == st["llm_calls"] == len(paid) == 150
     assert 0 < sum(paid) < len(paid)  # the student's guesses are not all right yet
     assert st["audit_agreement"] == pytest.approx(sum(paid) / len(paid))
+    # the same over the audits asked once the student had its labels: the cold start's
+    # untrained guesses left out
+    after = [p for p, w in zip(paid, warm, strict=True) if w]
+    assert 0 < len(after) < len(paid) and st["warm_audits"] == len(after)
+    assert st["warm_audit_agreement"] == pytest.approx(sum(after) / len(after))
 
 
 def _slow_env():

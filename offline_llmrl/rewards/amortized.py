@@ -68,6 +68,7 @@ class _Pending:
     mask: np.ndarray
     guess: str | None  # the student's answer before the label, for an audited state
     audit: bool = False
+    warm: bool = False  # asked once the student had its labels (not in the cold start)
 
 
 class AmortizedLabeller:
@@ -104,6 +105,7 @@ class AmortizedLabeller:
         self._closed = False
         self._unfit = 0
         self.steps = self.calls = self.audits = self.audit_agree = self.failed = 0
+        self.warm_audits = self.warm_audit_agree = 0  # the audits after the cold start
         self.audit_calls = 0  # calls made for audits (their own share of the budget)
         self.answered_in_time = 0
         self.sources: Counter[str] = Counter()
@@ -171,7 +173,7 @@ class AmortizedLabeller:
             if audit:
                 scored = (guess or self.student.predict(x, mask)).best
             self._pending[ticket] = _Pending(self._pool.submit(self.backend.decide, request), x,
-                                             mask, scored, audit)
+                                             mask, scored, audit, warm=not cold)
         self.sources[source] += 1
         return Label(d, source, ticket)
 
@@ -194,6 +196,8 @@ class AmortizedLabeller:
             if p.audit:
                 self.audits += 1
                 self.audit_agree += p.guess == d.best
+                self.warm_audits += p.warm
+                self.warm_audit_agree += p.warm and p.guess == d.best
             self._learn(p.x, p.mask, d)
         mine = [t for t in self._arrived if tickets is None or t in tickets]
         return {t: self._arrived.pop(t) for t in mine}
@@ -234,12 +238,14 @@ class AmortizedLabeller:
         summary reports (the student itself is saved beside them)."""
         return {"steps": self.steps, "calls": self.calls, "audits": self.audits,
                 "audit_agree": self.audit_agree, "failed": self.failed,
+                "warm_audits": self.warm_audits, "warm_audit_agree": self.warm_audit_agree,
                 "audit_calls": self.audit_calls,
                 "answered_in_time": self.answered_in_time, "tickets": self._tickets,
                 "sources": dict(self.sources), "warmup": dict(self.warmup)}
 
     def restore(self, counters: dict[str, Any]) -> None:
-        for k in ("steps", "calls", "audits", "audit_agree", "failed", "answered_in_time"):
+        for k in ("steps", "calls", "audits", "audit_agree", "failed", "answered_in_time",
+                  "warm_audits", "warm_audit_agree"):
             setattr(self, k, int(counters.get(k, 0)))
         self._tickets = int(counters.get("tickets", 0))
         # counters saved before audit calls were counted: the audits that arrived, at most
@@ -257,6 +263,10 @@ class AmortizedLabeller:
                 "started_from": self.origin,
                 "llm_share": round(self.calls / self.steps, 4) if self.steps else None,
                 "audits": self.audits, "audit_agreement": self.audit_agreement,
+                # the same after the cold start, where an untrained student's answer is scored
+                "warm_audits": self.warm_audits,
+                "warm_audit_agreement": (self.warm_audit_agree / self.warm_audits
+                                         if self.warm_audits else None),
                 "failed_calls": self.failed, "student_labels": self.student.labels,
                 **{f"from_{s}": self.sources[s] for s in SOURCES},
                 **{f"warmup_{k}": v for k, v in self.warmup.items()}}
