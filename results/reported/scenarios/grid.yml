@@ -1,0 +1,199 @@
+name: scenarios
+title: 'Scenarios: merge, roundabout, exit, two-way and intersection'
+description: DQN on each scenario's env reward against DQN on the combined reward
+  from the bundled model, trained and evaluated on highway-env with fixed held-out
+  seeds; the scenario's own success measure (merge passed, roundabout left by an exit,
+  exit taken, intersection crossed) beside the collision rate and the return.
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+episodes: 50
+eval_seed: 10000
+cells:
+- name: merge-env
+  label: 'merge: DQN, env reward'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: merge-v0
+    reward:
+      name: env
+    llm:
+      backend: none
+    hyperparams: {}
+  max_seeds: null
+- name: merge-llm
+  label: 'merge: DQN, combined, bundled model'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: merge-v0
+    reward:
+      name: combined
+    llm:
+      backend: llama
+      prompt: student-default
+    hyperparams: {}
+  max_seeds: null
+- name: roundabout-env
+  label: 'roundabout: DQN, env reward'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: roundabout-v0
+    reward:
+      name: env
+    llm:
+      backend: none
+    hyperparams: {}
+  max_seeds: null
+- name: roundabout-llm
+  label: 'roundabout: DQN, combined, bundled model'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: roundabout-v0
+    reward:
+      name: combined
+    llm:
+      backend: llama
+      prompt: student-default
+    hyperparams: {}
+  max_seeds: null
+- name: exit-env
+  label: 'exit: DQN, env reward'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: exit-v0
+    reward:
+      name: env
+    llm:
+      backend: none
+    hyperparams: {}
+  max_seeds: null
+- name: exit-llm
+  label: 'exit: DQN, combined, bundled model'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: exit-v0
+    reward:
+      name: combined
+    llm:
+      backend: llama
+      prompt: student-default
+    hyperparams: {}
+  max_seeds: null
+- name: two-way-env
+  label: 'two-way: DQN, env reward'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: two-way-v0
+    reward:
+      name: env
+    llm:
+      backend: none
+    hyperparams: {}
+  max_seeds: null
+- name: two-way-llm
+  label: 'two-way: DQN, combined, bundled model'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: two-way-v0
+    reward:
+      name: combined
+    llm:
+      backend: llama
+      prompt: student-default
+    hyperparams: {}
+  max_seeds: null
+- name: intersection-env
+  label: 'intersection: DQN, env reward'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: intersection-v0
+    reward:
+      name: env
+    llm:
+      backend: none
+    hyperparams: {}
+  max_seeds: null
+- name: intersection-llm
+  label: 'intersection: DQN, combined, bundled model'
+  config:
+    timesteps: 20000
+    algo: dqn
+    sim: highway-env
+    eval_sim: highway-env
+    checkpoint_every: 0
+    save_replay_buffer: false
+    env_id: intersection-v0
+    reward:
+      name: combined
+    llm:
+      backend: llama
+      prompt: student-default
+    hyperparams: {}
+  max_seeds: null
+tables:
+- title: 'Scenarios: trained and evaluated on highway-env'
+  cells:
+  - '*'
+  metrics:
+  - mean_env_reward
+  - collision_rate
+  - success_rate
+  - lane_changes_per_episode
+  - mean_speed
+  - train_wall_s
+figures:
+- eval_reward
+- behaviour
+- intervals
+video: false
+source: /work/main/experiments/scenarios.yml
+judges: null
+reference: merge-env
