@@ -102,3 +102,114 @@ def test_a_bad_env_mix_is_refused_before_any_work(args, words, tmp_path, capsys)
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --envs: ") and "\n" not in err and words in err, err
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+class _CharTokenizer:
+    """Characters as token ids: what train_lora needs of a tokenizer (ids and a pad id)."""
+    pad_token_id = 0
+
+    def __call__(self, text: str, add_special_tokens: bool = False) -> dict[str, list[int]]:
+        return {"input_ids": [1 + ord(c) % 120 for c in text]}
+
+
+def _tiny_llama():
+    """A two-layer Llama, randomly initialised the same way every call: the bundled model's
+    architecture (SmolLM2 is a Llama) at a size that trains in milliseconds."""
+    import torch
+    from transformers import LlamaConfig, LlamaForCausalLM
+
+    torch.manual_seed(123)
+    return LlamaForCausalLM(LlamaConfig(vocab_size=128, hidden_size=32, intermediate_size=64,
+                                        num_hidden_layers=2, num_attention_heads=4,
+                                        num_key_value_heads=2, max_position_embeddings=64))
+
+
+class _Stopped(Exception):
+    pass
+
+
+@pytest.mark.slow  # imports transformers and peft (10-20 s), which the slow tier has loaded
+def test_a_lora_run_stopped_after_a_checkpoint_goes_on_to_the_weights_of_an_unbroken_run(
+        tmp_path, monkeypatch):
+    """``finetune --work-dir``: a run killed after its checkpoint at step 2 of 4, started again
+    on a fresh model, goes on from step 2 and ends with the unbroken run's weights and losses
+    (the optimizer's moments and the schedule come back, not only the LoRA weights)."""
+    pytest.importorskip("peft", reason="peft is not installed")
+    import torch
+
+    from offline_llmrl.finetune import lora
+
+    examples = [Example(f"state {i}: lane {i % 3}, gap {7 * i} m. ", a + '"}', "student-default", a)
+               for i, a in enumerate(["IDLE", "FASTER", "SLOWER", "LANE_LEFT"] * 2)]
+    settings = lora.TrainSettings(lr=1e-2, batch=2, seed=0, threads=1, bf16=False)
+    tok = _CharTokenizer()
+    whole, ref = lora.train_lora(_tiny_llama(), tok, examples, settings, progress=False)
+    assert ref.steps == 4 and ref.resumed_from == 0
+
+    save = lora.save_checkpoint
+
+    def save_then_stop(folder, state):
+        save(folder, state)
+        if state["step"] == 2:
+            raise _Stopped
+
+    work = tmp_path / "work"
+    monkeypatch.setattr(lora, "save_checkpoint", save_then_stop)
+    with pytest.raises(_Stopped):
+        lora.train_lora(_tiny_llama(), tok, examples, settings, progress=False, checkpoint=work,
+                        save_every=1)
+    monkeypatch.setattr(lora, "save_checkpoint", save)
+    assert torch.load(work / lora.CHECKPOINT_FILE, weights_only=False)["step"] == 2
+    again, res = lora.train_lora(_tiny_llama(), tok, examples, settings, progress=False,
+                                 checkpoint=work, save_every=1)
+    assert res.resumed_from == 2 and res.steps == 4
+    assert res.losses == pytest.approx(ref.losses, abs=1e-6)
+    want = {k: v for k, v in whole.state_dict().items() if "lora_" in k}
+    got = {k: v for k, v in again.state_dict().items() if "lora_" in k}
+    assert want and want.keys() == got.keys()
+    assert all(torch.allclose(want[k], got[k], atol=1e-6) for k in want)
+    assert torch.load(work / lora.CHECKPOINT_FILE, weights_only=False)["step"] == 4
+    # another run's folder is refused, not mixed in
+    with pytest.raises(FinetuneError, match="4 steps over 8 examples, not 2 over 8"):
+        lora.train_lora(_tiny_llama(), tok, examples,
+                        lora.TrainSettings(lr=1e-2, batch=4, seed=0, threads=1, bf16=False),
+                        progress=False, checkpoint=work)
+
+
+def test_a_work_folder_gives_back_its_states_and_examples_and_refuses_other_settings(tmp_path):
+    from offline_llmrl.finetune.data import collect_mixed_states
+    from offline_llmrl.finetune.pipeline import WORK_FILE, load_work, save_work
+
+    tagged = collect_mixed_states(4, ["highway-fast-v0", "intersection-v0"], seed=1)
+    examples = _examples()[:5]
+    key = {"styles": ["student-default"], "states": 4, "envs": ["highway-fast-v0",
+           "intersection-v0"], "seed": 1, "settings": {"rank": 8, "batch": 8}}
+    work = tmp_path / "work"
+    assert load_work(work, key) is None
+    save_work(work, key, tagged[:3], tagged[3:], examples)
+    assert [p.name for p in work.iterdir()] == [WORK_FILE]
+    train, held, got = load_work(work, key)
+    assert train == tagged[:3] and held == tagged[3:] and got == examples
+    with pytest.raises(FinetuneError, match="another seed .*--work-dir"):
+        load_work(work, {**key, "seed": 2})
+    with pytest.raises(FinetuneError, match="another settings"):
+        load_work(work, {**key, "settings": {"rank": 8, "batch": 4}})
+
+
+def test_a_work_folder_of_another_run_is_refused_in_one_line_before_any_work(tmp_path, capsys):
+    from conftest import cli
+
+    from offline_llmrl.finetune.pipeline import load_work, save_work
+
+    work = tmp_path / "work"
+    key = {"styles": ["student-default"], "states": 8}
+    save_work(work, key, [], [], _examples()[:2])
+    before = (work / "run.json").read_bytes()
+    out = tmp_path / "adapter"
+    assert cli("finetune", "--styles", "default", "--states", "9", "--work-dir", work,
+               "--out", out, "--report", tmp_path / "r.json") == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"error: {work}: it holds a fine-tune run with another states (8); "
+                   f"pass another --work-dir or remove it"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
+    assert (work / "run.json").read_bytes() == before and load_work(work, key) is not None

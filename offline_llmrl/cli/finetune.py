@@ -59,6 +59,12 @@ def finetune(
     report: Path = typer.Option(None, help="write the report as JSON here"),
     hf_out: Path = typer.Option(None, help="also write the base with the adapter folded in "
                                            "as a Hugging Face folder (transformers backend)"),
+    work_dir: Path = typer.Option(None, "--work-dir",
+                                  help="decide: keep the states, the labelled examples and a LoRA "
+                                  "checkpoint here; the same command again goes on from the last "
+                                  "checkpoint (a folder of a run with other settings is refused)"),
+    save_every: int = typer.Option(10, help="with --work-dir: save a checkpoint every this many "
+                                            "steps"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """LoRA-tune the local model on a teacher's answers; export a llama.cpp adapter."""
@@ -81,6 +87,10 @@ def finetune(
         raise typer.BadParameter("keep at least one example per target", param_hint="--cap")
     if states < 2:
         raise typer.BadParameter("need at least 2 states", param_hint="--states")
+    if work_dir is not None and task != "decide":
+        raise typer.BadParameter("only --task decide keeps a work folder", param_hint="--work-dir")
+    if save_every < 1:
+        raise typer.BadParameter("save at least every step", param_hint="--save-every")
     mix = [e.strip() for e in (envs or "").split(",") if e.strip()] or None
     if mix is not None:
         from offline_llmrl.env import env_ids
@@ -103,20 +113,18 @@ def finetune(
 
     if task == "judge" and out == Path("models/adapters/highway-135m"):
         out = Path("models/adapters/highway-135m-judge")
-    try:
-        if task == "judge":
-            res = finetune_judge(episodes, out, base, seed=seed, holdout=holdout,
-                                 settings=settings, report_path=report, log=typer.echo,
-                                 teacher=teacher, teacher_options=options,
-                                 data_out=save_episodes, episodes_files=episodes_file or None)
-        else:
-            res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
-                      seed=seed, holdout=holdout, settings=settings, verify=verify,
-                      eval_states=eval_states, report_path=report, log=typer.echo,
-                      teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
-                      hf_out=hf_out, cap=cap, envs=mix)
-    except FinetuneError as e:
-        raise typer.BadParameter(str(e)) from None
+    # a FinetuneError reaches main(): one line, exit 2
+    if task == "judge":
+        res = finetune_judge(episodes, out, base, seed=seed, holdout=holdout,
+                             settings=settings, report_path=report, log=typer.echo,
+                             teacher=teacher, teacher_options=options,
+                             data_out=save_episodes, episodes_files=episodes_file or None)
+    else:
+        res = run([s.strip() for s in styles.split(",") if s.strip()], states, out, base,
+                  seed=seed, holdout=holdout, settings=settings, verify=verify,
+                  eval_states=eval_states, report_path=report, log=typer.echo,
+                  teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
+                  hf_out=hf_out, cap=cap, envs=mix, work=work_dir, save_every=save_every)
     if as_json:
         typer.echo(json.dumps(res))
         return

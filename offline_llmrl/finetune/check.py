@@ -88,8 +88,10 @@ def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, sce
 
 def agreement(scenes: list[Scene], variants: list[str], model: Path, adapter: Path | str,
               threads: int | None = None, teachers: dict[str, Any] | None = None,
-              ) -> dict[str, Any]:
-    """Per-style agreement with its teacher, and whether the style text changes the answers."""
+              groups: list[str] | None = None) -> dict[str, Any]:
+    """Per-style agreement with its teacher, and whether the style text changes the answers.
+    ``groups``: a tag per scene (its env); ``by_group`` then holds each tag's agreement per
+    style, counted from the same answers."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     backend = LlamaBackend(model, n_threads=threads, adapter=adapter)
@@ -106,6 +108,15 @@ def agreement(scenes: list[Scene], variants: list[str], model: Path, adapter: Pa
         used = {a for a, row in r["confusion"].items() if sum(row.values())}
         res["styles"][v]["teacher_actions_unused"] = sorted(a for a in used
                                                             if not r["action_share"][a])
+    if groups is not None:
+        if len(groups) != len(scenes):
+            raise ValueError(f"{len(groups)} groups for {len(scenes)} scenes")
+        res["by_group"] = {}
+        for g in dict.fromkeys(groups):
+            idx = [i for i, t in enumerate(groups) if t == g]
+            res["by_group"][g] = {"states": len(idx), "styles": {
+                v: {"agreement": sum(pairs[v][i][0] == pairs[v][i][1] for i in idx) / len(idx)}
+                for v in variants}}
     cons, aggr = "student-conservative", "student-aggressive"
     if cons in variants and aggr in variants:
         split = [i for i, (c, a) in enumerate(zip(pairs[cons], pairs[aggr], strict=True))

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+import os
 import random
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from offline_llmrl.finetune.data import Example
+from offline_llmrl.finetune.data import Example, FinetuneError
 
 # every attention and MLP projection; export.GGUF_NAMES maps each to its llama.cpp tensor
 TARGET_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
@@ -82,13 +83,48 @@ class TrainResult:
     seconds: float
     seconds_per_step: float
     losses: list[float] = field(default_factory=list)
+    resumed_from: int = 0  # the step a checkpoint gave back (0: trained from the start)
+
+
+CHECKPOINT_FILE = "lora-state.pt"
+
+
+def load_checkpoint(folder: Path | None, steps: int, examples: int) -> dict[str, Any] | None:
+    """The state ``save_checkpoint`` left in ``folder`` for this run, or None where there is
+    none; a state of a run with another length or other examples is refused, not mixed in."""
+    if folder is None or not (Path(folder) / CHECKPOINT_FILE).exists():
+        return None
+    import torch
+
+    state = torch.load(Path(folder) / CHECKPOINT_FILE, weights_only=False)
+    if (state["steps"], state["examples"]) != (steps, examples):
+        raise FinetuneError(
+            f"{folder}: its checkpoint is of a run of {state['steps']} steps over "
+            f"{state['examples']} examples, not {steps} over {examples}; "
+            f"pass another --work-dir or remove that one")
+    return state
+
+
+def save_checkpoint(folder: Path, state: dict[str, Any]) -> None:
+    """Written whole or not at all: a run stopped while saving keeps the previous state."""
+    import torch
+
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / (CHECKPOINT_FILE + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, folder / CHECKPOINT_FILE)
 
 
 def train_lora(model: Any, tok: Any, examples: list[Example], s: TrainSettings,
-               progress: bool = True) -> tuple[Any, TrainResult]:
-    """LoRA on every attention and MLP projection; loss on the answer tokens only."""
+               progress: bool = True, checkpoint: Path | None = None,
+               save_every: int = 10) -> tuple[Any, TrainResult]:
+    """LoRA on every attention and MLP projection; loss on the answer tokens only.
+
+    ``checkpoint``: a folder where the LoRA weights, the optimizer and the schedule are saved
+    every ``save_every`` steps and at the end; a run given a folder that holds a state of the
+    same run goes on from its step, and ends with the weights an unbroken run ends with."""
     import torch
-    from peft import LoraConfig, get_peft_model
+    from peft import LoraConfig, get_peft_model, get_peft_model_state_dict, set_peft_model_state_dict
     from tqdm import tqdm
 
     torch.manual_seed(s.seed)
@@ -115,8 +151,16 @@ def train_lora(model: Any, tok: Any, examples: list[Example], s: TrainSettings,
         opt, lambda i: min((i + 1) / warm, max(0.05, (steps - i) / max(1, steps - warm))))
     pad = tok.pad_token_id if tok.pad_token_id is not None else 0
     result = TrainResult(steps=steps, examples=len(examples), seconds=0.0, seconds_per_step=0.0)
+    earlier = 0.0  # seconds a resumed run had trained before
+    state = load_checkpoint(checkpoint, steps, len(examples))
+    if state is not None:
+        set_peft_model_state_dict(model, state["lora"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["schedule"])
+        result.resumed_from, result.losses, earlier = state["step"], state["losses"], state["seconds"]
     t0 = time.perf_counter()
-    bar = tqdm(range(steps), desc="lora", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(range(result.resumed_from, steps), desc="lora", disable=not progress,
+               dynamic_ncols=True, initial=result.resumed_from, total=steps)
     for step in bar:
         batch = [encoded[i] for i in order[step * s.batch:(step + 1) * s.batch]]
         width = max(len(ids) for ids, _ in batch)
@@ -136,7 +180,13 @@ def train_lora(model: Any, tok: Any, examples: list[Example], s: TrainSettings,
         result.losses.append(float(loss.detach()))
         recent = result.losses[-20:]
         bar.set_postfix(loss=f"{sum(recent) / len(recent):.4f}")
-    result.seconds = time.perf_counter() - t0
+        if checkpoint is not None and ((step + 1) % max(1, save_every) == 0 or step + 1 == steps):
+            save_checkpoint(Path(checkpoint), {
+                "steps": steps, "examples": len(examples), "step": step + 1,
+                "losses": result.losses, "seconds": earlier + time.perf_counter() - t0,
+                "lora": get_peft_model_state_dict(model), "optimizer": opt.state_dict(),
+                "schedule": sched.state_dict()})
+    result.seconds = earlier + time.perf_counter() - t0
     result.seconds_per_step = result.seconds / max(1, steps)
     model.eval()
     return model, result

@@ -11,6 +11,7 @@ from typing import Any
 
 from offline_llmrl.finetune.check import agreement, verify_export
 from offline_llmrl.finetune.data import (
+    Example,
     FinetuneError,
     build_examples,
     collect_mixed_states,
@@ -22,17 +23,55 @@ from offline_llmrl.finetune.data import (
 )
 from offline_llmrl.finetune.export import export_adapter, export_hf
 from offline_llmrl.finetune.lora import TrainSettings, load_hf, train_lora
+from offline_llmrl.scene import Scene
+
+WORK_FILE = "run.json"  # a work folder's settings, states and examples
 
 
 def _train_and_export(examples: list[Any], model: Path, gguf_out: Path, settings: TrainSettings,
-                      progress: bool, log: Any) -> tuple[Any, Any, Any]:
-    """LoRA on ``examples`` over the HF copy of ``model``, exported to ``gguf_out``."""
+                      progress: bool, log: Any, work: Path | None = None,
+                      save_every: int = 10) -> tuple[Any, Any, Any]:
+    """LoRA on ``examples`` over the HF copy of ``model``, exported to ``gguf_out``; with
+    ``work``, checkpointed there and resumed from there."""
     hf_model, tok = load_hf(model)
-    peft_model, result = train_lora(hf_model, tok, examples, settings, progress)
+    peft_model, result = train_lora(hf_model, tok, examples, settings, progress,
+                                    checkpoint=work, save_every=save_every)
+    if result.resumed_from:
+        log(f"resumed at step {result.resumed_from} of {result.steps} from {work}")
     log(f"trained {result.steps} steps in {result.seconds:.0f} s "
         f"({result.seconds_per_step:.2f} s/step)")
     export_adapter(peft_model, model, gguf_out, settings.alpha)
     return peft_model, tok, result
+
+
+def load_work(work: Path, key: dict[str, Any]
+              ) -> tuple[list[tuple[str, Scene]], list[tuple[str, Scene]], list[Example]] | None:
+    """The states and examples a run with these settings saved in ``work``; None where it holds
+    none yet. A folder of a run with other settings is refused, naming the first that differs."""
+    path = Path(work) / WORK_FILE
+    if not path.exists():
+        return None
+    data = json.loads(path.read_text())
+    if data["key"] != json.loads(json.dumps(key)):
+        name = next(k for k in key if data["key"].get(k) != json.loads(json.dumps(key[k])))
+        raise FinetuneError(f"{work}: it holds a fine-tune run with another {name} "
+                            f"({data['key'].get(name)!r}); pass another --work-dir or remove it")
+
+    def scenes(rows: list[list[Any]]) -> list[tuple[str, Scene]]:
+        return [(env, Scene.from_dict(d)) for env, d in rows]
+
+    return (scenes(data["train"]), scenes(data["held"]),
+            [Example(**ex) for ex in data["examples"]])
+
+
+def save_work(work: Path, key: dict[str, Any], train: list[tuple[str, Scene]],
+              held: list[tuple[str, Scene]], examples: list[Example]) -> None:
+    Path(work).mkdir(parents=True, exist_ok=True)
+    tmp = Path(work) / (WORK_FILE + ".tmp")
+    tmp.write_text(json.dumps({
+        "key": key, "train": [[e, s.to_dict()] for e, s in train],
+        "held": [[e, s.to_dict()] for e, s in held], "examples": [asdict(ex) for ex in examples]}))
+    tmp.replace(Path(work) / WORK_FILE)
 
 
 def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int = 0,
@@ -41,12 +80,15 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
              log: Any = print, teacher: str = "rules", teacher_prompt: str | None = None,
              teacher_options: dict[str, Any] | None = None,
              hf_out: Path | None = None, cap: int | None = None,
-             envs: list[str] | None = None) -> dict[str, Any]:
+             envs: list[str] | None = None, work: Path | None = None,
+             save_every: int = 10) -> dict[str, Any]:
     """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
     measure against the same teacher; returns a report. ``cap``: at most this many examples
     per style and target. ``envs``: states from a mix of these envs (``collect_mixed_states``),
     and the held-out agreement per env beside the whole (``eval_by_env``); None: the straight
-    highway alone, as before."""
+    highway alone, as before. ``work``: a folder that keeps the states, the labelled examples
+    and a LoRA checkpoint every ``save_every`` steps; the same call again goes on from there
+    (a folder of a run with other settings is refused)."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     settings = settings or TrainSettings(seed=seed)
@@ -54,19 +96,33 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
     teachers = make_teachers(variants, teacher, teacher_prompt, teacher_options)
     out = Path(out)
     gguf_out = out if out.suffix == ".gguf" else out.with_name(out.name + ".gguf")
+    key = {"styles": variants, "states": states, "envs": envs, "seed": seed, "holdout": holdout,
+           "teacher": teacher, "teacher_prompt": teacher_prompt,
+           "teacher_options": teacher_options or {}, "cap": cap,
+           "model": {"name": Path(model).name, "bytes": Path(model).stat().st_size},
+           "settings": {k: v for k, v in asdict(settings).items() if k not in ("threads", "bf16")}}
+    saved = load_work(work, key) if work else None
     t0 = time.perf_counter()
-    tagged = (collect_mixed_states(states, envs, seed) if envs
-              else [("highway-fast-v0", s) for s in collect_states(states, seed)])
-    train_tagged, held_tagged = split_states(tagged, holdout, seed)
+    if saved:
+        train_tagged, held_tagged, examples = saved
+        log(f"states and examples from {work / WORK_FILE}")
+    else:
+        tagged = (collect_mixed_states(states, envs, seed) if envs
+                  else [("highway-fast-v0", s) for s in collect_states(states, seed)])
+        train_tagged, held_tagged = split_states(tagged, holdout, seed)
     train_scenes, held = [s for _, s in train_tagged], [s for _, s in held_tagged]
     log(f"states: {len(train_scenes)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
-    renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
-    examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers, cap)
-    if not examples:
-        raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
-    del renderer
+    if not saved:
+        renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
+        examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers, cap)
+        if not examples:
+            raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
+        del renderer
+        if work:
+            save_work(work, key, train_tagged, held_tagged, examples)
     targets = Counter((ex.variant, ex.action) for ex in examples)
-    peft_model, tok, result = _train_and_export(examples, model, gguf_out, settings, progress, log)
+    peft_model, tok, result = _train_and_export(examples, model, gguf_out, settings, progress, log,
+                                                work, save_every)
     report: dict[str, Any] = {
         "teacher": {v: t.model_id for v, t in teachers.items()},
         "styles": {v: teacher_style(v) for v in variants},
@@ -87,16 +143,13 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         log(f"verify: {report['verify']}")
     if eval_states != 0 and held:
         probe_scenes = held[:eval_states] if eval_states else held
+        probed = held_tagged[:eval_states] if eval_states else held_tagged
         report["eval"] = agreement(probe_scenes, variants, model, gguf_out, settings.threads,
-                                  teachers)
+                                  teachers, groups=[t for t, _ in probed] if envs else None)
+        if envs:  # counted from the same answers, not asked again
+            report["eval_by_env"] = report["eval"].pop("by_group")
         report["eval_base"] = agreement(probe_scenes, variants, model, "none", settings.threads,
                                        teachers)
-        if envs:
-            probed = held_tagged[:eval_states] if eval_states else held_tagged
-            report["eval_by_env"] = {
-                e: agreement([s for t, s in probed if t == e], variants, model, gguf_out,
-                             settings.threads, teachers)
-                for e in envs if any(t == e for t, _ in probed)}
     if hf_out:
         report["hf_folder"] = str(export_hf(peft_model, tok, Path(hf_out)))
         log(f"merged Hugging Face folder: {report['hf_folder']}")
