@@ -98,11 +98,14 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
     matrix (teacher rows, backend columns), each action's share and entropy, latency.
     ``record``, when given, gets each state's ``(answer, teacher's answer)`` in order."""
     teacher = teacher or RulesBackend(style=template.style)
-    confusion = {a: dict.fromkeys(ACTIONS, 0) for a in ACTIONS}
+    # the env's own actions (intersection-v0: SLOWER, IDLE, FASTER), as the states offer them
+    offered = {a for scene in scenes for a in scene.available_actions}
+    actions = tuple(a for a in ACTIONS if a in offered) or ACTIONS
+    pairs: list[tuple[str, str]] = []
     answers: Counter[str] = Counter()
     latencies, agree, unavailable = [], 0, 0
     for i, scene in enumerate(scenes):
-        last = ACTIONS[i % len(ACTIONS)] if i % 3 else "IDLE"
+        last = actions[i % len(actions)] if i % 3 else "IDLE"
         request = template.render(scene, last)
         t0 = time.perf_counter()
         d = backend.decide(request)
@@ -110,12 +113,17 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
         ref = teacher.decide(request).best
         if record is not None:
             record.append((d.best, ref))
-        confusion[ref][d.best] += 1
+        pairs.append((ref, d.best))
         answers[d.best] += 1
         agree += d.best == ref
         unavailable += d.best not in scene.available_actions
     n = len(scenes)
-    shares = {a: answers[a] / n for a in ACTIONS}
+    seen = offered | {a for pair in pairs for a in pair}
+    keys = [a for a in ACTIONS if a in seen]
+    confusion = {a: dict.fromkeys(keys, 0) for a in keys}
+    for ref, got in pairs:
+        confusion[ref][got] += 1
+    shares = {a: answers[a] / n for a in keys}
     entropy = -sum(p * math.log2(p) for p in shares.values() if p > 0)
     lat = sorted(latencies)
     return {

@@ -126,3 +126,36 @@ def test_an_intersection_env_does_not_change_the_traffic_of_the_envs_made_after_
     junction.close()
     assert (IDMVehicle.DISTANCE_WANTED, IDMVehicle.COMFORT_ACC_MAX) != (7, 6)
     assert after == before
+
+
+def test_probe_on_intersection_counts_over_its_own_three_actions(capsys):
+    """``probe --env intersection-v0``: the shares and the confusion matrix hold SLOWER, IDLE and
+    FASTER only, the previous action the prompt names is one of them, and ``--teacher
+    lookahead`` compares with the look-ahead of the prompt's style."""
+    import json
+
+    from conftest import cli
+
+    from offline_llmrl.probe import probe, sample_states
+
+    scenes = sample_states(6, seed=3, env_id="intersection-v0")
+    seen = []
+
+    class Recorder(RulesBackend):
+        def decide(self, request):
+            seen.append(request.last_action)
+            return super().decide(request)
+
+    res = probe(Recorder(), scenes, PromptTemplate.load("default"))
+    assert list(res["action_share"]) == ["IDLE", "FASTER", "SLOWER"]
+    assert list(res["confusion"]) == ["IDLE", "FASTER", "SLOWER"]
+    assert set(seen) <= {"IDLE", "FASTER", "SLOWER"} and len(set(seen)) > 1
+    assert res["agreement"] == 1.0 and abs(sum(res["action_share"].values()) - 1) < 1e-9
+    assert cli("probe", "--backend", "rules", "--env", "intersection-v0", "--states", "4",
+               "--teacher", "lookahead", "--prompt", "conservative", "--json") == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["env_id"] == "intersection-v0" and out["teacher"] == "lookahead-conservative"
+    assert set(out["action_share"]) <= {"IDLE", "FASTER", "SLOWER"}
+    assert cli("probe", "--backend", "rules", "--env", "racetrack-v0") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: racetrack-v0 acts with continuous actions") and "\n" not in err

@@ -294,25 +294,39 @@ def probe(
     prompt: str = PromptOpt,
     states: int = typer.Option(200, help="number of varied states"),
     seed: int = 0,
+    env: str = typer.Option("highway-fast-v0", help="the env the states come from (any "
+                                                    "discrete-action highway-env env)"),
+    teacher: str = typer.Option("rules", help="what the answers are compared with, in the "
+                                              "prompt's style: rules | lookahead (the teacher "
+                                              "of the student-lookahead-* prompts)"),
     threads: int = ThreadsOpt,
     scene: str = SceneOpt,
     gpu_layers: int = GpuLayersOpt,
     device: str = DeviceOpt,
     as_json: bool = JsonOpt,
 ):
-    """How good are a backend's decisions? Agreement with the rules backend on varied states."""
-    from offline_llmrl.backends import backend_from_name
+    """How good are a backend's decisions? Agreement with the rules backend (or the look-ahead)
+    on varied states."""
+    from offline_llmrl.backends import RULE_BACKENDS, backend_class, backend_from_name
+    from offline_llmrl.env import env_ids, make_raw_env
     from offline_llmrl.probe import probe as run_probe
     from offline_llmrl.probe import sample_states
     from offline_llmrl.prompts import PromptTemplate
 
     positive(states, "--states")
     non_negative(seed, "--seed")
+    if env not in env_ids():
+        make_raw_env(env).close()  # refused there in one line that says why
+    if teacher not in RULE_BACKENDS:
+        raise typer.BadParameter(f"choose one of {', '.join(RULE_BACKENDS)}",
+                                 param_hint="--teacher")
     template = PromptTemplate.load(default_prompt(prompt, backend, model, adapter), scene)
     b = backend_from_name(backend, style=template.style, **llm_options(
         backend, template.name, backend_options(model, threads, None, adapter, base_url,
                                                 gpu_layers=gpu_layers, device=device)))
-    res = run_probe(b, sample_states(states, seed), template)
+    res = run_probe(b, sample_states(states, seed, env_id=env), template,
+                    teacher=backend_class(teacher)(style=template.style))
+    res = {"env_id": env, **res}
     if as_json:
         typer.echo(json.dumps(res))
     else:
