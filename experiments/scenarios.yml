@@ -1,5 +1,6 @@
 # Beyond the straight highway: per scenario, DQN on the env reward against DQN on the combined
-# reward from the bundled model (amortized by its reward student), trained and evaluated on
+# reward from the bundled model with the settled defaults (the defaults grid's llm cells: the
+# look-ahead prompt, a fresh reward student, no decision cache), trained and evaluated on
 # highway-env's own env (the scene reads junctions from its road; EnvPool's observation does
 # not), 20k steps (HighwayEnv's own DQN example length), 50 held-out episodes a run, with the
 # scenario's success (offline_llmrl.junction.success) beside collision and return.
@@ -34,7 +35,7 @@ cells:
     label: "merge: DQN, combined, bundled model"
     env_id: merge-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
   - name: roundabout-env
     label: "roundabout: DQN, env reward"
     env_id: roundabout-v0
@@ -44,7 +45,7 @@ cells:
     label: "roundabout: DQN, combined, bundled model"
     env_id: roundabout-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
   - name: exit-env
     label: "exit: DQN, env reward"
     env_id: exit-v0
@@ -54,7 +55,7 @@ cells:
     label: "exit: DQN, combined, bundled model"
     env_id: exit-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
   - name: two-way-env
     label: "two-way: DQN, env reward"
     env_id: two-way-v0
@@ -64,7 +65,7 @@ cells:
     label: "two-way: DQN, combined, bundled model"
     env_id: two-way-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
   - name: intersection-env
     label: "intersection: DQN, env reward"
     env_id: intersection-v0
@@ -74,7 +75,7 @@ cells:
     label: "intersection: DQN, combined, bundled model"
     env_id: intersection-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-default}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
 tables:
   - title: "Scenarios: trained and evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, success_rate, lane_changes_per_episode,

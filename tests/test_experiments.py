@@ -240,6 +240,18 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     for agent in ("env", "llm"):
         assert {**par[f"{agent}-highway-env"], "sim": "envpool"} == par[f"{agent}-envpool"]
         assert par[f"{agent}-highway-env"]["sim"] == "highway-env"
+    # the scenarios grid's pairs: each scenario's env DQN, and the default agent on that
+    # scenario, setting for setting but for the env and the simulator (highway-env: the scene
+    # reads junctions from its road)
+    scen = X.load_grid("scenarios")
+    X.validate(scen)
+    pairs = {c.name: X.train_config(c, 0).to_dict() for c in scen.cells}
+    for name, cfg in pairs.items():
+        want = cfgs["defaults", "dqn-llm" if name.endswith("-llm") else "dqn-env"].to_dict()
+        assert cfg["env_id"] != "highway-fast-v0" and cfg["sim"] == "highway-env", name
+        assert cfg == {**want, "env_id": cfg["env_id"], "sim": "highway-env"}, name
+    assert {c.rsplit("-", 1)[0] for c in pairs} == {"merge", "roundabout", "exit", "two-way",
+                                                     "intersection"}
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")
