@@ -43,7 +43,9 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 - name: roundabout-env
@@ -76,7 +78,9 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 - name: exit-env
@@ -109,7 +113,9 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 - name: two-way-env
@@ -142,7 +148,9 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 - name: intersection-env
@@ -175,7 +183,9 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-default
+      prompt: student-lookahead-conservative
+      student: fresh
+      cache: false
     hyperparams: {}
   max_seeds: null
 tables:
@@ -193,7 +203,7 @@ figures:
 - eval_reward
 - behaviour
 - intervals
-video: false
+video: true
 source: /work/main/experiments/scenarios.yml
 judges: null
 reference: merge-env
