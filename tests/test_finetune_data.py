@@ -213,3 +213,35 @@ def test_a_work_folder_of_another_run_is_refused_in_one_line_before_any_work(tmp
                    f"pass another --work-dir or remove it"), err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["work"]
     assert (work / "run.json").read_bytes() == before and load_work(work, key) is not None
+
+
+def test_the_previous_action_in_a_mixed_examples_prompt_is_one_its_env_acts_with():
+    """An intersection state's prompt never says its previous action was a lane change
+    (intersection-v0 acts with SLOWER, IDLE, FASTER), as it did when the draw was over the
+    five; the straight highway's draw is unchanged."""
+    import re
+
+    from offline_llmrl.actions import ACTIONS
+    from offline_llmrl.finetune.data import build_examples, collect_mixed_states, env_action_names
+
+    assert env_action_names("intersection-v0") == ("IDLE", "FASTER", "SLOWER")
+    assert env_action_names("merge-v0") == ACTIONS
+    tagged = collect_mixed_states(24, ["highway-fast-v0", "intersection-v0"], seed=4)
+    highway = [s for e, s in tagged if e == "highway-fast-v0"]
+    crossing = [s for e, s in tagged if e == "intersection-v0"]
+
+    def chat(messages):
+        return "\n".join(m["content"] for m in messages)
+
+    def last_actions(examples):
+        return {re.search(r"Last action: (\w+)", ex.context).group(1) for ex in examples}
+
+    own = [env_action_names("intersection-v0")] * len(crossing)
+    assert last_actions(build_examples(crossing, ["student-default"], chat, seed=4,
+                                       actions=own)) <= {"IDLE", "FASTER", "SLOWER"}
+    assert last_actions(build_examples(crossing, ["student-default"], chat, seed=4)) & {
+        "LANE_LEFT", "LANE_RIGHT"}  # the draw over the five
+    plain = build_examples(highway, ["student-default"], chat, seed=4)
+    assert plain == build_examples(highway, ["student-default"], chat, seed=4,
+                                   actions=[ACTIONS] * len(highway))
+    assert last_actions(plain) & {"LANE_LEFT", "LANE_RIGHT"}

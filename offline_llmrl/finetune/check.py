@@ -62,8 +62,10 @@ def last_logits_llama(backend: Any, context: str) -> np.ndarray:
 
 
 def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, scenes: list[Scene],
-                  variants: list[str], threads: int | None = None) -> dict[str, Any]:
-    """The exported adapter under llama.cpp answers as the PEFT model does, and moves logits."""
+                  variants: list[str], threads: int | None = None,
+                  actions: list[tuple[str, ...]] | None = None) -> dict[str, Any]:
+    """The exported adapter under llama.cpp answers as the PEFT model does, and moves logits.
+    ``actions``: each scene's env's own actions, which the previous action is taken from."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     plain = LlamaBackend(base_gguf, n_threads=threads, adapter="none")
@@ -71,7 +73,8 @@ def verify_export(peft_model: Any, tok: Any, adapter: Path, base_gguf: Path, sce
     same, n, hf_gap, base_gap = 0, 0, [], []
     for i, scene in enumerate(scenes):
         for v in variants:
-            request = PromptTemplate.load(v).render(scene, ACTIONS[i % 5])
+            own = actions[i] if actions else ACTIONS
+            request = PromptTemplate.load(v).render(scene, own[i % len(own)])
             ctx = tuned.format_chat(request.messages) + prefill_for(request.allowed)
             ex = Example(ctx, "", v, "")
             hf = action_scores(peft_model, tok, ex, request.allowed)

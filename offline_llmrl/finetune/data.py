@@ -166,20 +166,38 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
     return {v: Reprompted(backend, PromptTemplate.load(teacher_style(v))) for v in variants}
 
 
+def env_action_names(env_id: str) -> tuple[str, ...]:
+    """The meta-actions ``env_id`` acts with, in ``ACTIONS`` order (intersection-v0: IDLE,
+    FASTER, SLOWER)."""
+    from offline_llmrl.actions import env_actions
+    from offline_llmrl.env import make_raw_env
+
+    env = make_raw_env(env_id)
+    try:
+        names = set(env_actions(env).values())
+    finally:
+        env.close()
+    return tuple(a for a in ACTIONS if a in names)
+
+
 def build_examples(scenes: list[Scene], variants: list[str], format_chat: Any,
                    seed: int = 0, teachers: dict[str, Any] | None = None,
-                   cap: int | None = None) -> list[Example]:
+                   cap: int | None = None, actions: list[tuple[str, ...]] | None = None
+                   ) -> list[Example]:
     """One example per state and variant, the teacher's best action as the target; answers the
     teacher marks invalid (a failed or unreadable call) are left out. ``cap``: at most this many
     examples of one variant and target (a seeded draw keeps which), so that a large state sample
-    adds the rare targets (lane changes) without as many steps on the common ones."""
+    adds the rare targets (lane changes) without as many steps on the common ones. ``actions``:
+    each scene's env's own actions (``env_action_names``), which the previous action the prompt
+    names is drawn from; None: the five of the lane-changing envs."""
     rng = random.Random(seed)
     templates = {v: PromptTemplate.load(v) for v in variants}
     teachers = teachers or make_teachers(variants)
     out, seen = [], set()
-    for scene in scenes:
-        # the last action varies as in a rollout; IDLE is the start-of-episode value
-        last = rng.choice(ACTIONS + ("IDLE",))
+    for k, scene in enumerate(scenes):
+        # the last action varies as in a rollout, among the env's own; IDLE is the
+        # start-of-episode value
+        last = rng.choice((actions[k] if actions else ACTIONS) + ("IDLE",))
         for v in variants:
             request = templates[v].render(scene, last)
             decision = teachers[v].decide(request)

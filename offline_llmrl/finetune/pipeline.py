@@ -16,6 +16,7 @@ from offline_llmrl.finetune.data import (
     build_examples,
     collect_mixed_states,
     collect_states,
+    env_action_names,
     make_teachers,
     split_states,
     teacher_style,
@@ -112,9 +113,12 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         train_tagged, held_tagged = split_states(tagged, holdout, seed)
     train_scenes, held = [s for _, s in train_tagged], [s for _, s in held_tagged]
     log(f"states: {len(train_scenes)} train, {len(held)} held out ({time.perf_counter() - t0:.0f} s)")
+    # each env's own actions, which the prompts' previous action is drawn from (None: the five)
+    own = {e: env_action_names(e) for e in envs} if envs else None
     if not saved:
         renderer = LlamaBackend(model, n_threads=settings.threads, adapter="none")
-        examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers, cap)
+        examples = build_examples(train_scenes, variants, renderer.format_chat, seed, teachers, cap,
+                                  actions=[own[t] for t, _ in train_tagged] if own else None)
         if not examples:
             raise FinetuneError(f"the {teacher} teacher gave no valid answer; check its backend")
         del renderer
@@ -138,8 +142,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
         "adapter": str(gguf_out), "adapter_bytes": gguf_out.stat().st_size,
     }
     if verify:
-        report["verify"] = verify_export(peft_model, tok, gguf_out, model, held[:verify], variants,
-                                         settings.threads)
+        report["verify"] = verify_export(
+            peft_model, tok, gguf_out, model, held[:verify], variants, settings.threads,
+            actions=[own[t] for t, _ in held_tagged[:verify]] if own else None)
         log(f"verify: {report['verify']}")
     if eval_states != 0 and held:
         probe_scenes = held[:eval_states] if eval_states else held
