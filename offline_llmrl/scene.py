@@ -296,7 +296,7 @@ def _lane_end(network: Any, lane_index: tuple, s_ego: float) -> tuple[float | No
             end = np.asarray(lane.position(lane.length, 0.0))
             turns = any(np.linalg.norm(np.asarray(o.position(0.0, 0.0)) - end) < 1.0
                         for lanes in after.values() for o in lanes)
-            at = round(max(remaining, 0.0), 3)
+            at = round(float(max(remaining, 0.0)), 3)
             return (None, at) if turns else (at, None)
         _from, _to = _to, nexts[0]
         lane = network.get_lane((_from, _to, k))
@@ -335,7 +335,7 @@ def _neighbour(vehicle: Any, lane: Any, s_ego: float, ids: dict[int, str]) -> Ne
     if vehicle is None:
         return None
     s_v = float(lane.local_coordinates(vehicle.position)[0])
-    gap = abs(s_v - s_ego)
+    gap = abs(s_v - float(s_ego))  # a plain float: the scene is written as JSON
     if gap > VIEW_RANGE:
         return None
     # oncoming: heading against the lane the ego reads it in (two-way-v0's opposite lane lies

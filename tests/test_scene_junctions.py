@@ -346,3 +346,29 @@ def test_an_evaluation_on_envpool_has_no_scenario_success():
     res = evaluate_policy(lambda obs: 1, env, episodes=1, seed=10_000)
     env.close()
     assert res["episodes"] == 1 and "success_rate" not in res
+
+
+def _plain(x, path="scene"):
+    """Only what json writes as it reads it back: no numpy scalar anywhere."""
+    if isinstance(x, dict):
+        for k, v in x.items():
+            _plain(v, f"{path}.{k}")
+    elif isinstance(x, list | tuple):
+        for i, v in enumerate(x):
+            _plain(v, f"{path}[{i}]")
+    else:
+        assert x is None or type(x) in (bool, int, float, str), (path, type(x))
+
+
+def test_a_roundabout_scene_holds_plain_numbers_that_json_writes():
+    """``describe --json`` and a fine-tune's work folder write scenes as JSON: on the roundabout
+    a neighbour's distance came out as a numpy float (the ego's position along a ring lane is
+    one), which json refuses to write."""
+    import json
+
+    from offline_llmrl.finetune.data import collect_states
+
+    scenes = collect_states(40, seed=2005, env_id="roundabout-v0")
+    for s in scenes:
+        _plain(s.to_dict())
+        assert Scene.from_dict(json.loads(json.dumps(s.to_dict()))) == s

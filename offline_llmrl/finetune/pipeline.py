@@ -65,13 +65,23 @@ def load_work(work: Path, key: dict[str, Any]
             [Example(**ex) for ex in data["examples"]])
 
 
+def _plain(value: Any) -> Any:
+    """A numpy scalar that slipped into a scene as the Python number it holds: minutes of
+    sampling are not lost to a type json cannot write."""
+    item = getattr(value, "item", None)
+    if item is None:
+        raise TypeError(f"{type(value).__name__} is not JSON serializable")
+    return item()
+
+
 def save_work(work: Path, key: dict[str, Any], train: list[tuple[str, Scene]],
               held: list[tuple[str, Scene]], examples: list[Example]) -> None:
     Path(work).mkdir(parents=True, exist_ok=True)
     tmp = Path(work) / (WORK_FILE + ".tmp")
     tmp.write_text(json.dumps({
         "key": key, "train": [[e, s.to_dict()] for e, s in train],
-        "held": [[e, s.to_dict()] for e, s in held], "examples": [asdict(ex) for ex in examples]}))
+        "held": [[e, s.to_dict()] for e, s in held], "examples": [asdict(ex) for ex in examples]},
+        default=_plain))
     tmp.replace(Path(work) / WORK_FILE)
 
 
