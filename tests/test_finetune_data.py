@@ -190,6 +190,17 @@ def test_a_work_folder_gives_back_its_states_and_examples_and_refuses_other_sett
     assert [p.name for p in work.iterdir()] == [WORK_FILE]
     train, held, got = load_work(work, key)
     assert train == tagged[:3] and held == tagged[3:] and got == examples
+    # what the look-ahead reads beyond the JSON form comes back too (Scene equality ignores
+    # it), so a resumed run's held-out check asks the teacher about the same states
+    assert [s.extra for _, s in train + held] == [s.extra for _, s in tagged]
+    assert any(s.extra.get("target_speeds") for _, s in tagged)
+    from offline_llmrl.finetune.data import make_teachers
+    from offline_llmrl.prompts import PromptTemplate
+
+    teacher = make_teachers(["student-lookahead-default"], "lookahead")["student-lookahead-default"]
+    template = PromptTemplate.load("student-lookahead-default")
+    assert [teacher.decide(template.render(s, "IDLE")).scores for _, s in train + held] == [
+        teacher.decide(template.render(s, "IDLE")).scores for _, s in tagged]
     with pytest.raises(FinetuneError, match="another seed .*--work-dir"):
         load_work(work, {**key, "seed": 2})
     with pytest.raises(FinetuneError, match="another settings"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ def load_work(work: Path, key: dict[str, Any]
                             f"({data['key'].get(name)!r}); pass another --work-dir or remove it")
 
     def scenes(rows: list[list[Any]]) -> list[tuple[str, Scene]]:
-        return [(env, Scene.from_dict(d)) for env, d in rows]
+        return [(env, _scene(d, *rest)) for env, d, *rest in rows]
 
     return (scenes(data["train"]), scenes(data["held"]),
             [Example(**ex) for ex in data["examples"]])
@@ -74,13 +74,28 @@ def _plain(value: Any) -> Any:
     return item()
 
 
+def _row(env_id: str, scene: Scene) -> list[Any]:
+    """A state as the work folder keeps it: its JSON form, and beside it what the look-ahead
+    reads that the JSON form leaves out (``Scene.extra``: the ego's target speeds, who is
+    changing lane) and whether the ego had crashed."""
+    return [env_id, scene.to_dict(), {"extra": scene.extra, "crashed": scene.crashed}]
+
+
+def _scene(data: dict[str, Any], more: dict[str, Any] | None = None) -> Scene:
+    scene = Scene.from_dict(data)
+    if more is None:
+        return scene
+    extra = {k: tuple(v) if isinstance(v, list) else v for k, v in more["extra"].items()}
+    return replace(scene, extra=extra, crashed=bool(more["crashed"]))
+
+
 def save_work(work: Path, key: dict[str, Any], train: list[tuple[str, Scene]],
               held: list[tuple[str, Scene]], examples: list[Example]) -> None:
     Path(work).mkdir(parents=True, exist_ok=True)
     tmp = Path(work) / (WORK_FILE + ".tmp")
     tmp.write_text(json.dumps({
-        "key": key, "train": [[e, s.to_dict()] for e, s in train],
-        "held": [[e, s.to_dict()] for e, s in held], "examples": [asdict(ex) for ex in examples]},
+        "key": key, "train": [_row(e, s) for e, s in train],
+        "held": [_row(e, s) for e, s in held], "examples": [asdict(ex) for ex in examples]},
         default=_plain))
     tmp.replace(Path(work) / WORK_FILE)
 
