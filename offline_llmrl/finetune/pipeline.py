@@ -53,8 +53,9 @@ def load_work(work: Path, key: dict[str, Any]
     if not path.exists():
         return None
     data = json.loads(path.read_text())
-    if data["key"] != json.loads(json.dumps(key)):
-        name = next(k for k in key if data["key"].get(k) != json.loads(json.dumps(key[k])))
+    want = json.loads(json.dumps(key))  # as the folder holds it: tuples read back as lists
+    if data["key"] != want:
+        name = next(k for k in want if data["key"].get(k) != want[k])
         raise FinetuneError(f"{work}: it holds a fine-tune run with another {name} "
                             f"({data['key'].get(name)!r}); pass another --work-dir or remove it")
 
