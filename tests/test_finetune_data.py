@@ -256,3 +256,33 @@ def test_the_previous_action_in_a_mixed_examples_prompt_is_one_its_env_acts_with
     assert plain == build_examples(highway, ["student-default"], chat, seed=4,
                                    actions=[ACTIONS] * len(highway))
     assert last_actions(plain) & {"LANE_LEFT", "LANE_RIGHT"}
+
+
+@pytest.mark.slow  # a real fine-tune of the bundled model: transformers, peft and llama.cpp
+def test_a_mixed_fine_tune_reports_each_envs_agreement_and_skips_the_base_when_told(
+        tmp_path, capsys):
+    """The whole ``finetune --envs`` path on the bundled model, one step long: the held-out
+    probe is counted per env from the same answers, and ``--no-eval-base`` leaves the base
+    model's probe out of the report and of the printed table."""
+    import json
+
+    from conftest import cli
+
+    from offline_llmrl.models import default_model_path
+
+    if not default_model_path().exists():
+        pytest.skip("bundled model not fetched")
+    report = tmp_path / "r.json"
+    assert cli("finetune", "--teacher", "lookahead", "--styles", "lookahead-default",
+               "--envs", "highway-fast-v0,intersection-v0", "--states", "12", "--holdout",
+               "0.5", "--max-steps", "1", "--batch", "2", "--verify", "0", "--eval-states", "4",
+               "--no-eval-base", "--out", tmp_path / "a", "--report", report) == 0
+    res = json.loads(report.read_text())
+    assert "eval_base" not in res and "by_group" not in res["eval"]
+    by_env = res["eval_by_env"]
+    assert sum(r["states"] for r in by_env.values()) == 4
+    assert set(by_env) <= {"highway-fast-v0", "intersection-v0"}
+    out = capsys.readouterr().out
+    assert "student-lookahead-default agreement" in out and "(base" not in out
+    for env in by_env:
+        assert env in out

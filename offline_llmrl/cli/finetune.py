@@ -54,6 +54,9 @@ def finetune(
         None, help="CPU threads (default: OFFLINE_LLMRL_THREADS, else up to 2)"),
     verify: int = typer.Option(4, help="held-out states to compare llama.cpp with PEFT on"),
     eval_states: int = typer.Option(None, help="held-out states to probe (default: all)"),
+    eval_base: bool = typer.Option(True, "--eval-base/--no-eval-base",
+                                   help="decide: probe the base model on the same held-out states "
+                                   "too, for comparison (it doubles the probe's time)"),
     cap: int = typer.Option(None, help="decide: at most this many training examples per style "
                                        "and target action (default: no cap)"),
     report: Path = typer.Option(None, help="write the report as JSON here"),
@@ -124,7 +127,8 @@ def finetune(
                   seed=seed, holdout=holdout, settings=settings, verify=verify,
                   eval_states=eval_states, report_path=report, log=typer.echo,
                   teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
-                  hf_out=hf_out, cap=cap, envs=mix, work=work_dir, save_every=save_every)
+                  hf_out=hf_out, cap=cap, envs=mix, work=work_dir, save_every=save_every,
+                  eval_base=eval_base)
     if as_json:
         typer.echo(json.dumps(res))
         return
@@ -136,8 +140,9 @@ def finetune(
                        f"(teacher {r['teacher_yes_share']:.2f}), {r['latency_mean_s']:.2f} s")
         return
     for v, r in res.get("eval", {}).get("styles", {}).items():
-        base_r = res["eval_base"]["styles"][v]
-        typer.echo(f"{v:22s} agreement {r['agreement']:.3f} (base {base_r['agreement']:.3f})")
+        base_r = res.get("eval_base", {}).get("styles", {}).get(v)
+        typer.echo(f"{v:22s} agreement {r['agreement']:.3f}"
+                   + (f" (base {base_r['agreement']:.3f})" if base_r else ""))
     for e, r in res.get("eval_by_env", {}).items():
         typer.echo(f"{e:22s} " + ", ".join(f"{v} {s['agreement']:.3f}"
                                            for v, s in r["styles"].items()))

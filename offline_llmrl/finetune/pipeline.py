@@ -108,14 +108,15 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
              teacher_options: dict[str, Any] | None = None,
              hf_out: Path | None = None, cap: int | None = None,
              envs: list[str] | None = None, work: Path | None = None,
-             save_every: int = 10) -> dict[str, Any]:
+             save_every: int = 10, eval_base: bool = True) -> dict[str, Any]:
     """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
     measure against the same teacher; returns a report. ``cap``: at most this many examples
     per style and target. ``envs``: states from a mix of these envs (``collect_mixed_states``),
     and the held-out agreement per env beside the whole (``eval_by_env``); None: the straight
     highway alone, as before. ``work``: a folder that keeps the states, the labelled examples
     and a LoRA checkpoint every ``save_every`` steps; the same call again goes on from there
-    (a folder of a run with other settings is refused)."""
+    (a folder of a run with other settings is refused). ``eval_base``: probe the base model on
+    the same held-out states too (``eval_base`` in the report), which doubles the probe."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     settings = settings or TrainSettings(seed=seed)
@@ -179,8 +180,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
                                   teachers, groups=[t for t, _ in probed] if envs else None)
         if envs:  # counted from the same answers, not asked again
             report["eval_by_env"] = report["eval"].pop("by_group")
-        report["eval_base"] = agreement(probe_scenes, variants, model, "none", settings.threads,
-                                       teachers)
+        if eval_base:
+            report["eval_base"] = agreement(probe_scenes, variants, model, "none",
+                                           settings.threads, teachers)
     if hf_out:
         report["hf_folder"] = str(export_hf(peft_model, tok, Path(hf_out)))
         log(f"merged Hugging Face folder: {report['hf_folder']}")
