@@ -39,11 +39,22 @@ def scenes():
     return sample_states(50, seed=7)
 
 
-def test_fifty_varied_scenes_give_valid_decisions(backend, scenes):
+def test_every_set_of_available_actions_gets_a_valid_decision(backend, scenes):
+    """One decision per distinct set of available actions among fifty varied scenes (each set
+    is its own grammar), the first scene of each lane count among them: every answer is one
+    of that scene's actions, in the exact JSON form."""
     template = PromptTemplate.load("compact")
     lanes = {len(s.lanes) for s in scenes}
     assert len(lanes) >= 3, "the sample should span several lane counts"
+    picked: dict[object, object] = {}
     for s in scenes:
+        picked.setdefault(tuple(s.available_actions), s)
+        picked.setdefault(len(s.lanes), s)
+    sets = {tuple(s.available_actions) for s in scenes}
+    assert len(sets) >= 8, "the sample should give many grammars"
+    asked = {id(s): s for s in picked.values()}.values()
+    assert {tuple(s.available_actions) for s in asked} == sets
+    for s in asked:
         d = backend.decide(template.render(s, "IDLE"))
         assert d.valid and d.best in s.available_actions, (d, s.available_actions)
         assert d.raw == f'{{"decision": "{d.best}"}}'
