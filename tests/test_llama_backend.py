@@ -41,19 +41,17 @@ def scenes():
 
 def test_every_set_of_available_actions_gets_a_valid_decision(backend, scenes):
     """One decision per distinct set of available actions among fifty varied scenes (each set
-    is its own grammar), the first scene of each lane count among them: every answer is one
-    of that scene's actions, in the exact JSON form."""
+    is its own grammar), and for the first scene of each lane count: every answer is one of
+    that scene's actions, in the exact JSON form."""
     template = PromptTemplate.load("compact")
-    lanes = {len(s.lanes) for s in scenes}
-    assert len(lanes) >= 3, "the sample should span several lane counts"
-    picked: dict[object, object] = {}
+    sets, lanes, asked = set(), set(), []
     for s in scenes:
-        picked.setdefault(tuple(s.available_actions), s)
-        picked.setdefault(len(s.lanes), s)
-    sets = {tuple(s.available_actions) for s in scenes}
+        if tuple(s.available_actions) not in sets or len(s.lanes) not in lanes:
+            asked.append(s)
+        sets.add(tuple(s.available_actions))
+        lanes.add(len(s.lanes))
+    assert len(lanes) >= 3, "the sample should span several lane counts"
     assert len(sets) >= 8, "the sample should give many grammars"
-    asked = {id(s): s for s in picked.values()}.values()
-    assert {tuple(s.available_actions) for s in asked} == sets
     for s in asked:
         d = backend.decide(template.render(s, "IDLE"))
         assert d.valid and d.best in s.available_actions, (d, s.available_actions)
