@@ -1,9 +1,12 @@
 # Beyond the straight highway: per scenario, DQN on the env reward against DQN on the combined
 # reward from the bundled model with the settled defaults (the defaults grid's llm cells: the
-# look-ahead prompt, a fresh reward student, no decision cache), trained and evaluated on
-# highway-env's own env (the scene reads junctions from its road; EnvPool's observation does
-# not), 20k steps (HighwayEnv's own DQN example length), 50 held-out episodes a run, with the
-# scenario's success (offline_llmrl.junction.success) beside collision and return.
+# look-ahead prompt, a fresh reward student, no decision cache) and the adapter taught on the
+# scenario mix (highway-135m-mix.gguf: 0.90-1.00 agreement with the look-ahead on each of
+# these envs, where the highway-taught default reads the intersection at 0.57-0.67), trained
+# and evaluated on highway-env's own env (the scene reads junctions from its road; EnvPool's
+# observation does not), 20k steps (HighwayEnv's own DQN example length), 50 held-out
+# episodes a run, with the scenario's success (offline_llmrl.junction.success) beside
+# collision and return.
 #   offline-llmrl experiment scenarios --jobs 2 --no-video
 name: scenarios
 title: "Scenarios: merge, roundabout, exit, two-way and intersection"
@@ -32,50 +35,55 @@ cells:
     reward: {name: env}
     llm: {backend: none}
   - name: merge-llm
-    label: "merge: DQN, combined, bundled model"
+    label: "merge: DQN, combined, bundled model (mix adapter)"
     env_id: merge-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+          options: {adapter: highway-135m-mix.gguf}}
   - name: roundabout-env
     label: "roundabout: DQN, env reward"
     env_id: roundabout-v0
     reward: {name: env}
     llm: {backend: none}
   - name: roundabout-llm
-    label: "roundabout: DQN, combined, bundled model"
+    label: "roundabout: DQN, combined, bundled model (mix adapter)"
     env_id: roundabout-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+          options: {adapter: highway-135m-mix.gguf}}
   - name: exit-env
     label: "exit: DQN, env reward"
     env_id: exit-v0
     reward: {name: env}
     llm: {backend: none}
   - name: exit-llm
-    label: "exit: DQN, combined, bundled model"
+    label: "exit: DQN, combined, bundled model (mix adapter)"
     env_id: exit-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+          options: {adapter: highway-135m-mix.gguf}}
   - name: two-way-env
     label: "two-way: DQN, env reward"
     env_id: two-way-v0
     reward: {name: env}
     llm: {backend: none}
   - name: two-way-llm
-    label: "two-way: DQN, combined, bundled model"
+    label: "two-way: DQN, combined, bundled model (mix adapter)"
     env_id: two-way-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+          options: {adapter: highway-135m-mix.gguf}}
   - name: intersection-env
     label: "intersection: DQN, env reward"
     env_id: intersection-v0
     reward: {name: env}
     llm: {backend: none}
   - name: intersection-llm
-    label: "intersection: DQN, combined, bundled model"
+    label: "intersection: DQN, combined, bundled model (mix adapter)"
     env_id: intersection-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+          options: {adapter: highway-135m-mix.gguf}}
 tables:
   - title: "Scenarios: trained and evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, success_rate, lane_changes_per_episode,

@@ -88,3 +88,19 @@ def test_the_bundled_model_takes_the_adapter_its_prompt_was_taught_on():
     assert llm_options("openai", "student-default", {}) == {}
     assert models.adapter_file_for(str(Path("prompts") / "student-default")) == models.RULES_ADAPTER_FILE
     assert models.adapter_file_for("default") == models.ADAPTER_FILE
+
+
+def test_a_shipped_adapter_is_named_by_its_file_alone(tmp_path, monkeypatch):
+    """A grid file shipped in the wheel names an adapter of models/adapters/ by its file name,
+    wherever it is run from; a name that is neither a file nor a shipped adapter is refused."""
+    from offline_llmrl.backends.llama import resolve_model
+
+    mix = models.default_adapter_path("highway-135m-mix.gguf")
+    if mix is None or not models.default_model_path().exists():
+        pytest.skip("the mix adapter or the bundled model is not in this installation")
+    monkeypatch.chdir(tmp_path)  # no such file here: the name can only mean the shipped one
+    model, lora = resolve_model(None, "highway-135m-mix.gguf")
+    # the adapter itself, or the file `models merge` folded it into (named by its hash)
+    assert lora == mix or (lora is None and "highway-135m-mix-" in model.name)
+    with pytest.raises(models.ModelError, match="file name of a shipped adapter"):
+        resolve_model(None, "highway-135m-nope.gguf")

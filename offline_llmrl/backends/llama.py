@@ -213,7 +213,10 @@ def _resolve_adapter(adapter: str | Path | None, model: Path) -> Path | None:
             return shipped
         return None
     path = Path(adapter)
+    if not path.exists() and path.name == str(adapter):
+        path = default_adapter_path(path.name) or path  # a shipped adapter, named by its file
     if not path.exists():
-        raise ModelError(f"adapter file {path} not found; pass --adapter none or a LoRA GGUF")
+        raise ModelError(f"adapter file {path} not found; pass --adapter none, a LoRA GGUF "
+                         "or the file name of a shipped adapter (models/adapters/)")
     check_gguf(path)
     return path

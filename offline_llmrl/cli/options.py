@@ -95,7 +95,8 @@ def non_negative(value: int | None, flag: str) -> int | None:
 EnvOpt = typer.Option("highway-fast-v0", "--env", help="highway-env id")
 ConfigOpt = typer.Option(None, "--config", help="YAML of highway-env config overrides")
 ModelOpt = typer.Option(None, help="GGUF file (llama), checkpoint (transformers) or model name (openai)")
-AdapterOpt = typer.Option(None, help="LoRA adapter GGUF for llama, or 'none'")
+AdapterOpt = typer.Option(None, help="LoRA adapter GGUF for llama (a path, or the file name of one in "
+                                        "models/adapters/), or 'none'")
 BaseUrlOpt = typer.Option(None, help="OpenAI-compatible server URL")
 ThreadsOpt = typer.Option(None, help="CPU threads for llama")
 NCtxOpt = typer.Option(None, help="context size for llama")
