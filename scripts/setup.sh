@@ -36,7 +36,21 @@ installed_covers() {  # every extra asked for is on the stamp's second line
     case "$have" in *",$e,"*) ;; *) return 1 ;; esac
   done
 }
+# byte-code for every installed module, written once: with PYTHONDONTWRITEBYTECODE set (as on
+# these machines) Python never writes the .pyc files an import would, so each process compiled
+# torch, SB3 and highway-env from source again (17.8 s to import them, 3.8 s from byte-code);
+# pip install --no-compile skips them too. Tests, pip and setuptools are left out, and a few
+# files that only parse on a newer Python (torch's py312 tests) are skipped.
+BYTECODE=.venv/.offline-llmrl-bytecode
+compile_bytecode() {
+  local site
+  site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+  .venv/bin/python -m compileall -q -j 0 -x '(/tests?/|/pip/|/setuptools/|py312_intrinsics)' \
+    "$site" >/dev/null || echo "some modules could not be byte-compiled; they compile on import" >&2
+  touch "$BYTECODE"
+}
 if installed_covers && [ -x .venv/bin/offline-llmrl ]; then
+  [ -f "$BYTECODE" ] || compile_bytecode
   .venv/bin/offline-llmrl models fetch >/dev/null
   echo "set-up done (already in place): .venv/bin/offline-llmrl"
   exit 0
@@ -53,8 +67,8 @@ if [ -z "$(llama_wheel)" ]; then
   CMAKE_ARGS="$CMAKE_FLAGS" CMAKE_BUILD_PARALLEL_LEVEL="$(nproc)" \
     .venv/bin/python -m pip wheel -q --no-deps "llama-cpp-python==$LLAMA_VERSION" -w "$LLAMA_WHEELS"
 fi
-# --no-compile: Python compiles each module when it is first imported instead of pip compiling
-# every file of torch, Ray and EnvPool's assets up front (a fresh set-up: 218 s with it)
+# --no-compile: pip compiles every file one at a time (a fresh set-up: 218 s with it); the
+# byte-code is written below instead, on every core, leaving out what is never imported
 .venv/bin/python -m pip install -q --no-compile --find-links "$LLAMA_WHEELS" -e ".[$EXTRAS]"
 # the venv may hold the other build from an earlier set-up (same name and version): swap it
 LIB=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/llama_cpp/lib
@@ -66,6 +80,7 @@ if [ -d "$LIB" ]; then
     .venv/bin/python -m pip install -q --no-deps --force-reinstall "$(llama_wheel)"
   fi
 fi
+compile_bytecode
 .venv/bin/offline-llmrl models fetch >/dev/null
 printf '%s\n%s\n' "$BASE" "$(echo "${KEEP:+$KEEP,}$EXTRAS" | tr ',' '\n' | sort -u | paste -sd,)" > "$STAMP"
 echo "set-up done: .venv/bin/offline-llmrl"
