@@ -241,14 +241,17 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         assert {**par[f"{agent}-highway-env"], "sim": "envpool"} == par[f"{agent}-envpool"]
         assert par[f"{agent}-highway-env"]["sim"] == "highway-env"
     # the scenarios grid's pairs: each scenario's env DQN, and the default agent on that
-    # scenario, setting for setting but for the env and the simulator (highway-env: the scene
-    # reads junctions from its road)
+    # scenario, setting for setting but for the env, the simulator (highway-env: the scene
+    # reads junctions from its road) and, in the llm cells, the adapter taught on the mix
     scen = X.load_grid("scenarios")
     X.validate(scen)
     pairs = {c.name: X.train_config(c, 0).to_dict() for c in scen.cells}
     for name, cfg in pairs.items():
         want = cfgs["defaults", "dqn-llm" if name.endswith("-llm") else "dqn-env"].to_dict()
         assert cfg["env_id"] != "highway-fast-v0" and cfg["sim"] == "highway-env", name
+        if name.endswith("-llm"):
+            assert want["llm"]["options"] == {}
+            want["llm"]["options"] = {"adapter": "highway-135m-mix.gguf"}
         assert cfg == {**want, "env_id": cfg["env_id"], "sim": "highway-env"}, name
     assert {c.rsplit("-", 1)[0] for c in pairs} == {"merge", "roundabout", "exit", "two-way",
                                                      "intersection"}
