@@ -30,7 +30,7 @@ cells:
     hyperparams: {}
   max_seeds: null
 - name: merge-llm
-  label: 'merge: DQN, combined, bundled model'
+  label: 'merge: DQN, combined, bundled model (mix adapter)'
   config:
     timesteps: 20000
     algo: dqn
@@ -46,6 +46,8 @@ cells:
       prompt: student-lookahead-conservative
       student: fresh
       cache: false
+      options:
+        adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
 - name: roundabout-env
@@ -65,7 +67,7 @@ cells:
     hyperparams: {}
   max_seeds: null
 - name: roundabout-llm
-  label: 'roundabout: DQN, combined, bundled model'
+  label: 'roundabout: DQN, combined, bundled model (mix adapter)'
   config:
     timesteps: 20000
     algo: dqn
@@ -81,6 +83,8 @@ cells:
       prompt: student-lookahead-conservative
       student: fresh
       cache: false
+      options:
+        adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
 - name: exit-env
@@ -100,7 +104,7 @@ cells:
     hyperparams: {}
   max_seeds: null
 - name: exit-llm
-  label: 'exit: DQN, combined, bundled model'
+  label: 'exit: DQN, combined, bundled model (mix adapter)'
   config:
     timesteps: 20000
     algo: dqn
@@ -116,6 +120,8 @@ cells:
       prompt: student-lookahead-conservative
       student: fresh
       cache: false
+      options:
+        adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
 - name: two-way-env
@@ -135,7 +141,7 @@ cells:
     hyperparams: {}
   max_seeds: null
 - name: two-way-llm
-  label: 'two-way: DQN, combined, bundled model'
+  label: 'two-way: DQN, combined, bundled model (mix adapter)'
   config:
     timesteps: 20000
     algo: dqn
@@ -151,6 +157,8 @@ cells:
       prompt: student-lookahead-conservative
       student: fresh
       cache: false
+      options:
+        adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
 - name: intersection-env
@@ -170,7 +178,7 @@ cells:
     hyperparams: {}
   max_seeds: null
 - name: intersection-llm
-  label: 'intersection: DQN, combined, bundled model'
+  label: 'intersection: DQN, combined, bundled model (mix adapter)'
   config:
     timesteps: 20000
     algo: dqn
@@ -186,6 +194,8 @@ cells:
       prompt: student-lookahead-conservative
       student: fresh
       cache: false
+      options:
+        adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
 tables:
@@ -203,7 +213,7 @@ figures:
 - eval_reward
 - behaviour
 - intervals
-video: true
-source: /work/main/experiments/scenarios.yml
+video: false
+source: experiments/scenarios.yml
 judges: null
 reference: merge-env
