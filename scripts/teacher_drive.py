@@ -5,7 +5,8 @@
 
 How safe a teacher is bounds how safe an agent shaped towards it can be. Same seeded episodes
 for every driver; the metrics are the evaluation's (env return, collisions, lane changes,
-speed), plus the time each decision took.
+speed, the scenario's own success where it has one: ``offline_llmrl.junction.success``), plus
+the time each decision took.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from offline_llmrl.actions import env_action_index  # noqa: E402
 from offline_llmrl.backends.lookahead import rank as lookahead_rank  # noqa: E402
 from offline_llmrl.backends.rules import rank as rules_rank  # noqa: E402
 from offline_llmrl.env import episode_steps, make_raw_env  # noqa: E402
+from offline_llmrl.junction import success  # noqa: E402
 from offline_llmrl.projection import STYLE_HORIZONS  # noqa: E402
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene, is_lane_change  # noqa: E402
 
@@ -40,6 +42,7 @@ def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> 
     constants intersection-v0 rewrites on the class are put back by ``make_raw_env``)."""
     returns, speeds, times = [], [], []
     crashes = lane_changes = 0
+    successes: list[bool] = []  # the scenario's own success, where it has one
     for ep in range(episodes):
         env = make_raw_env(env_id)
         index = env_action_index(env)  # the env's own action indices (intersection: 3)
@@ -59,11 +62,15 @@ def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> 
                 total += r
                 speeds.append(float(env.unwrapped.vehicle.speed))
             crashes += bool(env.unwrapped.vehicle.crashed)
+            done = success(env.unwrapped)
+            if done is not None:
+                successes.append(done)
         finally:
             env.close()
         returns.append(total)
     return {"episodes": episodes, "mean_env_reward": round(statistics.fmean(returns), 3),
             "collision_rate": round(crashes / episodes, 3),
+            **({"success_rate": round(statistics.fmean(successes), 3)} if successes else {}),
             "lane_changes_per_episode": round(lane_changes / episodes, 2),
             "mean_speed": round(statistics.fmean(speeds), 2),
             "decision_p50_ms": round(1000 * statistics.median(times), 4)}
