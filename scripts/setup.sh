@@ -38,7 +38,8 @@ installed_covers() {  # every extra asked for is on the stamp's second line
 }
 # byte-code for every installed module, written once: with PYTHONDONTWRITEBYTECODE set (as on
 # these machines) Python never writes the .pyc files an import would, so each process compiled
-# torch, SB3 and highway-env from source again (17.8 s to import them, 3.8 s from byte-code);
+# torch, SB3 and highway-env from source again (12.0 s to import them, 4.0 s from byte-code:
+# scripts/bench_bytecode.py);
 # pip install --no-compile skips them too. Tests, pip and setuptools are left out, and a few
 # files that only parse on a newer Python (torch's py312 tests) are skipped.
 BYTECODE=.venv/.offline-llmrl-bytecode
