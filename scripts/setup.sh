@@ -39,9 +39,8 @@ installed_covers() {  # every extra asked for is on the stamp's second line
 # byte-code for every installed module, written once: with PYTHONDONTWRITEBYTECODE set (as on
 # these machines) Python never writes the .pyc files an import would, so each process compiled
 # torch, SB3 and highway-env from source again (12.0 s to import them, 4.0 s from byte-code:
-# scripts/bench_bytecode.py);
-# pip install --no-compile skips them too. Tests, pip and setuptools are left out, and a few
-# files that only parse on a newer Python (torch's py312 tests) are skipped.
+# scripts/bench_bytecode.py); pip install --no-compile skips them too. Tests, pip and
+# setuptools are left out, and a file that only parses on a newer Python (torch's py312 tests).
 BYTECODE=.venv/.offline-llmrl-bytecode
 compile_bytecode() {
   local site
