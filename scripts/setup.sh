@@ -12,6 +12,7 @@ WHEELS=${OFFLINE_LLMRL_WHEELS:-$HOME/.cache/offline-llmrl/wheels}
 EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,envpool}
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
+SITE=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
 BUILD=cpu LLAMA_WHEELS=$WHEELS
 CMAKE_FLAGS="-DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON"
 if [ "${OFFLINE_LLMRL_CUDA:-0}" = 1 ]; then
@@ -43,10 +44,8 @@ installed_covers() {  # every extra asked for is on the stamp's second line
 # setuptools are left out, and a file that only parses on a newer Python (torch's py312 tests).
 BYTECODE=.venv/.offline-llmrl-bytecode
 compile_bytecode() {
-  local site
-  site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
   .venv/bin/python -m compileall -q -j 0 -x '(/tests?/|/pip/|/setuptools/|py312_intrinsics)' \
-    "$site" >/dev/null || echo "some modules could not be byte-compiled; they compile on import" >&2
+    "$SITE" >/dev/null || echo "some modules could not be byte-compiled; they compile on import" >&2
   touch "$BYTECODE"
 }
 if installed_covers && [ -x .venv/bin/offline-llmrl ]; then
@@ -71,7 +70,7 @@ fi
 # byte-code is written below instead, on every core, leaving out what is never imported
 .venv/bin/python -m pip install -q --no-compile --find-links "$LLAMA_WHEELS" -e ".[$EXTRAS]"
 # the venv may hold the other build from an earlier set-up (same name and version): swap it
-LIB=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/llama_cpp/lib
+LIB=$SITE/llama_cpp/lib
 if [ -d "$LIB" ]; then
   HAS=cpu
   if ls "$LIB"/libggml-cuda* >/dev/null 2>&1; then HAS=cuda; fi
