@@ -385,10 +385,10 @@ def test_training_survives_faulty_server(fake: FakeServer, tmp_path: Path,
     backend, summary = _train(tmp_path, fake.url, "fallback", faults=fake.faults)
     assert summary["timesteps"] == 12 and summary["episodes"] >= 2
     st = backend.stats
-    # 12 steps, and the state the run stops in where its request (made when the state was
-    # reached) had started before the env closed; close() cancels it otherwise
+    # 12 steps, and the state the run stops in: its request was made when the state was
+    # reached, and close() waits for it
     n = st["calls"]
-    assert n in (12, 13) and st["failures"] == n
+    assert n == 13 and st["failures"] == n
     if fake.behaviour in ("junk", "notjson"):
         assert st["invalid"] == n and st["retries"] == 0
     else:
@@ -421,8 +421,8 @@ def test_on_error_zero_gives_no_llm_reward(fake: FakeServer, tmp_path: Path,
     rows = _rows(tmp_path / "run")
     assert rows and all(float(r["shaped_return"]) == 0.0 for r in rows)
     assert all(int(r["llm_invalid"]) == int(r["length"]) for r in rows)
-    # 12 steps, and the state the run stops in unless its request was cancelled unstarted
-    assert backend.stats["failures"] == backend.stats["calls"] in (12, 13)
+    # 12 steps, and the state the run stops in (close() waits for its request)
+    assert backend.stats["failures"] == backend.stats["calls"] == 13
 
 
 @pytest.mark.parametrize("fake", ["500"], indirect=True)

@@ -253,8 +253,15 @@ class LLMRewardWrapper(gym.Wrapper):
         return obs, shaped, terminated, truncated, info
 
     def close(self):
-        if self._prefetched is not None:
-            self._prefetched.cancel()
+        # the request for the state the run stops in was sent when that state was reached;
+        # wait for it rather than cancel it, so a backend's counts do not depend on whether
+        # its worker had picked the request up yet (its answer still fills the cache)
+        pending, self._prefetched = self._prefetched, None
+        if pending is not None:
+            try:
+                pending.result()
+            except Exception:  # noqa: BLE001 - the run is over; its step saw no such error
+                pass
         if self._pool is not None and self._own_pool:
             self._pool.shutdown(wait=True)
         if self.labeller is not None:
