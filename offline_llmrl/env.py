@@ -3,31 +3,44 @@
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import gymnasium as gym
-import highway_env  # noqa: F401  (registers the highway envs)
 from gymnasium.envs.registration import load_env_creator
-from highway_env.envs.intersection_env import IntersectionEnv
-from highway_env.vehicle.behavior import IDMVehicle
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.fastsim import DEFAULT_SIM, SimError, check_sim, make_envpool_env
 
-gym.register_envs(highway_env)
-
 # intersection-v0 and -v1 set these on the class of their other vehicles (IDMVehicle) at every
 # reset, so every env made after one in the same process would drive its traffic with the
 # intersection's gaps and accelerations; each other env is made with highway-env's own values
-_IDM_DEFAULTS = {k: v for k, v in vars(IDMVehicle).items() if k.isupper()}
+_IDM_DEFAULTS: dict[str, Any] = {}
+
+
+@functools.cache
+def _highway_env() -> None:
+    """highway-env imported and its envs registered, the first time an env is asked for.
+
+    Its import (matplotlib's pyplot with it) is most of a CLI call's start-up, which a call
+    that stops at a bad argument, or never makes an env, need not pay.
+    """
+    import highway_env
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    gym.register_envs(highway_env)
+    _IDM_DEFAULTS.update({k: v for k, v in vars(IDMVehicle).items() if k.isupper()})
 
 
 def restore_vehicle_defaults() -> None:
     """highway-env's own IDM values on ``IDMVehicle``, as an intersection env leaves them."""
+    _highway_env()
+    from highway_env.vehicle.behavior import IDMVehicle
+
     for k, v in _IDM_DEFAULTS.items():
         setattr(IDMVehicle, k, v)
 
@@ -39,6 +52,7 @@ class EnvError(OfflineLLMRLError):
 def env_ids() -> list[str]:
     """highway-env's envs that act with discrete meta-actions (their default config says so):
     the ones the scene, the prompts and the rewards read."""
+    _highway_env()
     out = []
     for k in sorted(gym.registry):
         spec = gym.registry[k]
@@ -55,6 +69,7 @@ def env_ids() -> list[str]:
 
 def default_config(env_id: str) -> dict[str, Any]:
     """highway-env's own settings of ``env_id``: every key a ``--config`` may set."""
+    _highway_env()
     return load_env_creator(gym.spec(env_id).entry_point).default_config()
 
 
@@ -150,6 +165,9 @@ def make_raw_env(env_id: str, config: dict[str, Any] | None = None,
     EnvPool's C++ port of it (``fastsim``; seeded with ``seed`` when it is made); refused
     where the scene cannot read it."""
     check_sim(sim)
+    _highway_env()
+    from highway_env.envs.intersection_env import IntersectionEnv
+
     if env_id not in gym.registry:
         raise EnvError(f"unknown env {env_id!r}; choose one of {', '.join(env_ids())}")
     config = dict(config or {})

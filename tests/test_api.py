@@ -63,10 +63,13 @@ def test_evaluate_is_the_function_and_evaluation_the_module():
 
 
 @pytest.mark.slow
-def test_import_stays_light():
-    code = ("import sys, offline_llmrl; "
-            "print(sorted(m for m in ('torch', 'stable_baselines3', 'highway_env') "
-            "if m in sys.modules))")
+@pytest.mark.parametrize("module", ["offline_llmrl", "offline_llmrl.cli"])
+def test_import_stays_light(module):
+    """Neither the package nor the CLI imports the simulator, torch or SB3 before a command
+    needs them: a call that stops at a bad argument answers without their start-up."""
+    code = (f"import sys, {module}; "
+            "print(sorted(m for m in ('torch', 'stable_baselines3', 'highway_env', "
+            "'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr
 
