@@ -18,8 +18,7 @@ description: >
 seeds: [0, 1, 2, 3, 4]
 episodes: 50
 eval_seed: 10000
-# the report compares every cell with this one; read each scenario's pair side by side
-reference: merge-env
+# each cell is compared with its own scenario's env cell (its reference:)
 defaults:
   timesteps: 20000
   algo: dqn
@@ -30,55 +29,65 @@ defaults:
 hyperparams: {}
 cells:
   - name: merge-env
+    reference: merge-env
     label: "merge: DQN, env reward"
     env_id: merge-v0
     reward: {name: env}
     llm: {backend: none}
   - name: merge-llm
+    reference: merge-env
     label: "merge: DQN, combined, bundled model (mix adapter)"
     env_id: merge-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
           options: {adapter: highway-135m-mix.gguf}}
   - name: roundabout-env
+    reference: roundabout-env
     label: "roundabout: DQN, env reward"
     env_id: roundabout-v0
     reward: {name: env}
     llm: {backend: none}
   - name: roundabout-llm
+    reference: roundabout-env
     label: "roundabout: DQN, combined, bundled model (mix adapter)"
     env_id: roundabout-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
           options: {adapter: highway-135m-mix.gguf}}
   - name: exit-env
+    reference: exit-env
     label: "exit: DQN, env reward"
     env_id: exit-v0
     reward: {name: env}
     llm: {backend: none}
   - name: exit-llm
+    reference: exit-env
     label: "exit: DQN, combined, bundled model (mix adapter)"
     env_id: exit-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
           options: {adapter: highway-135m-mix.gguf}}
   - name: two-way-env
+    reference: two-way-env
     label: "two-way: DQN, env reward"
     env_id: two-way-v0
     reward: {name: env}
     llm: {backend: none}
   - name: two-way-llm
+    reference: two-way-env
     label: "two-way: DQN, combined, bundled model (mix adapter)"
     env_id: two-way-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
           options: {adapter: highway-135m-mix.gguf}}
   - name: intersection-env
+    reference: intersection-env
     label: "intersection: DQN, env reward"
     env_id: intersection-v0
     reward: {name: env}
     llm: {backend: none}
   - name: intersection-llm
+    reference: intersection-env
     label: "intersection: DQN, combined, bundled model (mix adapter)"
     env_id: intersection-v0
     reward: {name: combined}

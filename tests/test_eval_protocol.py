@@ -75,7 +75,9 @@ def test_defaults_are_fifty_episodes_from_the_held_out_seed(monkeypatch, trained
     for name in X.grid_names():
         shipped = X.load_grid(name)
         assert (shipped.episodes, shipped.eval_seed) == (50, EV.EVAL_SEED), name
-        assert shipped.reference in {c.name for c in shipped.cells}, name
+        names = {c.name for c in shipped.cells}
+        # a grid's reference, or one per cell (the scenarios grid: each scenario's env cell)
+        assert shipped.reference in names or all(c.reference in names for c in shipped.cells), name
         assert "intervals" in shipped.figures, name
         assert all(s < EV.EVAL_SEED for s in shipped.seeds), name
         for c in shipped.cells:  # a killed grid run trains again: no buffer to keep
@@ -259,6 +261,37 @@ def test_reference_key_names_a_cell():
     old = tiny_grid().to_dict()
     del old["reference"]  # grid.yml of an older version
     assert X.Grid.from_dict(old).reference_cell.name == "dqn-env"
+
+
+def test_a_cell_is_compared_with_its_own_reference(tmp_path):
+    """A grid of several pairs (a scenario's env DQN and its LLM-shaped one): each cell's
+    P(improvement) is against its own ``reference:``, not the grid's first cell."""
+    from offline_llmrl.experiments.report import Estimates, poi_header, references_note
+
+    cells = [{"name": f"{s}-{k}", "reference": f"{s}-env", "env_id": env,
+              "reward": {"name": "env"}, "llm": {"backend": "none"}}
+             for s, env in (("merge", "merge-v0"), ("ring", "roundabout-v0")) for k in ("env", "llm")]
+    g = X.parse_grid({"name": "pairs", "seeds": [0, 1], "cells": cells}, "pairs.yml")
+    assert [g.reference_of(c.name).name for c in g.cells] == ["merge-env"] * 2 + ["ring-env"] * 2
+    # ring-llm is ahead of its own env cell in every pair and behind merge-env in every pair
+    returns = {"merge-env": [10.0, 11.0], "merge-llm": [9.0, 12.0], "ring-env": [1.0, 2.0],
+               "ring-llm": [3.0, 4.0]}
+    rows = [{"cell": c, "run": f"{c}/{i}", "mean_env_reward": r, "env_id": "x", "sim": "s",
+             "eval_sim": "s", "eval_episodes": 50, "eval_seeds": "s"}
+            for c, rs in returns.items() for i, r in enumerate(rs)]
+    est = Estimates(g, tmp_path, rows)
+    assert est.improvement("ring-llm").value == 1.0
+    assert est.improvement("merge-llm").value == 0.5  # 9 < 10, 11; 12 > 10, 11
+    assert est.stats_row(g.cells[3])["reference"] == "ring-env"
+    assert poi_header(g) == "P(eval return > its reference)"
+    assert "ring-llm with ring-env" in references_note(g)
+    with pytest.raises(X.ExperimentError, match="cell ring-llm: reference: no cell is named 'ring'"):
+        X.parse_grid({"cells": [*cells[:3], {**cells[3], "reference": "ring"}]}, "pairs.yml")
+    old = g.to_dict()
+    for c in old["cells"]:
+        del c["reference"]  # a grid.yml written before cells had one: the grid's for all
+    assert X.Grid.from_dict(old).one_reference
+    assert poi_header(tiny_grid()) == "P(eval return > dqn-env)"
 
 
 def test_where_a_reward_student_starts_counts_only_in_a_run_that_has_one(tmp_path):

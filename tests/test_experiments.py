@@ -499,6 +499,11 @@ def test_a_grid_run_in_chunks_of_seeds_is_reported_and_released_whole(rq1, tmp_p
         0, 1, 3]
     other = X.override(X.load_grid("rq1"), seeds=[1], **{**same, "episodes": 2})
     assert recorded_grid(other, out)["seeds"] == [1]
+    # what only the report reads (a label, a cell's reference, the title) keeps the union
+    relabelled = X.override(X.load_grid("rq1"), seeds=[3], **same)
+    relabelled.title, relabelled.cells[1].label = "renamed", "another label"
+    relabelled.cells[1].reference = relabelled.cells[0].name
+    assert recorded_grid(relabelled, out)["seeds"] == [0, 1, 3]
 
 
 def _as_written_before_the_sections(run: Path) -> float:

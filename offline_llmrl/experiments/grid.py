@@ -64,7 +64,7 @@ METRIC_ALIASES = {"llm_agreement": "rules_agreement"}
 
 _GRID_KEYS = {"name", "title", "description", "seeds", "episodes", "eval_seed", "defaults",
               "hyperparams", "cells", "tables", "figures", "video", "judges", "reference"}
-_CELL_META = {"name", "label", "sweep", "hyperparams", "max_seeds"}
+_CELL_META = {"name", "label", "sweep", "hyperparams", "max_seeds", "reference"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -102,6 +102,7 @@ class Cell:
     label: str
     config: dict[str, Any]
     max_seeds: int | None = None  # run only the first N of the grid's seeds (a screening cell)
+    reference: str | None = None  # the cell this one is compared with; None: the grid's
 
     def seeds(self, grid_seeds: list[int]) -> list[int]:
         return list(grid_seeds[: self.max_seeds] if self.max_seeds else grid_seeds)
@@ -133,6 +134,16 @@ class Grid:
     @property
     def reference_cell(self) -> Cell:
         return next((c for c in self.cells if c.name == self.reference), self.cells[0])
+
+    def reference_of(self, cell: str) -> Cell:
+        """The cell ``cell`` is compared with: its own ``reference:``, else the grid's."""
+        own = next((c.reference for c in self.cells if c.name == cell), None)
+        return next((c for c in self.cells if c.name == own), self.reference_cell)
+
+    @property
+    def one_reference(self) -> bool:
+        """Whether every cell is compared with the same cell (the grid's reference)."""
+        return len({self.reference_of(c.name).name for c in self.cells}) == 1
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -265,11 +276,16 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
             full.setdefault("save_replay_buffer", False)
             if not _NAME.match(name):
                 raise ExperimentError(f"{where}: cell name {name!r} must be letters, digits, . _ -")
-            cells.append(Cell(name=name, label=label, config=full, max_seeds=max_seeds))
+            cells.append(Cell(name=name, label=label, config=full, max_seeds=max_seeds,
+                              reference=raw.get("reference")))
     names = [c.name for c in cells]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup:
         raise ExperimentError(f"{source}: two cells are named {dup!r}; cell names must be unique")
+    for c in cells:
+        if c.reference is not None and c.reference not in names:
+            raise ExperimentError(f"{source}: cell {c.name}: reference: no cell is named "
+                                  f"{c.reference!r}; cells: {', '.join(names)}")
     tables = []
     for j, t in enumerate(data.get("tables") or [{"title": data.get("title", "results")}]):
         metrics = [METRIC_ALIASES.get(m, m) for m in (t.get("metrics") or DEFAULT_METRICS)]

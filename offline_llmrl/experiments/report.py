@@ -110,7 +110,18 @@ RETURN_IQM = "eval return IQM"
 
 
 def poi_header(grid: Grid) -> str:
-    return f"P(eval return > {grid.reference_cell.name})"
+    if grid.one_reference:
+        return f"P(eval return > {grid.reference_cell.name})"
+    return "P(eval return > its reference)"
+
+
+def references_note(grid: Grid) -> str:
+    """Which cell each cell is compared with, where they are not all the same."""
+    if grid.one_reference:
+        return f"the reference cell {grid.reference_cell.name}"
+    pairs = [f"{c.name} with {grid.reference_of(c.name).name}" for c in grid.cells
+             if grid.reference_of(c.name).name != c.name]
+    return f"its reference cell ({'; '.join(pairs)}; the others with themselves)"
 
 
 class Estimates:
@@ -159,7 +170,7 @@ class Estimates:
 
     def improvement(self, cell: str) -> stats.Interval | None:
         """P(a run of ``cell`` returns more than a run of the reference cell)."""
-        ref = self.grid.reference_cell.name
+        ref = self.grid.reference_of(cell).name
         return self._once((cell, "poi"), lambda: stats.probability_of_improvement(
             self.values(cell, "mean_env_reward"), self.values(ref, "mean_env_reward")))
 
@@ -185,7 +196,7 @@ class Estimates:
             "runs": len(mine),
             "eval_episodes": "/".join(sorted({str(r["eval_episodes"]) for r in mine})) or None,
             "eval_seeds": "/".join(sorted({str(r["eval_seeds"]) for r in mine})) or None,
-            "reference": self.grid.reference_cell.name}
+            "reference": self.grid.reference_of(cell.name).name}
         crashes = self.crashes(cell.name)
         row["collision_episodes"] = sum(map(len, crashes)) if crashes else None
         for key, iv in (("return_iqm", self.iqm(cell.name)),
@@ -252,7 +263,7 @@ def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
             f"mean of the runs' mean returns; collision rate: over all episodes of all runs, "
             f"resampling runs and then episodes within each drawn run; "
             f"{poi_header(grid)}: the probability that a run of the cell returns more than a "
-            f"run of the reference cell {grid.reference_cell.name} (0.5: no difference). "
+            f"run of {references_note(grid)} (0.5: no difference). "
             f"One run: the value alone. {iqm}.")
 
 
@@ -431,7 +442,7 @@ def make_figures(grid: Grid, est: Estimates, out: Path) -> list[tuple[Path, str]
         made.append((folder / "intervals.png",
                      f"Interval estimates per agent (rliable): IQM and mean evaluation return, "
                      f"collision rate over all episodes, probability of improvement over "
-                     f"{grid.reference_cell.name}."))
+                     f"{references_note(grid)}."))
     return made
 
 

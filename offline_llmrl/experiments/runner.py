@@ -303,7 +303,9 @@ def recorded_grid(grid: Grid, out: Path) -> dict[str, Any]:
     """What ``out/grid.yml`` records for a run of ``grid``: the grid, with the seeds an earlier
     run of the same grid in that folder recorded kept beside its own, so a grid run in chunks
     (``--seeds 0-4``, then ``--seeds 5-9``) is reported and released whole. Where anything but
-    the seeds differs (another grid, timesteps, episodes), the new grid alone."""
+    what its runs are made with differs (another grid, timesteps, episodes, a cell's settings),
+    the new grid alone; what only the report reads (titles, labels, references, tables,
+    figures) may change between the chunks."""
     new = grid.to_dict()
     path = Path(out) / "grid.yml"
     try:
@@ -312,10 +314,20 @@ def recorded_grid(grid: Grid, out: Path) -> dict[str, Any]:
         old = None
     if not isinstance(old, dict) or not isinstance(old.get("seeds"), list):
         return new
-    if {k: v for k, v in old.items() if k != "seeds"} == {k: v for k, v in new.items()
-                                                          if k != "seeds"}:
+    if _what_runs(old) == _what_runs(new):
         new["seeds"] = sorted(set(old["seeds"]) | set(new["seeds"]))
     return new
+
+
+_REPORT_ONLY = {"seeds", "title", "description", "reference", "tables", "figures", "source"}
+
+
+def _what_runs(recorded: dict[str, Any]) -> dict[str, Any]:
+    """A recorded grid less what only its report reads: what its runs were made with."""
+    out = {k: v for k, v in recorded.items() if k not in _REPORT_ONLY}
+    out["cells"] = [{k: v for k, v in c.items() if k not in ("label", "reference")}
+                    for c in recorded.get("cells") or [] if isinstance(c, dict)]
+    return out
 
 
 def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",

@@ -29,6 +29,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: merge-env
 - name: merge-llm
   label: 'merge: DQN, combined, bundled model (mix adapter)'
   config:
@@ -50,6 +51,7 @@ cells:
         adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
+  reference: merge-env
 - name: roundabout-env
   label: 'roundabout: DQN, env reward'
   config:
@@ -66,6 +68,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: roundabout-env
 - name: roundabout-llm
   label: 'roundabout: DQN, combined, bundled model (mix adapter)'
   config:
@@ -87,6 +90,7 @@ cells:
         adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
+  reference: roundabout-env
 - name: exit-env
   label: 'exit: DQN, env reward'
   config:
@@ -103,6 +107,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: exit-env
 - name: exit-llm
   label: 'exit: DQN, combined, bundled model (mix adapter)'
   config:
@@ -124,6 +129,7 @@ cells:
         adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
+  reference: exit-env
 - name: two-way-env
   label: 'two-way: DQN, env reward'
   config:
@@ -140,6 +146,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: two-way-env
 - name: two-way-llm
   label: 'two-way: DQN, combined, bundled model (mix adapter)'
   config:
@@ -161,6 +168,7 @@ cells:
         adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
+  reference: two-way-env
 - name: intersection-env
   label: 'intersection: DQN, env reward'
   config:
@@ -177,6 +185,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: intersection-env
 - name: intersection-llm
   label: 'intersection: DQN, combined, bundled model (mix adapter)'
   config:
@@ -198,6 +207,7 @@ cells:
         adapter: highway-135m-mix.gguf
     hyperparams: {}
   max_seeds: null
+  reference: intersection-env
 tables:
 - title: 'Scenarios: trained and evaluated on highway-env'
   cells:
@@ -216,4 +226,4 @@ figures:
 video: false
 source: experiments/scenarios.yml
 judges: null
-reference: merge-env
+reference: null
