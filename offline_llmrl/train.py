@@ -6,13 +6,16 @@ the SB3 run and its callbacks (checkpoints, episode rows, late rewards, the prog
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import difflib
 import inspect
 import json
 import math
 import shutil
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -58,11 +61,35 @@ def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None,
     return check_hyperparams(hp)
 
 
+@contextlib.contextmanager
+def _interrupts_held():
+    """Ctrl-C and SIGTERM held until the block ends, then delivered.
+
+    One that lands inside a save interrupts torch's zip writer half-way, whose own error on
+    closing then replaces the interrupt: the run exited 1, not 130 or 143, and left no model.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _frame: pending.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        for s in dict.fromkeys(pending):
+            signal.raise_signal(s)
+
+
 def _save_atomic(save: Callable[[Path], None], path: Path) -> None:
-    """Write through a temporary file, so a kill mid-save never leaves a truncated file."""
+    """Write through a temporary file, so a kill mid-save never leaves a truncated file; an
+    interrupt waits for the save to finish."""
     tmp = path.with_name(path.name + ".tmp")
-    save(tmp)
-    tmp.replace(path)
+    with _interrupts_held():
+        save(tmp)
+        tmp.replace(path)
 
 
 class Checkpoints(BaseCallback):

@@ -9,6 +9,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -112,6 +113,31 @@ def test_an_interrupt_saves_the_model_and_exits(tmp_path, hp_file, sig, code):
     assert proc.returncode == code, err
     assert (run / "model.zip").is_file() and "--resume" in err
     assert json.loads((run / "summary.json").read_text())["interrupted"] is True
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "sigterm"])
+def test_a_signal_during_a_save_waits_for_the_save(tmp_path, sig):
+    """A checkpoint's save is written whole, and the interrupt arrives after it (one inside
+    torch's zip writer left a half-written file whose error replaced the interrupt)."""
+    from offline_llmrl.errors import Terminated
+    from offline_llmrl.train import _save_atomic
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signals reach the main thread only")
+    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(Terminated()))
+    path = tmp_path / "model.zip"
+
+    def save(tmp: Path) -> None:
+        os.kill(os.getpid(), sig)  # lands mid-save
+        time.sleep(0.05)
+        tmp.write_text("whole")
+
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _save_atomic(save, path)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert path.read_text() == "whole" and not path.with_name("model.zip.tmp").exists()
 
 
 @pytest.mark.slow
