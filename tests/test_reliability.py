@@ -124,7 +124,10 @@ def test_a_signal_during_a_save_waits_for_the_save(tmp_path, sig):
 
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("signals reach the main thread only")
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(Terminated()))
+    def terminate(*_: object) -> None:  # as the CLI's own SIGTERM handler does
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminate)
     path = tmp_path / "model.zip"
 
     def save(tmp: Path) -> None:
