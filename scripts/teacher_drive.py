@@ -2,11 +2,18 @@
 
     python scripts/teacher_drive.py --episodes 30 --seed 300 --json
     python scripts/teacher_drive.py --styles default --envs roundabout-v0,intersection-v0
+    python scripts/teacher_drive.py --styles default --envs exit-v0 \
+        --drivers rules,lookahead,rules-exit,lookahead-exit
 
 How safe a teacher is bounds how safe an agent shaped towards it can be. Same seeded episodes
 for every driver; the metrics are the evaluation's (env return, collisions, lane changes,
 speed, the scenario's own success where it has one: ``offline_llmrl.junction.success``), plus
 the time each decision took.
+
+The ``-exit`` drivers are probes, not teachers: each is its teacher with one rule added, move
+right wherever that is safe (rules) or projects no worse than tight (look-ahead), and never
+left; on exit-v0 they measure what steering for the exit costs (its right lanes drive at
+5.6-12 m/s, below the ego's slowest target speed of 18 m/s).
 """
 
 from __future__ import annotations
@@ -27,12 +34,44 @@ from offline_llmrl.backends.lookahead import rank as lookahead_rank  # noqa: E40
 from offline_llmrl.backends.rules import rank as rules_rank  # noqa: E402
 from offline_llmrl.env import episode_steps, make_raw_env  # noqa: E402
 from offline_llmrl.junction import success  # noqa: E402
-from offline_llmrl.projection import STYLE_HORIZONS  # noqa: E402
-from offline_llmrl.scene import STYLE_HEADWAYS, Scene, is_lane_change  # noqa: E402
+from offline_llmrl.projection import STYLE_HORIZONS, rank_projections  # noqa: E402
+from offline_llmrl.scene import (  # noqa: E402
+    STYLE_HEADWAYS,
+    Scene,
+    is_lane_change,
+    safety_with,
+)
+
+
+def _keep_right(order: list[str], right_ok: bool) -> list[str]:
+    """``order`` with LANE_RIGHT first where ``right_ok``, and LANE_LEFT last."""
+    if right_ok and "LANE_RIGHT" in order:
+        order = ["LANE_RIGHT"] + [a for a in order if a != "LANE_RIGHT"]
+    return [a for a in order if a != "LANE_LEFT"] + (["LANE_LEFT"] if "LANE_LEFT" in order
+                                                       else [])
+
+
+def _rules_exit(style: str):
+    def rank(scene: Scene) -> list[str]:
+        safety = safety_with(scene, STYLE_HEADWAYS[style])
+        return _keep_right(rules_rank(scene, STYLE_HEADWAYS[style]), bool(safety.lane_right))
+    return rank
+
+
+def _lookahead_exit(style: str):
+    def rank(scene: Scene) -> list[str]:
+        ranked = rank_projections(scene, STYLE_HORIZONS[style])
+        right = [p for p in ranked if p.action == "LANE_RIGHT"]
+        return _keep_right([p.action for p in ranked],
+                           bool(right) and right[0].level <= min(ranked[0].level, 1))
+    return rank
+
 
 DRIVERS = {
     "rules": lambda style: (lambda scene: rules_rank(scene, STYLE_HEADWAYS[style])),
     "lookahead": lambda style: (lambda scene: lookahead_rank(scene, STYLE_HORIZONS[style])),
+    "rules-exit": _rules_exit,
+    "lookahead-exit": _lookahead_exit,
 }
 
 
@@ -83,15 +122,22 @@ def main() -> None:
     ap.add_argument("--styles", default="default,conservative,aggressive")
     ap.add_argument("--envs", default="highway-fast-v0",
                     help="comma-separated env ids, each driven on the same seeded episodes")
+    ap.add_argument("--drivers", default="rules,lookahead",
+                    help=f"comma-separated, of {', '.join(DRIVERS)}")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    drivers_asked = args.drivers.split(",")
+    unknown = [d for d in drivers_asked if d not in DRIVERS]
+    if unknown:
+        ap.error(f"unknown driver {unknown[0]!r}; choose from {', '.join(DRIVERS)}")
     res: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores",
                  "seed": args.seed, "envs": {}}
     for env_id in args.envs.split(","):
         drivers = res["envs"].setdefault(env_id, {})
         for style in args.styles.split(","):
-            for name, make in DRIVERS.items():
-                drivers[f"{name}-{style}"] = drive(make(style), args.episodes, args.seed, env_id)
+            for name in drivers_asked:
+                drivers[f"{name}-{style}"] = drive(DRIVERS[name](style), args.episodes,
+                                                   args.seed, env_id)
     if args.json:
         print(json.dumps(res, indent=2))
         return
