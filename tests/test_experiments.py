@@ -255,6 +255,19 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         assert cfg == {**want, "env_id": cfg["env_id"], "sim": "highway-env"}, name
     assert {c.rsplit("-", 1)[0] for c in pairs} == {"merge", "roundabout", "exit", "two-way",
                                                      "intersection"}
+    # its screens: the env cells are its own, the llm cells its own but for the prompt
+    screens = X.load_grid("scenario-screens")
+    X.validate(screens)
+    assert (screens.seeds, screens.episodes, screens.eval_seed) == (scen.seeds, 50, 10_000)
+    for c in screens.cells:
+        cfg = X.train_config(c, 0).to_dict()
+        if c.name.endswith("-env"):
+            assert cfg == pairs[c.name], c.name
+            continue
+        twin = pairs[c.name.removesuffix("-default")]
+        assert cfg["llm"]["prompt"] == "student-lookahead-default", c.name
+        assert cfg == {**twin, "llm": {**twin["llm"], "prompt": "student-lookahead-default"}}
+        assert screens.reference_of(c.name).name == c.name.replace("-llm-default", "-env")
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")
