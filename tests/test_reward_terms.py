@@ -1,0 +1,56 @@
+"""scripts/reward_terms.py on a tiny trained two-way-v0 run: the env's weighted terms add up
+to each episode's return (two-way-v0 does not normalize), and the replay matches eval.json."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from offline_llmrl.experiments import grid as X
+from offline_llmrl.experiments.runner import run_grid
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("reward_terms", ROOT / "scripts" / "reward_terms.py")
+reward_terms = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(reward_terms)
+
+TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 16, "buffer_size": 500,
+        "batch_size": 8}
+
+
+@pytest.fixture(scope="module")
+def grid_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("terms")
+    grid = X.parse_grid({
+        "name": "terms", "seeds": [0], "episodes": 3, "video": False,
+        "defaults": {"timesteps": 60, "env_id": "two-way-v0", "hyperparams": TINY},
+        "cells": [{"name": "dqn-env", "reward": {"name": "env"}, "llm": {"backend": "none"}}],
+    }, "terms.yml")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OFFLINE_LLMRL_CACHE", str(root / "decisions.sqlite"))
+        result = run_grid(grid, root / "out", log=lambda _: None)
+    assert not result.failures
+    return root / "out"
+
+
+def test_the_terms_add_up_to_the_return_of_each_evaluated_episode(grid_dir):
+    run = grid_dir / "cells" / "dqn-env__seed0"
+    saved = json.loads((run / "eval.json").read_text())
+    got = reward_terms.run_terms(run)
+    assert got["max_return_drift"] == 0.0
+    assert len(got["episodes"]) == saved["episodes"] == 3
+    for ep, rec in zip(got["episodes"], saved["per_episode"], strict=True):
+        assert set(ep) == {"return", "high_speed_reward", "left_lane_reward"}
+        assert ep["return"] == rec["return"]
+        assert ep["high_speed_reward"] + ep["left_lane_reward"] == pytest.approx(ep["return"])
+        assert ep["high_speed_reward"] > 0  # the ego drives: some speed term every episode
+
+
+def test_a_cell_without_released_runs_is_named(grid_dir, monkeypatch, capsys):
+    monkeypatch.setattr("sys.argv", ["reward_terms.py", str(grid_dir), "--cells", "nope"])
+    with pytest.raises(SystemExit) as e:
+        reward_terms.main()
+    assert "no released run of cell 'nope'" in str(e.value)
