@@ -76,10 +76,23 @@ def has_junction(network: Any) -> bool:
     return any(n > 1 for n in into.values())
 
 
+def followed_lane(vehicle: Any) -> tuple:
+    """The lane the vehicle drives along: its ``lane_index``, except where lanes overlap at a
+    fork (a junction's entry, a roundabout's exit): highway-env's ``lane_index`` is the lane
+    nearest to the vehicle, which there may be the other branch, while its controller follows
+    ``target_lane_index``; where that is another road from the same node, the vehicle drives
+    along that one. A lane change (same road, another lane) keeps the lane it is on."""
+    here = tuple(vehicle.lane_index)
+    target = getattr(vehicle, "target_lane_index", None)
+    if target is not None and target[0] == here[0] and target[1] != here[1]:
+        return tuple(target)
+    return here
+
+
 def _remaining_route(vehicle: Any) -> list[tuple]:
     """The roads after the vehicle's current one, as its route plans them."""
     route = list(getattr(vehicle, "route", None) or ())
-    here = tuple(vehicle.lane_index[:2])
+    here = followed_lane(vehicle)[:2]
     for i, step in enumerate(route):
         if tuple(step[:2]) == here:
             return route[i + 1:]
@@ -101,8 +114,8 @@ def _next_lane_id(network: Any, _from: str, _to: str, k: int, nxt: str, want: in
 def _segments(network: Any, vehicle: Any, length: float) -> list[tuple[tuple, float, float]]:
     """``(lane_index, s_from, s_to)`` along the vehicle's path for ``length`` metres: its lane
     from where it is, then the roads of its route (or, without one, the only road onward)."""
-    _from, _to, k = vehicle.lane_index
-    lane = network.get_lane(vehicle.lane_index)
+    _from, _to, k = followed_lane(vehicle)
+    lane = network.get_lane((_from, _to, k))
     s0 = float(lane.local_coordinates(vehicle.position)[0])
     out = [((_from, _to, k), max(s0, 0.0), float(lane.length))]
     total = float(lane.length) - s0

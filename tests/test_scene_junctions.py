@@ -93,6 +93,37 @@ def test_the_intersection_route_turns_as_highway_env_names_its_lanes(destination
     env.close()
 
 
+def test_the_route_keeps_its_turn_where_the_branches_overlap():
+    """Where intersection-v0's left turn and straight lane leave the same node, highway-env's
+    ``lane_index`` (the nearest lane) can be the straight one while the ego follows its left
+    turn (``target_lane_index``): the route still turns left, at every step of the episode
+    (seed 311 driven by the conservative look-ahead passes there at its tenth step; read from
+    ``lane_index``, that step said "straight on" and its crossings were the straight lane's)."""
+    from offline_llmrl.backends.lookahead import LookaheadBackend
+    from offline_llmrl.env import episode_steps
+
+    teacher = LookaheadBackend("conservative")
+    env = make_raw_env("intersection-v0", {})
+    index = env_action_index(env)
+    turns, overlapped = [], 0
+
+    def act(obs):
+        nonlocal overlapped
+        ego = env.unwrapped.vehicle
+        scene = Scene.from_env(env)
+        if scene.route is not None:
+            turns.append(scene.route.turn)
+        here, target = ego.lane_index, ego.target_lane_index
+        overlapped += here[0] == target[0] and here[1] != target[1]  # two branches, one node
+        return index[teacher.order(scene)[0]]
+
+    for _ in episode_steps(env, act, 311):
+        pass
+    env.close()
+    assert overlapped >= 1  # the state this test is about occurred
+    assert len(turns) >= 10 and set(turns) == {"left"}
+
+
 def _known(scene: Scene) -> set[str]:
     known = {c.id for c in scene.crossings}
     for lv in scene.lanes:
