@@ -19,6 +19,9 @@ DT = 0.25  # [s] projection step
 ENTER_TARGET_S = 0.4  # [s] a lane change occupies the target lane from here on
 LEAVE_ORIGIN_S = 1.2  # [s] and the old lane until here
 MERGE_ENTER_S = 0.5  # [s] a neighbour changing lane occupies its target lane from here on
+# [m/s^2] how hard a car behind in the ego's own lane brakes for it at most (highway-env's IDM
+# brakes down to -ACC_MAX, 6 m/s^2, its comfortable limit is 5)
+REAR_BRAKE = 5.0
 
 
 @dataclass(frozen=True)
@@ -175,6 +178,16 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
     lane0, lane1 = scene.ego.lane, target_lane(scene, action)
     v_target = target_speed(scene, action)
     obstacles = _obstacles(scene)
+    # cars behind in the own lane: [position, speed], braking for the ego (IDM) rather than
+    # driving through it at their speed; one that cannot brake in time runs into it
+    # (one already level with the ego, less than a length behind, is left as it was)
+    def braking(o: tuple[float, float, float]) -> bool:
+        return o[0] <= -VEHICLE_LENGTH and not o[2]
+
+    rear_own = [[x0, vo] for x0, vo, enters in obstacles.get(lane0, ())
+                if braking((x0, vo, enters))]
+    obstacles = {k: [o for o in obs if k != lane0 or not braking(o)]
+                 for k, obs in obstacles.items()}
     v, x, t = scene.ego.speed, 0.0, 0.0
     crash_s = min_ttc = min_hw = min_rear = None
     margin_cost = speed_sum = worst = 0.0
@@ -186,6 +199,12 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
         t += DT
         n += 1
         speed_sum += v
+        in_origin = lane1 == lane0 or t < LEAVE_ORIGIN_S
+        for car in rear_own:
+            car[1] = max(car[1] - REAR_BRAKE * DT, min(car[1], v))
+            car[0] += car[1] * DT
+            if in_origin and car[0] > x - VEHICLE_LENGTH and crash_s is None:
+                crash_s = t  # it could not stop behind the ego
         lanes = {lane1} if lane1 == lane0 else set()
         if lane1 != lane0:
             if t >= ENTER_TARGET_S:
@@ -204,7 +223,7 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
                 before = x0 + vo * (t - DT) - (x - v * DT)
                 crossed = before > 0 >= gap
                 if gap <= 0 and lane == lane0 and not crossed:
-                    continue  # a car behind in the own lane brakes for the ego (IDM)
+                    continue  # one changing into the own lane behind the ego: it brakes too
                 if (abs(gap) < VEHICLE_LENGTH or crossed) and crash_s is None:
                     crash_s = t
                 free = abs(gap) - VEHICLE_LENGTH

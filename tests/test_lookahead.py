@@ -95,6 +95,23 @@ def test_a_neighbour_changing_into_the_ego_lane_counts_in_it(scene_factory):
     assert rank(merging)[0] == "SLOWER"
 
 
+def test_a_car_behind_brakes_for_a_slowing_ego_unless_it_cannot(scene_factory):
+    """A car behind in the own lane brakes for the ego, as highway-env's IDM does: at the
+    intersection's speeds (ego 5 m/s stopping, a car 18 m behind at 6 m/s) slowing is no crash,
+    where a car kept at its speed would drive through the stopped ego 3.5 s later (the look-ahead
+    then took FASTER into crossing traffic instead). One 20 m behind at 30 m/s cannot stop
+    behind an ego that slows from 20 m/s to a standstill."""
+    slow = scene_factory(n_lanes=1, speed=5.0, vehicles={0: {"behind": (18.0, 6.0)}},
+                         available=("SLOWER", "IDLE", "FASTER"))
+    slow = dataclasses.replace(slow, extra={"target_speeds": (0.0, 4.5, 9.0)})
+    assert not project(slow, "SLOWER", STYLE_HORIZONS["conservative"]).crashes
+    fast = scene_factory(n_lanes=1, speed=20.0, vehicles={0: {"behind": (20.0, 30.0)}},
+                         available=("SLOWER", "IDLE"))
+    fast = dataclasses.replace(fast, extra={"target_speeds": (0.0, 20.0)})
+    assert project(fast, "SLOWER").crashes
+    assert not project(fast, "IDLE").crashes  # it brakes to the ego's 20 m/s in 10 m of its 15
+
+
 def test_styles_look_ahead_differently(scene_factory):
     """A lead 45 m ahead, 5 m/s slower: aggressive sees it clear, conservative does not."""
     scene = scene_factory(n_lanes=1, vehicles={0: {"ahead": (45.0, 20.0)}})

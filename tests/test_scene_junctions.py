@@ -93,19 +93,23 @@ def test_the_intersection_route_turns_as_highway_env_names_its_lanes(destination
     env.close()
 
 
+# seed 311's actions as the conservative look-ahead chose them once: at the tenth step the
+# ego stands at the fork with its nearest lane the straight one (then it crashes)
+OVERLAP_ACTIONS = "SLOWER FASTER SLOWER IDLE SLOWER IDLE FASTER SLOWER IDLE FASTER FASTER".split()
+
+
 def test_the_route_keeps_its_turn_where_the_branches_overlap():
     """Where intersection-v0's left turn and straight lane leave the same node, highway-env's
     ``lane_index`` (the nearest lane) can be the straight one while the ego follows its left
     turn (``target_lane_index``): the route still turns left, at every step of the episode
-    (seed 311 driven by the conservative look-ahead passes there at its tenth step; read from
-    ``lane_index``, that step said "straight on" and its crossings were the straight lane's)."""
-    from offline_llmrl.backends.lookahead import LookaheadBackend
+    (read from ``lane_index``, the tenth step said "straight on" and its crossings were the
+    straight lane's)."""
     from offline_llmrl.env import episode_steps
 
-    teacher = LookaheadBackend("conservative")
     env = make_raw_env("intersection-v0", {})
     index = env_action_index(env)
     turns, overlapped = [], 0
+    actions = iter(OVERLAP_ACTIONS)
 
     def act(obs):
         nonlocal overlapped
@@ -115,7 +119,7 @@ def test_the_route_keeps_its_turn_where_the_branches_overlap():
             turns.append(scene.route.turn)
         here, target = ego.lane_index, ego.target_lane_index
         overlapped += here[0] == target[0] and here[1] != target[1]  # two branches, one node
-        return index[teacher.order(scene)[0]]
+        return index[next(actions, "IDLE")]
 
     for _ in episode_steps(env, act, 311):
         pass
