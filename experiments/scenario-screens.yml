@@ -1,7 +1,8 @@
 # The scenarios grid's LLM cells where they missed the return target (two-way-v0 0.77x and
 # intersection-v0 0.15x the env DQN's), read with the default look-ahead style instead of the
-# conservative one: on 30 seeded intersection episodes that teacher crosses in 11 against 5 at
-# 5.0 against 4.0 m/s (scripts/teacher_drive.py). The env cells are the scenarios grid's, setting
+# conservative one: on 30 seeded intersection episodes that teacher, as the mix adapter learned
+# it, crossed in 11 against 5 at 5.0 against 4.0 m/s (scripts/teacher_drive.py before the
+# junction fixes of docs/safety.md). The env cells are the scenarios grid's, setting
 # for setting: copy its finished runs in (results/scenarios/cells/<cell>__seed<n>) and the runner
 # skips them as this grid's.
 name: scenario-screens
