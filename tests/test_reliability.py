@@ -127,7 +127,10 @@ def test_a_signal_during_a_save_waits_for_the_save(tmp_path, sig):
     def terminate(*_: object) -> None:  # as the CLI's own SIGTERM handler does
         raise Terminated
 
-    previous = signal.signal(signal.SIGTERM, terminate)
+    # both handlers as the CLI runs with them: whatever an earlier test in this worker left
+    # (a library may take SIGINT over) is no part of what is tested
+    previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, terminate),
+                signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
     path = tmp_path / "model.zip"
 
     def save(tmp: Path) -> None:
@@ -139,7 +142,8 @@ def test_a_signal_during_a_save_waits_for_the_save(tmp_path, sig):
         with pytest.raises(KeyboardInterrupt):
             _save_atomic(save, path)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
     assert path.read_text() == "whole" and not path.with_name("model.zip.tmp").exists()
 
 
