@@ -29,7 +29,7 @@ def run_terms(run: Path) -> dict:
     """Per-episode weighted reward terms of one run on its own evaluation episodes."""
     folder = RunFolder(run).require()
     cfg = folder.load_config()
-    saved = json.loads((run / "eval.json").read_text())
+    saved = folder.evaluation()
     env = make_raw_env(cfg.env_id, cfg.env_config, sim=cfg.eval_sim)
     policy = folder.policy(cfg)
     weights = env.unwrapped.config
@@ -59,7 +59,7 @@ def main() -> None:
     out = {}
     for cell in args.cells.split(","):
         runs = sorted(p for p in (args.grid / "cells").glob(f"{cell}__seed*")
-                      if (p / "model.zip").exists() and (p / "eval.json").exists())
+                      if RunFolder(p).is_finished())
         if not runs:
             sys.exit(f"reward_terms: no released run of cell {cell!r} under {args.grid}/cells; "
                      "name a cell with model.zip and eval.json")
