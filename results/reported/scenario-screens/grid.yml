@@ -1,12 +1,13 @@
 name: scenario-screens
-title: 'Scenario screens: the default look-ahead style where the conservative one
-  lost return'
+title: 'Scenario screens: another look-ahead style where the conservative one lost
+  return'
 description: DQN on the combined reward from the bundled model with the mix adapter,
-  prompted with the default look-ahead style, against the env DQN, on two-way-v0 and
-  intersection-v0; trained and evaluated on highway-env with fixed held-out seeds,
-  as the scenarios grid.
+  prompted with the default look-ahead style on two-way-v0 and the aggressive one
+  on intersection-v0, against the env DQN; trained and evaluated on highway-env with
+  fixed held-out seeds, as the scenarios grid.
 seeds:
 - 0
+- 1
 episodes: 50
 eval_seed: 10000
 cells:
@@ -66,8 +67,8 @@ cells:
     hyperparams: {}
   max_seeds: null
   reference: intersection-env
-- name: intersection-llm-default
-  label: 'intersection: DQN, combined, mix adapter, default style'
+- name: intersection-llm-aggressive
+  label: 'intersection: DQN, combined, mix adapter, aggressive style'
   config:
     timesteps: 20000
     algo: dqn
@@ -80,7 +81,7 @@ cells:
       name: combined
     llm:
       backend: llama
-      prompt: student-lookahead-default
+      prompt: student-lookahead-aggressive
       student: fresh
       cache: false
       options:
@@ -103,7 +104,7 @@ figures:
 - eval_reward
 - behaviour
 - intervals
-video: false
+video: true
 source: /work/main/experiments/scenario-screens.yml
 judges: null
 reference: null
