@@ -264,10 +264,12 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         if c.name.endswith("-env"):
             assert cfg == pairs[c.name], c.name
             continue
-        twin = pairs[c.name.removesuffix("-default")]
-        assert cfg["llm"]["prompt"] == "student-lookahead-default", c.name
-        assert cfg == {**twin, "llm": {**twin["llm"], "prompt": "student-lookahead-default"}}
-        assert screens.reference_of(c.name).name == c.name.replace("-llm-default", "-env")
+        base, _, style = c.name.rpartition("-")
+        twin = pairs[base]
+        prompt = f"student-lookahead-{style}"
+        assert style != "conservative" and cfg["llm"]["prompt"] == prompt, c.name
+        assert cfg == {**twin, "llm": {**twin["llm"], "prompt": prompt}}
+        assert screens.reference_of(c.name).name == base.replace("-llm", "-env")
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")
