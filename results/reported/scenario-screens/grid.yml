@@ -6,8 +6,7 @@ description: DQN on the combined reward from the bundled model with the mix adap
   on intersection-v0, against the env DQN; trained and evaluated on highway-env with
   fixed held-out seeds, as the scenarios grid.
 seeds:
-- 0
-- 1
+- 2
 episodes: 50
 eval_seed: 10000
 cells:
@@ -104,7 +103,7 @@ figures:
 - eval_reward
 - behaviour
 - intervals
-video: true
+video: false
 source: /work/main/experiments/scenario-screens.yml
 judges: null
 reference: null
