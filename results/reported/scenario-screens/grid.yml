@@ -7,6 +7,7 @@ description: DQN on the combined reward from the bundled model with the mix adap
   fixed held-out seeds, as the scenarios grid.
 seeds:
 - 2
+- 3
 episodes: 50
 eval_seed: 10000
 cells:
