@@ -8,6 +8,7 @@ description: DQN on the combined reward from the bundled model with the mix adap
 seeds:
 - 2
 - 3
+- 4
 episodes: 50
 eval_seed: 10000
 cells:
