@@ -54,3 +54,24 @@ def test_a_cell_without_released_runs_is_named(grid_dir, monkeypatch, capsys):
     with pytest.raises(SystemExit) as e:
         reward_terms.main()
     assert "no released run of cell 'nope'" in str(e.value)
+
+
+def test_the_teacher_count_matches_the_evaluations_own_rules_agreement(grid_dir):
+    # eval.json's rules_agreement is the default rules driver's, counted during evaluation: the
+    # replay asks the same teacher on the same states, so the shares must match episode by episode
+    run = grid_dir / "cells" / "dqn-env__seed0"
+    saved = json.loads((run / "eval.json").read_text())
+    got = reward_terms.run_terms(run, reward_terms.teacher_of("rules-default"))
+    for ep, rec in zip(got["episodes"], saved["per_episode"], strict=True):
+        assert ep["steps"] == rec["length"]
+        assert 0 <= ep["stopped_steps"] <= ep["steps"]
+        agree = ep["agree_stopped"] + ep["agree_moving"]
+        assert agree / ep["steps"] == pytest.approx(rec["rules_agreement"])
+        assert ep["agree_stopped"] <= ep["stopped_steps"]
+        assert ep["return"] == rec["return"]  # asking the teacher leaves the episode as it was
+
+
+def test_an_unknown_teacher_is_named_with_the_choices():
+    with pytest.raises(SystemExit) as e:
+        reward_terms.teacher_of("lookahead-brave")
+    assert "unknown teacher 'lookahead-brave'" in str(e.value) and "conservative" in str(e.value)
