@@ -7,8 +7,8 @@
 
 How safe a teacher is bounds how safe an agent shaped towards it can be. Same seeded episodes
 for every driver; the metrics are the evaluation's (env return, collisions, lane changes,
-speed, the scenario's own success where it has one: ``offline_llmrl.junction.success``), plus
-the time each decision took.
+speed, the scenario's own success where it has one: ``offline_llmrl.junction.success``), the
+share of steps begun standing, and the time each decision took.
 
 The ``-exit`` drivers are probes, not teachers: each is its teacher with one rule added, move
 right wherever that is safe (rules) or projects no worse than tight (look-ahead), and never
@@ -75,20 +75,24 @@ DRIVERS = {
 }
 
 
+STOPPED = 1.0  # [m/s] a step that starts below this starts standing (scripts/reward_terms.py's)
+
+
 def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> dict:
     """Each episode in a fresh env, so that it depends on its seed only (an env reused across
     episodes carries state from one to the next in some of highway-env's scenarios; the IDM
     constants intersection-v0 rewrites on the class are put back by ``make_raw_env``)."""
     returns, speeds, times = [], [], []
-    crashes = lane_changes = 0
+    crashes = lane_changes = stopped = 0
     successes: list[bool] = []  # the scenario's own success, where it has one
     for ep in range(episodes):
         env = make_raw_env(env_id)
         index = env_action_index(env)  # the env's own action indices (intersection: 3)
 
         def act(obs, env=env, index=index):
-            nonlocal lane_changes
+            nonlocal lane_changes, stopped
             scene = Scene.from_env(env)
+            stopped += float(env.unwrapped.vehicle.speed) < STOPPED
             t0 = time.perf_counter()
             action = ranker(scene)[0]
             times.append(time.perf_counter() - t0)
@@ -112,6 +116,7 @@ def drive(ranker, episodes: int, seed: int, env_id: str = "highway-fast-v0") -> 
             **({"success_rate": round(statistics.fmean(successes), 3)} if successes else {}),
             "lane_changes_per_episode": round(lane_changes / episodes, 2),
             "mean_speed": round(statistics.fmean(speeds), 2),
+            "stopped_share": round(stopped / len(times), 3),
             "decision_p50_ms": round(1000 * statistics.median(times), 4)}
 
 
