@@ -6,6 +6,8 @@ description: DQN on the combined reward from the bundled model with the mix adap
   on intersection-v0, against the env DQN; trained and evaluated on highway-env with
   fixed held-out seeds, as the scenarios grid.
 seeds:
+- 0
+- 1
 - 2
 - 3
 - 4
