@@ -1,6 +1,6 @@
 # The combined reward's weights at the intersection, where neither teacher style moved the agent
 # (scenarios grid, conservative: return IQM 0.75, 0.15x the env DQN's; scenario screens,
-# aggressive: 0.95, 0.19x): the agent stands in 0.56-0.61 of its steps, because with c = 3
+# aggressive: 0.75, 0.15x at 3 runs): the agent stands in 0.56-0.61 of its steps, because with c = 3
 # sigmoid(a*v - b*collision + c*llm) pays an agreeing step 0.95-0.98 whatever the speed (v, 0 at
 # 7 m/s and below, 1 from 9) and a disagreeing one 0.50-0.73, so speed moves the reward by 0.03
 # where agreeing moves it by 0.45 (docs/results.md, "Why the intersection's agent waits"). At the
