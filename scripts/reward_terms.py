@@ -31,26 +31,25 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.actions import env_action_index  # noqa: E402
-from offline_llmrl.backends.lookahead import rank as lookahead_rank  # noqa: E402
-from offline_llmrl.backends.rules import rank as rules_rank  # noqa: E402
+from offline_llmrl.backends import backend_class  # noqa: E402
 from offline_llmrl.env import episode_steps, make_raw_env  # noqa: E402
 from offline_llmrl.projection import STYLE_HORIZONS  # noqa: E402
 from offline_llmrl.runs import RunFolder  # noqa: E402
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene  # noqa: E402
 
 STOPPED = 1.0  # [m/s] below this the ego stands
-TEACHERS = {"lookahead": lambda style: (lambda scene: lookahead_rank(scene, STYLE_HORIZONS[style])),
-            "rules": lambda style: (lambda scene: rules_rank(scene, STYLE_HEADWAYS[style]))}
+TEACHER_STYLES = {"lookahead": STYLE_HORIZONS, "rules": STYLE_HEADWAYS}  # each backend's styles
 
 
 def teacher_of(name: str):
-    """``lookahead-<style>`` or ``rules-<style>`` as ``scene -> actions, best first``."""
+    """``lookahead-<style>`` or ``rules-<style>``: that backend's ``order``, ``scene ->
+    actions, best first`` (the backends fall back to the default style; this refuses)."""
     kind, _, style = name.partition("-")
-    styles = STYLE_HORIZONS if kind == "lookahead" else STYLE_HEADWAYS
-    if kind not in TEACHERS or style not in styles:
+    styles = TEACHER_STYLES.get(kind, STYLE_HORIZONS)
+    if kind not in TEACHER_STYLES or style not in styles:
         raise SystemExit(f"reward_terms: unknown teacher {name!r}; use lookahead-<style> or "
                          f"rules-<style>, style one of {', '.join(sorted(styles))}")
-    return TEACHERS[kind](style)
+    return backend_class(kind)(style=style).order
 
 
 def run_terms(run: Path, teacher=None) -> dict:
