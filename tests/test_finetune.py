@@ -335,3 +335,39 @@ def test_judge_examples_keep_the_rare_near_misses_when_the_commoner_verdict_is_c
     assert len(no) == 6 and sum(ex.answer == "Yes" for ex in examples) == 6
     near = [c for c in no if "collision none (ok)" in c]
     assert len(near) == 3 and all("minimum 46 (under)" in c for c in near)
+
+
+def test_a_fine_tune_goes_on_from_a_shipped_adapter(tmp_path):
+    """``--init-adapter``: the LoRA starts from the shipped mix adapter's weights, read back in
+    the Hugging Face row order (q and k un-permuted), so one step at a learning rate too small to
+    move anything exports that adapter again, tensor for tensor; from scratch the same step
+    exports another (PEFT starts every lora_b at zero)."""
+    import json
+
+    import gguf
+    from conftest import cli
+
+    shipped = default_adapter_path("highway-135m-mix.gguf")
+    if shipped is None or not default_model_path().exists():
+        pytest.skip("bundled model or mix adapter not fetched")
+
+    def tensors(path):
+        return {t.name: np.array(t.data, dtype=np.float32) for t in gguf.GGUFReader(str(path)).tensors}
+
+    def tune(name, *more):
+        out = tmp_path / name
+        assert cli("finetune", "--teacher", "lookahead", "--styles", "lookahead-default",
+                   "--envs", "highway-fast-v0,intersection-v0", "--states", "8", "--holdout",
+                   "0.25", "--max-steps", "1", "--batch", "2", "--lr", "1e-12", "--verify", "0",
+                   "--eval-states", "0", "--out", out, "--report", tmp_path / f"{name}.json",
+                   *more) == 0
+        return tensors(out.with_suffix(".gguf")), json.loads((tmp_path / f"{name}.json").read_text())
+
+    want = tensors(shipped)
+    got, report = tune("again", "--init-adapter", "highway-135m-mix.gguf")
+    assert report["init_adapter"] == "highway-135m-mix.gguf"
+    assert got.keys() == want.keys() and len(want) == 420
+    assert max(float(np.abs(got[k] - want[k]).max()) for k in want) < 1e-3
+    fresh, report = tune("fresh")
+    assert "init_adapter" not in report
+    assert all(float(np.abs(v).max()) < 1e-6 for k, v in fresh.items() if k.endswith(".lora_b"))

@@ -286,3 +286,37 @@ def test_a_mixed_fine_tune_reports_each_envs_agreement_and_skips_the_base_when_t
     assert "student-lookahead-default agreement" in out and "(base" not in out
     for env in by_env:
         assert env in out
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--init-adapter", "no-such-adapter.gguf"],
+     "--init-adapter: no-such-adapter.gguf not found; pass a LoRA GGUF file or the file name"),
+    (["--init-adapter", "highway-135m-mix.gguf", "--rank", "4"],
+     "--init-adapter: highway-135m-mix.gguf is LoRA rank 8; pass --rank 8"),
+    (["--init-adapter", "highway-135m-mix.gguf", "--alpha", "8"],
+     "--init-adapter: highway-135m-mix.gguf was trained with LoRA alpha 16; pass --alpha 16"),
+])
+def test_an_adapter_to_go_on_from_is_checked_before_any_work(args, words, tmp_path, capsys):
+    """The shipped mix adapter is rank 8, alpha 16: another rank or alpha, or a file that is not
+    there, is one line and exit 2 before a state is sampled, and nothing is written."""
+    from conftest import cli
+
+    from offline_llmrl.models import default_adapter_path
+
+    if default_adapter_path("highway-135m-mix.gguf") is None:
+        pytest.skip("no shipped mix adapter in this installation")
+    assert cli("finetune", "--teacher", "lookahead", "--styles", "lookahead-default", *args,
+               "--work-dir", tmp_path / "work", "--out", tmp_path / "adapter",
+               "--report", tmp_path / "r.json") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {words}") and "\n" not in err, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_adapter_is_not_a_start_for_the_judge(tmp_path, capsys):
+    from conftest import cli
+
+    assert cli("finetune", "--task", "judge", "--init-adapter", "highway-135m-mix.gguf",
+               "--out", tmp_path / "adapter") == 2
+    assert "only --task decide goes on from an adapter" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())

@@ -68,6 +68,10 @@ def finetune(
                                   "checkpoint (a folder of a run with other settings is refused)"),
     save_every: int = typer.Option(10, help="with --work-dir: save a checkpoint every this many "
                                             "steps"),
+    init_adapter: str = typer.Option(None, "--init-adapter",
+                                     help="decide: start the LoRA from this GGUF adapter (a file, "
+                                     "or a shipped adapter's file name) instead of from scratch, "
+                                     "at its rank and alpha"),
     as_json: bool = typer.Option(False, "--json"),
 ):
     """LoRA-tune the local model on a teacher's answers; export a llama.cpp adapter."""
@@ -110,6 +114,9 @@ def finetune(
                                 f"raise --states")
     base = model or default_model_path()
     check_gguf(base)
+    start = None
+    if init_adapter is not None:
+        start = _init_adapter(init_adapter, task, rank, alpha)
     settings = TrainSettings(rank=rank, alpha=alpha, lr=lr, batch=batch, epochs=epochs,
                              max_steps=max_steps, seed=seed, threads=threads)
     from offline_llmrl.finetune.pipeline import finetune_judge
@@ -128,7 +135,7 @@ def finetune(
                   eval_states=eval_states, report_path=report, log=typer.echo,
                   teacher=teacher, teacher_prompt=teacher_prompt, teacher_options=options,
                   hf_out=hf_out, cap=cap, envs=mix, work=work_dir, save_every=save_every,
-                  eval_base=eval_base)
+                  eval_base=eval_base, init_adapter=start)
     if as_json:
         typer.echo(json.dumps(res))
         return
@@ -148,3 +155,29 @@ def finetune(
                                            for v, s in r["styles"].items()))
     if "style_split" in res.get("eval", {}):
         typer.echo(f"style split            {res['eval']['style_split']}")
+
+
+def _init_adapter(name: str, task: str, rank: int, alpha: float) -> Path:
+    """``--init-adapter``, checked before anything is sampled or written: a LoRA GGUF (a path,
+    or a shipped adapter's file name) of the rank and alpha this run trains."""
+    from offline_llmrl.finetune.data import FinetuneError
+    from offline_llmrl.finetune.export import adapter_settings
+    from offline_llmrl.models import default_adapter_path
+
+    if task != "decide":
+        raise typer.BadParameter("only --task decide goes on from an adapter",
+                                 param_hint="--init-adapter")
+    path = Path(name)
+    if not path.exists() and path.name == name:
+        path = default_adapter_path(name) or path
+    if not path.is_file():
+        raise FinetuneError(f"--init-adapter: {name} not found; pass a LoRA GGUF file or the "
+                            f"file name of a shipped adapter (models/adapters/)")
+    saved_rank, saved_alpha = adapter_settings(path)
+    if saved_rank != rank:
+        raise FinetuneError(f"--init-adapter: {path.name} is LoRA rank {saved_rank}; "
+                            f"pass --rank {saved_rank}")
+    if saved_alpha is not None and abs(saved_alpha - alpha) > 1e-6:
+        raise FinetuneError(f"--init-adapter: {path.name} was trained with LoRA alpha "
+                            f"{saved_alpha:g}; pass --alpha {saved_alpha:g}")
+    return path

@@ -21,6 +21,83 @@ def _permute(w: np.ndarray, n_head: int) -> np.ndarray:
     return w.reshape(n_head, 2, w.shape[0] // n_head // 2, *w.shape[1:]).swapaxes(1, 2).reshape(w.shape)
 
 
+def _unpermute(w: np.ndarray, n_head: int) -> np.ndarray:
+    """``_permute`` undone: the Hugging Face row order of a q or k projection."""
+    return w.reshape(n_head, w.shape[0] // n_head // 2, 2, *w.shape[1:]).swapaxes(1, 2).reshape(w.shape)
+
+
+def _head_counts(reader: Any) -> tuple[int, int]:
+    fields = reader.fields
+
+    def _int(key: str) -> int:
+        f = fields[key]
+        return int(f.parts[f.data[0]][0])
+
+    return _int("llama.attention.head_count"), _int("llama.attention.head_count_kv")
+
+
+def adapter_settings(adapter_gguf: Path) -> tuple[int, float | None]:
+    """A GGUF LoRA adapter's rank and alpha (None where it names none), read from its header:
+    what ``import_adapter`` needs the model's LoRA to match."""
+    import gguf
+
+    try:
+        reader = gguf.GGUFReader(str(adapter_gguf))
+    except (OSError, ValueError) as exc:
+        raise FinetuneError(f"{adapter_gguf}: not a readable GGUF adapter ({exc})") from None
+    lora_a = next((t for t in reader.tensors if t.name.endswith(".lora_a")), None)
+    if lora_a is None:
+        raise FinetuneError(f"{adapter_gguf.name} holds no LoRA tensors; pass a LoRA GGUF adapter")
+    field = reader.fields.get(gguf.Keys.Adapter.LORA_ALPHA)
+    alpha = float(field.parts[field.data[0]][0]) if field is not None else None
+    return int(np.array(lora_a.data).shape[0]), alpha
+
+
+def import_adapter(peft_model: Any, adapter_gguf: Path, base_gguf: Path, alpha: float) -> int:
+    """Load a GGUF LoRA adapter (as ``export_adapter`` writes it) into ``peft_model``'s LoRA
+    layers, so training goes on from it; returns the layers loaded. Refused, in one line, where
+    the adapter's alpha, rank or projections differ from the model's."""
+    import gguf
+    import torch
+
+    _, saved_alpha = adapter_settings(adapter_gguf)
+    if saved_alpha is not None and abs(saved_alpha - alpha) > 1e-6:
+        raise FinetuneError(f"{adapter_gguf.name} was trained with LoRA alpha {saved_alpha:g}, "
+                            f"not {alpha:g}; pass --alpha {saved_alpha:g}")
+    reader = gguf.GGUFReader(str(adapter_gguf))
+    n_head, n_head_kv = _head_counts(gguf.GGUFReader(str(base_gguf)))
+    # the reader's array is the GGUF's (reversed) shape in numpy order: rows, columns
+    saved = {t.name: np.array(t.data, dtype=np.float32) for t in reader.tensors}
+    loaded = 0
+    for name, module in peft_model.named_modules():
+        if not hasattr(module, "lora_A") or "default" not in getattr(module, "lora_A", {}):
+            continue
+        parts = name.split(".")
+        proj = parts[-1]
+        base = f"blk.{int(parts[parts.index('layers') + 1])}.{GGUF_NAMES[proj]}.weight"
+        try:
+            a, b = saved.pop(base + ".lora_a"), saved.pop(base + ".lora_b")
+        except KeyError:
+            raise FinetuneError(f"{adapter_gguf.name} has no LoRA for {base}; it was not "
+                                f"trained on this model's projections") from None
+        if proj == "q_proj":
+            b = _unpermute(b, n_head)
+        elif proj == "k_proj":
+            b = _unpermute(b, n_head_kv)
+        wa, wb = module.lora_A["default"].weight, module.lora_B["default"].weight
+        if a.shape != tuple(wa.shape) or b.shape != tuple(wb.shape):
+            raise FinetuneError(f"{adapter_gguf.name}: {base} is rank {a.shape[0]}, the model's "
+                                f"LoRA rank {wa.shape[0]}; pass --rank {a.shape[0]}")
+        with torch.no_grad():
+            wa.copy_(torch.from_numpy(a))
+            wb.copy_(torch.from_numpy(b))
+        loaded += 1
+    if saved:
+        raise FinetuneError(f"{adapter_gguf.name} has LoRA tensors this model has no layer for "
+                            f"({sorted(saved)[0]})")
+    return loaded
+
+
 def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
                    dtype: str = "f16") -> Path:
     """Write the LoRA as a GGUF adapter that ``llama_cpp.Llama(lora_path=...)`` applies."""
@@ -28,14 +105,7 @@ def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
 
     reader = gguf.GGUFReader(str(base_gguf))
     base_names = {t.name for t in reader.tensors}
-    field_ = reader.fields
-
-    def _int(key: str) -> int:
-        f = field_[key]
-        return int(f.parts[f.data[0]][0])
-
-    n_head = _int("llama.attention.head_count")
-    n_head_kv = _int("llama.attention.head_count_kv")
+    n_head, n_head_kv = _head_counts(reader)
     np_dtype = np.float16 if dtype == "f16" else np.float32
     tensors: list[tuple[str, np.ndarray]] = []
     for name, module in peft_model.named_modules():

@@ -6,6 +6,7 @@ import math
 import os
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -117,12 +118,16 @@ def save_checkpoint(folder: Path, state: dict[str, Any]) -> None:
 
 def train_lora(model: Any, tok: Any, examples: list[Example], s: TrainSettings,
                progress: bool = True, checkpoint: Path | None = None,
-               save_every: int = 10) -> tuple[Any, TrainResult]:
+               save_every: int = 10,
+               start: Callable[[Any], Any] | None = None) -> tuple[Any, TrainResult]:
     """LoRA on every attention and MLP projection; loss on the answer tokens only.
 
     ``checkpoint``: a folder where the LoRA weights, the optimizer and the schedule are saved
     every ``save_every`` steps and at the end; a run given a folder that holds a state of the
-    same run goes on from its step, and ends with the weights an unbroken run ends with."""
+    same run goes on from its step, and ends with the weights an unbroken run ends with.
+    ``start``: called with the fresh PEFT model to set its LoRA weights before training (an
+    earlier adapter to go on from, ``export.import_adapter``); a checkpoint's state replaces
+    them."""
     import torch
     from peft import LoraConfig, get_peft_model, get_peft_model_state_dict, set_peft_model_state_dict
     from tqdm import tqdm
@@ -132,6 +137,8 @@ def train_lora(model: Any, tok: Any, examples: list[Example], s: TrainSettings,
     config = LoraConfig(r=s.rank, lora_alpha=s.alpha, lora_dropout=0.0, bias="none",
                         target_modules=list(TARGET_MODULES), task_type="CAUSAL_LM")
     model = get_peft_model(model, config)
+    if start is not None:
+        start(model)
     model.train()
     encoded = [encode(tok, ex) for ex in examples]
     rng = random.Random(s.seed)

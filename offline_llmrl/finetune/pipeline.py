@@ -22,7 +22,7 @@ from offline_llmrl.finetune.data import (
     teacher_style,
     variant_for,
 )
-from offline_llmrl.finetune.export import export_adapter, export_hf
+from offline_llmrl.finetune.export import export_adapter, export_hf, import_adapter
 from offline_llmrl.finetune.lora import TrainSettings, load_hf, train_lora
 from offline_llmrl.scene import Scene
 
@@ -31,12 +31,20 @@ WORK_FILE = "run.json"  # a work folder's settings, states and examples
 
 def _train_and_export(examples: list[Any], model: Path, gguf_out: Path, settings: TrainSettings,
                       progress: bool, log: Any, work: Path | None = None,
-                      save_every: int = 10) -> tuple[Any, Any, Any]:
+                      save_every: int = 10,
+                      init_adapter: Path | None = None) -> tuple[Any, Any, Any]:
     """LoRA on ``examples`` over the HF copy of ``model``, exported to ``gguf_out``; with
-    ``work``, checkpointed there and resumed from there."""
+    ``work``, checkpointed there and resumed from there; with ``init_adapter``, the LoRA starts
+    from that adapter's weights instead of PEFT's initialisation."""
     hf_model, tok = load_hf(model)
+
+    def start(peft_model: Any) -> None:
+        n = import_adapter(peft_model, Path(init_adapter), model, settings.alpha)
+        log(f"LoRA starts from {Path(init_adapter).name} ({n} layers)")
+
     peft_model, result = train_lora(hf_model, tok, examples, settings, progress,
-                                    checkpoint=work, save_every=save_every)
+                                    checkpoint=work, save_every=save_every,
+                                    start=start if init_adapter else None)
     if result.resumed_from:
         log(f"resumed at step {result.resumed_from} of {result.steps} from {work}")
     log(f"trained {result.steps} steps in {result.seconds:.0f} s "
@@ -108,7 +116,8 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
              teacher_options: dict[str, Any] | None = None,
              hf_out: Path | None = None, cap: int | None = None,
              envs: list[str] | None = None, work: Path | None = None,
-             save_every: int = 10, eval_base: bool = True) -> dict[str, Any]:
+             save_every: int = 10, eval_base: bool = True,
+             init_adapter: Path | None = None) -> dict[str, Any]:
     """Sample, render, label by ``teacher``, train, export to ``out`` (``.gguf`` added) and
     measure against the same teacher; returns a report. ``cap``: at most this many examples
     per style and target. ``envs``: states from a mix of these envs (``collect_mixed_states``),
@@ -116,7 +125,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
     highway alone, as before. ``work``: a folder that keeps the states, the labelled examples
     and a LoRA checkpoint every ``save_every`` steps; the same call again goes on from there
     (a folder of a run with other settings is refused). ``eval_base``: probe the base model on
-    the same held-out states too (``eval_base`` in the report), which doubles the probe."""
+    the same held-out states too (``eval_base`` in the report), which doubles the probe.
+    ``init_adapter``: a GGUF adapter of the same rank and alpha the LoRA starts from (an
+    adapter taught again on a moved teacher, without a whole epoch from scratch)."""
     from offline_llmrl.backends.llama import LlamaBackend
 
     settings = settings or TrainSettings(seed=seed)
@@ -128,6 +139,9 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
            "teacher": teacher, "teacher_prompt": teacher_prompt,
            "teacher_options": teacher_options or {}, "cap": cap,
            "model": {"name": Path(model).name, "bytes": Path(model).stat().st_size},
+           **({"init_adapter": {"name": Path(init_adapter).name,
+                                "bytes": Path(init_adapter).stat().st_size}}
+              if init_adapter else {}),
            "settings": {k: v for k, v in asdict(settings).items() if k not in ("threads", "bf16")}}
     saved = load_work(work, key) if work else None
     t0 = time.perf_counter()
@@ -153,7 +167,7 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
             save_work(work, key, train_tagged, held_tagged, examples)
     targets = Counter((ex.variant, ex.action) for ex in examples)
     peft_model, tok, result = _train_and_export(examples, model, gguf_out, settings, progress, log,
-                                                work, save_every)
+                                                work, save_every, init_adapter)
     report: dict[str, Any] = {
         "teacher": {v: t.model_id for v, t in teachers.items()},
         "styles": {v: teacher_style(v) for v in variants},
@@ -162,6 +176,7 @@ def finetune(styles: list[str], states: int, out: Path, model: Path, seed: int =
                          "held_out_states": sum(t == e for t, _ in held_tagged)} for e in envs}}
            if envs else {}),
         "cap": cap,
+        **({"init_adapter": Path(init_adapter).name} if init_adapter else {}),
         "examples": len(examples), "targets": {f"{v}:{a}": c for (v, a), c in sorted(targets.items())},
         "settings": asdict(settings), "train": {k: v for k, v in asdict(result).items()
                                                  if k != "losses"},
