@@ -270,22 +270,26 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         assert style != "conservative" and cfg["llm"]["prompt"] == prompt, c.name
         assert cfg == {**twin, "llm": {**twin["llm"], "prompt": prompt}}
         assert screens.reference_of(c.name).name == base.replace("-llm", "-env")
-    # the intersection at the paper's weights: the scenarios grid's cells but for c (and the
-    # prompt's style)
-    weights = X.load_grid("intersection-weights")
-    X.validate(weights)
-    assert (weights.seeds, weights.episodes, weights.eval_seed) == (scen.seeds, 50, 10_000)
-    for c in weights.cells:
-        cfg = X.train_config(c, 0).to_dict()
-        if c.name == "intersection-env":
-            assert cfg == pairs["intersection-env"]
-            continue
-        twin = pairs["intersection-llm"]
-        style = "aggressive" if "aggressive" in c.name else "conservative"
-        assert cfg["reward"]["weights"] == {"c": 1.0}, c.name
-        assert cfg == {**twin, "reward": {**twin["reward"], "weights": {"c": 1.0}},
-                       "llm": {**twin["llm"], "prompt": f"student-lookahead-{style}"}}, c.name
-        assert weights.reference_of(c.name).name == "intersection-env"
+    # the intersection and the two-way road at the paper's weights: the scenarios grid's cells
+    # but for c (and the prompt's style)
+    for scenario, default_style in (("intersection", "conservative"), ("two-way", None)):
+        weights = X.load_grid(f"{scenario}-weights")
+        X.validate(weights)
+        assert (weights.seeds, weights.episodes, weights.eval_seed) == (scen.seeds, 50, 10_000)
+        assert {c.name for c in weights.cells} > {f"{scenario}-env"}
+        for c in weights.cells:
+            cfg = X.train_config(c, 0).to_dict()
+            if c.name == f"{scenario}-env":
+                assert cfg == pairs[c.name]
+                continue
+            twin = pairs[f"{scenario}-llm"]
+            style = next((s for s in ("aggressive", "default") if f"-{s}-" in c.name),
+                         default_style)
+            assert style is not None, c.name
+            assert cfg["reward"]["weights"] == {"c": 1.0}, c.name
+            assert cfg == {**twin, "reward": {**twin["reward"], "weights": {"c": 1.0}},
+                           "llm": {**twin["llm"], "prompt": f"student-lookahead-{style}"}}, c.name
+            assert weights.reference_of(c.name).name == f"{scenario}-env"
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")
