@@ -814,3 +814,22 @@ def test_hyperparams_under_defaults_reach_every_cell():
                                  "hyperparams": {"learning_starts": 32}}]}, "hp.yml")
     assert g.cells[0].config["hyperparams"] == {"learning_starts": 16, "batch_size": 4}
     assert g.cells[1].config["hyperparams"] == {"learning_starts": 32, "batch_size": 4}
+
+
+def test_results_csv_gives_the_weights_a_run_trained_with():
+    """A combined cell that names no weights trained at the shipped c = 3 (its summary records
+    it), and one at c = 1 at 1: results.csv says so, not the class's own 1.0 for both. A run
+    from before the shipped defaults (no record in its summary) trained at the paper's 1."""
+    from offline_llmrl.experiments.report import collect_rows
+
+    root = Path(__file__).resolve().parents[1] / "results" / "reported"
+    rows = {}
+    for grid, cell in (("scenarios", "merge-llm"), ("safety-screens", "dqn-llm"),
+                       ("intersection-weights", "intersection-llm-aggressive-c1")):
+        out = root / grid
+        if not (out / "grid.yml").is_file():
+            pytest.skip(f"{out} is not in this checkout")
+        rows[cell] = next(r for r in collect_rows(X.load_experiment(out), out) if r["cell"] == cell)
+    assert [rows["merge-llm"][f"weight_{k}"] for k in "abc"] == [1.0, 1.0, 3.0]
+    assert rows["intersection-llm-aggressive-c1"]["weight_c"] == 1.0
+    assert [rows["dqn-llm"][f"weight_{k}"] for k in "abc"] == [1.0, 1.0, 1.0]

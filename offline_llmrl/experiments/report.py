@@ -13,6 +13,7 @@ import html
 import math
 import os
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
@@ -33,6 +34,7 @@ from offline_llmrl.experiments.grid import (
     run_dir,
     train_config,
 )
+from offline_llmrl.rewards.step import CombinedWeights
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.video import record_episode
 
@@ -72,14 +74,18 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
                    else TrainConfig.from_dict(c.config, where=f"cell {c.name}"))
             summary, ev = folder.summary() or {}, folder.evaluation() or {}
             combined = cfg.reward.name == "combined"
-            weights = cfg.reward.weights
+            # what the run trained with: its summary records the shipped defaults
+            # (configs/rewards.yml) under its own; a run without that record predates the shipped
+            # defaults and trained at its own weights over the class's (the paper's a = b = c = 1)
+            weights = ((summary.get("reward_weights")
+                        or {**asdict(CombinedWeights()), **cfg.reward.weights}) if combined else {})
             episodes, first = ev.get("episodes"), ev.get("eval_seed")
             row: dict[str, Any] = {
                 "grid": grid.name, "cell": c.name, "label": c.label, "env_id": cfg.env_id,
                 "sim": cfg.sim, "eval_sim": cfg.eval_sim, "seed": seed,
                 "algo": cfg.algo, "reward": cfg.reward.name, "backend": cfg.llm.backend,
                 "prompt": cfg.llm.prompt,
-                **{f"weight_{k}": (float(weights.get(k, 1.0)) if combined else None) for k in "abc"},
+                **{f"weight_{k}": (float(weights[k]) if combined else None) for k in "abc"},
                 "timesteps": cfg.timesteps, "train_timesteps": summary.get("timesteps"),
                 "train_episodes": summary.get("episodes"), "eval_episodes": ev.get("episodes"),
                 "eval_seed": first,
