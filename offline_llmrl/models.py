@@ -243,6 +243,16 @@ def default_adapter_path(file: str = ADAPTER_FILE) -> Path | None:
     return path if path.exists() else None
 
 
+def adapter_by_name(adapter: str | Path) -> Path:
+    """``adapter`` as a path, or, where no such file is there and it is a bare file name, the
+    shipped adapter of that name (``--adapter highway-135m-mix.gguf`` from anywhere); the path
+    as given where neither exists (the caller says what is missing)."""
+    path = Path(adapter)
+    if not path.exists() and path.name == str(adapter):
+        return default_adapter_path(path.name) or path
+    return path
+
+
 def adapter_file_for(prompt: str | None) -> str:
     """The shipped decision adapter that learned ``prompt``: the rules-taught one for the
     ``student-<style>`` prompts, the look-ahead-taught default for ``student-lookahead-<style>``

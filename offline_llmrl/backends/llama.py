@@ -21,6 +21,7 @@ from offline_llmrl.decision import Decision, DecisionRequest, answer_grammar, pa
 from offline_llmrl.merge import find_merged
 from offline_llmrl.models import (
     ModelError,
+    adapter_by_name,
     check_gguf,
     default_adapter_path,
     default_model_path,
@@ -212,9 +213,7 @@ def _resolve_adapter(adapter: str | Path | None, model: Path) -> Path | None:
         if shipped is not None and model.resolve() == default_model_path().resolve():
             return shipped
         return None
-    path = Path(adapter)
-    if not path.exists() and path.name == str(adapter):
-        path = default_adapter_path(path.name) or path  # a shipped adapter, named by its file
+    path = adapter_by_name(adapter)  # a shipped adapter may be named by its file
     if not path.exists():
         raise ModelError(f"adapter file {path} not found; pass --adapter none, a LoRA GGUF "
                          "or the file name of a shipped adapter (models/adapters/)")

@@ -161,23 +161,15 @@ def _init_adapter(name: str, task: str, rank: int, alpha: float) -> Path:
     """``--init-adapter``, checked before anything is sampled or written: a LoRA GGUF (a path,
     or a shipped adapter's file name) of the rank and alpha this run trains."""
     from offline_llmrl.finetune.data import FinetuneError
-    from offline_llmrl.finetune.export import adapter_settings
-    from offline_llmrl.models import default_adapter_path
+    from offline_llmrl.finetune.export import check_adapter
+    from offline_llmrl.models import adapter_by_name
 
     if task != "decide":
         raise typer.BadParameter("only --task decide goes on from an adapter",
                                  param_hint="--init-adapter")
-    path = Path(name)
-    if not path.exists() and path.name == name:
-        path = default_adapter_path(name) or path
+    path = adapter_by_name(name)
     if not path.is_file():
         raise FinetuneError(f"--init-adapter: {name} not found; pass a LoRA GGUF file or the "
                             f"file name of a shipped adapter (models/adapters/)")
-    saved_rank, saved_alpha = adapter_settings(path)
-    if saved_rank != rank:
-        raise FinetuneError(f"--init-adapter: {path.name} is LoRA rank {saved_rank}; "
-                            f"pass --rank {saved_rank}")
-    if saved_alpha is not None and abs(saved_alpha - alpha) > 1e-6:
-        raise FinetuneError(f"--init-adapter: {path.name} was trained with LoRA alpha "
-                            f"{saved_alpha:g}; pass --alpha {saved_alpha:g}")
+    check_adapter(path, rank, alpha)
     return path

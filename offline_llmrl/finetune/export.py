@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +37,20 @@ def _head_counts(reader: Any) -> tuple[int, int]:
     return _int("llama.attention.head_count"), _int("llama.attention.head_count_kv")
 
 
-def adapter_settings(adapter_gguf: Path) -> tuple[int, float | None]:
-    """A GGUF LoRA adapter's rank and alpha (None where it names none), read from its header:
-    what ``import_adapter`` needs the model's LoRA to match."""
+def _lora_layers(peft_model: Any) -> Iterator[tuple[str, str, Any]]:
+    """``(projection, llama.cpp tensor name, module)`` of every LoRA layer of ``peft_model``."""
+    for name, module in peft_model.named_modules():
+        if not hasattr(module, "lora_A") or "default" not in getattr(module, "lora_A", {}):
+            continue
+        parts = name.split(".")
+        proj = parts[-1]
+        yield proj, f"blk.{int(parts[parts.index('layers') + 1])}.{GGUF_NAMES[proj]}.weight", module
+
+
+def check_adapter(adapter_gguf: Path, rank: int, alpha: float) -> Any:
+    """The GGUF reader of a LoRA adapter whose rank and alpha (from its header) are ``rank``
+    and ``alpha``; else one line naming the option that matches it. An adapter that names no
+    alpha is taken at ``alpha``."""
     import gguf
 
     try:
@@ -48,33 +60,33 @@ def adapter_settings(adapter_gguf: Path) -> tuple[int, float | None]:
     lora_a = next((t for t in reader.tensors if t.name.endswith(".lora_a")), None)
     if lora_a is None:
         raise FinetuneError(f"{adapter_gguf.name} holds no LoRA tensors; pass a LoRA GGUF adapter")
+    saved_rank = int(np.array(lora_a.data).shape[0])
+    if saved_rank != rank:
+        raise FinetuneError(f"--init-adapter: {adapter_gguf.name} is LoRA rank {saved_rank}; "
+                            f"pass --rank {saved_rank}")
     field = reader.fields.get(gguf.Keys.Adapter.LORA_ALPHA)
-    alpha = float(field.parts[field.data[0]][0]) if field is not None else None
-    return int(np.array(lora_a.data).shape[0]), alpha
+    if field is not None:
+        saved_alpha = float(field.parts[field.data[0]][0])
+        if abs(saved_alpha - alpha) > 1e-6:
+            raise FinetuneError(f"--init-adapter: {adapter_gguf.name} was trained with LoRA "
+                                f"alpha {saved_alpha:g}; pass --alpha {saved_alpha:g}")
+    return reader
 
 
-def import_adapter(peft_model: Any, adapter_gguf: Path, base_gguf: Path, alpha: float) -> int:
+def import_adapter(peft_model: Any, adapter_gguf: Path, base_gguf: Path, rank: int,
+                   alpha: float) -> int:
     """Load a GGUF LoRA adapter (as ``export_adapter`` writes it) into ``peft_model``'s LoRA
     layers, so training goes on from it; returns the layers loaded. Refused, in one line, where
-    the adapter's alpha, rank or projections differ from the model's."""
+    the adapter's rank, alpha or projections differ from the model's."""
     import gguf
     import torch
 
-    _, saved_alpha = adapter_settings(adapter_gguf)
-    if saved_alpha is not None and abs(saved_alpha - alpha) > 1e-6:
-        raise FinetuneError(f"{adapter_gguf.name} was trained with LoRA alpha {saved_alpha:g}, "
-                            f"not {alpha:g}; pass --alpha {saved_alpha:g}")
-    reader = gguf.GGUFReader(str(adapter_gguf))
+    reader = check_adapter(adapter_gguf, rank, alpha)
     n_head, n_head_kv = _head_counts(gguf.GGUFReader(str(base_gguf)))
     # the reader's array is the GGUF's (reversed) shape in numpy order: rows, columns
     saved = {t.name: np.array(t.data, dtype=np.float32) for t in reader.tensors}
     loaded = 0
-    for name, module in peft_model.named_modules():
-        if not hasattr(module, "lora_A") or "default" not in getattr(module, "lora_A", {}):
-            continue
-        parts = name.split(".")
-        proj = parts[-1]
-        base = f"blk.{int(parts[parts.index('layers') + 1])}.{GGUF_NAMES[proj]}.weight"
+    for proj, base, module in _lora_layers(peft_model):
         try:
             a, b = saved.pop(base + ".lora_a"), saved.pop(base + ".lora_b")
         except KeyError:
@@ -86,8 +98,9 @@ def import_adapter(peft_model: Any, adapter_gguf: Path, base_gguf: Path, alpha: 
             b = _unpermute(b, n_head_kv)
         wa, wb = module.lora_A["default"].weight, module.lora_B["default"].weight
         if a.shape != tuple(wa.shape) or b.shape != tuple(wb.shape):
-            raise FinetuneError(f"{adapter_gguf.name}: {base} is rank {a.shape[0]}, the model's "
-                                f"LoRA rank {wa.shape[0]}; pass --rank {a.shape[0]}")
+            raise FinetuneError(f"{adapter_gguf.name}: {base} is shaped {a.shape} / {b.shape}, "
+                                f"the model's LoRA {tuple(wa.shape)} / {tuple(wb.shape)}; it was "
+                                f"trained on another base model")
         with torch.no_grad():
             wa.copy_(torch.from_numpy(a))
             wb.copy_(torch.from_numpy(b))
@@ -108,19 +121,13 @@ def export_adapter(peft_model: Any, base_gguf: Path, out: Path, alpha: float,
     n_head, n_head_kv = _head_counts(reader)
     np_dtype = np.float16 if dtype == "f16" else np.float32
     tensors: list[tuple[str, np.ndarray]] = []
-    for name, module in peft_model.named_modules():
-        if not hasattr(module, "lora_A") or "default" not in getattr(module, "lora_A", {}):
-            continue
-        parts = name.split(".")
-        proj = parts[-1]
-        layer = int(parts[parts.index("layers") + 1])
+    for proj, base, module in _lora_layers(peft_model):
         a = module.lora_A["default"].weight.detach().float().numpy()
         b = module.lora_B["default"].weight.detach().float().numpy()
         if proj == "q_proj":
             b = _permute(b, n_head)
         elif proj == "k_proj":
             b = _permute(b, n_head_kv)
-        base = f"blk.{layer}.{GGUF_NAMES[proj]}.weight"
         if base not in base_names:
             raise FinetuneError(f"{base} is not a tensor of {base_gguf.name}")
         tensors += [(base + ".lora_a", a.astype(np_dtype)), (base + ".lora_b", b.astype(np_dtype))]

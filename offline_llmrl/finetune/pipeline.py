@@ -39,7 +39,7 @@ def _train_and_export(examples: list[Any], model: Path, gguf_out: Path, settings
     hf_model, tok = load_hf(model)
 
     def start(peft_model: Any) -> None:
-        n = import_adapter(peft_model, Path(init_adapter), model, settings.alpha)
+        n = import_adapter(peft_model, Path(init_adapter), model, settings.rank, settings.alpha)
         log(f"LoRA starts from {Path(init_adapter).name} ({n} layers)")
 
     peft_model, result = train_lora(hf_model, tok, examples, settings, progress,
