@@ -10,3 +10,11 @@ combined:
   a: 1.0
   b: 1.0
   c: 3.0
+
+# env-llm: the env's own reward, less c for each step the agent overrides the LLM's answer. It is
+# never more than the env reward, so it does not pay an episode for lasting, as every step of the
+# combined reward (a sigmoid, > 0) does: where the env's goal ends the episode (intersection-v0's
+# arrival) the combined reward pays the agent for putting it off. c = 0.5: a step off the answer
+# costs half what the intersection pays a step at top speed, a tenth of its crash penalty.
+env-llm:
+  c: 0.5

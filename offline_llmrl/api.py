@@ -86,7 +86,8 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
         backend: who decides each step (``rules``, ``lookahead``, ``llama``, ``openai``,
             ``transformers``; ``none`` with ``reward="env"``), or judges the episode
             (``reward="proxy"``).
-        reward: ``combined``, ``absolute``, ``next-best``, ``env`` (paid per step) or ``proxy``
+        reward: ``combined``, ``absolute``, ``next-best``, ``env-llm``, ``env`` (paid per step) or
+            ``proxy``
             (an episode verdict).
         prompt: a prompt variant's name or folder; ``None`` gives ``train``'s default
             (``student-lookahead-conservative`` for the bundled llama model with its adapter, else

@@ -53,7 +53,7 @@ class RunError(OfflineLLMRLError):
 class RewardConfig:
     """What the agent is paid (``rewards.REWARDS``) and that reward's own settings."""
 
-    name: str = "combined"  # env | absolute | next-best | combined | proxy
+    name: str = "combined"  # env | absolute | next-best | combined | env-llm | proxy
     weights: dict[str, float] = field(default_factory=dict)  # combined: a, b, c, v_min, v_max
     objective: str = "conservative"  # proxy: prompts/proxy/<objective>/ or a folder
     proxy_weights: dict[str, float] = field(default_factory=dict)  # proxy: env, proxy
@@ -246,6 +246,10 @@ class TrainConfig:
             if bad:
                 k = next(iter(bad))
                 raise RunError(f"{section}: {k} must be a finite number, got {bad[k]!r}")
+        if self.reward.name == "env-llm" and set(self.reward.weights) - {"c"}:
+            k = sorted(set(self.reward.weights) - {"c"})[0]
+            raise RunError(f"--{k} weighs the combined reward; env-llm takes --c only "
+                           "(the cost of a step off the LLM's answer)")
         spec = self.reward.spec
         if spec.needs_llm and self.llm.backend == NONE:
             raise RunError(f"--reward {spec.name} needs an LLM: pass --backend rules, llama or openai")

@@ -33,7 +33,7 @@ from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
 from offline_llmrl.rewards.shaping import LLMRewardWrapper
-from offline_llmrl.rewards.step import default_weights
+from offline_llmrl.rewards.step import WEIGHTED, default_weights
 from offline_llmrl.runs import ALGOS, RunFolder, load_algo
 
 CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
@@ -416,8 +416,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         "sim": cfg.sim,  # what trained
         "eval_sim": cfg.eval_sim,  # what evaluates
     }
-    if cfg.reward.name == "combined":  # the shipped defaults (configs/rewards.yml) under its own
-        summary["reward_weights"] = default_weights(cfg.reward.weights)
+    if cfg.reward.name in WEIGHTED:  # the shipped defaults (configs/rewards.yml) under its own
+        summary["reward_weights"] = default_weights(cfg.reward.weights, cfg.reward.name)
     summary.update(run.episodes_summary())
     if labeller is not None:
         summary["reward_student"] = {**labeller.summary(), "warmup_total_s": round(warm_s, 2),

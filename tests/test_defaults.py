@@ -24,6 +24,11 @@ def test_the_shipped_weights_are_the_files():
     assert default_weights()["c"] == 3.0  # the safety screens' setting, not the paper's 1
 
 
+def test_env_llm_takes_its_own_shipped_cost():
+    table = yaml.safe_load((data_dir("configs") / "rewards.yml").read_text())["env-llm"]
+    assert default_weights(None, "env-llm") == {"c": float(table["c"])} == {"c": 0.5}
+
+
 def _rewards(cfg: TrainConfig, actions=(3, 1, 0, 4, 1, 2)):
     """(shaped reward, speed, crashed, the decision's best) per step of a rules-backend env."""
     env = build_env(cfg, build_backend(cfg))
@@ -67,6 +72,35 @@ def test_a_runs_summary_records_the_weights_it_trained_with(tmp_path):
     # config.yml keeps what was asked, so a resumed run asks the same
     assert yaml.safe_load((tmp_path / "run" / "config.yml").read_text())["reward"]["weights"] == {
         "c": 1.0}
+
+
+def test_env_llm_pays_the_env_reward_less_c_off_the_answer_at_the_intersection(tmp_path):
+    """On intersection-v0's own three actions every step is the env reward, less c where the
+    agent did not take the rules' answer: never more than the env reward, so arriving (which ends
+    the episode) is not paid less than waiting beside the LLM; the run records the c it paid."""
+    base = {"env_id": "intersection-v0", "backend": "rules", "reward": "env-llm",
+            "progress_bar": False}
+    cfg = TrainConfig.from_dict({**base, "weights": {"c": 0.7}})
+    paid_off = paid_on = 0
+    for r, _speed, _crashed, info in _rewards(cfg, actions=(2, 2, 0, 1, 2, 2, 2, 0)):
+        llm = info["llm_reward"]
+        assert r == pytest.approx(info["env_reward"] - 0.7 * (1.0 - llm), rel=1e-12)
+        assert r <= info["env_reward"]
+        paid_off += llm == 0.0
+        paid_on += llm == 1.0
+    assert paid_off and paid_on  # both kinds of step were seen, so c was in the sums
+    cfg = TrainConfig.from_dict({**base, "timesteps": 16, "checkpoint_every": 0,
+                                 "hyperparams": {"learning_starts": 8, "buffer_size": 64,
+                                                 "policy_kwargs": {"net_arch": [8]}}})
+    train(cfg, tmp_path / "run")
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["reward_weights"] == {"c": 0.5}
+
+
+def test_env_llm_refuses_the_combined_rewards_other_weights(tmp_path):
+    cfg = TrainConfig.from_dict({"backend": "rules", "reward": "env-llm", "weights": {"a": 2.0}})
+    with pytest.raises(Exception, match="--a weighs the combined reward; env-llm takes --c only"):
+        cfg.validate()
 
 
 def test_the_bundled_model_takes_the_adapter_its_prompt_was_taught_on():

@@ -290,6 +290,18 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
             assert cfg == {**twin, "reward": {**twin["reward"], "weights": {"c": 1.0}},
                            "llm": {**twin["llm"], "prompt": f"student-lookahead-{style}"}}, c.name
             assert weights.reference_of(c.name).name == f"{scenario}-env"
+    # the intersection on the env reward less a cost off the answer: the scenarios grid's cell
+    # but for the reward (and the aggressive style), its env cell the scenarios grid's
+    env_llm = X.load_grid("intersection-env-llm")
+    X.validate(env_llm)
+    assert (env_llm.seeds, env_llm.episodes, env_llm.eval_seed) == (scen.seeds, 50, 10_000)
+    cells = {c.name: X.train_config(c, 0).to_dict() for c in env_llm.cells}
+    assert cells.pop("intersection-env") == pairs["intersection-env"]
+    twin = pairs["intersection-llm"]
+    assert cells == {"intersection-env-llm-aggressive": {
+        **twin, "reward": {**twin["reward"], "name": "env-llm"},
+        "llm": {**twin["llm"], "prompt": "student-lookahead-aggressive"}}}
+    assert env_llm.reference_of("intersection-env-llm-aggressive").name == "intersection-env"
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")

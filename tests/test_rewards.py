@@ -63,7 +63,7 @@ def test_combined_is_monotone_and_bounded():
 
 @pytest.mark.parametrize(("reward", "llm", "answers", "per"), [
     ("env", False, 0, "step"), ("absolute", True, 1, "step"), ("next-best", True, 2, "step"),
-    ("combined", True, 1, "step"), ("proxy", True, 0, "episode")])
+    ("combined", True, 1, "step"), ("env-llm", True, 1, "step"), ("proxy", True, 0, "episode")])
 def test_reward_registry(reward, llm, answers, per):
     spec = reward_spec(reward)
     assert spec is REWARDS[reward] and spec.name == reward
@@ -81,7 +81,7 @@ CONFIG = {"duration": 10, "lanes_count": 3}
 
 
 @pytest.mark.parametrize("overlap", [True, False], ids=["overlap", "inline"])
-@pytest.mark.parametrize("reward", ["env", "absolute", "next-best", "combined"])
+@pytest.mark.parametrize("reward", ["env", "absolute", "next-best", "combined", "env-llm"])
 @pytest.mark.slow
 def test_wrapper_numbers(reward, overlap):
     """Each step: raw reward kept in info, decision taken on the state before the step."""
@@ -111,6 +111,9 @@ def test_wrapper_numbers(reward, overlap):
             elif reward == "next-best":
                 assert info["llm_second"] == order[1]
                 assert shaped == (hit or (0.5 if name == order[1] else 0.0))
+            elif reward == "env-llm":
+                c = R.default_weights(None, "env-llm")["c"]
+                assert shaped == pytest.approx(info["env_reward"] - c * (1.0 - hit), rel=1e-12)
             else:
                 v = min(max((vehicle.speed - 20.0) / 10.0, 0.0), 1.0)
                 w = R.default_weights()

@@ -113,7 +113,7 @@ def ask(
 def train(
     backend: str = typer.Option(None, help="none | rules | lookahead | llama | openai | transformers "
                                 "(default: rules)"),
-    reward: str = typer.Option(None, help="env | absolute | next-best | combined | proxy "
+    reward: str = typer.Option(None, help="env | absolute | next-best | combined | env-llm | proxy "
                                "(default: combined)"),
     objective: str = typer.Option(None, help="proxy reward: prompts/proxy/<objective> "
                                   "(default: conservative)"),
@@ -150,7 +150,8 @@ def train(
                                                      "(default: configs/rewards.yml, 1)"),
     weight_c: float = typer.Option(None, "--c", help="combined reward: LLM weight "
                                                      "(default: configs/rewards.yml, 3; the "
-                                                     "paper's: 1)"),
+                                                     "paper's: 1); env-llm: the cost of a step "
+                                                     "off the LLM's answer (0.5)"),
     hyperparams: Path = typer.Option(None, help="YAML of SB3 hyperparameter overrides"),
     no_cache: bool = NoCacheOpt,
     no_overlap: bool = typer.Option(False, "--no-overlap", help="no LLM call in a worker thread"),

@@ -34,7 +34,7 @@ from offline_llmrl.experiments.grid import (
     run_dir,
     train_config,
 )
-from offline_llmrl.rewards.step import CombinedWeights
+from offline_llmrl.rewards.step import WEIGHTED, CombinedWeights
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.video import record_episode
 
@@ -73,19 +73,19 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
             cfg = (folder.load_config() if folder.config_file.is_file()
                    else TrainConfig.from_dict(c.config, where=f"cell {c.name}"))
             summary, ev = folder.summary() or {}, folder.evaluation() or {}
-            combined = cfg.reward.name == "combined"
+            keys = WEIGHTED.get(cfg.reward.name, ())
             # what the run trained with: its summary records the shipped defaults
             # (configs/rewards.yml) under its own; a run without that record predates the shipped
             # defaults and trained at its own weights over the class's (the paper's a = b = c = 1)
             weights = ((summary.get("reward_weights")
-                        or {**asdict(CombinedWeights()), **cfg.reward.weights}) if combined else {})
+                        or {**asdict(CombinedWeights()), **cfg.reward.weights}) if keys else {})
             episodes, first = ev.get("episodes"), ev.get("eval_seed")
             row: dict[str, Any] = {
                 "grid": grid.name, "cell": c.name, "label": c.label, "env_id": cfg.env_id,
                 "sim": cfg.sim, "eval_sim": cfg.eval_sim, "seed": seed,
                 "algo": cfg.algo, "reward": cfg.reward.name, "backend": cfg.llm.backend,
                 "prompt": cfg.llm.prompt,
-                **{f"weight_{k}": (float(weights[k]) if combined else None) for k in "abc"},
+                **{f"weight_{k}": (float(weights[k]) if k in keys else None) for k in "abc"},
                 "timesteps": cfg.timesteps, "train_timesteps": summary.get("timesteps"),
                 "train_episodes": summary.get("episodes"), "eval_episodes": ev.get("episodes"),
                 "eval_seed": first,

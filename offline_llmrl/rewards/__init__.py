@@ -3,7 +3,7 @@
 ``REWARDS`` is the one table of reward names; each entry says whether the reward needs an LLM,
 how many answers it asks for and whether it pays per step or per episode. The modules:
 
-- ``step``: the per-step formulas (absolute, next-best, combined) and the combined weights
+- ``step``: the per-step formulas (absolute, next-best, combined, env-llm) and their weights
 - ``shaping``: the training env's wrapper for per-step rewards (scene -> prompt -> backend)
 - ``episode``: the per-episode record (``StepFact``, ``Episode``) and the training statistics
 - ``episode_text``: the episode as text for a judge (rho3)
@@ -45,6 +45,7 @@ REWARDS: dict[str, RewardSpec] = {s.name: s for s in (
     RewardSpec("absolute", "step", 1, "1 if the agent took the LLM's answer, else 0"),
     RewardSpec("next-best", "step", 2, "1 / 0.5 / 0 for the best / second-best / other answer"),
     RewardSpec("combined", "step", 1, "sigmoid(a*speed - b*collision + c*absolute)"),
+    RewardSpec("env-llm", "step", 1, "the env reward - c for each step off the LLM's answer"),
     RewardSpec("proxy", "episode", 0, "the judge's Yes/No on the whole episode"),
 )}
 

@@ -21,7 +21,7 @@ from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError, reward_spec
 from offline_llmrl.rewards.amortized import AmortizedLabeller, Label
 from offline_llmrl.rewards.episode import EpisodeStats
-from offline_llmrl.rewards.step import CombinedWeights, default_weights, step_reward
+from offline_llmrl.rewards.step import CombinedWeights, default_weights, step_reward, weights_of
 from offline_llmrl.scene import Scene, is_lane_change
 
 
@@ -269,13 +269,15 @@ class LLMRewardWrapper(gym.Wrapper):
         super().close()
 
 
-def combined_weights(env: gym.Env, weights: dict[str, float] | None = None) -> CombinedWeights:
-    """The combined reward's weights: ``weights`` over the shipped defaults
-    (``configs/rewards.yml``); the speed range defaults to the env's reward_speed_range."""
+def combined_weights(env: gym.Env, weights: dict[str, float] | None = None,
+                     reward: str = "combined") -> CombinedWeights:
+    """A per-step reward's weights: ``weights`` over the shipped defaults
+    (``configs/rewards.yml``, the combined reward's where ``reward`` has none of its own); the
+    speed range defaults to the env's reward_speed_range."""
     lo, hi = env.unwrapped.config.get("reward_speed_range", [20, 30])
     try:
         return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi),
-                                  **default_weights(weights)})
+                                  **default_weights(weights, weights_of(reward))})
     except TypeError:
         known = ", ".join(CombinedWeights.__dataclass_fields__)
         raise RewardError(f"unknown combined-reward weight in {sorted(weights or {})}; "
@@ -298,5 +300,5 @@ def make_shaped_env(env_id: str, config: dict[str, Any] | None = None, backend: 
     if monitor:
         env = Monitor(env)
     if not isinstance(weights, CombinedWeights):
-        weights = combined_weights(env, weights)
+        weights = combined_weights(env, weights, reward)
     return LLMRewardWrapper(env, backend, reward, prompt, weights, overlap, labeller, pool)

@@ -44,29 +44,32 @@ class CombinedWeights:
     v_max: float = 30.0
 
 
-WEIGHT_KEYS = ("a", "b", "c")  # the weights configs/rewards.yml sets (the speed range is the env's)
+# the weights configs/rewards.yml sets, per reward that has any (the speed range is the env's)
+WEIGHTED: dict[str, tuple[str, ...]] = {"combined": ("a", "b", "c"), "env-llm": ("c",)}
+WEIGHT_KEYS = WEIGHTED["combined"]
 
 
-@functools.lru_cache(maxsize=1)
-def _shipped_weights() -> tuple[tuple[str, float], ...]:
+@functools.cache
+def _shipped_weights(reward: str) -> tuple[tuple[str, float], ...]:
     import yaml
 
     from offline_llmrl.paths import data_dir
 
+    keys = WEIGHTED[reward]
     table = yaml.safe_load((data_dir("configs") / "rewards.yml").read_text()) or {}
-    combined_table = table.get("combined") or {}
-    unknown = sorted(set(combined_table) - set(WEIGHT_KEYS))
+    own = table.get(reward) or {}
+    unknown = sorted(set(own) - set(keys))
     if unknown:
-        raise RewardError(f"configs/rewards.yml: unknown combined weight {unknown[0]!r}; "
-                          f"use {', '.join(WEIGHT_KEYS)}")
-    return tuple((k, float(combined_table.get(k, getattr(CombinedWeights, k))))
-                 for k in WEIGHT_KEYS)
+        raise RewardError(f"configs/rewards.yml: unknown {reward} weight {unknown[0]!r}; "
+                          f"use {', '.join(keys)}")
+    return tuple((k, float(own.get(k, getattr(CombinedWeights, k)))) for k in keys)
 
 
-def default_weights(weights: dict[str, float] | None = None) -> dict[str, float]:
-    """The combined reward's a, b and c from ``configs/rewards.yml``, with ``weights`` (a run's
-    own, any of a, b, c, v_min, v_max) over them."""
-    return {**dict(_shipped_weights()), **(weights or {})}
+def default_weights(weights: dict[str, float] | None = None,
+                    reward: str = "combined") -> dict[str, float]:
+    """``reward``'s weights from ``configs/rewards.yml`` (the combined reward's a, b and c; the
+    env-llm reward's c), with ``weights`` (a run's own, any of a, b, c, v_min, v_max) over them."""
+    return {**dict(_shipped_weights(reward)), **(weights or {})}
 
 
 def combined(speed: float, collision: bool, llm_reward: float,
@@ -76,9 +79,22 @@ def combined(speed: float, collision: bool, llm_reward: float,
     return sigmoid(w.a * v - w.b * float(collision) + w.c * llm_reward)
 
 
-# the LLM term of each per-step reward; ``combined`` mixes its term with speed and collision
+def env_llm(env_reward: float, llm_reward: float, w: CombinedWeights = CombinedWeights()) -> float:
+    """The env's own reward, less ``c`` for each step the agent overrides the LLM's answer.
+
+    Never more than the env reward: a positive per-step term (every step of ``combined`` is
+    paid sigmoid(...) > 0) pays an episode for each step it lasts, so an agent learns to put
+    off what ends it; where the env's goal ends the episode (intersection-v0's arrival) that
+    is the goal itself. Here a step's LLM term only costs, and the env's own terms (its arrival
+    bonus, its crash penalty) keep their weight.
+    """
+    return env_reward - w.c * (1.0 - llm_reward)
+
+
+# the LLM term of each per-step reward; ``combined`` mixes its term with speed and collision,
+# ``env-llm`` with the env's own reward
 LLM_TERMS: dict[str, Callable[[str, Decision], float]] = {
-    "absolute": absolute, "next-best": next_best, "combined": absolute}
+    "absolute": absolute, "next-best": next_best, "combined": absolute, "env-llm": absolute}
 
 
 def step_reward(reward: str, action: str, d: Decision | None, env_reward: float, speed: float,
@@ -89,4 +105,13 @@ def step_reward(reward: str, action: str, d: Decision | None, env_reward: float,
     if term is None or d is None:
         return env_reward, None
     llm = term(action, d)
-    return (combined(speed, crashed, llm, weights) if reward == "combined" else llm), llm
+    if reward == "combined":
+        return combined(speed, crashed, llm, weights), llm
+    if reward == "env-llm":
+        return env_llm(env_reward, llm, weights), llm
+    return llm, llm
+
+
+def weights_of(reward: str) -> str:
+    """The reward whose shipped weights (``configs/rewards.yml``) ``reward`` trains with."""
+    return reward if reward in WEIGHTED else "combined"
