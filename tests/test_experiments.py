@@ -298,10 +298,14 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     cells = {c.name: X.train_config(c, 0).to_dict() for c in env_llm.cells}
     assert cells.pop("intersection-env") == pairs["intersection-env"]
     twin = pairs["intersection-llm"]
-    assert cells == {"intersection-env-llm-aggressive": {
-        **twin, "reward": {**twin["reward"], "name": "env-llm"},
-        "llm": {**twin["llm"], "prompt": "student-lookahead-aggressive"}}}
-    assert env_llm.reference_of("intersection-env-llm-aggressive").name == "intersection-env"
+    aggressive = {**twin, "llm": {**twin["llm"], "prompt": "student-lookahead-aggressive"}}
+    assert cells == {
+        "intersection-env-llm-aggressive": {**aggressive,
+                                            "reward": {**twin["reward"], "name": "env-llm"}},
+        "intersection-env-llm-aggressive-c1": {
+            **aggressive, "reward": {**twin["reward"], "name": "env-llm", "weights": {"c": 1.0}}}}
+    for name in cells:
+        assert env_llm.reference_of(name).name == "intersection-env"
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")
