@@ -6,6 +6,10 @@ description: DQN on the env reward less c = 0.5 (the shipped cost) or 1 for each
   with fixed held-out seeds, as the scenarios grid.
 seeds:
 - 0
+- 1
+- 2
+- 3
+- 4
 episodes: 50
 eval_seed: 10000
 cells:
