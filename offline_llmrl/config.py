@@ -38,6 +38,7 @@ from offline_llmrl.rewards.settings import (
     check_credit,
     proxy_weights,
 )
+from offline_llmrl.rewards.step import WEIGHTED
 
 ALGO_NAMES = ("dqn", "ppo")
 STUDENT_FILE = "reward_student.pt"  # in the run folder
@@ -246,9 +247,9 @@ class TrainConfig:
             if bad:
                 k = next(iter(bad))
                 raise RunError(f"{section}: {k} must be a finite number, got {bad[k]!r}")
-        if self.reward.name == "env-llm" and set(self.reward.weights) - {"c"}:
-            k = sorted(set(self.reward.weights) - {"c"})[0]
-            raise RunError(f"--{k} weighs the combined reward; env-llm takes --c only "
+        other = sorted(set(self.reward.weights) - set(WEIGHTED["env-llm"]))
+        if self.reward.name == "env-llm" and other:
+            raise RunError(f"--{other[0]} weighs the combined reward; env-llm takes --c only "
                            "(the cost of a step off the LLM's answer)")
         spec = self.reward.spec
         if spec.needs_llm and self.llm.backend == NONE:

@@ -21,7 +21,7 @@ from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError, reward_spec
 from offline_llmrl.rewards.amortized import AmortizedLabeller, Label
 from offline_llmrl.rewards.episode import EpisodeStats
-from offline_llmrl.rewards.step import CombinedWeights, default_weights, step_reward, weights_of
+from offline_llmrl.rewards.step import WEIGHTED, CombinedWeights, default_weights, step_reward
 from offline_llmrl.scene import Scene, is_lane_change
 
 
@@ -275,9 +275,10 @@ def combined_weights(env: gym.Env, weights: dict[str, float] | None = None,
     (``configs/rewards.yml``, the combined reward's where ``reward`` has none of its own); the
     speed range defaults to the env's reward_speed_range."""
     lo, hi = env.unwrapped.config.get("reward_speed_range", [20, 30])
+    shipped = reward if reward in WEIGHTED else "combined"
     try:
         return CombinedWeights(**{"v_min": float(lo), "v_max": float(hi),
-                                  **default_weights(weights, weights_of(reward))})
+                                  **default_weights(weights, shipped)})
     except TypeError:
         known = ", ".join(CombinedWeights.__dataclass_fields__)
         raise RewardError(f"unknown combined-reward weight in {sorted(weights or {})}; "

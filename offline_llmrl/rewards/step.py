@@ -46,7 +46,6 @@ class CombinedWeights:
 
 # the weights configs/rewards.yml sets, per reward that has any (the speed range is the env's)
 WEIGHTED: dict[str, tuple[str, ...]] = {"combined": ("a", "b", "c"), "env-llm": ("c",)}
-WEIGHT_KEYS = WEIGHTED["combined"]
 
 
 @functools.cache
@@ -110,8 +109,3 @@ def step_reward(reward: str, action: str, d: Decision | None, env_reward: float,
     if reward == "env-llm":
         return env_llm(env_reward, llm, weights), llm
     return llm, llm
-
-
-def weights_of(reward: str) -> str:
-    """The reward whose shipped weights (``configs/rewards.yml``) ``reward`` trains with."""
-    return reward if reward in WEIGHTED else "combined"
