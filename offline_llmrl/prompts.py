@@ -341,13 +341,18 @@ def describe_compact(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> str
 def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
     """The compact lanes, then each action marked with what a projection ``horizon.seconds``
     ahead shows (clear, tight, very tight, crash; see ``projection``), and the freer of two
-    lane changes marked "more room": the marks carry the whole of the look-ahead's decision."""
+    lane changes marked "more room": the marks carry the whole of the look-ahead's decision.
+    Where every action crashes, each crash names when ("crash in 1.5 s"): the look-ahead then
+    takes the latest, which the bare marks would not say."""
     lines = _compact_lanes(scene)
     ranked = {p.action: p for p in rank_projections(scene, horizon)}
     changes = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in ranked}
+    all_crash = all(p.crashes for p in ranked.values())
     marks = []
     for a in scene.available_actions:
         mark = LEVELS[ranked[a].level]
+        if all_crash:
+            mark += f" in {round(ranked[a].crash_s, 2):g} s"
         if len(changes) == 2 and a in changes and changes[a] > min(changes.values()):
             mark += ", more room"
         marks.append(f"{a} ({mark})")

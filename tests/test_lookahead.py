@@ -13,7 +13,7 @@ from offline_llmrl.backends import LLM_BACKENDS, RULE_BACKENDS, backend_from_nam
 from offline_llmrl.backends.lookahead import LookaheadBackend, rank
 from offline_llmrl.env import episode_steps, make_raw_env
 from offline_llmrl.finetune.data import make_teachers, teacher_style, variant_for
-from offline_llmrl.projection import LEVELS, STYLE_HORIZONS, project, rank_projections
+from offline_llmrl.projection import LEVELS, STYLE_HORIZONS, Horizon, project, rank_projections
 from offline_llmrl.prompts import PromptTemplate, describe_lookahead
 from offline_llmrl.scene import Scene
 
@@ -162,21 +162,44 @@ def test_lookahead_marks_carry_the_decision(env_scenes):
     t = PromptTemplate.load("student-lookahead-conservative")
     assert (t.scene_format, t.style) == ("lookahead", "conservative")
     order = ("FASTER", "IDLE", "more room", "LANE_LEFT", "LANE_RIGHT", "SLOWER")
-    checked = 0
+    checked = all_crash = 0
     for scene in env_scenes:
         line = describe_lookahead(scene, t.horizon).splitlines()[-1]
         assert line.startswith("Actions, 4 s ahead: ")
         parsed = {}
         for a in scene.available_actions:
             mark = line.split(f"{a} (", 1)[1].split(")", 1)[0]
-            parsed[a] = (LEVELS.index(mark.split(",")[0]),
+            level, _, when = mark.split(",")[0].partition(" in ")  # "crash in 1.5 s"
+            parsed[a] = (LEVELS.index(level), -float(when.removesuffix(" s") or 0),
                          order.index("more room") if "more room" in mark else order.index(a))
         expected = rank_projections(scene, t.horizon)
-        if sum(p.level == 3 for p in expected) > 1 and expected[0].level == 3:
-            continue  # every action crashes: which one crashes later is not in the text
         assert min(scene.available_actions, key=parsed.__getitem__) == expected[0].action, line
         checked += 1
-    assert checked >= 60
+        all_crash += expected[0].level == 3  # every action crashes: the times decide
+    assert checked >= 60 and all_crash >= 1, (checked, all_crash)
+
+
+UNSAFE = {"lane_left": None, "lane_right": None, "accelerate": False, "keep_speed": False,
+          "decelerate": False}
+
+
+def test_lookahead_names_when_every_action_crashes():
+    """Where every action crashes the look-ahead takes the latest crash, so the text names each
+    one's time; where some action is clear of it, a crash mark stays bare."""
+    def scene(lanes, actions):
+        return Scene.from_dict({
+            "ego": {"lane": 0, "x": 0.0, "speed": 30.0},
+            "lanes": [{"index": 0, "ahead": {"id": "v1", "distance": 40.0, "speed": 5.0},
+                       "behind": None}] + [{"index": 1, "ahead": None, "behind": None}] * lanes,
+            "safety": UNSAFE, "available_actions": actions})
+
+    trapped = scene(0, ["IDLE", "SLOWER"])
+    line = describe_lookahead(trapped, Horizon()).splitlines()[-1]
+    assert line == "Actions, 3 s ahead: IDLE (crash in 1.5 s), SLOWER (crash in 1.75 s).", line
+    assert rank(trapped)[0] == "SLOWER"  # the later crash, against the tie order's IDLE
+    free = describe_lookahead(scene(1, ["IDLE", "LANE_RIGHT", "SLOWER"]), Horizon())
+    assert free.splitlines()[-1] == ("Actions, 3 s ahead: IDLE (crash), "
+                                     "LANE_RIGHT (very tight), SLOWER (crash)."), free
 
 
 def test_lookahead_is_a_rule_backend_and_a_teacher():
