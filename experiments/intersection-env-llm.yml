@@ -38,14 +38,14 @@ cells:
     env_id: intersection-v0
     reward: {name: env-llm}
     llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-env-llm-aggressive-c1
     reference: intersection-env
     label: "intersection: DQN, env reward less 1 off the answer, mix adapter, aggressive style"
     env_id: intersection-v0
     reward: {name: env-llm, weights: {c: 1.0}}
     llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Intersection, env reward less a cost off the answer: trained and evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, success_rate, mean_speed, train_wall_s]

@@ -38,7 +38,7 @@ cells:
     env_id: two-way-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-default, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-env
     reference: intersection-env
     label: "intersection: DQN, env reward"
@@ -51,7 +51,7 @@ cells:
     env_id: intersection-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Scenario screens: trained and evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, success_rate, lane_changes_per_episode,

@@ -1,8 +1,9 @@
 # Beyond the straight highway: per scenario, DQN on the env reward against DQN on the combined
 # reward from the bundled model with the settled defaults (the defaults grid's llm cells: the
 # look-ahead prompt, a fresh reward student, no decision cache) and the adapter taught on the
-# scenario mix (highway-135m-mix.gguf: 0.90-1.00 agreement with the look-ahead on each of
-# these envs, where the highway-taught default reads the intersection at 0.57-0.67), trained
+# scenario mix in its first round (highway-135m-mix-r1.gguf, which these runs trained with:
+# 0.90-1.00 agreement with the look-ahead on each of these envs, where the highway-taught
+# default reads the intersection at 0.57-0.67; highway-135m-mix.gguf is its later round), trained
 # and evaluated on highway-env's own env (the scene reads junctions from its road; EnvPool's
 # observation does not), 20k steps (HighwayEnv's own DQN example length), 50 held-out
 # episodes a run, with the scenario's success (offline_llmrl.junction.success) beside
@@ -40,7 +41,7 @@ cells:
     env_id: merge-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
   - name: roundabout-env
     reference: roundabout-env
     label: "roundabout: DQN, env reward"
@@ -53,7 +54,7 @@ cells:
     env_id: roundabout-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
   - name: exit-env
     reference: exit-env
     label: "exit: DQN, env reward"
@@ -66,7 +67,7 @@ cells:
     env_id: exit-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
   - name: two-way-env
     reference: two-way-env
     label: "two-way: DQN, env reward"
@@ -79,7 +80,7 @@ cells:
     env_id: two-way-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-env
     reference: intersection-env
     label: "intersection: DQN, env reward"
@@ -92,7 +93,7 @@ cells:
     env_id: intersection-v0
     reward: {name: combined}
     llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Scenarios: trained and evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, success_rate, lane_changes_per_episode,

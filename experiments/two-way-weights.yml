@@ -39,7 +39,7 @@ cells:
     env_id: two-way-v0
     reward: {name: combined, weights: {c: 1.0}}
     llm: {backend: llama, prompt: student-lookahead-default, student: fresh, cache: false,
-          options: {adapter: highway-135m-mix.gguf}}
+          options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Two-way road at the paper's weights: trained and evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode, train_wall_s]

@@ -251,7 +251,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         assert cfg["env_id"] != "highway-fast-v0" and cfg["sim"] == "highway-env", name
         if name.endswith("-llm"):
             assert want["llm"]["options"] == {}
-            want["llm"]["options"] = {"adapter": "highway-135m-mix.gguf"}
+            want["llm"]["options"] = {"adapter": "highway-135m-mix-r1.gguf"}
         assert cfg == {**want, "env_id": cfg["env_id"], "sim": "highway-env"}, name
     assert {c.rsplit("-", 1)[0] for c in pairs} == {"merge", "roundabout", "exit", "two-way",
                                                      "intersection"}
@@ -306,6 +306,23 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
             **aggressive, "reward": {**twin["reward"], "name": "env-llm", "weights": {"c": 1.0}}}}
     for name in cells:
         assert env_llm.reference_of(name).name == "intersection-env"
+    # the same reward on the other four scenarios: each LLM cell the scenarios grid's but for the
+    # reward (and, on two-way, the screened default style), each env cell the scenarios grid's
+    others = X.load_grid("scenarios-env-llm")
+    X.validate(others)
+    assert (others.seeds, others.episodes, others.eval_seed) == (scen.seeds, 50, 10_000)
+    cells = {c.name: X.train_config(c, 0).to_dict() for c in others.cells}
+    styles = {"merge": "conservative", "roundabout": "conservative", "exit": "conservative",
+              "two-way": "default"}
+    assert set(cells) == {n for s, style in styles.items()
+                          for n in (f"{s}-env", f"{s}-env-llm-{style}")}
+    for scenario, style in styles.items():
+        assert cells[f"{scenario}-env"] == pairs[f"{scenario}-env"]
+        twin = pairs[f"{scenario}-llm"]
+        assert cells[f"{scenario}-env-llm-{style}"] == {
+            **twin, "reward": {**twin["reward"], "name": "env-llm"},
+            "llm": {**twin["llm"], "prompt": f"student-lookahead-{style}"}}
+        assert others.reference_of(f"{scenario}-env-llm-{style}").name == f"{scenario}-env"
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
     held = X.load_grid("conservative-heldout")

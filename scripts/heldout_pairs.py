@@ -1,0 +1,118 @@
+"""Two or more adapters on the same held-out states of a fine-tune's work folder, state by state.
+
+    python scripts/heldout_pairs.py work/finetune-mix3 \
+        --adapters highway-135m-lookahead.gguf,work/highway-135m-mix3.gguf --envs highway-fast-v0
+
+A fine-tune's own report gives one adapter's agreement with its teacher on its held-out states;
+this asks each adapter the same prompts on those states (the folder's ``run.json``), so the
+figures are paired: per env and style, each adapter's agreement with a Wilson 95 % interval, and
+for the first two adapters the states only one of them gets right (the discordant pairs an
+exact McNemar test reads). The teacher is the folder's (its key's ``teacher``), in each
+prompt's style. Each state's previous action is drawn by its index in the env's list, as
+``probe`` draws it, the same for every adapter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
+from offline_llmrl.finetune.data import make_teachers  # noqa: E402
+from offline_llmrl.finetune.pipeline import WORK_FILE, _scene  # noqa: E402
+from offline_llmrl.models import default_model_path  # noqa: E402
+from offline_llmrl.probe import probe  # noqa: E402
+from offline_llmrl.prompts import PromptTemplate  # noqa: E402
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
+    if not n:
+        return [0.0, 1.0]
+    p = k / n
+    mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return [round((mid - half) / (1 + z * z / n), 3), round((mid + half) / (1 + z * z / n), 3)]
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact p of b against c discordant pairs (binomial, p = 1/2)."""
+    n = b + c
+    if not n:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("work", type=Path, help="a fine-tune's --work-dir (its run.json)")
+    ap.add_argument("--adapters", required=True,
+                    help="comma-separated: paths or shipped adapters' file names")
+    ap.add_argument("--envs", default=None, help="comma-separated env ids (default: every env)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=None, help="write the JSON here too")
+    args = ap.parse_args(argv)
+    path = args.work / WORK_FILE
+    if not path.exists():
+        sys.exit(f"{path} not found: pass the --work-dir of a finished fine-tune")
+    data = json.loads(path.read_text())
+    key = data["key"]
+    held = [(env, _scene(d, *rest)) for env, d, *rest in data["held"]]
+    envs = args.envs.split(",") if args.envs else list(dict.fromkeys(e for e, _ in held))
+    unknown = sorted(set(envs) - {e for e, _ in held})
+    if unknown:
+        sys.exit(f"no held-out state of {', '.join(unknown)} in {path}; "
+                 f"it holds {', '.join(sorted({e for e, _ in held}))}")
+    variants = list(key["styles"])
+    teachers = make_teachers(variants, key["teacher"], key["teacher_prompt"],
+                             key["teacher_options"] or None)
+    adapters = args.adapters.split(",")
+    answers: dict[str, dict[str, dict[str, list[tuple[str, str]]]]] = {}
+    ids = {}
+    for adapter in adapters:
+        backend = LlamaBackend(default_model_path(), n_threads=args.threads, adapter=adapter)
+        ids[adapter] = backend.model_id
+        answers[adapter] = {}
+        for env in envs:
+            scenes = [s for e, s in held if e == env]
+            answers[adapter][env] = {}
+            for v in variants:
+                rec: list[tuple[str, str]] = []
+                probe(backend, scenes, PromptTemplate.load(v), teacher=teachers[v], record=rec)
+                answers[adapter][env][v] = rec
+        del backend
+    res: dict = {"work": str(args.work), "teacher": key["teacher"], "backends": ids,
+                 "machine": f"{platform.processor() or platform.machine()}, "
+                            f"{args.threads} threads", "envs": {}}
+    for env in envs:
+        row = res["envs"][env] = {}
+        for v in variants:
+            cell = row[v] = {}
+            right = {}
+            for a in adapters:
+                rec = answers[a][env][v]
+                right[a] = [x == y for x, y in rec]
+                k = sum(right[a])
+                cell[a] = {"states": len(rec), "agree": k, "agreement": round(k / len(rec), 3),
+                           "wilson95": wilson(k, len(rec))}
+            if len(adapters) >= 2:
+                a, b = adapters[:2]
+                only_a = sum(x and not y for x, y in zip(right[a], right[b], strict=True))
+                only_b = sum(y and not x for x, y in zip(right[a], right[b], strict=True))
+                cell["paired"] = {f"only {a}": only_a, f"only {b}": only_b,
+                                  "mcnemar_exact_p": round(mcnemar_exact(only_a, only_b), 3)}
+    text = json.dumps(res, indent=1)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
