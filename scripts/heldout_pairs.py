@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
 from offline_llmrl.finetune.data import make_teachers  # noqa: E402
-from offline_llmrl.finetune.pipeline import WORK_FILE, _scene  # noqa: E402
+from offline_llmrl.finetune.pipeline import WORK_FILE, read_work  # noqa: E402
 from offline_llmrl.models import default_model_path  # noqa: E402
 from offline_llmrl.probe import probe  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
@@ -58,11 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="write the JSON here too")
     args = ap.parse_args(argv)
     path = args.work / WORK_FILE
-    if not path.exists():
+    saved = read_work(args.work)
+    if saved is None:
         sys.exit(f"{path} not found: pass the --work-dir of a finished fine-tune")
-    data = json.loads(path.read_text())
-    key = data["key"]
-    held = [(env, _scene(d, *rest)) for env, d, *rest in data["held"]]
+    key, _, held, _ = saved
     envs = args.envs.split(",") if args.envs else list(dict.fromkeys(e for e, _ in held))
     unknown = sorted(set(envs) - {e for e, _ in held})
     if unknown:

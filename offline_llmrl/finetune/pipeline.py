@@ -53,25 +53,36 @@ def _train_and_export(examples: list[Any], model: Path, gguf_out: Path, settings
     return peft_model, tok, result
 
 
-def load_work(work: Path, key: dict[str, Any]
-              ) -> tuple[list[tuple[str, Scene]], list[tuple[str, Scene]], list[Example]] | None:
-    """The states and examples a run with these settings saved in ``work``; None where it holds
-    none yet. A folder of a run with other settings is refused, naming the first that differs."""
+def read_work(work: Path) -> tuple[dict[str, Any], list[tuple[str, Scene]],
+                                   list[tuple[str, Scene]], list[Example]] | None:
+    """What ``work`` holds: the run's settings (its key), its train and held-out states, each
+    tagged with its env, and its labelled examples; None where it holds none yet."""
     path = Path(work) / WORK_FILE
     if not path.exists():
         return None
     data = json.loads(path.read_text())
-    want = json.loads(json.dumps(key))  # as the folder holds it: tuples read back as lists
-    if data["key"] != want:
-        name = next(k for k in want if data["key"].get(k) != want[k])
-        raise FinetuneError(f"{work}: it holds a fine-tune run with another {name} "
-                            f"({data['key'].get(name)!r}); pass another --work-dir or remove it")
 
     def scenes(rows: list[list[Any]]) -> list[tuple[str, Scene]]:
         return [(env, _scene(d, *rest)) for env, d, *rest in rows]
 
-    return (scenes(data["train"]), scenes(data["held"]),
+    return (data["key"], scenes(data["train"]), scenes(data["held"]),
             [Example(**ex) for ex in data["examples"]])
+
+
+def load_work(work: Path, key: dict[str, Any]
+              ) -> tuple[list[tuple[str, Scene]], list[tuple[str, Scene]], list[Example]] | None:
+    """The states and examples a run with these settings saved in ``work``; None where it holds
+    none yet. A folder of a run with other settings is refused, naming the first that differs."""
+    saved = read_work(work)
+    if saved is None:
+        return None
+    held_key, train, held, examples = saved
+    want = json.loads(json.dumps(key))  # as the folder holds it: tuples read back as lists
+    if held_key != want:
+        name = next(k for k in want if held_key.get(k) != want[k])
+        raise FinetuneError(f"{work}: it holds a fine-tune run with another {name} "
+                            f"({held_key.get(name)!r}); pass another --work-dir or remove it")
+    return train, held, examples
 
 
 def _plain(value: Any) -> Any:
