@@ -6,7 +6,7 @@
 
 A variant folder holds any of ``system.txt``, ``rules.txt``, ``cautions.txt``,
 ``format_one.txt``, ``format_two.txt``, ``last_action.txt``, ``examples.txt``; the files it
-lacks come from the variant it ``extends:`` (else ``default``). ``variant.yml`` also names the
+lacks come from the variant it ``extends:`` (else ``paper``). ``variant.yml`` also names the
 scene text (``scene: paper | compact | lookahead``) and the driving ``style:`` whose headways the
 rules backend (and the compact scene's safety marks) use. Here: the paper's prompt with
 truck-driver rules, the compact scene and the conservative style.
@@ -27,7 +27,7 @@ RULES = """There are several rules you need to follow when you drive a heavy tru
 3. Never accelerate when the car ahead is close."""
 
 VARIANT = """# a truck driver's rules on the paper's prompt
-extends: default
+extends: paper
 scene: compact
 style: conservative
 """

@@ -1,9 +1,10 @@
 # The defaults of `train --backend llama --reward combined` against the env reward, 10 seeds:
 # the look-ahead-taught adapter of the bundled model, its conservative look-ahead prompt (the
-# default since RQ3 at 10 seeds and the conservative-heldout grid) and pre-fit reward student, and
-# the combined reward's weights from configs/rewards.yml (c = 3), as a plain `train` run takes
-# them. Every cell trains 20k steps on EnvPool's port of highway-fast-v0 and is evaluated on
-# highway-env's own env, 50 held-out episodes a run.
+# default since RQ3 at 10 seeds and the conservative-heldout grid), and the combined reward's
+# weights from configs/rewards.yml (c = 3); each LLM cell's reward student starts untrained
+# (llm.student: fresh, not the pre-fit student) and it asks the model with no decision cache
+# (llm.cache: false). Every cell trains 20k steps on EnvPool's port of highway-fast-v0 and is
+# evaluated on highway-env's own env, 50 held-out episodes a run.
 #   offline-llmrl experiment defaults --jobs 2 --no-video
 # The cells name their backends: do not pass --backend to this grid.
 name: defaults
@@ -11,8 +12,8 @@ title: "The default LLM-shaped agent against the env reward (10 seeds, trained o
 description: >
   DQN and PPO on the env reward against DQN and PPO on the combined reward from the bundled
   model with its shipped defaults: the look-ahead-taught adapter and its conservative prompt
-  (student-lookahead-conservative), the reward student fitted for them, and the weights of
-  configs/rewards.yml. Trained on EnvPool, evaluated on highway-env's highway-fast-v0 with
+  (student-lookahead-conservative) and the weights of configs/rewards.yml, with an untrained
+  reward student and no decision cache. Trained on EnvPool, evaluated on highway-env's highway-fast-v0 with
   fixed held-out seeds.
 seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
 episodes: 50         # evaluation episodes per run

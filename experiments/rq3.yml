@@ -9,7 +9,7 @@ description: >
 seeds: [0, 1]
 episodes: 50         # evaluation episodes per run (the paper's 5: --episodes 5)
 eval_seed: 10000     # episode i from seed 10000 + i, held out from training (evaluate.EVAL_SEED)
-reference: default
+reference: paper
 defaults:
   env_id: highway-fast-v0
   sim: highway-env  # its released runs trained there; --sim envpool trains it in minutes
@@ -23,7 +23,7 @@ cells:
   - name: "{prompt}"
     label: "prompt {prompt}"
     sweep:
-      llm.prompt: [default, conservative, aggressive, refined]
+      llm.prompt: [paper, conservative, aggressive, refined]
 tables:
   - title: "RQ3: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,

@@ -26,7 +26,7 @@ class DecisionRequest:
     messages: list[dict[str, str]]
     scene: Scene
     mode: str = "one"  # "one": best only; "two": best and second best
-    variant: str = "default"
+    variant: str = "paper"
     prefix_chars: int = 0  # length of the fixed part at the start of the system message
     last_action: str = "IDLE"  # what the prompt says the agent did last (another prompt can re-render)
 

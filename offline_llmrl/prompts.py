@@ -8,6 +8,7 @@ its KV cache reuses the whole fixed prefix from one call to the next.
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,10 +45,31 @@ OPTIONAL_PARTS = {"examples"}  # worked examples in the cached prefix; most vari
 SCENE_FORMATS = ("paper", "compact", "lookahead")
 PLACEHOLDERS = {"last_action", "last_action_text"}
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
+BASE = "paper"  # the paper's prompt: every part a variant lacks comes from it
+BASE_STYLE = "default"  # the driving style the paper's prompt asks for (the rules' default)
+# old variant names, still read (with a DeprecationWarning) until the next release
+RENAMED = {"default": BASE}
 
 
 class PromptError(OfflineLLMRLError):
     """A prompt file that cannot be used; the message names the file and line."""
+
+
+def current_name(name: str) -> str:
+    """``name``, or the new name of a renamed variant (``default`` -> ``paper``), with a
+    one-line ``DeprecationWarning``."""
+    new = RENAMED.get(name)
+    if new is None:
+        return name
+    warnings.warn(f"the prompt variant {name!r} is now called {new!r}; {name!r} is read as "
+                  f"{new!r} until the next release", DeprecationWarning, stacklevel=3)
+    return new
+
+
+def paper_variant(style: str) -> str:
+    """The paper-length variant of a driving style: ``paper`` for the default style, else the
+    style's own folder (``conservative``, ``aggressive``, ``refined``)."""
+    return BASE if style == BASE_STYLE else style
 
 
 def variants() -> list[str]:
@@ -63,14 +85,15 @@ class PromptTemplate:
     style: str = "default"  # the driving style it asks for: the rules teacher's profile
 
     @classmethod
-    def load(cls, name_or_dir: str | Path = "default", scene_format: str | None = None
+    def load(cls, name_or_dir: str | Path = BASE, scene_format: str | None = None
              ) -> PromptTemplate:
         """A named variant, or a folder; files a variant lacks come from its ``extends`` variant
-        (``variant.yml``), else from ``default``."""
+        (``variant.yml``), else from ``paper`` (the paper's prompt; ``default`` before)."""
         root = data_dir("prompts")
         path = Path(name_or_dir)
         if not path.is_dir():
-            if str(name_or_dir) not in variants():
+            name_or_dir = current_name(str(name_or_dir))
+            if name_or_dir not in variants():
                 raise PromptError(
                     f"unknown prompt variant {str(name_or_dir)!r}; "
                     f"choose one of {', '.join(variants())} or give a folder"
@@ -80,9 +103,10 @@ class PromptTemplate:
         chain = [path]
         parent = settings.get("extends")
         while parent:
+            parent = current_name(str(parent))
             chain.append(root / parent)
             parent = _settings(root / parent).get("extends")
-        chain.append(root / "default")
+        chain.append(root / BASE)
         parts: dict[str, str] = {}
         for part in PARTS:
             f = next((d / f"{part}.txt" for d in chain if (d / f"{part}.txt").exists()), None)
@@ -97,8 +121,10 @@ class PromptTemplate:
         if fmt not in SCENE_FORMATS:
             raise PromptError(f"{path / 'variant.yml'}:1: scene must be one of "
                               f"{', '.join(SCENE_FORMATS)}, got {fmt!r}")
+        # the style named in variant.yml (its own or a variant's it extends), else the folder's
+        # name; the paper's prompt keeps the default style it had under its old name
         style = next((_settings(d).get("style") for d in chain[:-1] if _settings(d).get("style")),
-                     path.name)
+                     BASE_STYLE if path.resolve() == (root / BASE).resolve() else path.name)
         return cls(name=path.name, parts=parts, scene_format=fmt, style=str(style))
 
     @property

@@ -2,12 +2,16 @@
 
 A run folder (rl-zoo3 style) holds ``config.yml``, ``command.txt``, ``model.zip``,
 ``checkpoints/``, ``episodes.csv``, ``summary.json``, TensorBoard logs in ``tb/`` and, once
-evaluated by a grid, ``eval.json``.
+evaluated by a grid, ``eval.json``. A released run (``experiments.release``) keeps
+``config.yml``, ``summary.json``, ``eval.json`` and ``episodes.csv.gz``, and ``model.zip`` for a
+few seeds a cell.
 """
 
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import json
 import re
 import warnings
@@ -56,6 +60,22 @@ class RunFolder:
     @property
     def episodes_file(self) -> Path:
         return self.path / "episodes.csv"
+
+    @property
+    def episodes_gz_file(self) -> Path:
+        """``episodes.csv`` gzipped, as a release keeps it."""
+        return self.path / "episodes.csv.gz"
+
+    def episode_rows(self) -> list[dict[str, str]]:
+        """The rows of ``episodes.csv``, else of a release's ``episodes.csv.gz``; [] where the
+        run has neither."""
+        if self.episodes_file.is_file():
+            text = self.episodes_file.read_text()
+        elif self.episodes_gz_file.is_file():
+            text = gzip.decompress(self.episodes_gz_file.read_bytes()).decode()
+        else:
+            return []
+        return list(csv.DictReader(io.StringIO(text)))
 
     @property
     def summary_file(self) -> Path:
@@ -129,7 +149,16 @@ class RunFolder:
         """Trained and evaluated: ``model.zip`` and ``eval.json`` are there."""
         return self.model_file.is_file() and self.eval_file.is_file()
 
+    def is_evaluated(self) -> bool:
+        """Its results are there: ``eval.json``, written once the run is trained and evaluated
+        (a release keeps it for every run, and ``model.zip`` for a few seeds a cell)."""
+        return self.eval_file.is_file()
+
     def require(self) -> RunFolder:
+        if not self.is_run() and self.config_file.is_file() and self.is_evaluated():
+            raise RunError(f"{self.path} is a released run without its model.zip (a release "
+                           "keeps the models of each cell's 3 lowest seeds); use one of those, "
+                           "or train this seed again with `offline-llmrl experiment GRID --seeds N`")
         if not self.is_run():
             raise RunError(f"{self.path} is not a run folder (needs config.yml and model.zip); "
                            "make one with `offline-llmrl train --out DIR`")
@@ -173,11 +202,8 @@ class RunFolder:
         return self.read_json(self.eval_file)
 
     def episodes_summary(self, last: int = 20) -> dict[str, float | None]:
-        """Means over the last ``last`` training episodes of ``episodes.csv``."""
-        if not self.episodes_file.exists():
-            return {}
-        with self.episodes_file.open() as fh:
-            rows = list(csv.DictReader(fh))
+        """Means over the last ``last`` training episodes of ``episodes.csv`` (or .csv.gz)."""
+        rows = self.episode_rows()
         if not rows:
             return {}
         tail = rows[-last:]

@@ -155,7 +155,7 @@ def rule_backend_latency(n: int, seed: int) -> dict:
     from offline_llmrl.backends.lookahead import LookaheadBackend
     from offline_llmrl.backends.rules import RulesBackend
 
-    template = PromptTemplate.load("default")
+    template = PromptTemplate.load("paper")
     requests = [template.render(s, "IDLE", "two") for s in sample_states(n, seed)]
     out: dict = {"rule_backend_states": n}
     for style in ("default", "conservative", "aggressive"):
@@ -264,7 +264,7 @@ def main() -> None:
 
     scenes = sample_states(args.states, args.seed)
     backend = LlamaBackend(model=args.model, n_threads=args.threads, adapter="none")
-    paper = PromptTemplate.load("default")
+    paper = PromptTemplate.load("paper")
     compact = PromptTemplate.load("compact")
     req_paper = [paper.render(s, "IDLE") for s in scenes]
     req_compact = [compact.render(s, "IDLE") for s in scenes]

@@ -4,12 +4,20 @@
 # from a wheel cache, and the bundled model in models/.
 # OFFLINE_LLMRL_CUDA=1 (with nvcc on PATH) builds llama-cpp-python with CUDA instead, for
 # `--gpu-layers N`; that wheel has a cache folder of its own, so the two builds never mix.
+# torch: the CPU build, torch==$OFFLINE_LLMRL_TORCH+cpu (default 2.13.0), into a venv that has
+# no torch yet. pyproject.toml takes any torch SB3 does (>=2.3,<3), and PyPI's Linux wheel is
+# the CUDA build (several GB of nvidia-* libraries); the CPU wheels carry a +cpu local version,
+# in a local wheel folder (pip's find-links) or on PyTorch's CPU index
+# ($OFFLINE_LLMRL_TORCH_INDEX). A torch already in the venv, of any build, is kept; with
+# OFFLINE_LLMRL_CUDA=1 pip picks torch itself (PyPI's CUDA build).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 LLAMA_VERSION=0.3.36
 WHEELS=${OFFLINE_LLMRL_WHEELS:-$HOME/.cache/offline-llmrl/wheels}
 EXTRAS=${OFFLINE_LLMRL_EXTRAS:-llama,test,envpool}
+TORCH_VERSION=${OFFLINE_LLMRL_TORCH:-2.13.0}
+TORCH_INDEX=${OFFLINE_LLMRL_TORCH_INDEX:-https://download.pytorch.org/whl/cpu}
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 SITE=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
@@ -65,6 +73,16 @@ if [ -z "$(llama_wheel)" ]; then
   echo "building llama-cpp-python $LLAMA_VERSION for $BUILD (once; CPU: about 5 minutes on 2 cores)"
   CMAKE_ARGS="$CMAKE_FLAGS" CMAKE_BUILD_PARALLEL_LEVEL="$(nproc)" \
     .venv/bin/python -m pip wheel -q --no-deps "llama-cpp-python==$LLAMA_VERSION" -w "$LLAMA_WHEELS"
+fi
+has_torch() { .venv/bin/python -c 'import importlib.metadata as m; m.version("torch")' >/dev/null 2>&1; }
+if [ "$BUILD" = cpu ] && [ "$(uname -s)" = Linux ] && ! has_torch; then
+  CPU_TORCH="torch==$TORCH_VERSION+cpu"
+  # local wheels and the configured indexes first (no network where a wheel folder has it)
+  .venv/bin/python -m pip install -q --no-compile "$CPU_TORCH" 2>/dev/null \
+    || .venv/bin/python -m pip install -q --no-compile "$CPU_TORCH" --extra-index-url "$TORCH_INDEX" \
+    || { echo "error: no $CPU_TORCH wheel in pip's wheel folders or on $TORCH_INDEX; set" \
+              "OFFLINE_LLMRL_TORCH to a version that has one (or OFFLINE_LLMRL_TORCH_INDEX), or" \
+              "install torch into .venv first" >&2; exit 2; }
 fi
 # --no-compile: pip compiles every file one at a time (a fresh set-up: 218 s with it); the
 # byte-code is written below instead, on every core, leaving out what is never imported

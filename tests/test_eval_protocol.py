@@ -20,7 +20,7 @@ from offline_llmrl import evaluation as EV
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.experiments import grid as X
 from offline_llmrl.experiments import stats
-from offline_llmrl.experiments.release import RELEASE_FILES, release
+from offline_llmrl.experiments.release import GZIPPED, RELEASE_FILES, release
 from offline_llmrl.experiments.runner import run_grid, run_status
 from offline_llmrl.runs import RunFolder
 
@@ -351,7 +351,8 @@ def test_a_released_cell_reproduces_its_row_and_the_report_rebuilds(grid_out, tm
     for c in ("dqn-env", "combined"):
         for s in SEEDS:
             names = {p.name for p in X.run_dir(dest, c, s).iterdir()}
-            assert names == set(RELEASE_FILES), names
+            # two seeds a cell: each keeps its model.zip; episodes.csv goes gzipped
+            assert names == {GZIPPED.get(n, n) for n in RELEASE_FILES}, names
     assert not [p for p in dest.rglob("*") if p.suffix == ".pkl" or p.name == "checkpoints"]
     assert sum(p.stat().st_size for p in dest.rglob("*") if p.is_file()) == rel.total_bytes
 

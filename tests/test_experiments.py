@@ -159,7 +159,7 @@ def test_named_grids_are_shipped_and_parse():
     assert len(sweep) >= 3 and all(c.config["reward"]["weights"]["a"] == 1.0 for c in rq2.cells
                                    if c.config["reward"]["name"] == "combined")
     prompts = sorted(c.config["llm"]["prompt"] for c in rq3.cells)
-    assert prompts == ["aggressive", "conservative", "default", "refined"]
+    assert prompts == ["aggressive", "conservative", "paper", "refined"]
     assert set(prompts) <= set(variants())
     assert len({c.config["llm"]["backend"] for c in rq3.cells}) == 1
     local = X.load_grid("rq3-local")

@@ -166,7 +166,7 @@ def test_the_bundled_model_amortized_on_envpool(tmp_path):
 def test_trained_on_envpool_evaluated_on_highway_env(tmp_path):
     run = tmp_path / "run"
     res = _cli(["train", "--sim", "envpool", "--backend", "rules", "--timesteps", "300",
-                "--no-progress", "--out", str(run), "--config", str(_dur(tmp_path))], tmp_path)
+                "--no-progress", "--out", str(run), "--env-config", str(_dur(tmp_path))], tmp_path)
     assert res.returncode == 0, res.stderr
     ev = _cli(["evaluate", str(run), "--episodes", "2", "--json"], tmp_path)
     assert ev.returncode == 0, ev.stderr
@@ -225,7 +225,7 @@ def test_a_setting_envpool_lacks_is_one_line_and_no_run_folder(tmp_path, config,
     path = tmp_path / "env.yml"
     path.write_text(yaml.safe_dump(config))
     run = tmp_path / "run"
-    res = _cli(["train", "--sim", "envpool", "--config", str(path), "--out", str(run)], tmp_path)
+    res = _cli(["train", "--sim", "envpool", "--env-config", str(path), "--out", str(run)], tmp_path)
     assert res.returncode == 2
     assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not run.exists()

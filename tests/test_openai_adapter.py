@@ -203,7 +203,7 @@ def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Pat
         json.dumps({"duration": 10, "lanes_count": 2, "vehicles_count": 0}))
     run = tmp_path / "run"
     res = _cli("train", "--backend", "openai", "--base-url", llama_server.url,
-               "--prompt", "compact", "--config", str(tmp_path / "env.yaml"),
+               "--prompt", "compact", "--env-config", str(tmp_path / "env.yaml"),
                "--hyperparams", str(tmp_path / "hp.yaml"), "--timesteps", "40", "--no-progress",
                "--checkpoint-every", "0", "--out", str(run), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]

@@ -21,7 +21,7 @@ from offline_llmrl.prompts import (
     variants,
 )
 
-SHIPPED = ["aggressive", "conservative", "default", "refined"]
+SHIPPED = ["aggressive", "conservative", "paper", "refined"]
 HEADERS = ["Lane Information:", "Other Vehicles in all the Lanes:",
            "Safety Assessment for Lane Changes:", "Safety Assessment in Current Lane:"]
 
@@ -49,7 +49,7 @@ def test_variants_differ():
         assert loaded[a].parts["rules"] != loaded[b].parts["rules"], (a, b)
     for a, b in itertools.combinations(loaded, 2):
         assert loaded[a].fixed_prefix("one") != loaded[b].fixed_prefix("one"), (a, b)
-    default = loaded["default"]
+    default = loaded["paper"]
     for name in SHIPPED:
         t = loaded[name]
         assert t.parts["system"] == default.parts["system"]

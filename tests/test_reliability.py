@@ -165,9 +165,9 @@ def test_a_folder_left_by_a_failed_start_is_used_without_complaint(tmp_path, hp_
 
 
 BAD = {
-    "config-type": (["train", "--backend", "rules", "--config", "{bad_type}", "--out", "{out}"],
+    "config-type": (["train", "--backend", "rules", "--env-config", "{bad_type}", "--out", "{out}"],
                     "highway-fast-v0 config lanes_count: expected a number (default 3), got 'abc'"),
-    "config-typo": (["train", "--backend", "rules", "--config", "{typo}", "--out", "{out}"],
+    "config-typo": (["train", "--backend", "rules", "--env-config", "{typo}", "--out", "{out}"],
                     "has no config key 'lane_count'; did you mean 'lanes_count'?"),
     "hyperparams": (["train", "--backend", "rules", "--hyperparams", "{hp_typo}", "--out", "{out}"],
                     "DQN takes no 'learning_rat'; did you mean 'learning_rate'?"),

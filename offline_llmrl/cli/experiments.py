@@ -9,12 +9,19 @@ from pathlib import Path
 import typer
 
 from offline_llmrl.cli.app import app
-from offline_llmrl.cli.options import CliError, backend_options, positive, read_yaml
+from offline_llmrl.cli.options import (
+    CliError,
+    backend_options,
+    positive,
+    read_yaml,
+    shipped_grids,
+)
 
 
 @app.command()
 def experiment(
-    grid: str = typer.Argument(..., help="a named grid (rq1, rq2, rq3) or a grid .yml/.yaml file"),
+    grid: str = typer.Argument(..., help="a grid shipped in experiments/ ("
+                               f"{', '.join(shipped_grids())}) or a grid .yml/.yaml file"),
     out: Path = typer.Option(None, help="experiment folder (default results/<grid>)"),
     jobs: int = typer.Option(1, help="cells run in parallel processes (local executor)"),
     executor: str = typer.Option("local", help="local | ray"),
@@ -125,8 +132,9 @@ def release(
                                      "optimizer's state: the same policy and evaluation, about "
                                      "half the size; a run continued from it restarts Adam"),
 ):
-    """Copy each finished run's model.zip, config.yml, summary.json, eval.json and episodes.csv
-    (no replay buffer, checkpoints or logs) and the grid to DEST, and build its report there."""
+    """Copy each finished run's config.yml, summary.json, eval.json and episodes.csv (gzipped),
+    and model.zip for the 3 lowest seeds of each cell (no replay buffer, checkpoints or logs),
+    and the grid to DEST, and build its report there."""
     from offline_llmrl.experiments.release import folder_bytes, mb
     from offline_llmrl.experiments.release import release as run_release
 

@@ -11,6 +11,7 @@ import yaml
 from offline_llmrl.backends.base import ON_ERROR
 from offline_llmrl.backends.transformers_hf import DEVICES
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.paths import data_dir
 from offline_llmrl.scene import Scene
 
 
@@ -18,8 +19,26 @@ class CliError(OfflineLLMRLError):
     """Bad input on the command line."""
 
 
+# options renamed, still read under the old name (with a one-line notice on stderr) until the
+# next release: --config held the highway-env overrides, beside the run's own config.yml. Click
+# normalises every option name, declared or given, through ``renamed_option``: no command may
+# declare an old name here.
+RENAMED_OPTIONS = {"config": "env-config"}
+
+
+def renamed_option(token: str) -> str:
+    """Click's ``token_normalize_func`` for the app (an option's name without its dashes): an
+    old name is read as the new one, with a one-line notice on stderr."""
+    new = RENAMED_OPTIONS.get(token)
+    if new is None:
+        return token
+    typer.echo(f"note: --{token} is now --{new}; --{token} is read as --{new} until the next "
+               "release", err=True)
+    return new
+
+
 def read_yaml(path: Path | None, what: str = "highway-env config keys") -> dict[str, Any]:
-    """A YAML mapping file (``--config``, ``--hyperparams``); ``{}`` where none is given."""
+    """A YAML mapping file (``--env-config``, ``--hyperparams``); ``{}`` where none is given."""
     if path is None:
         return {}
     if not path.exists():
@@ -33,6 +52,16 @@ def read_yaml(path: Path | None, what: str = "highway-env config keys") -> dict[
     if not isinstance(data, dict):
         raise CliError(f"{path}:1: expected a mapping of {what}")
     return data
+
+
+def shipped_grids() -> list[str]:
+    """The grids shipped in ``experiments/``, by name (``experiment --help`` lists them; read
+    without importing the grid schema, which imports torch)."""
+    try:
+        root = data_dir("experiments")
+    except FileNotFoundError:
+        return []
+    return sorted(p.stem for p in root.iterdir() if p.suffix in (".yml", ".yaml"))
 
 
 def scene_at(env_id: str, seed: int, steps: int, config: dict[str, Any]) -> Scene:
@@ -93,7 +122,8 @@ def non_negative(value: int | None, flag: str) -> int | None:
 
 
 EnvOpt = typer.Option("highway-fast-v0", "--env", help="highway-env id")
-ConfigOpt = typer.Option(None, "--config", help="YAML of highway-env config overrides")
+ConfigOpt = typer.Option(None, "--env-config", help="YAML of highway-env config overrides (the "
+                         "env's settings; --config before, read until the next release)")
 ModelOpt = typer.Option(None, help="GGUF file (llama), checkpoint (transformers) or model name (openai)")
 AdapterOpt = typer.Option(None, help="LoRA adapter GGUF for llama (a path, or the file name of one in "
                                         "models/adapters/), or 'none'")
@@ -110,7 +140,7 @@ GpuLayersOpt = typer.Option(None, "--gpu-layers",
 DeviceOpt = typer.Option(None, "--device", help="transformers: cpu (default) | cuda | auto")
 OnErrorOpt = typer.Option(None, help="openai: fallback | zero | fail after retries")
 SceneOpt = typer.Option(None, "--scene", help="scene text: paper | compact (default: the variant's)")
-PromptOpt = typer.Option(None, help="prompt variant name or folder (default: `default`; "
+PromptOpt = typer.Option(None, help="prompt variant name or folder (default: `paper`, the paper's; "
                          "`student-lookahead-conservative` for the bundled model with its adapter)")
 NoCacheOpt = typer.Option(False, "--no-cache", help="bypass the decision cache")
 JsonOpt = typer.Option(False, "--json", help="one JSON object")

@@ -120,9 +120,9 @@ def train(
     proxy_weight: float = typer.Option(None, help="proxy reward: weight of the episode verdict (1)"),
     env_weight: float = typer.Option(None, help="proxy reward: weight of the env reward per step (0)"),
     proxy_credit: str = typer.Option(None, "--proxy-credit",
-                                     help="proxy reward: spread (every step of the episode is "
-                                     "paid the verdict, written back; default) | last (its last "
-                                     "step only, the paper's way)"),
+                                     help="proxy reward: last (its last step only, the "
+                                     "paper's way; default) | spread (every step of the "
+                                     "episode is paid the verdict, written back)"),
     algo: str = typer.Option(None, help="dqn | ppo (default: dqn)"),
     env: str = typer.Option(None, "--env", help="highway-env id (default: highway-fast-v0)"),
     sim: str = typer.Option(None, "--sim", help="what trains: highway-env | envpool (EnvPool's "

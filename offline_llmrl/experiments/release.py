@@ -2,6 +2,9 @@
 checkpoints, TensorBoard logs or videos, in the experiment folder layout, so that
 ``offline-llmrl evaluate <dest>/cells/<cell>__seed<k>`` reproduces its eval.json and
 ``offline-llmrl report <dest>`` rebuilds the tables (as rl-baselines3-zoo publishes agents).
+Every run keeps ``config.yml``, ``summary.json``, ``eval.json`` and its training episodes
+gzipped (``episodes.csv.gz``); ``model.zip`` only for the ``MODEL_SEEDS`` lowest seeds of each
+cell: the other agents are trained again from the grid and their seed.
 ``policy_only``: each ``model.zip`` without its optimizer's moments (Adam's two per weight,
 most of a small agent's file) and, for DQN, with its target network stored as the online
 network's weights (one copy on disk: the target is only read by a training step, and SB3 copies
@@ -12,6 +15,7 @@ starts its optimizer afresh, from a freshly synced target.
 
 from __future__ import annotations
 
+import gzip
 import io
 import shutil
 import zipfile
@@ -24,6 +28,8 @@ from offline_llmrl.experiments.report import build_report
 from offline_llmrl.runs import RunFolder
 
 RELEASE_FILES = ("model.zip", "config.yml", "summary.json", "eval.json", "episodes.csv")
+MODEL_SEEDS = 3  # the cell's lowest seeds whose model.zip is released
+GZIPPED = {"episodes.csv": "episodes.csv.gz"}  # released compressed, under this name
 MAX_MB = 30.0  # what a release may weigh before it is refused (--max-mb 0: no limit)
 
 
@@ -42,7 +48,7 @@ class Release:
     def by_file(self) -> dict[str, int]:
         sizes: dict[str, int] = {}
         for src, dst in self.files:
-            sizes[src.name] = sizes.get(src.name, 0) + self.size(src, dst)
+            sizes[dst.name] = sizes.get(dst.name, 0) + self.size(src, dst)
         return sizes
 
 
@@ -98,8 +104,26 @@ def mb(n: int) -> str:
     return f"{n / 1e6:.2f} MB"
 
 
+def gzipped(path: Path) -> bytes:
+    """``path`` gzipped, the same bytes for the same file (no name or time in the header)."""
+    return gzip.compress(path.read_bytes(), compresslevel=9, mtime=0)
+
+
+def model_seeds(seeds: list[int], keep: int = MODEL_SEEDS) -> set[int]:
+    """The seeds of a cell whose model.zip a release keeps: its ``keep`` lowest."""
+    return set(sorted(seeds)[:keep])
+
+
+def released_name(name: str, with_model: bool) -> str | None:
+    """Where a run file goes in a release: its name, its gzipped name, or None (not kept)."""
+    if name == "model.zip" and not with_model:
+        return None
+    return GZIPPED.get(name, name)
+
+
 def plan_release(out: Path, dest: Path, policy_only: bool = False) -> Release:
-    """The files of every finished run of the experiment folder ``out`` and where they go
+    """The files of every finished run of the experiment folder ``out`` and where they go:
+    model.zip for the ``MODEL_SEEDS`` lowest finished seeds of each cell, episodes.csv gzipped
     (``policy_only``: each model.zip's new bytes, without its optimizer's state)."""
     out, dest = Path(out), Path(dest)
     grid = load_experiment(out)
@@ -111,20 +135,21 @@ def plan_release(out: Path, dest: Path, policy_only: bool = False) -> Release:
                               f"not {grid.name!r}; pick another destination")
     files, runs = [], 0
     for c in grid.cells:
-        for seed in c.seeds(grid.seeds):
-            folder = RunFolder(run_dir(out, c.name, seed))
-            if not folder.is_finished():
-                continue
+        done = [s for s in c.seeds(grid.seeds) if RunFolder(run_dir(out, c.name, s)).is_finished()]
+        with_model = model_seeds(done)
+        for seed in done:
             runs += 1
-            target = run_dir(dest, c.name, seed)
-            files += [(folder.path / name, target / name) for name in RELEASE_FILES
-                      if (folder.path / name).is_file()]
+            source, target = run_dir(out, c.name, seed), run_dir(dest, c.name, seed)
+            files += [(source / name, target / kept) for name in RELEASE_FILES
+                      if (source / name).is_file()
+                      and (kept := released_name(name, seed in with_model)) is not None]
     if not runs:
         raise ExperimentError(f"{out} has no finished run to release; run the grid first")
     rel = Release(dest=dest, runs=runs, files=files, bytes=0)
+    rel.rewritten = {dst: gzipped(src) for src, dst in files if src.name in GZIPPED}
     if policy_only:
-        rel.rewritten = {dst: without_optimizer_state(src) for src, dst in files
-                         if src.name == "model.zip"}
+        rel.rewritten.update({dst: without_optimizer_state(src) for src, dst in files
+                              if src.name == "model.zip"})
     rel.bytes = sum(rel.size(src, dst) for src, dst in files)
     return rel
 
@@ -153,6 +178,10 @@ def release(out: Path, dest: Path, max_mb: float = MAX_MB, dry_run: bool = False
             shutil.copystat(src, dst)
         else:
             shutil.copy2(src, dst)
+    for folder in {dst.parent for _, dst in rel.files}:  # what an earlier release left there
+        kept = {dst.name for _, dst in rel.files if dst.parent == folder}
+        for name in {*RELEASE_FILES, *GZIPPED.values()} - kept:
+            (folder / name).unlink(missing_ok=True)
     shutil.copy2(Path(out) / "grid.yml", Path(dest) / "grid.yml")
     build_report(dest, video=False, log=log)
     rel.total_bytes = folder_bytes(dest)

@@ -68,7 +68,7 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
     for c in grid.cells:
         for seed in c.seeds(grid.seeds):
             folder = RunFolder(run_dir(out, c.name, seed))
-            if not folder.is_finished():
+            if not folder.is_evaluated():  # a release keeps model.zip for a few seeds only
                 continue
             cfg = (folder.load_config() if folder.config_file.is_file()
                    else TrainConfig.from_dict(c.config, where=f"cell {c.name}"))
@@ -288,15 +288,12 @@ def write_markdown(grid: Grid, rows: list[dict[str, Any]], est: Estimates, path:
 
 def _episodes(run: Path) -> tuple[list[float], list[float], list[float]]:
     steps, raw, shaped = [], [], []
-    path = run / "episodes.csv"
-    if path.is_file():
-        with path.open() as fh:
-            for r in csv.DictReader(fh):
-                t, e, s = (_num(r.get(k)) for k in ("timesteps", "env_return", "shaped_return"))
-                if t is not None and e is not None and s is not None:
-                    steps.append(t)
-                    raw.append(e)
-                    shaped.append(s)
+    for r in RunFolder(run).episode_rows():  # episodes.csv, or a release's episodes.csv.gz
+        t, e, s = (_num(r.get(k)) for k in ("timesteps", "env_return", "shaped_return"))
+        if t is not None and e is not None and s is not None:
+            steps.append(t)
+            raw.append(e)
+            shaped.append(s)
     return steps, raw, shaped
 
 
@@ -336,7 +333,7 @@ def plot_learning_curves(grid: Grid, out: Path, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for i, c in enumerate(grid.cells):
         curves = [_episodes(run_dir(out, c.name, s)) for s in c.seeds(grid.seeds)
-                  if RunFolder(run_dir(out, c.name, s)).is_finished()]
+                  if RunFolder(run_dir(out, c.name, s)).is_evaluated()]
         curves = [cv for cv in curves if cv[0]]
         if not curves:
             continue

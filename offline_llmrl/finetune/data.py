@@ -20,7 +20,7 @@ from offline_llmrl.decision import answer_grammar
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import cache_path
 from offline_llmrl.probe import random_action, sample_states, varied_episodes
-from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.prompts import PromptTemplate, paper_variant
 from offline_llmrl.scene import Scene
 
 # The student prompt variants the adapter is trained on, with the style their variant.yml names;
@@ -148,9 +148,9 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
     ``rules`` or ``lookahead``: that backend in the variant's style, on the student prompt
     (they read the scene, not the text). Any other
     backend (one instance, its answers cached like a training run's) reads ``prompt``:
-    ``paper`` (default), the paper-length variant of the same style (``default``,
-    ``conservative``, ``aggressive``), which a capable model reads best; or ``student``, the
-    student's own compact prompt.
+    ``paper`` (default), the paper-length variant of the same style (``paper`` for the
+    default style, ``conservative``, ``aggressive``), which a capable model reads best; or
+    ``student``, the student's own compact prompt.
     """
     if teacher not in TEACHERS:
         raise FinetuneError(f"unknown teacher {teacher!r}; choose from {', '.join(TEACHERS)}")
@@ -163,7 +163,8 @@ def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | Non
     backend = CachedBackend(backend_from_name(teacher, **(options or {})), DecisionCache(cache_path()))
     if prompt == "student":
         return dict.fromkeys(variants, backend)
-    return {v: Reprompted(backend, PromptTemplate.load(teacher_style(v))) for v in variants}
+    return {v: Reprompted(backend, PromptTemplate.load(paper_variant(teacher_style(v))))
+            for v in variants}
 
 
 def env_action_names(env_id: str) -> tuple[str, ...]:
