@@ -9,6 +9,7 @@ of an episode reward with its judge; several envs stepped together share one LLM
 
 from __future__ import annotations
 
+import json
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from pathlib import Path
@@ -29,6 +30,7 @@ from offline_llmrl.rewards.amortized import AmortizedLabeller, student_identity
 from offline_llmrl.rewards.judges import make_judge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import make_proxy_env
+from offline_llmrl.rewards.settings import FAITHFUL
 from offline_llmrl.rewards.shaping import make_shaped_env
 from offline_llmrl.rewards.student import RewardStudent, n_features, shipped_student
 
@@ -44,15 +46,17 @@ def build_backend(cfg: TrainConfig) -> Backend | None:
 
 
 def build_labeller(cfg: TrainConfig, backend: Backend | None,
-                   start_from: Path | None = None, resumed: bool = False
-                   ) -> AmortizedLabeller | None:
+                   start_from: Path | None = None, resumed: bool = False,
+                   progress: bool = True) -> AmortizedLabeller | None:
     """The reward student and its LLM budget, for a model backend under a budget below 1.
 
     ``start_from``: a ``reward_student.pt`` to continue (the run's own on resume, or
     ``--reward-student RUN``); it must have learned the same backend, model and prompt. Without
-    one, a fresh student (``llm.student: fresh``, the default), or the one shipped for this
-    identity (``llm.student: shipped``; ``models/students/``) where there is one.
-    ``resumed``: the run's own student, so no warm-up.
+    one, the student shipped for this identity (``llm.student: shipped``, the default;
+    ``models/students/``), shown faithful by its held-out agreement; where none is shipped (or
+    with ``llm.student: fresh``) an untrained one, which a warm-up of the model's own labels
+    fits before training (``llm.warmup_labels``; ``DEFAULT_WARMUP`` where none is shipped).
+    ``resumed``: the run's own student, so no warm-up (its counters say whether it is faithful).
     """
     if backend is None or not cfg.llm.amortized(cfg.reward.spec):
         return None
@@ -65,13 +69,32 @@ def build_labeller(cfg: TrainConfig, backend: Backend | None,
               else f"shipped {start_from.name}" if shipped else str(start_from))
     student = (RewardStudent.load(start_from, identity) if start_from is not None
                else RewardStudent(identity, seed=cfg.seed, n_features=n_features(cfg.template)))
+    faithful = False
+    if start_from is not None and not resumed:
+        faithful = shown_faithful(start_from)
     labeller = AmortizedLabeller(backend, student, cfg.template, budget=cfg.llm.share,
-                                 audit=cfg.llm.audit, seed=cfg.seed, cold=cfg.llm.cold,
-                                 origin=origin)
-    if cfg.llm.warmup_labels and not resumed:
-        scenes = sample_states(cfg.llm.warmup_labels, seed=cfg.seed, env_id=cfg.env_id)
-        labeller.warm_up([cfg.template.render(sc, None, mode) for sc in scenes])
+                                 audit=cfg.llm.audit, seed=cfg.seed, stand_in=cfg.llm.stand_in,
+                                 pace=cfg.llm.pace, parallel=cfg.llm.parallel,
+                                 faithful=faithful, origin=origin)
+    n = cfg.llm.warmup_for(started=start_from is not None)
+    if n and not resumed:
+        scenes = sample_states(n, seed=cfg.seed, env_id=cfg.env_id)
+        labeller.warm_up([cfg.template.render(sc, None, mode) for sc in scenes],
+                         progress=progress)
     return labeller
+
+
+def shown_faithful(student_file: Path) -> bool:
+    """A saved student was shown faithful: a shipped one by the held-out agreement of its
+    report (``<file>.report.json``), a run's by the counters saved beside it."""
+    report = student_file.with_suffix(".report.json")
+    if report.is_file():
+        agreement = json.loads(report.read_text()).get("held_out_agreement")
+        return agreement is not None and agreement >= FAITHFUL
+    counters = student_file.with_suffix(".json")
+    if counters.is_file():
+        return bool(json.loads(counters.read_text()).get("trusted", False))
+    return False
 
 
 def build_env(cfg: TrainConfig, backend: Backend | None = None,

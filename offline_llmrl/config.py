@@ -18,7 +18,7 @@ from offline_llmrl.backends import BACKENDS, LLM_BACKENDS, NONE
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.fastsim import check_sim, default_sim
-from offline_llmrl.hyperparams import check_frequencies, check_hyperparams
+from offline_llmrl.hyperparams import check_hyperparams, run_hyperparams
 from offline_llmrl.models import (
     ADAPTER_FILE,
     ADAPTER_PROMPTS,
@@ -31,9 +31,12 @@ from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.settings import (
-    COLD,
     DEFAULT_BUDGET,
     DEFAULT_CREDIT,
+    DEFAULT_WARMUP,
+    LEGACY_COLD,
+    PACES,
+    STAND_INS,
     check_audit_share,
     check_credit,
     proxy_weights,
@@ -42,8 +45,8 @@ from offline_llmrl.rewards.step import WEIGHTED
 
 ALGO_NAMES = ("dqn", "ppo")
 STUDENT_FILE = "reward_student.pt"  # in the run folder
-FRESH = "fresh"  # ``llm.student`` (the default): an untrained student
-SHIPPED = "shipped"  # ``llm.student``: the one pre-fit for the backend's model and prompt
+FRESH = "fresh"  # ``llm.student``: an untrained student (its steps wait for the model)
+SHIPPED = "shipped"  # ``llm.student`` (the default): the one pre-fit for the model and prompt
 
 
 class RunError(OfflineLLMRLError):
@@ -78,13 +81,18 @@ class LLMConfig:
     budget: float | None = None  # share of steps that may call the model; None: 0.05 for a
     # model backend, every step for the rules backend; 1.0: the paper's way, every step
     audit: float = 0.01  # share of steps asked whatever the student says, to score it
-    warmup_labels: int = 0  # states labelled from random rollouts before training
-    student: str | None = FRESH  # where the reward student starts: fresh (an untrained one, the
-    # prompt's look-ahead twin paying until it has labels: cold); shipped (the one pre-fit for the
-    # backend's model and prompt where there is one; None, as run folders written before fresh
-    # was the default recorded it, reads the same); or a run folder whose student to continue
-    cold: str = "rules"  # paid while the student is untrained: rules (the prompt's deterministic
-    # twin) | none (no LLM term); never the untrained student's guess
+    warmup_labels: int | None = None  # states from rollouts the model labels before training;
+    # None: ``DEFAULT_WARMUP`` where no student is shipped for the model and prompt, else 0
+    student: str | None = SHIPPED  # where the reward student starts: shipped (the one pre-fit
+    # for the backend's model and prompt; where there is none, a warm-up of the model's labels);
+    # fresh (untrained: every step waits for the model until the student is shown faithful);
+    # or a run folder whose student to continue. None (older folders) reads as shipped
+    stand_in: str = "none"  # what pays a step the model has not answered: none (nothing: the
+    # step waits for the model) | rules | lookahead | twin (the prompt's deterministic driver);
+    # only ever where asked for by name, and recorded with the run
+    pace: str = "faithful"  # faithful: steps wait for the model until the student is shown
+    # faithful, and again when its audits fall | budget: never wait (the former way)
+    parallel: int = 1  # model requests in flight at once (a server: llama.cpp --parallel, vLLM)
 
     @property
     def student_folder(self) -> Path | None:
@@ -95,6 +103,14 @@ class LLMConfig:
     def starts_shipped(self) -> bool:
         """The reward student starts from the one shipped for the model and prompt, if any."""
         return self.student in (None, SHIPPED)
+
+    def warmup_for(self, started: bool) -> int:
+        """The warm-up's label count: the one asked for, or where none is, ``DEFAULT_WARMUP``
+        for a student that would otherwise start untrained under ``shipped``
+        (``started``: a shipped or a run's student was found)."""
+        if self.warmup_labels is not None:
+            return int(self.warmup_labels)
+        return 0 if started or self.student == FRESH else DEFAULT_WARMUP
 
     def amortized(self, reward: RewardSpec) -> bool:
         """The reward student answers most steps: a model backend under a budget below 1."""
@@ -179,6 +195,8 @@ class TrainConfig:
         known = {f.name for f in fields(cls)}
         out: dict[str, Any] = {}
         legacy = False
+        # ``resolved``: what a run folder's config.yml records of the values it used (read, not set)
+        data = {k: v for k, v in data.items() if k != "resolved"}
         for key, value in copy.deepcopy(data).items():
             if key in _SECTIONS and isinstance(value, dict):
                 out.setdefault(key, {}).update(value)
@@ -196,6 +214,17 @@ class TrainConfig:
             llm.setdefault("budget", 1.0)  # written before the reward student: every step asked
         if "student" in llm and llm["student"] is None:
             llm["student"] = SHIPPED  # written before a fresh student was the default
+        if "cold" in llm:
+            # written before the stand-in had its name: ``cold: rules`` was the prompt's twin,
+            # paid under the budget with no waiting
+            cold = llm.pop("cold")
+            if cold not in LEGACY_COLD:
+                raise RunError(f"{where}: unknown cold-start {cold!r}; use stand_in: "
+                               f"{' | '.join(STAND_INS)}")
+            llm.setdefault("stand_in", LEGACY_COLD[cold])
+            llm.setdefault("pace", "budget")
+            if llm.get("warmup_labels") is None:
+                llm["warmup_labels"] = 0
         for name, section_cls in _SECTIONS.items():
             allowed = {f.name for f in fields(section_cls)}
             unknown = sorted(set(out.get(name, {})) - allowed)
@@ -262,10 +291,32 @@ class TrainConfig:
             raise RunError(f"the audit share must be in [0, 1], got {llm.audit}")
         if llm.amortized(spec):
             check_audit_share(llm.share, llm.audit)
-        if llm.warmup_labels < 0:
-            raise RunError(f"--warmup-labels must be >= 0, got {llm.warmup_labels}")
-        if llm.cold not in COLD:
-            raise RunError(f"unknown --cold-start {llm.cold!r}; choose one of {', '.join(COLD)}")
+        if llm.warmup_labels is not None and (isinstance(llm.warmup_labels, bool) or not
+                                              isinstance(llm.warmup_labels, int)
+                                              or llm.warmup_labels < 0):
+            raise RunError(f"--warmup-labels must be a whole number >= 0, got {llm.warmup_labels!r}")
+        if llm.stand_in not in STAND_INS:
+            raise RunError(f"unknown --stand-in {llm.stand_in!r}; choose one of {', '.join(STAND_INS)}")
+        if llm.pace not in PACES:
+            raise RunError(f"unknown --llm-pace {llm.pace!r}; choose one of {', '.join(PACES)}")
+        if isinstance(llm.parallel, bool) or not isinstance(llm.parallel, int) or llm.parallel < 1:
+            raise RunError(f"--llm-parallel must be a whole number of requests >= 1, got "
+                           f"{llm.parallel!r}")
+        amortized = llm.amortized(spec)
+        if llm.stand_in != "none" and not amortized:
+            raise RunError(f"--stand-in {llm.stand_in} pays for a model's reward student; the "
+                           f"{llm.backend} backend{' under --llm-budget 1' if llm.backend in LLM_BACKENDS else ''} "
+                           "answers every step itself: drop --stand-in")
+        if llm.warmup_labels and not amortized:
+            raise RunError(f"--warmup-labels fits a model's reward student; the {llm.backend} "
+                           "backend answers every step itself: drop --warmup-labels")
+        if amortized and llm.pace == "budget" and llm.warmup_labels:
+            allowed = int(llm.share * self.timesteps)
+            if llm.warmup_labels > allowed:
+                raise RunError(f"--warmup-labels {llm.warmup_labels} is more than --llm-budget "
+                               f"{llm.share} allows over {self.timesteps} steps ({allowed} calls) "
+                               "under --llm-pace budget; lower it, raise the budget or use "
+                               "--llm-pace faithful")
         if llm.student_folder is not None and not (llm.student_folder / STUDENT_FILE).is_file():
             raise RunError(f"--reward-student {llm.student}: no {STUDENT_FILE} there; give a run "
                            "folder trained with a reward student")
@@ -273,10 +324,12 @@ class TrainConfig:
             Objective.load(self.reward.objective)
             proxy_weights(self.reward.proxy_weights)
             check_credit(self.reward.credit)
-        check_hyperparams(self.hyperparams)
+        check_hyperparams(self.hyperparams)  # the user's own values, named as given
+        check_hyperparams(run_hyperparams(self.algo, self.env_id, self.hyperparams,
+                                          spec.per == "episode"), algo=self.algo, n_envs=self.n_envs)
         self.template  # noqa: B018  (loads and checks the prompt files)
         check_sim(self.sim)
         check_sim(self.eval_sim, "--eval-sim")
         for sim in dict.fromkeys((self.sim, self.eval_sim)):
+            # every setting checked first (env_settings.check_settings), then the env made once
             make_raw_env(self.env_id, self.env_config, sim=sim).close()
-        check_frequencies(self.env_id, self.env_config)  # the env id is known by now

@@ -17,20 +17,27 @@ import signal
 import sys
 import threading
 import time
+import warnings
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import yaml
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 from offline_llmrl.build import build_backend, build_env, build_labeller, shaped_envs
 from offline_llmrl.cache import unwrap
 from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.hyperparams import check_hyperparams, check_learning_starts
 from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards.amortized import AmortizedLabeller
+from offline_llmrl.rewards.episode import SOURCES
+from offline_llmrl.rewards.settings import WARN_AGREEMENT, WARN_STAND_IN
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
 from offline_llmrl.rewards.shaping import LLMRewardWrapper
 from offline_llmrl.rewards.step import WEIGHTED, default_weights
@@ -38,7 +45,7 @@ from offline_llmrl.runs import ALGOS, RunFolder, load_algo
 
 CSV_FIELDS = ("episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
               "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
-              "from_cache", "from_student", "from_cold", "wall_s")
+              "from_cache", "from_student", "from_stand_in", "from_none", "wall_s")
 
 
 def hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None,
@@ -121,7 +128,12 @@ class Checkpoints(BaseCallback):
 
 
 class DeferredRolloutBuffer(RolloutBuffer):
-    """PPO's rollout buffer, whose rewards are made final before returns and advantages."""
+    """PPO's rollout buffer, whose rewards are made final before returns and advantages.
+
+    ``DeferredLabels`` installs it on the model's own buffer when training starts (``install``),
+    so a PPO of your own needs no ``rollout_buffer_class``; passing it as PPO's
+    ``rollout_buffer_class`` does the same.
+    """
 
     before_returns: Callable[[], None] | None = None
 
@@ -130,36 +142,98 @@ class DeferredRolloutBuffer(RolloutBuffer):
             self.before_returns()
         super().compute_returns_and_advantage(last_values, dones)
 
+    @classmethod
+    def install(cls, buffer: RolloutBuffer) -> None:
+        """Give ``buffer`` (SB3's ``RolloutBuffer`` or a subclass of it, such as
+        ``DictRolloutBuffer``) this hook in place: it adds a method and no state."""
+        if isinstance(buffer, cls):
+            return
+        kind = type(buffer)
+        buffer.__class__ = cls if kind is RolloutBuffer else type(
+            f"Deferred{kind.__name__}", (cls, kind), {"__doc__": cls.__doc__})
+
 
 class DeferredLabels(BaseCallback):
-    """Adds what a late LLM answer (or an episode verdict) changes to the stored transition of
-    its step; the envs give ``info["llm_step"]``, ``take_corrections`` and ``collect_late``.
+    """The SB3 callback that adds what a late LLM answer (or an episode verdict) changes to the
+    stored transition of its step, for DQN and PPO, one env or several.
+
+    ``envs``: the shaping wrappers (``LLMRewardWrapper``, ``ProxyRewardWrapper``), env ``i``
+    filling column ``i`` of the buffer; an env that holds one further in (under wrappers of
+    your own) or a vectorized env of them is looked into. Left out, they are found in the
+    model's own ``training_env`` when training starts (a ``DummyVecEnv``, EnvPool's
+    ``BatchedVecEnv``, under SB3's ``VecEnvWrapper``s). Each step's id is the wrapper's ``t``
+    after the step.
 
     A correction is added, never put in place: PPO's stored reward of a truncated step also holds
     SB3's ``gamma * V(s_T)``. DQN: into the replay buffer, while the transition is still there.
     PPO: into the rollout buffer; at the rollout's end it waits for the answers still out, so
-    every reward of the rollout is final before SB3 computes its advantages.
+    every reward of the rollout is final before SB3 computes its advantages (it gives the
+    model's rollout buffer that hook itself: ``DeferredRolloutBuffer.install``).
 
     Every correction lands in one count: ``applied``, ``expired`` (its transition was gone) or
     ``unused`` (it came after training stopped and no buffer that is learned from again holds
-    its step).
+    its step). At the end of ``learn`` it waits for the answers still out (DQN's replay buffer
+    takes them) and warns in one line (a ``UserWarning``) when some changed nothing.
     """
 
-    def __init__(self, envs: list[LLMRewardWrapper | ProxyRewardWrapper]) -> None:
+    def __init__(self, envs: Any = None) -> None:
         super().__init__()
-        self.envs = envs  # env i fills column i of the buffer
+        self._given = envs is not None
+        self.envs: list[LLMRewardWrapper | ProxyRewardWrapper] = (
+            self.find_wrappers(envs) if envs is not None else [])  # env i fills column i
         self.where: dict[tuple[int, int], int] = {}  # (env, step id) -> buffer position
-        self.newest = [0] * len(envs)  # the last step id stored, per env
+        self.newest = [0] * len(self.envs)  # the last step id stored, per env
         self.applied = self.expired = self.unused = 0
 
+    @staticmethod
+    def find_wrappers(envs: Any) -> list[LLMRewardWrapper | ProxyRewardWrapper]:
+        """The shaping wrappers of ``envs`` in env order: a list of envs or one env, each
+        a shaping wrapper, a gym env wrapping one, or a vectorized env (under its wrappers)
+        whose envs are in this process."""
+        out: list[LLMRewardWrapper | ProxyRewardWrapper] = []
+        for env in envs if isinstance(envs, (list, tuple)) else [envs]:
+            venv = env
+            while isinstance(venv, VecEnvWrapper):
+                venv = venv.venv
+            if isinstance(venv, VecEnv):
+                if not isinstance(venv, DummyVecEnv):
+                    raise OfflineLLMRLError(
+                        f"DeferredLabels: the envs of a {type(venv).__name__} run in other "
+                        "processes, where their late answers cannot reach the buffer; step "
+                        "them in this one (DummyVecEnv, or make_env's settings={'n_envs': N})")
+                out += DeferredLabels.find_wrappers(list(venv.envs))
+                continue
+            inner = env
+            while not isinstance(inner, (LLMRewardWrapper, ProxyRewardWrapper)):
+                if not isinstance(inner, gym.Wrapper):
+                    raise OfflineLLMRLError(
+                        f"DeferredLabels: {type(env).__name__} holds no shaping wrapper "
+                        "(LLMRewardWrapper or ProxyRewardWrapper); train on "
+                        "offline_llmrl.make_env's env, under wrappers of your own if you like")
+                inner = inner.env
+            out.append(inner)
+        return out
+
     def _init_callback(self) -> None:
+        n_envs = self.training_env.num_envs
+        if not self._given:
+            self.envs = self.find_wrappers(self.training_env)
+        if len(self.envs) != n_envs:
+            raise OfflineLLMRLError(
+                f"DeferredLabels: {len(self.envs)} shaping wrappers for the model's {n_envs} "
+                "envs; pass the env the model trains on, or nothing (DeferredLabels() finds "
+                "them in the model's env)")
+        if len(self.newest) != n_envs:
+            self.newest = [0] * n_envs
         buffer = getattr(self.model, "rollout_buffer", None)
-        if isinstance(buffer, DeferredRolloutBuffer):
+        if isinstance(buffer, RolloutBuffer):
+            DeferredRolloutBuffer.install(buffer)
             buffer.before_returns = self.finish_rollout
         replay = getattr(self.model, "replay_buffer", None)
         for env in self.envs:
             if replay is not None and hasattr(env, "horizon"):
                 env.horizon = replay.buffer_size  # later than this, the transition is gone
+        self._start = self.counters()
 
     def _buffer(self) -> Any:
         replay = getattr(self.model, "replay_buffer", None)
@@ -171,10 +245,9 @@ class DeferredLabels(BaseCallback):
 
     def _on_step(self) -> bool:
         buffer = self._buffer()
-        for i, info in enumerate(self.locals.get("infos", [])):
-            if "llm_step" in info:  # SB3 stores this step's transition at buffer.pos next
-                self.newest[i] = info["llm_step"]
-                self.where[(i, self.newest[i])] = buffer.pos
+        for i, env in enumerate(self.envs):  # SB3 stores this step's transition at buffer.pos next
+            self.newest[i] = env.t
+            self.where[(i, env.t)] = buffer.pos
         self._apply(buffer)
         return True
 
@@ -197,20 +270,40 @@ class DeferredLabels(BaseCallback):
             env.collect_late(block=True)
         self._apply(self.model.rollout_buffer)
 
-    def finish(self) -> list[dict[str, Any]]:
-        """After training: waits for the answers still out. DQN's replay buffer takes them (it
-        is saved and a resumed run learns from it); PPO's last rollout was learned from, so
-        there they are unused. Returns the rows of the episodes they complete."""
-        rows = [r for env in self.envs for r in env.finish()]
+    def _settle(self) -> None:
+        """Waits for the answers still out. DQN's replay buffer takes them (it is saved and a
+        resumed run learns from it); PPO's last rollout was learned from, so there they are
+        unused. The rows of the episodes they complete stay with the envs (``finish``)."""
+        for env in self.envs:
+            env.collect_late(block=True)
         replay = getattr(self.model, "replay_buffer", None)
         if replay is not None:
             self._apply(replay)
         else:
             for env in self.envs:
                 self.unused += len(env.take_corrections())
-        return rows
+
+    def _on_training_end(self) -> None:
+        self._settle()
+        now, start = self.counters(), getattr(self, "_start", {})
+        got = {k: now[k] - start.get(k, 0) for k in now}
+        lost = got["deferred_expired"] + got["deferred_unused"]
+        if lost:
+            warnings.warn(
+                f"DeferredLabels: {lost} of {sum(got.values())} late answers changed no stored "
+                f"reward ({got['deferred_expired']} expired: their transitions had left the "
+                f"buffer; {got['deferred_unused']} unused: they came after the last update); "
+                f"{got['deferred_applied']} applied", stacklevel=2)
+
+    def finish(self) -> list[dict[str, Any]]:
+        """After training: waits for the answers still out (as the end of ``learn`` does) and
+        returns the rows of the episodes they complete."""
+        self._settle()
+        return [r for env in self.envs for r in env.finish()]
 
     def counters(self) -> dict[str, int]:
+        """Where every late answer went: ``deferred_applied``, ``deferred_expired`` (its
+        transition had left the buffer, here or in the env) and ``deferred_unused``."""
         expired = self.expired + sum(getattr(env, "expired", 0) for env in self.envs)
         return {"deferred_applied": self.applied, "deferred_expired": expired,
                 "deferred_unused": self.unused}
@@ -233,8 +326,9 @@ class LabelProgress(BaseCallback):
         if self.bar is not None and self.n_calls % self.every == 0:
             lab = self.labeller
             audit = lab.audit_agreement
+            state = "waiting for the model" if lab.waits else "student faithful"
             self.bar.pbar.set_description_str(
-                f"LLM {lab.calls / max(lab.steps, 1):.1%}, audit "
+                f"{state}; LLM {lab.calls / max(lab.steps, 1):.1%}, audit "
                 f"{'-' if audit is None else f'{audit:.2f}'} ({lab.audits})", refresh=False)
         return True
 
@@ -303,6 +397,94 @@ def _restore(run: RunFolder) -> str | None:
     return f"resuming from the checkpoint at step {steps} (model.zip was missing)"
 
 
+def resolved(cfg: TrainConfig, hp: dict[str, Any], backend: Any,
+             labeller: AmortizedLabeller | None) -> dict[str, Any]:
+    """What the run used where ``config.yml``'s settings leave it to a default: the SB3
+    hyperparameters (``configs/<algo>.yml`` with the overrides), the LLM budget, the model (by
+    content: its ``model_id`` names each file with its hash) and the reward student's start."""
+    def plain(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {str(k): plain(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if v is None or isinstance(v, (bool, int, float, str)):
+            return v
+        return getattr(v, "__name__", str(v))
+    out: dict[str, Any] = {"hyperparams": plain(hp)}
+    if backend is not None:
+        inner = unwrap(backend)
+        out["model_id"] = getattr(backend, "model_id", None)
+        path = getattr(inner, "model_path", None) or cfg.llm.options.get("model")
+        if path is not None:
+            out["model_file"] = str(path)
+        out["budget"] = cfg.llm.share
+    if labeller is not None:
+        out.update(student_start=labeller.origin, stand_in=labeller.stand_in_name,
+                   pace=labeller.pace, parallel=labeller.parallel,
+                   warmup_labels=labeller.warmup.get("labels", 0),
+                   faithful_at_start=bool(labeller.warmup.get("faithful", labeller.trusted)))
+    return out
+
+
+def paid_by(envs: list[Any], cfg: TrainConfig, labeller: AmortizedLabeller | None
+            ) -> dict[str, Any]:
+    """Who paid the LLM term of the run's steps, as shares (``episode.SOURCES``: the model, the
+    cache of its answers, its reward student, a stand-in, nothing), with the stand-in's name and
+    the student's warm audit agreement and its 95 % interval. A resumed run's counts are the
+    labeller's, which carry over; without a labeller, the steps of this process."""
+    counts: Counter[str] = Counter()
+    if labeller is not None:
+        counts.update(labeller.sources)
+    else:
+        for env in envs:
+            counts.update(getattr(env, "paid", {}))
+    steps = sum(counts[s] for s in SOURCES)
+    out: dict[str, Any] = {"backend": cfg.llm.backend, "steps": steps,
+                           "stand_in_name": cfg.llm.stand_in}
+    for s in SOURCES:
+        out[s if s != "llm" else "model"] = round(counts[s] / steps, 4) if steps else None
+    if labeller is not None:
+        lab = labeller.summary()
+        out.update(audits=lab["warm_audits"], audit_agreement=lab["warm_audit_agreement"],
+                   audit_ci95=lab["warm_audit_ci95"], pace=cfg.llm.pace,
+                   faithful_at_end=lab["faithful"], waited_steps=lab["waited_steps"],
+                   warmup_labels=lab.get("warmup_labels", 0),
+                   warmup_agreement=lab.get("warmup_held_out_agreement"))
+    return out
+
+
+def provenance_lines(summary: dict[str, Any]) -> list[str]:
+    """What ``train`` prints last: who paid the reward, and a one-line warning each where a
+    stand-in paid more than ``WARN_STAND_IN`` of the steps or the warm audits agreed less than
+    ``WARN_AGREEMENT``."""
+    paid = summary.get("paid_by")
+    if not paid or not paid.get("steps"):
+        return []
+
+    def pct(key: str) -> str:
+        v = paid.get(key)
+        return "-" if v is None else f"{100 * v:.1f} %"
+    name = paid["backend"]
+    line = (f"reward paid by: {name} {pct('model')}, cache {pct('cache')}, reward student "
+            f"{pct('student')}, stand-in ({paid['stand_in_name']}) {pct('stand_in')}, "
+            f"nothing {pct('none')} of {paid['steps']} steps")
+    if paid.get("audits"):
+        lo, hi = paid["audit_ci95"]
+        line += (f"; student audits {paid['audit_agreement']:.3f} [{lo:.3f}, {hi:.3f}] "
+                 f"({paid['audits']})")
+    lines = [line]
+    if (paid.get("stand_in") or 0) > WARN_STAND_IN:
+        lines.append(f"warning: the stand-in ({paid['stand_in_name']}) paid "
+                     f"{pct('stand_in')} of the steps, not {name}; --stand-in none keeps the "
+                     "reward the model's")
+    agreement = paid.get("audit_agreement")
+    if agreement is not None and agreement < WARN_AGREEMENT:
+        lines.append(f"warning: the reward student agreed with {name} on {agreement:.1%} of its "
+                     f"audits (under {WARN_AGREEMENT:.0%}); more --warmup-labels or --llm-pace "
+                     "faithful keep its reward closer to the model's")
+    return lines
+
+
 def train(cfg: TrainConfig, out: Path, resume: bool = False,
           argv: list[str] | None = None, log_line: Callable[[str], None] | None = None
           ) -> dict[str, Any]:
@@ -336,7 +518,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     folder = cfg.llm.student_folder
     given = RunFolder(folder).student_file if folder is not None else None
     t_warm = time.perf_counter()
-    labeller = build_labeller(cfg, backend, own or given, resumed=own is not None)
+    labeller = build_labeller(cfg, backend, own or given, resumed=own is not None,
+                              progress=cfg.progress_bar)
     warm_s = time.perf_counter() - t_warm
     counters = (json.loads(run.labels_file.read_text())
                 if own is not None and run.labels_file.is_file() else {})
@@ -364,7 +547,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
         if deferred_buffer:
             hp["rollout_buffer_class"] = DeferredRolloutBuffer
         model = algo(env=env, seed=cfg.seed, tensorboard_log=str(run.tb), verbose=0, **hp)
-        run.config_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        run.config_file.write_text(yaml.safe_dump(
+            {**cfg.to_dict(), "resolved": resolved(cfg, hp, backend, labeller)}, sort_keys=False))
     with run.command_file.open("a") as fh:
         fh.write(" ".join(argv or sys.argv) + "\n")
     log = EpisodeLog(run.episodes_file)
@@ -419,6 +603,8 @@ def train(cfg: TrainConfig, out: Path, resume: bool = False,
     if cfg.reward.name in WEIGHTED:  # the shipped defaults (configs/rewards.yml) under its own
         summary["reward_weights"] = default_weights(cfg.reward.weights, cfg.reward.name)
     summary.update(run.episodes_summary())
+    if backend is not None and cfg.reward.spec.needs_llm:
+        summary["paid_by"] = paid_by(shaped_envs(env), cfg, labeller)
     if labeller is not None:
         summary["reward_student"] = {**labeller.summary(), "warmup_total_s": round(warm_s, 2),
                                      **deferred.counters()}

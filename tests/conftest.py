@@ -230,7 +230,9 @@ class Gated(Counting):
 
 def cold_llama_config(tmp_path: Path, monkeypatch, hyperparams: dict, checkpoint_every: int = 0):
     """A 120-step amortized DQN run's config on the bundled model, from an untrained student and
-    an empty decision cache; skips where llama-cpp-python or the model is missing."""
+    an empty decision cache, under the budget pace with the prompt's twin as the stand-in (the
+    mechanics of the budget and the late answers); skips where llama-cpp-python or the model is
+    missing."""
     pytest.importorskip("llama_cpp")
     from offline_llmrl.config import TrainConfig
     from offline_llmrl.models import default_model_path
@@ -243,7 +245,17 @@ def cold_llama_config(tmp_path: Path, monkeypatch, hyperparams: dict, checkpoint
         "progress_bar": False, "env_config": {"duration": 10}, "reward": {"name": "combined"},
         "sim": "highway-env",  # the episodes these runs' counts were sized on
         "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
-                "student": "fresh"}})
+                "student": "fresh", "pace": "budget", "stand_in": "twin"}})
+
+
+def budget_labeller(*args, **kwargs):
+    """An ``AmortizedLabeller`` under ``pace="budget"`` (never waiting for the model) with the
+    prompt's twin as its stand-in unless told otherwise: the budget's own mechanics."""
+    from offline_llmrl.rewards.amortized import AmortizedLabeller
+
+    kwargs.setdefault("pace", "budget")
+    kwargs.setdefault("stand_in", "twin")
+    return AmortizedLabeller(*args, **kwargs)
 
 
 CHEAP_SHARED = {"fewer_resamples"}  # module-scoped, but nothing to build

@@ -7,7 +7,7 @@ import random
 import re
 
 import pytest
-from conftest import Counting, Gated, cold_llama_config
+from conftest import Counting, Gated, cold_llama_config, budget_labeller
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -62,14 +62,14 @@ def test_the_student_learns_a_known_labeller():
 
 def test_the_budget_is_never_exceeded_and_audits_are_scored_before_learning():
     env = make_shaped_env("highway-fast-v0", {"duration": 30}, Counting(), "combined", TEMPLATE)
-    labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.1, audit=0.05)
+    labeller = budget_labeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.1, audit=0.05)
     env.labeller = labeller
     env.reset(seed=0)
     rng = random.Random(1)
     for _ in range(400):
         _, _, term, trunc, info = env.step(rng.randrange(5))
         assert labeller.calls <= 0.1 * labeller.steps
-        assert info["llm_source"] in ("llm", "student", "cold")
+        assert info["llm_source"] in ("llm", "student", "stand_in")
         if term or trunc:
             env.reset(seed=rng.randrange(1 << 20))
     env.close()
@@ -93,7 +93,7 @@ def test_unsure_states_get_the_budget_less_the_audit_share():
     from offline_llmrl.probe import rollout_scenes
 
     backend = Counting()
-    lab = AmortizedLabeller(backend, RewardStudent("t"), TEMPLATE, budget=0.02, audit=0.01,
+    lab = budget_labeller(backend, RewardStudent("t"), TEMPLATE, budget=0.02, audit=0.01,
                             seed=3, min_labels=10**9)  # cold throughout: always unsure
     requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(50, seed=2)]
     for i in range(3000):
@@ -111,9 +111,9 @@ def test_unsure_states_get_the_budget_less_the_audit_share():
 def test_an_audit_share_at_or_above_the_budget_is_refused(budget, audit):
     with pytest.raises(RewardError, match=f"the audit share {audit} is at or above the LLM "
                        f"budget {budget}: no call would be left"):
-        AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=budget, audit=audit)
-    AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.02, audit=0.0).close()
-    AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0).close()
+        budget_labeller(Counting(), RewardStudent("t"), TEMPLATE, budget=budget, audit=audit)
+    budget_labeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.02, audit=0.0).close()
+    budget_labeller(Counting(), RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0).close()
 
 
 def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_students_answer():
@@ -122,7 +122,7 @@ def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_students_
     the stand-in (the rules twin, here the LLM itself) is paid, but the audit scores the
     student's own guess: the stand-in agreeing with the LLM says nothing of the student."""
     env = make_shaped_env("highway-fast-v0", {"duration": 30}, Counting(), "combined", TEMPLATE)
-    labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0)
+    labeller = budget_labeller(env.backend, RewardStudent("t"), TEMPLATE, budget=1.0, audit=1.0)
     env.labeller = labeller
     llm, label, paid, warm = RulesBackend(), labeller.label, [], []
 
@@ -155,7 +155,7 @@ def test_audit_agreement_is_the_share_of_audits_where_the_llm_gave_the_students_
 
 def _slow_env():
     env = make_shaped_env("highway-fast-v0", {"duration": 20}, Gated(), "combined", TEMPLATE)
-    env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.3,
+    env.labeller = budget_labeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.3,
                                      audit=0.05)
     return env.backend.watch(env)
 
@@ -226,7 +226,7 @@ def test_ppo_rewards_are_final_before_its_advantages():
 @pytest.mark.parametrize(("llm", "message"), [
     ({"budget": 0.0}, "--llm-budget is a share of steps in (0, 1]"),
     ({"budget": 1.5}, "--llm-budget is a share of steps in (0, 1]"),
-    ({"warmup_labels": -1}, "--warmup-labels must be >= 0"),
+    ({"warmup_labels": -1}, "--warmup-labels must be a whole number >= 0"),
     ({"student": "/nonexistent"}, "no reward_student.pt there"),
 ])
 def test_bad_amortized_settings(llm, message):
@@ -266,13 +266,13 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     st = summary["reward_student"]
     assert (run / "reward_student.pt").is_file()
     assert 0 < st["llm_calls"] <= 0.2 * 120
-    assert sum(st[f"from_{s}"] for s in ("llm", "cache", "student", "cold")) == 120
+    assert sum(st[f"from_{s}"] for s in ("llm", "cache", "student", "stand_in", "none")) == 120
     # fewer labels than the student needs: paid the rules twin, never the untrained guess
-    assert st["student_labels"] < 32 and st["from_student"] == 0 and st["from_cold"] > 0
+    assert st["student_labels"] < 32 and st["from_student"] == 0 and st["from_stand_in"] > 0
     assert st["started_from"] == "fresh"  # llm.student: fresh, though one is shipped
     labels = st["student_labels"]
     rows = (run / "episodes.csv").read_text().splitlines()
-    assert "from_student" in rows[0] and "from_cold" in rows[0]
+    assert "from_student" in rows[0] and "from_stand_in" in rows[0]
 
     cfg.timesteps = 60
     again = train(cfg, run, resume=True, argv=["test", "--resume"])
@@ -282,18 +282,20 @@ def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     assert ast["student_labels"] >= labels
     # the bookkeeping goes on from the first segment: the budget's steps, calls, sources
     assert ast["steps"] == 180 and ast["llm_calls"] >= st["llm_calls"]
-    assert sum(ast[f"from_{s}"] for s in ("llm", "cache", "student", "cold")) == 180
+    assert sum(ast[f"from_{s}"] for s in ("llm", "cache", "student", "stand_in", "none")) == 180
     saved = json.loads((run / "summary.json").read_text())
     assert saved["reward_student"]["student_labels"] == ast["student_labels"]
 
 
 def test_warm_up_labels_states_before_training():
     backend = Counting()
-    labeller = AmortizedLabeller(backend, RewardStudent("t"), TEMPLATE)
+    labeller = budget_labeller(backend, RewardStudent("t"), TEMPLATE)
     requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(40)]
     labeller.warm_up(requests)
     assert labeller.student.labels == 40 == backend.calls == labeller.warmup["calls"]
-    assert labeller.student.updates == 200
+    # fitted on four fifths, scored on the fifth held out, then fitted on all of them
+    assert labeller.student.updates == 250
+    assert labeller.warmup["held_out"] == 8 and labeller.warmup["labels"] == 40
     assert labeller.steps == labeller.calls == 0  # the budget counts training steps only
 
 
@@ -318,8 +320,8 @@ def test_a_lookahead_prompts_student_reads_each_actions_projection():
                 assert not block.any()
     # a student of the compact layout is refused by a look-ahead labeller, and the other way
     with pytest.raises(RewardError, match=f"reads {N_FEATURES} features"):
-        AmortizedLabeller(RulesBackend(), RewardStudent("t"), look)
-    lab = AmortizedLabeller(RulesBackend(), RewardStudent("t", n_features=n_features(look)), look)
+        budget_labeller(RulesBackend(), RewardStudent("t"), look)
+    lab = budget_labeller(RulesBackend(), RewardStudent("t", n_features=n_features(look)), look)
     lab.close()
 
 
@@ -341,8 +343,8 @@ def test_cold_start_none_late_answers_keep_agreement_a_share():
     comes late, the step is paid it, and it counts as asked: agree never exceeds asked, and
     llm_agreement stays a share."""
     env = make_shaped_env("highway-fast-v0", {"duration": 8}, Gated(), "combined", TEMPLATE)
-    env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.5,
-                                     audit=0.0, cold="none", min_labels=10**9)
+    env.labeller = budget_labeller(env.backend, RewardStudent("t"), TEMPLATE, budget=0.5,
+                                     audit=0.0, stand_in="none", min_labels=10**9)
     env = env.backend.watch(env)
     inner = env
     episodes = []

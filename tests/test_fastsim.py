@@ -131,7 +131,7 @@ def test_n_envs_are_one_envpool_batch_with_their_own_episodes(tmp_path, algo):
     rows = _rows(tmp_path / "run")
     # every env's episodes (duration 8) are rows of their own, each step decided
     assert len(rows) >= 256 // 8 - n
-    answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student", "cold"))
+    answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student", "stand_in", "none"))
                 for r in rows]
     assert answered == [int(r["length"]) for r in rows]
     assert all(1 <= int(r["length"]) <= 8 for r in rows)

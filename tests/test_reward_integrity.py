@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from conftest import Counting, Gated, cold_llama_config
+from conftest import Counting, Gated, cold_llama_config, budget_labeller
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -43,7 +43,7 @@ def _late_env(duration: int, invalid: bool = False, budget: float = 0.5):
     env = make_shaped_env("highway-fast-v0", {"duration": duration}, Gated(invalid),
                           "combined", TEMPLATE)
     # min_labels 0: the student answers from the first step, so every LLM answer is a late one
-    env.labeller = AmortizedLabeller(env.backend, RewardStudent("t"), TEMPLATE, budget=budget,
+    env.labeller = budget_labeller(env.backend, RewardStudent("t"), TEMPLATE, budget=budget,
                                      audit=0.05, min_labels=0, confidence=1.01)
     return env.backend.watch(env)
 
@@ -100,9 +100,10 @@ class Steps(BaseCallback):
 
     def _on_step(self) -> bool:
         buffer = getattr(self.model, "replay_buffer", None) or self.model.rollout_buffer
-        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+        for env, info, done in zip(self.deferred.envs, self.locals["infos"], self.locals["dones"],
+                                   strict=True):
             truncated = done and info.get("TimeLimit.truncated", False)
-            self.steps.append({"t": info["llm_step"], "pos": buffer.pos,
+            self.steps.append({"t": env.t, "pos": buffer.pos,
                                "paid": info["shaped_reward"], "done": bool(done),
                                "terminal": info.get("terminal_observation") if truncated else None})
             self.rows += info.get("late_episode_stats", [])
@@ -236,15 +237,15 @@ def test_an_untrained_student_is_never_paid():
 
     requests = [TEMPLATE.render(s, last) for s, last in rollout_scenes(60, seed=4)]
     rules = RulesBackend()
-    lab = AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0)
+    lab = budget_labeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0)
     labels = [lab.label(r) for r in requests]
-    assert {lb.source for lb in labels} == {"cold"}
+    assert {lb.source for lb in labels} == {"stand_in"}
     assert [lb.decision.best for lb in labels] == [rules.decide(r).best for r in requests]
     lab.close()
-    none = AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0,
-                             cold="none")
+    none = budget_labeller(Counting(), RewardStudent("t"), TEMPLATE, budget=0.01, audit=0.0,
+                             stand_in="none")
     lb = none.label(requests[0])
-    assert lb.decision is None and lb.source == "cold"
+    assert lb.decision is None and lb.source == "none"
     shaped, llm = step_reward("combined", "IDLE", lb.decision, 0.7, 25.0, False)
     assert (shaped, llm) == (0.7, None)  # the env reward, no LLM term
     none.close()
@@ -254,7 +255,7 @@ def test_an_untrained_student_is_never_paid():
 def test_a_trained_student_answers_and_its_guess_is_paid():
     from offline_llmrl.probe import rollout_scenes
 
-    lab = AmortizedLabeller(Counting(), RewardStudent("t"), TEMPLATE, budget=1.0, audit=0.0,
+    lab = budget_labeller(Counting(), RewardStudent("t"), TEMPLATE, budget=1.0, audit=0.0,
                             min_labels=8, confidence=0.0)
     pairs = rollout_scenes(40, seed=5)
     lab.warm_up([TEMPLATE.render(s, last) for s, last in pairs[:20]])
@@ -282,7 +283,7 @@ BAD_CONFIGS = [
 
 @pytest.mark.parametrize(("flag", "text", "message"),
                          [("--hyperparams", t, m) for t, m in BAD_HYPERPARAMS]
-                         + [("--config", t, m) for t, m in BAD_CONFIGS])
+                         + [("--env-config", t, m) for t, m in BAD_CONFIGS])
 @pytest.mark.slow
 def test_bad_values_are_refused_before_the_run_folder_exists(tmp_path, monkeypatch, capsys,
                                                              flag, text, message):

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import Counting
+from conftest import Counting, budget_labeller
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.backends.rules import RulesBackend
@@ -109,7 +109,7 @@ def test_a_cache_hit_the_student_already_answers_is_kept_but_fits_nothing(tmp_pa
         taught.add(scene_features(r.scene, r.last_action), available_mask(r.scene), d.best,
                    d.second)
     taught.fit(steps=400)
-    lab = AmortizedLabeller(backend, taught, TEMPLATE, budget=0.05, audit=0.0, min_labels=8)
+    lab = budget_labeller(backend, taught, TEMPLATE, budget=0.05, audit=0.0, min_labels=8)
     known = sum(taught.predict(scene_features(r.scene, r.last_action),
                                available_mask(r.scene)).best == backend.lookup(r).best
                 for r in requests)
@@ -126,7 +126,7 @@ def test_a_cache_hit_the_student_already_answers_is_kept_but_fits_nothing(tmp_pa
 
     # a student still in its cold start has no answer: every hit is news to it
     fresh = RewardStudent("t", seed=0)
-    lab = AmortizedLabeller(backend, fresh, TEMPLATE, budget=0.05, audit=0.0, min_labels=10**6)
+    lab = budget_labeller(backend, fresh, TEMPLATE, budget=0.05, audit=0.0, min_labels=10**6)
     for r in requests:
         lab.label(r)
     lab.close()

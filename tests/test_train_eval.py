@@ -26,7 +26,7 @@ TINY = {
 }
 HEADER = ["episode", "timesteps", "env_return", "shaped_return", "length", "llm_agreement",
           "llm_invalid", "lane_changes", "mean_speed", "collision", "llm_calls", "from_llm",
-          "from_cache", "from_student", "from_cold", "wall_s"]
+          "from_cache", "from_student", "from_stand_in", "from_none", "wall_s"]
 METRICS = {"episodes", "mean_env_reward", "std_env_reward", "collision_rate", "mean_speed",
            "lane_changes_per_episode", "mean_time_headway", "mean_episode_length",
            "rules_agreement"}

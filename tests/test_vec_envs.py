@@ -69,7 +69,7 @@ def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
     # 8-step episodes from two envs: at least 4 finished between them in 64 steps
     assert len(rows) >= 4 and [int(r["episode"]) for r in rows] == list(range(1, len(rows) + 1))
     if backend != "none":
-        answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student", "cold"))
+        answered = [sum(int(r[f"from_{s}"]) for s in ("llm", "cache", "student", "stand_in", "none"))
                     for r in rows]
         assert answered == [int(r["length"]) for r in rows]
         assert all(int(r["llm_invalid"]) == 0 for r in rows)
@@ -218,7 +218,7 @@ class _Columns:
             def _on_step(self) -> bool:
                 pos = self.model.replay_buffer.pos  # where this step's transitions go next
                 for i, info in enumerate(self.locals["infos"]):
-                    log.paid.append((i, info["llm_step"], info["shaped_reward"], pos))
+                    log.paid.append((i, envs[i].t, info["shaped_reward"], pos))
                 return True
 
         self.paid, self.deltas, self.callback = [], {}, Callback()
@@ -239,7 +239,7 @@ def test_late_answers_are_written_into_the_column_of_the_env_that_asked():
     """Two envs share one reward student; every answer comes late (conftest.Gated): each
     stored reward in column i is env i's paid reward plus env i's own corrections of that
     step, and both columns were corrected."""
-    from conftest import Gated
+    from conftest import Gated, budget_labeller
     from stable_baselines3 import DQN
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -257,7 +257,7 @@ def test_late_answers_are_written_into_the_column_of_the_env_that_asked():
         def fit(self, steps: int = 30, batch: int = 64) -> None:
             """Never learns: its guesses stay unlike the LLM's, so late answers change rewards."""
 
-    labeller = AmortizedLabeller(backend, Untaught("t"), template, budget=0.5, audit=0.05,
+    labeller = budget_labeller(backend, Untaught("t"), template, budget=0.5, audit=0.05,
                                  min_labels=0, confidence=1.01)  # the student answers; all unsure
     for env in envs:
         env.labeller = labeller

@@ -166,17 +166,31 @@ def train(
                                      "reward student answers the rest (default: 0.05 for model "
                                      "backends; 1.0: every step, the paper's way)"),
     warmup_labels: int = typer.Option(None, "--warmup-labels",
-                                      help="states from random rollouts labelled before "
-                                      "training (default: 0)"),
-    reward_student: Path = typer.Option(None, "--reward-student",
-                                        help="where the reward student starts: fresh (default: "
-                                        "untrained, the prompt's deterministic twin paying "
-                                        "until it has labels), shipped (the one pre-fit for "
-                                        "the model and prompt, if any) or a run folder"),
-    cold_start: str = typer.Option(None, "--cold-start",
-                                   help="what a step is paid while the reward student is "
-                                   "untrained: rules (the prompt's deterministic twin; default) "
-                                   "| none (no LLM term)"),
+                                      help="states from rollouts the model labels before "
+                                      "training, to fit the reward student (default: 400 where "
+                                      "no student is shipped for the model and prompt, else 0)"),
+    reward_student: str = typer.Option(None, "--reward-student", metavar="shipped|fresh|RUN",
+                                       help="where the reward student starts: shipped (default: "
+                                       "the one pre-fit for the model and prompt; where there is "
+                                       "none, a warm-up of the model's labels), fresh (untrained: "
+                                       "steps wait for the model until it is shown faithful) or a "
+                                       "run folder"),
+    stand_in: str = typer.Option(None, "--stand-in",
+                                 help="what pays a step the model has not answered: none "
+                                 "(default: nothing, the step waits for the model) | rules | "
+                                 "lookahead | twin (the prompt's deterministic driver); recorded "
+                                 "in the run's summary"),
+    llm_pace: str = typer.Option(None, "--llm-pace",
+                                 help="faithful (default: steps wait for the model until the "
+                                 "reward student is shown faithful, and again when its audits "
+                                 "fall) | budget (never wait: the model is asked within "
+                                 "--llm-budget only)"),
+    llm_parallel: int = typer.Option(None, "--llm-parallel",
+                                     help="model requests in flight at once, for a server "
+                                     "that answers several (llama.cpp --parallel N, vLLM; "
+                                     "default: 1)"),
+    cold_start: str = typer.Option(None, "--cold-start", hidden=True,
+                                   help="deprecated: --stand-in twin (rules) or none"),
     checkpoint_every: int = typer.Option(None, help="steps between checkpoints (0: none; "
                                          "default: 5000)"),
     save_replay_buffer: bool = typer.Option(None, "--save-replay-buffer/--no-save-replay-buffer",
@@ -190,6 +204,21 @@ def train(
     from offline_llmrl.config import TrainConfig
 
     positive(timesteps, "--timesteps")
+    if llm_parallel is not None and llm_parallel < 1:
+        raise CliError(f"--llm-parallel must be a number of requests >= 1, got {llm_parallel}")
+    if warmup_labels is not None and warmup_labels < 0:
+        raise CliError(f"--warmup-labels must be >= 0, got {warmup_labels}")
+    if cold_start is not None:
+        from offline_llmrl.rewards.settings import LEGACY_COLD
+
+        if cold_start not in LEGACY_COLD:
+            raise CliError(f"unknown --cold-start {cold_start!r} (deprecated): use --stand-in "
+                           "none | rules | lookahead | twin")
+        if stand_in is None:
+            stand_in = LEGACY_COLD[cold_start]
+            llm_pace = llm_pace or "budget"
+        typer.echo(f"--cold-start is deprecated and goes in the next release: use --stand-in "
+                   f"{LEGACY_COLD[cold_start]} --llm-pace budget", err=True)
     if resume is not None:
         from offline_llmrl.runs import RunFolder
 
@@ -218,8 +247,8 @@ def train(
             "llm": {"backend": name, "prompt": default_prompt(prompt, name, model, adapter),
                     "scene": scene, "cache": not no_cache, "overlap": not no_overlap,
                     "budget": llm_budget, "warmup_labels": warmup_labels,
-                    "student": str(reward_student) if reward_student is not None else None,
-                    "cold": cold_start,
+                    "student": reward_student,
+                    "stand_in": stand_in, "pace": llm_pace, "parallel": llm_parallel,
                     "options": backend_options(model, threads, n_ctx, adapter, base_url,
                                                on_llm_error, n_batch, reasoning_tokens,
                                                gpu_layers=gpu_layers, device=device)},
@@ -235,7 +264,11 @@ def train(
 
     summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv,
                         log_line=lambda m: typer.echo(m, err=True))
+    from offline_llmrl.train import provenance_lines
+
     typer.echo(json.dumps(summary, indent=2))
+    for line in provenance_lines(summary):
+        typer.echo(line, err=line.startswith("warning:"))
     typer.echo(f"run folder: {out_dir}")
     if summary["interrupted"]:
         typer.echo(f"interrupted; the model is saved: --resume {out_dir} continues", err=True)

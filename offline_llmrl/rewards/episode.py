@@ -7,8 +7,12 @@ from typing import Any
 
 from offline_llmrl.scene import Scene, time_headway
 
-# where a step's decision came from; ``cold``: the stand-in paid while the student is untrained
-SOURCES = ("llm", "cache", "student", "cold")
+# who paid a step's LLM term: the model (``llm``, in time or by a late correction), the cache of
+# its answers, its reward student, a stand-in driver asked for by name (``stand_in``), or
+# nothing (``none``: no LLM term, a step the model's answer never reached)
+SOURCES = ("llm", "cache", "student", "stand_in", "none")
+# the same as episodes.csv files written before the stand-in had its name called them
+LEGACY_SOURCES = {"cold": "stand_in"}
 
 
 @dataclass

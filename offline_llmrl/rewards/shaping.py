@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -29,14 +30,14 @@ from offline_llmrl.scene import Scene, is_lane_change
 class _OpenStep:
     """A step paid the student's guess whose LLM answer is still out."""
 
-    t: int  # the step's id (``info["llm_step"]``)
+    t: int  # the step's id (the wrapper's ``t`` after the step)
     action: str
     env_reward: float
     speed: float
     crashed: bool
     paid: float  # the reward stored for it
     guess: str | None  # the answer that was paid
-    source: str  # who gave it: the student, or the stand-in of an untrained one (``cold``)
+    source: str  # who paid it: the student, a stand-in, or nothing yet (``none``)
     stats: EpisodeStats  # its episode's row, written once every answer of it is in
 
 
@@ -76,7 +77,10 @@ class LLMRewardWrapper(gym.Wrapper):
         self._pool = (pool or ThreadPoolExecutor(1)) if threaded else None
         self._prefetched: Future | None = None
         self.labeller = labeller if self.backend is not None else None
-        self.t = 0  # steps taken by this env since it was made: the id of a deferred label
+        # steps taken by this env since it was made: after a step, that step's id (what
+        # ``take_corrections`` names); kept out of ``info``, which stays deterministic
+        self.t = 0
+        self.last_latency_s: float | None = None  # the last step's decision, in seconds
         self._open: dict[int, _OpenStep] = {}  # ticket -> the step it answers
         self.corrections: list[tuple[int, float]] = []  # (step id, what to add to its reward)
         # steps after which a stored transition is gone (DQN's replay buffer per env column);
@@ -88,6 +92,8 @@ class LLMRewardWrapper(gym.Wrapper):
         self._last_action: str | None = None
         self.stats = EpisodeStats()
         self.timing = {"env_s": 0.0, "llm_wait_s": 0.0, "scene_s": 0.0, "steps": 0}
+        # who paid each step of this env's LLM term (episode.SOURCES), late corrections moved
+        self.paid: Counter[str] = Counter()
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -132,6 +138,8 @@ class LLMRewardWrapper(gym.Wrapper):
         mine = set(self._open)
         if pending is not None and pending.ticket is not None:
             mine.add(pending.ticket)
+            if pending.wait:  # a student not yet shown faithful: the model pays this step
+                self.labeller.wait_for(pending.ticket)
         arrived = self.labeller.collect(tickets=mine)
         decision, source = (pending.decision, pending.source) if pending else (None, None)
         ticket = None
@@ -170,6 +178,10 @@ class LLMRewardWrapper(gym.Wrapper):
                 st.invalid += not d.valid
                 st.sources[o.source] -= 1
                 st.sources["llm"] += 1
+                self.paid[o.source] -= 1
+                self.paid["llm"] += 1
+                if self.labeller is not None:
+                    self.labeller.paid_late(o.source)
             if st.open == 0 and st.ended:
                 self._late_rows.append(st.summary())
 
@@ -225,18 +237,22 @@ class LLMRewardWrapper(gym.Wrapper):
                                            decision.best if decision else None, source, st)
         info["env_reward"] = float(env_reward)
         info["shaped_reward"] = shaped
-        info["llm_step"] = self.t
         info["llm_source"] = source
-        if source is not None:
+        self.last_latency_s = decision.latency_s if decision is not None else None
+        if self.backend is not None:
+            source = source or "none"
             st.sources[source] += 1
             st.llm_calls += source == "llm" and self.labeller is None
+            self.paid[source] += 1
+            if self.labeller is not None:
+                self.labeller.pay(source)
         if decision is not None:
             st.asked += 1
             st.agree += a == decision.best
             st.invalid += not decision.valid
             info.update(llm_best=decision.best, llm_second=decision.second,
                         llm_reward=llm_reward, llm_cached=decision.cached,
-                        llm_latency_s=decision.latency_s, llm_valid=decision.valid)
+                        llm_valid=decision.valid)
         self._last_action = a
         done = terminated or truncated
         t4 = time.perf_counter()
