@@ -19,15 +19,15 @@ defaults:
   algo: dqn
   checkpoint_every: 0
   reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
-  llm: {backend: llama, prompt: student-default, student: fresh}
+  llm: {backend: llama, prompt: student-default, student: fresh, pace: budget, warmup_labels: 0}
 hyperparams: {}
 cells:
   - name: cold-rules
     label: "cold start paid the rules twin"
-    llm: {cold: rules}
+    llm: {stand_in: twin}
   - name: cold-none
     label: "cold start paid no LLM term"
-    llm: {cold: none}
+    llm: {stand_in: none}
 tables:
   - title: "Cold start: rules twin against no LLM term (2k steps)"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

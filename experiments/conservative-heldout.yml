@@ -38,15 +38,15 @@ cells:
   - name: dqn-llm-conservative
     label: "DQN, combined reward, bundled model, look-ahead conservative prompt"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: dqn-llm-shipped
     label: "DQN, the defaults on a fresh set-up: the shipped reward student, no decision cache"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0, cache: false}
   - name: dqn-llm-fresh
     label: "DQN, the defaults with a fresh reward student, no decision cache"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false}
 tables:
   - title: "The conservative prompt on held-out training seeds"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

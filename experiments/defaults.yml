@@ -2,7 +2,7 @@
 # the look-ahead-taught adapter of the bundled model, its conservative look-ahead prompt (the
 # default since RQ3 at 10 seeds and the conservative-heldout grid), and the combined reward's
 # weights from configs/rewards.yml (c = 3); each LLM cell's reward student starts untrained
-# (llm.student: fresh, not the pre-fit student) and it asks the model with no decision cache
+# (llm.student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, not the pre-fit student) and it asks the model with no decision cache
 # (llm.cache: false). Every cell trains 20k steps on EnvPool's port of highway-fast-v0 and is
 # evaluated on highway-env's own env, 50 held-out episodes a run.
 #   offline-llmrl experiment defaults --jobs 2 --no-video
@@ -41,12 +41,12 @@ cells:
   - name: dqn-llm
     label: "DQN, combined reward, bundled model (the defaults)"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false}
   - name: ppo-llm
     label: "PPO, combined reward, bundled model (the defaults)"
     algo: ppo
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false}
 tables:
   - title: "The default LLM-shaped agent: trained on EnvPool, evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

@@ -37,14 +37,14 @@ cells:
     label: "intersection: DQN, env reward less 0.5 off the answer, mix adapter, aggressive style"
     env_id: intersection-v0
     reward: {name: env-llm}
-    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-env-llm-aggressive-c1
     reference: intersection-env
     label: "intersection: DQN, env reward less 1 off the answer, mix adapter, aggressive style"
     env_id: intersection-v0
     reward: {name: env-llm, weights: {c: 1.0}}
-    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Intersection, env reward less a cost off the answer: trained and evaluated on highway-env"

@@ -37,14 +37,14 @@ cells:
     label: "intersection: DQN, combined at c = 1, mix adapter, aggressive style"
     env_id: intersection-v0
     reward: {name: combined, weights: {c: 1.0}}
-    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-llm-c1
     reference: intersection-env
     label: "intersection: DQN, combined at c = 1, mix adapter, conservative style"
     env_id: intersection-v0
     reward: {name: combined, weights: {c: 1.0}}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Intersection at the paper's weights: trained and evaluated on highway-env"

@@ -25,7 +25,7 @@ defaults:
   algo: dqn
   sim: envpool
   eval_sim: highway-env
-  llm: {backend: llama, prompt: student-lookahead-default, student: shipped}
+  llm: {backend: llama, prompt: student-lookahead-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   checkpoint_every: 0
   save_replay_buffer: false
 hyperparams: {}
@@ -36,7 +36,7 @@ cells:
   - name: next-best
     label: next-best
     reward: {name: next-best}
-    llm: {student: fresh}  # no student is shipped for its two answers: it started cold
+    llm: {student: fresh, stand_in: twin, pace: budget, warmup_labels: 0}  # no student is shipped for its two answers: it started cold
   - name: combined-c3
     label: "combined, c=3 (the default: configs/rewards.yml)"
     reward: {name: combined}  # no weights given, as the defaults grid's dqn-llm

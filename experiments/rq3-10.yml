@@ -33,14 +33,14 @@ hyperparams: {}
 cells:
   - name: student-lookahead-default
     label: "prompt student-lookahead-default"
-    llm: {prompt: student-lookahead-default, student: shipped}
+    llm: {prompt: student-lookahead-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   # these two ran before their prompts had a pre-fit student: they started fresh (cold)
   - name: student-lookahead-conservative
     label: "prompt student-lookahead-conservative"
-    llm: {prompt: student-lookahead-conservative, student: fresh}
+    llm: {prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: student-lookahead-aggressive
     label: "prompt student-lookahead-aggressive"
-    llm: {prompt: student-lookahead-aggressive, student: fresh}
+    llm: {prompt: student-lookahead-aggressive, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0}
 tables:
   - title: "RQ3 on the bundled model: does the prompt change behaviour?"
     metrics: [lane_changes_per_episode, mean_time_headway, share_headway_under_1s, mean_speed,

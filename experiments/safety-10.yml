@@ -47,7 +47,7 @@ cells:
   - name: dqn-llm
     label: "DQN, combined reward, bundled model (the defaults)"
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default, student: shipped}
+    llm: {backend: llama, prompt: student-lookahead-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
 tables:
   - title: "Safety: shaped rewards against the env reward, trained on EnvPool"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

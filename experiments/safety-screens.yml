@@ -40,7 +40,7 @@ cells:
   - name: dqn-llm
     label: "DQN, combined, bundled model (the default before these screens: the rules-taught adapter, c=1)"
     reward: {name: combined, weights: {c: 1.0}}
-    llm: {backend: llama, prompt: student-default, student: shipped}
+    llm: {backend: llama, prompt: student-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: dqn-llm-lookahead
     label: "DQN, combined, bundled model with the look-ahead-taught adapter and prompt"
     reward: {name: combined, weights: {c: 1.0}}
@@ -48,6 +48,9 @@ cells:
       backend: llama
       prompt: student-lookahead-default
       student: fresh
+      stand_in: twin
+      pace: budget
+      warmup_labels: 0
       options: {adapter: models/adapters/highway-135m-lookahead.gguf}
   - name: dqn-lookahead
     label: "DQN, combined, the look-ahead backend itself (no model: the teacher's ceiling)"
@@ -57,15 +60,15 @@ cells:
     label: "PPO, combined, bundled model (default adapter)"
     algo: ppo
     reward: {name: combined, weights: {c: 1.0}}
-    llm: {backend: llama, prompt: student-default, student: shipped}
+    llm: {backend: llama, prompt: student-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: dqn-llm-b4
     label: "DQN, combined, bundled model, collision weight b=4"
     reward: {name: combined, weights: {b: 4.0, c: 1.0}}
-    llm: {backend: llama, prompt: student-default, student: shipped}
+    llm: {backend: llama, prompt: student-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: dqn-llm-c3
     label: "DQN, combined, bundled model, LLM weight c=3"
     reward: {name: combined, weights: {c: 3.0}}
-    llm: {backend: llama, prompt: student-default, student: shipped}
+    llm: {backend: llama, prompt: student-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: dqn-llm-lookahead-c3
     label: "DQN, combined, bundled model with the look-ahead-taught adapter and prompt, LLM weight c=3"
     reward: {name: combined, weights: {c: 3.0}}
@@ -73,11 +76,14 @@ cells:
       backend: llama
       prompt: student-lookahead-default
       student: fresh
+      stand_in: twin
+      pace: budget
+      warmup_labels: 0
       options: {adapter: models/adapters/highway-135m-lookahead.gguf}
   - name: dqn-llm-c5
     label: "DQN, combined, bundled model, LLM weight c=5"
     reward: {name: combined, weights: {c: 5.0}}
-    llm: {backend: llama, prompt: student-default, student: shipped}
+    llm: {backend: llama, prompt: student-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
 tables:
   - title: "Safety screens: trained on EnvPool, evaluated on highway-env"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

@@ -37,7 +37,7 @@ cells:
     label: "two-way: DQN, combined, mix adapter, default style"
     env_id: two-way-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-default, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-env
     reference: intersection-env
@@ -50,7 +50,7 @@ cells:
     label: "intersection: DQN, combined, mix adapter, aggressive style"
     env_id: intersection-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-aggressive, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Scenario screens: trained and evaluated on highway-env"

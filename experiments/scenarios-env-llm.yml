@@ -37,7 +37,7 @@ cells:
     label: "merge: DQN, env reward less 0.5 off the answer, mix adapter, conservative style"
     env_id: merge-v0
     reward: {name: env-llm}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: roundabout-env
     reference: roundabout-env
@@ -50,7 +50,7 @@ cells:
     label: "roundabout: DQN, env reward less 0.5 off the answer, mix adapter, conservative style"
     env_id: roundabout-v0
     reward: {name: env-llm}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: exit-env
     reference: exit-env
@@ -63,7 +63,7 @@ cells:
     label: "exit: DQN, env reward less 0.5 off the answer, mix adapter, conservative style"
     env_id: exit-v0
     reward: {name: env-llm}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: two-way-env
     reference: two-way-env
@@ -76,7 +76,7 @@ cells:
     label: "two-way: DQN, env reward less 0.5 off the answer, mix adapter, default style"
     env_id: two-way-v0
     reward: {name: env-llm}
-    llm: {backend: llama, prompt: student-lookahead-default, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-default, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Scenarios, env reward less a cost off the answer: trained and evaluated on highway-env"

@@ -40,7 +40,7 @@ cells:
     label: "merge: DQN, combined, bundled model (mix adapter)"
     env_id: merge-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: roundabout-env
     reference: roundabout-env
@@ -53,7 +53,7 @@ cells:
     label: "roundabout: DQN, combined, bundled model (mix adapter)"
     env_id: roundabout-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: exit-env
     reference: exit-env
@@ -66,7 +66,7 @@ cells:
     label: "exit: DQN, combined, bundled model (mix adapter)"
     env_id: exit-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: two-way-env
     reference: two-way-env
@@ -79,7 +79,7 @@ cells:
     label: "two-way: DQN, combined, bundled model (mix adapter)"
     env_id: two-way-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
   - name: intersection-env
     reference: intersection-env
@@ -92,7 +92,7 @@ cells:
     label: "intersection: DQN, combined, bundled model (mix adapter)"
     env_id: intersection-v0
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Scenarios: trained and evaluated on highway-env"

@@ -42,12 +42,12 @@ cells:
     label: "DQN, combined reward (bundled model), trained on highway-env"
     sim: highway-env
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default, student: shipped}
+    llm: {backend: llama, prompt: student-lookahead-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: llm-envpool
     label: "DQN, combined reward (bundled model), trained on EnvPool"
     sim: envpool
     reward: {name: combined}
-    llm: {backend: llama, prompt: student-lookahead-default, student: shipped}
+    llm: {backend: llama, prompt: student-lookahead-default, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
 tables:
   - title: "Training sim against evaluation on highway-env"
     metrics: [mean_env_reward, collision_rate, mean_speed, lane_changes_per_episode,

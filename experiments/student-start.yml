@@ -38,17 +38,17 @@ hyperparams: {}
 cells:
   - name: shipped
     label: "the shipped pre-fit student, warm cache (the defaults grid's dqn-llm before the fresh default)"
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
   - name: shipped-cold-cache
     label: "the shipped student, no decision cache (a new user's first run)"
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0, cache: false}
   - name: fresh-cold-cache
     label: "a fresh student, no decision cache: the look-ahead driver pays until it has labels"
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, cache: false}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false}
   - name: ppo-shipped
     label: "PPO, the shipped student (the defaults grid's ppo-llm before the fresh default)"
     algo: ppo
-    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped}
+    llm: {backend: llama, prompt: student-lookahead-conservative, student: shipped, stand_in: twin, pace: budget, warmup_labels: 0}
 tables:
   - title: "Where the reward student starts"
     metrics: [mean_env_reward, collision_rate, lane_changes_per_episode, mean_speed,

@@ -38,7 +38,7 @@ cells:
     label: "two-way: DQN, combined at c = 1, mix adapter, default style"
     env_id: two-way-v0
     reward: {name: combined, weights: {c: 1.0}}
-    llm: {backend: llama, prompt: student-lookahead-default, student: fresh, cache: false,
+    llm: {backend: llama, prompt: student-lookahead-default, student: fresh, stand_in: twin, pace: budget, warmup_labels: 0, cache: false,
           options: {adapter: highway-135m-mix-r1.gguf}}
 tables:
   - title: "Two-way road at the paper's weights: trained and evaluated on highway-env"

@@ -27,7 +27,7 @@ from offline_llmrl.models import (
     default_adapter_path,
     default_model_path,
 )
-from offline_llmrl.prompts import PromptTemplate
+from offline_llmrl.prompts import PromptTemplate, current_name
 from offline_llmrl.rewards import REWARDS, RewardSpec, reward_spec
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.settings import (
@@ -73,7 +73,7 @@ class LLMConfig:
     """Who decides (or judges) and from which prompt."""
 
     backend: str = "rules"  # none | rules | lookahead | llama | openai | transformers
-    prompt: str = "default"  # prompt variant name or folder
+    prompt: str = "paper"  # prompt variant name or folder (``paper``: the paper's prompt)
     scene: str | None = None  # scene text: paper | compact; None: the variant's own
     options: dict[str, Any] = field(default_factory=dict)  # the backend's options: model, ...
     cache: bool = True  # the SQLite decision cache
@@ -131,14 +131,14 @@ def default_prompt(prompt: str | None, backend: str, model: str | Path | None = 
                    adapter: str | None = None) -> str:
     """The prompt when none is given: the one the shipped adapter learned where it is applied
     (``student-lookahead-conservative``; ``student-default`` for the rules-taught adapter), else
-    ``default``."""
+    ``paper`` (the paper's prompt, once named ``default``)."""
     if prompt is not None:
         return prompt
     if backend == "llama" and adapter != "none":
         if (adapter is not None or _bundled(model)) and default_adapter_path() is not None:
             return ADAPTER_PROMPTS.get(Path(adapter).name if adapter else ADAPTER_FILE,
                                        DEFAULT_PROMPT)
-    return "default"
+    return "paper"
 
 
 def llm_options(backend: str, prompt: str | None, options: dict[str, Any]) -> dict[str, Any]:
@@ -214,6 +214,8 @@ class TrainConfig:
             llm.setdefault("budget", 1.0)  # written before the reward student: every step asked
         if "student" in llm and llm["student"] is None:
             llm["student"] = SHIPPED  # written before a fresh student was the default
+        if llm.get("prompt") is not None:
+            llm["prompt"] = current_name(str(llm["prompt"]))  # a renamed variant: its new name
         if "cold" in llm:
             # written before the stand-in had its name: ``cold: rules`` was the prompt's twin,
             # paid under the budget with no waiting

@@ -42,7 +42,10 @@ CSV_COLUMNS = ("grid", "cell", "label", "env_id", "sim", "eval_sim", "seed", "al
                "backend", "prompt",
                "weight_a", "weight_b", "weight_c", "timesteps", "train_timesteps",
                "train_episodes", "eval_episodes", "eval_seed", "eval_seeds", *METRICS,
-               "std_env_reward", "run")
+               "std_env_reward", *(f"paid_{k}" for k in ("model", "cache", "student",
+                                                          "stand_in", "none")),
+               "stand_in", "audit_agreement", "run")
+PAID = ("model", "cache", "student", "stand_in", "none")  # who paid a step's LLM term
 # stats.csv: one row per cell; each estimate as <name>, <name>_low, <name>_high
 STATS_ESTIMATES = ("return_iqm", "return_mean", "collision_rate", "prob_improvement")
 STATS_COLUMNS = ("grid", "cell", "label", "env_id", "sim", "eval_sim", "runs", "eval_episodes",
@@ -94,12 +97,50 @@ def collect_rows(grid: Grid, out: Path) -> list[dict[str, Any]]:
                 "train_wall_s": summary.get("wall_s"),
                 "run": os.path.relpath(folder.path, out),
             }
+            row.update(paid_shares(summary, cfg))
             for m in (*METRICS, "std_env_reward"):
                 if m not in row:
                     row[m] = (summary.get(m) if m.startswith("last20_")
                               else ev.get(m, ev.get(_OLD_NAMES.get(m, m))))
             rows.append(row)
     return rows
+
+
+def paid_shares(summary: dict[str, Any], cfg: TrainConfig) -> dict[str, Any]:
+    """A run's ``paid_<source>`` shares of steps, its stand-in and warm audit agreement: from
+    ``summary.json``'s ``paid_by``, or for runs written before it from the reward student's
+    counts (``from_cold`` was the stand-in); a backend that answered every step itself paid them
+    all (cache hits among them). Empty for a run with no LLM term."""
+    paid = summary.get("paid_by")
+    if paid:
+        return {**{f"paid_{k}": paid.get(k) for k in PAID}, "stand_in": paid.get("stand_in_name"),
+                "audit_agreement": paid.get("audit_agreement")}
+    st = summary.get("reward_student")
+    if st:
+        counts = {"model": st.get("from_llm", 0), "cache": st.get("from_cache", 0),
+                  "student": st.get("from_student", 0),
+                  "stand_in": st.get("from_cold", 0) if st.get("cold", "rules") == "rules" else 0,
+                  "none": st.get("from_cold", 0) if st.get("cold") == "none" else 0}
+        n = sum(counts.values())
+        return {**{f"paid_{k}": round(v / n, 4) if n else None for k, v in counts.items()},
+                "stand_in": "twin" if st.get("cold", "rules") == "rules" else "none",
+                "audit_agreement": st.get("warm_audit_agreement")}
+    if cfg.llm.backend != "none" and cfg.reward.spec.needs_llm and cfg.reward.spec.per == "step":
+        return {"paid_model": 1.0, **{f"paid_{k}": 0.0 for k in PAID[1:]}, "stand_in": "none"}
+    return {}
+
+
+def paid_note(rows: list[dict[str, Any]]) -> str:
+    """The mean share of steps each source paid over a cell's runs: model / cache / student /
+    stand-in (``–`` for a cell with no LLM term)."""
+    shares = []
+    for k in ("model", "cache", "student", "stand_in"):
+        vals = [_num(r.get(f"paid_{k}")) for r in rows]
+        vals = [v for v in vals if v is not None]
+        if not vals:
+            return "–"
+        shares.append(f"{100 * sum(vals) / len(vals):.0f}")
+    return " / ".join(shares) + " %"
 
 
 def _num(v: Any) -> float | None:
@@ -236,14 +277,16 @@ def _tables(grid: Grid, est: Estimates) -> list[tuple[str, list[str], list[list[
     out = []
     for t in grid.tables:
         cols = est.columns(t.metrics)
-        header = ["agent", "cell", "runs", "trained on / evaluated on", *(h for h, _ in cols)]
+        header = ["agent", "cell", "runs", "trained on / evaluated on", *(h for h, _ in cols),
+                  "paid by model / cache / student / stand-in"]
         body = []
         for c in grid.table_cells(t):
             mine = est.rows.get(c.name, [])
             runs = len(mine)
             sims = "/".join(sorted({f"{r['sim']} / {r['eval_sim']}" for r in mine})) or "–"
             body.append([c.label, c.name, f"{runs}/{len(c.seeds(grid.seeds))}", sims,
-                         *(stats.format_interval(get(c.name)) for _, get in cols)])
+                         *(stats.format_interval(get(c.name)) for _, get in cols),
+                         paid_note(mine)])
         out.append((t.title, header, body))
     return out
 

@@ -66,7 +66,10 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
         # reward student would start in a run that has none
         moot = {"progress_bar", "llm.options", "save_replay_buffer"}
         if not cfg.llm.amortized(cfg.reward.spec):
-            moot.add("llm.student")
+            # a run with no reward student: where one would start, what would stand in for it
+            # and how it would wait change nothing
+            moot |= {"llm.student", "llm.stand_in", "llm.pace", "llm.warmup_labels",
+                     "llm.parallel"}
         diff = [k for k in want if k not in moot and saved.get(k) != want[k]]
         if not diff and _no_url(saved.get("llm.options")) != _no_url(want.get("llm.options")):
             diff = ["llm.options"]
@@ -344,16 +347,17 @@ def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
     if executor == "ray":
         _import_ray()
     require_matplotlib()
+    chosen = None if cells is None else {c.name for c in match_cells(grid.cells, cells)}
+    if chosen is not None and not chosen:
+        raise ExperimentError(f"--cells {','.join(cells)} matches no cell of {grid.name}; "
+                              f"cells: {', '.join(c.name for c in grid.cells)}")
+    # every cell's settings, before the first run: a bad one refuses the whole grid in one line
     validate(grid)
     out = Path(out)
     # One torch thread per Ray task (each reserves one CPU); a share of the cores per local job.
     threads = 1 if executor == "ray" else (max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None)
     tasks = plan(grid, out, argv, threads)
-    if cells is not None:
-        chosen = {c.name for c in match_cells(grid.cells, cells)}
-        if not chosen:
-            raise ExperimentError(f"--cells {','.join(cells)} matches no cell of {grid.name}; "
-                                  f"cells: {', '.join(c.name for c in grid.cells)}")
+    if chosen is not None:
         tasks = [t for t in tasks if t["cell"] in chosen]
     todo = []
     for t in tasks:

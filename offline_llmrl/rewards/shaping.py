@@ -66,7 +66,7 @@ class LLMRewardWrapper(gym.Wrapper):
             raise RewardError(f"reward {reward!r} needs an LLM backend; pass --backend rules|llama")
         self.backend = backend if spec.needs_llm else None
         self.reward = reward
-        self.prompt = prompt or PromptTemplate.load("default")
+        self.prompt = prompt or PromptTemplate.load()
         self.weights = weights
         self.mode = spec.mode
         # a worker thread pays only for backends that release the GIL while they wait (a model
