@@ -168,7 +168,8 @@ def envpool_settings(env_id: str, config: dict[str, Any] | None = None
                            "--sim highway-env, or leave it out")
     if kw.get("controlled_vehicles", 1) != 1:
         raise SimError(f"EnvPool's {env_id} runs one controlled vehicle here, not "
-                       f"controlled_vehicles={kw['controlled_vehicles']}")
+                       f"controlled_vehicles={kw['controlled_vehicles']}: leave "
+                       "controlled_vehicles out, or train with --sim highway-env")
     spec = envpool.make_spec(env_id)
     steps = float(kw.get("duration", spec.config.duration)) * int(
         kw.get("policy_frequency", spec.config.policy_frequency))
@@ -179,8 +180,25 @@ def envpool_settings(env_id: str, config: dict[str, Any] | None = None
     try:
         made = envpool.make_spec(env_id, **kw)
     except (ValueError, TypeError) as e:
-        raise SimError(f"EnvPool's {env_id} refuses {config}: {e}") from None
+        raise _refused(env_id, config, e) from None
     return kw, agent_n, made
+
+
+def _refused(env_id: str, config: dict[str, Any], error: Exception) -> SimError:
+    """EnvPool's refusal of ``config`` in one line, naming the key it refuses on its own."""
+    culprit = None
+    for key in config if len(config) > 1 else ():
+        try:
+            envpool_settings(env_id, {key: config[key]})
+        except (SimError, ValueError, TypeError):
+            culprit = key
+            break
+    if culprit is None and len(config) == 1:
+        culprit = next(iter(config))
+    what = f"{culprit}={config[culprit]!r}" if culprit is not None else f"{config}"
+    fix = f"change {culprit} or leave it out" if culprit is not None else "change one of them"
+    return SimError(f"EnvPool's {env_id} refuses {what} ({str(error).splitlines()[0]}); {fix}, "
+                    "or train with --sim highway-env")
 
 
 def speed_index(speed: float, speeds: Sequence[float] = TARGET_SPEEDS) -> int:

@@ -4,8 +4,14 @@ SB3 takes ``gamma: 2.0`` or ``batch_size: 0`` without a word and trains on nonse
 string where a number belongs fails deep inside with a traceback. ``check_hyperparams`` refuses
 both in one line that names the key, the value and what is allowed. YAML reads ``1e9`` (no dot)
 as a string; a string that reads as a number is taken as that number. ``check_learning_starts``
-refuses a DQN that would never learn in its ``--timesteps``; ``check_frequencies`` an env config
-whose policy frequency is above its simulation frequency (no frame simulated per step).
+refuses a DQN that would never learn in its ``--timesteps``. Given the algorithm (and the number
+of envs), ``check_hyperparams`` also holds the values to what SB3 would refuse only after the
+run folder exists: the policy settings that algorithm's policy takes, the buffer and optimizer
+settings, and the relations between values (PPO's advantage normalization needs a batch of 2
+and a rollout of 2 steps; DQN's ``optimize_memory_usage`` no timeout handling). ``run_hyperparams``
+is what a run trains with: ``configs/<algo>.yml`` under the overrides. ``check_frequencies``
+(an env config whose policy frequency is above its simulation frequency) is one part of
+``env_settings.check_settings``.
 """
 
 from __future__ import annotations
@@ -14,8 +20,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from offline_llmrl.env import EnvError, default_config
+import yaml
+
+from offline_llmrl.env_settings import check_frequencies as check_frequencies
 from offline_llmrl.errors import OfflineLLMRLError
+from offline_llmrl.paths import data_dir
 
 
 class HyperparamError(OfflineLLMRLError):
@@ -88,6 +97,16 @@ POLICIES = ("MlpPolicy",)  # the observation is a vector of kinematics
 DEVICES = ("auto", "cpu", "cuda")
 POLICY_KWARGS = ("net_arch", "normalize_images", "optimizer_kwargs", "ortho_init",
                  "log_std_init", "share_features_extractor")
+# what each algorithm's MlpPolicy takes of them (DQN's QNetwork has no actor or critic)
+ALGO_POLICY_KWARGS = {"dqn": ("net_arch", "normalize_images", "optimizer_kwargs"),
+                      "ppo": POLICY_KWARGS}
+# torch's Adam, SB3's optimizer: its settings but the learning rate (learning_rate sets it)
+ADAM = {"betas": "betas", "eps": "eps", "weight_decay": "weight_decay", "amsgrad": "flag",
+        "foreach": "flag", "maximize": "flag", "capturable": "flag", "differentiable": "flag",
+        "fused": "flag", "decoupled_weight_decay": "flag"}
+# the buffer settings a run may pass (SB3 sets the rest from the run)
+BUFFER_KWARGS = {"replay_buffer_kwargs": ("handle_timeout_termination",),
+                 "rollout_buffer_kwargs": ()}
 SET_BY_THE_RUN = ("replay_buffer_class", "rollout_buffer_class")
 TRAIN_FREQ_UNITS = ("step", "episode")
 
@@ -107,19 +126,118 @@ def _fail(where: str, key: str, value: Any, allowed: str) -> HyperparamError:
     return HyperparamError(f"{where}: {key}={value!r} is not allowed; {key} must be {allowed}")
 
 
-def _net_arch(where: str, arch: Any) -> None:
-    layers = arch.get("pi", []) + arch.get("vf", []) + arch.get("qf", []) \
-        if isinstance(arch, dict) and set(arch) <= {"pi", "vf", "qf"} else arch
-    if not isinstance(layers, list) or not all(
-            POSITIVE_INT.ok(n) for n in layers):
+def _widths(layers: Any) -> bool:
+    return isinstance(layers, list) and all(POSITIVE_INT.ok(n) for n in layers)
+
+
+def _net_arch(where: str, arch: Any, algo: str | None = None) -> None:
+    if algo == "dqn":
+        if not _widths(arch):
+            raise _fail(where, "policy_kwargs.net_arch", arch, "a list of layer widths for "
+                        "DQN's Q-network, each a whole number at least 1 (e.g. [256, 256])")
+        return
+    split = isinstance(arch, dict) and arch and set(arch) <= {"pi", "vf"} \
+        and all(_widths(v) for v in arch.values())
+    if not (split or _widths(arch)):
         raise _fail(where, "policy_kwargs.net_arch", arch,
                     "a list of layer widths, each a whole number at least 1 (e.g. [256, 256]), "
                     "or {pi: [...], vf: [...]}")
 
 
-def check_hyperparams(hp: dict[str, Any], where: str = "--hyperparams") -> dict[str, Any]:
+def _optimizer(where: str, kwargs: Any) -> None:
+    key = "policy_kwargs.optimizer_kwargs"
+    if not isinstance(kwargs, dict):
+        raise _fail(where, key, kwargs, "a mapping of Adam's settings (e.g. {eps: 1.0e-5})")
+    for name, value in kwargs.items():
+        path, kind = f"{key}.{name}", ADAM.get(name)
+        if name == "lr":
+            raise HyperparamError(f"{where}: {path} is set by learning_rate; leave it out")
+        if kind is None:
+            raise _fail(where, path, value, f"left out: Adam takes {', '.join(ADAM)}")
+        value = _number(value)
+        if kind == "flag" and not isinstance(value, bool):
+            raise _fail(where, path, value, "true or false")
+        if kind in ("eps", "weight_decay") and not Num(lo=0.0).ok(value):
+            raise _fail(where, path, value, Num(lo=0.0).describe())
+        if kind == "betas" and not (isinstance(value, list) and len(value) == 2 and all(
+                Num(lo=0.0, hi=1.0).ok(_number(b)) and _number(b) < 1 for b in value)):
+            raise _fail(where, path, value, "[beta1, beta2], each at least 0 and below 1")
+
+
+def _policy_kwargs(where: str, value: Any, algo: str | None) -> None:
+    if not isinstance(value, dict):
+        raise _fail(where, "policy_kwargs", value, "a mapping (e.g. {net_arch: [256, 256]})")
+    takes = ALGO_POLICY_KWARGS.get(algo, POLICY_KWARGS) if algo else POLICY_KWARGS
+    unknown = sorted(set(map(str, value)) - set(takes))
+    if unknown:
+        raise _fail(where, f"policy_kwargs.{unknown[0]}", value.get(unknown[0]),
+                    f"left out{f' for {algo.upper()}' if algo else ''}: its policy takes "
+                    f"{', '.join(takes)}")
+    if "net_arch" in value:
+        _net_arch(where, value["net_arch"], algo)
+    if "optimizer_kwargs" in value:
+        _optimizer(where, value["optimizer_kwargs"])
+    for flag in ("normalize_images", "ortho_init", "share_features_extractor"):
+        if flag in value and not isinstance(value[flag], bool):
+            raise _fail(where, f"policy_kwargs.{flag}", value[flag], "true or false")
+    if "log_std_init" in value and not Num(lo=-20.0, hi=20.0).ok(_number(value["log_std_init"])):
+        raise _fail(where, "policy_kwargs.log_std_init", value["log_std_init"],
+                    Num(lo=-20.0, hi=20.0).describe())
+
+
+def _buffer_kwargs(where: str, key: str, value: Any) -> None:
+    if value is None:
+        return
+    takes = BUFFER_KWARGS[key]
+    if not isinstance(value, dict):
+        raise _fail(where, key, value, "a mapping" + (f" of {', '.join(takes)}" if takes else ""))
+    for name, v in value.items():
+        if name not in takes:
+            what = f"one of {', '.join(takes)}" if takes else "none: the run sets them all"
+            raise HyperparamError(f"{where}: {key}.{name} is not a setting the run passes on; "
+                                  f"{key} takes {what}")
+        if not isinstance(v, bool):
+            raise _fail(where, f"{key}.{name}", v, "true or false")
+
+
+def _cuda(where: str) -> None:
+    import torch
+
+    if not torch.cuda.is_available():
+        raise HyperparamError(f"{where}: device='cuda' but torch sees no CUDA GPU here; use "
+                              "device: auto or cpu")
+
+
+def _relations(where: str, hp: dict[str, Any], algo: str | None, n_envs: int | None) -> None:
+    """What SB3 asserts when it builds the model, which is after the run folder exists."""
+    if algo == "ppo" and hp.get("normalize_advantage", True):
+        batch, steps = hp.get("batch_size"), hp.get("n_steps")
+        if isinstance(batch, int) and batch < 2:
+            raise HyperparamError(f"{where}: batch_size={batch} is not allowed for PPO with "
+                                  "advantage normalization (a batch of one has no spread); "
+                                  "use batch_size at least 2, or normalize_advantage: false")
+        if isinstance(steps, int) and n_envs is not None and steps * n_envs < 2:
+            raise HyperparamError(f"{where}: n_steps={steps} with {n_envs} env gives a rollout "
+                                  "of one step, too few to normalize advantages; use n_steps "
+                                  "at least 2, more --n-envs, or normalize_advantage: false")
+    buffer = hp.get("replay_buffer_kwargs") or {}
+    if algo != "ppo" and hp.get("optimize_memory_usage") and buffer.get(
+            "handle_timeout_termination", True):
+        raise HyperparamError(f"{where}: optimize_memory_usage: true needs "
+                              "replay_buffer_kwargs: {handle_timeout_termination: false} "
+                              "(SB3's replay buffer cannot do both); set it, or drop "
+                              "optimize_memory_usage")
+
+
+def check_hyperparams(hp: dict[str, Any], where: str = "--hyperparams", algo: str | None = None,
+                      n_envs: int | None = None) -> dict[str, Any]:
     """``hp`` with numeric strings read as numbers; a value out of its type or range is a
-    ``HyperparamError``. Keys are checked against SB3's signature before (``train.hyperparams``)."""
+    ``HyperparamError``. Keys are checked against SB3's signature before (``train.hyperparams``).
+    With ``algo`` (``dqn``, ``ppo``) and ``n_envs``, what that algorithm's policy and buffers
+    take and the relations SB3 asserts are checked too."""
+    if not isinstance(hp, dict):
+        raise HyperparamError(f"{where}: expected a mapping of SB3 settings (key: value), got "
+                              f"{hp!r}")
     out = dict(hp)
     for key, value in hp.items():
         if key in NUMBERS:
@@ -137,8 +255,10 @@ def check_hyperparams(hp: dict[str, Any], where: str = "--hyperparams") -> dict[
             if value not in POLICIES:
                 raise _fail(where, key, value, f"one of {', '.join(POLICIES)}")
         elif key == "device":
-            if value not in DEVICES:
+            if not isinstance(value, str) or value not in DEVICES:
                 raise _fail(where, key, value, f"one of {', '.join(DEVICES)}")
+            if value == "cuda":
+                _cuda(where)
         elif key == "train_freq":
             v = _number(value)
             unit_form = (isinstance(v, list) and len(v) == 2 and POSITIVE_INT.ok(_number(v[0]))
@@ -147,21 +267,27 @@ def check_hyperparams(hp: dict[str, Any], where: str = "--hyperparams") -> dict[
                 raise _fail(where, key, value, "a whole number at least 1, or [n, step|episode]")
             out[key] = int(v) if not unit_form else (int(_number(v[0])), v[1])
         elif key == "policy_kwargs":
-            if not isinstance(value, dict):
-                raise _fail(where, key, value, "a mapping (e.g. {net_arch: [256, 256]})")
-            unknown = sorted(set(value) - set(POLICY_KWARGS))
-            if unknown:
-                raise _fail(where, f"policy_kwargs.{unknown[0]}", value[unknown[0]],
-                            f"one of the keys {', '.join(POLICY_KWARGS)}")
-            if "net_arch" in value:
-                _net_arch(where, value["net_arch"])
-        elif key in ("replay_buffer_kwargs", "rollout_buffer_kwargs"):
-            if value is not None and not isinstance(value, dict):
-                raise _fail(where, key, value, "a mapping")
+            _policy_kwargs(where, value, algo)
+        elif key in BUFFER_KWARGS:
+            _buffer_kwargs(where, key, value)
         elif key in SET_BY_THE_RUN:
             raise HyperparamError(f"{where}: {key} is chosen by the run (the deferred reward "
                                   "needs its own buffer); leave it out")
+    _relations(where, out, algo, n_envs)
     return out
+
+
+def run_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None,
+                    per_episode: bool = False) -> dict[str, Any]:
+    """What a run of ``algo`` on ``env_id`` trains with: ``configs/<algo>.yml``'s ``default``,
+    its ``env_id`` entry, its ``proxy`` entry for a per-episode reward, then ``overrides``."""
+    table = yaml.safe_load((data_dir("configs") / f"{algo}.yml").read_text()) or {}
+    hp = dict(table.get("default") or {})
+    hp.update(table.get(env_id) or {})
+    if per_episode:
+        hp.update(table.get("proxy") or {})
+    hp.update(overrides if isinstance(overrides, dict) else {})
+    return hp
 
 
 def check_learning_starts(hp: dict[str, Any], timesteps: int, where: str = "--hyperparams") -> None:
@@ -174,17 +300,3 @@ def check_learning_starts(hp: dict[str, Any], timesteps: int, where: str = "--hy
         raise HyperparamError(f"{where}: learning_starts={_fmt(starts)} is not below --timesteps "
                               f"{timesteps}: the agent would never learn; lower learning_starts "
                               "or train longer")
-
-
-def check_frequencies(env_id: str, config: dict[str, Any] | None = None) -> None:
-    """highway-env simulates ``simulation_frequency // policy_frequency`` frames per step: a
-    policy frequency above the simulation's moves nothing (no step, no crash)."""
-    merged = {**default_config(env_id), **(config or {})}
-    sim, pol = merged.get("simulation_frequency"), merged.get("policy_frequency")
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (sim, pol)):
-        return
-    if pol > sim:
-        raise EnvError(f"{env_id} config policy_frequency={_fmt(pol)} is above "
-                       f"simulation_frequency={_fmt(sim)}: each step would simulate no frame "
-                       "(nothing moves, nothing crashes); keep policy_frequency at or below "
-                       "simulation_frequency")

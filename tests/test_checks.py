@@ -8,6 +8,7 @@ import os
 import shutil
 from dataclasses import replace
 
+import gymnasium as gym
 import pytest
 
 from offline_llmrl import models
@@ -34,8 +35,11 @@ def test_a_policy_frequency_above_the_simulation_frequency_is_refused():
         check_frequencies("highway-fast-v0", {"policy_frequency": 10})  # its default sim: 5
     with pytest.raises(EnvError, match="policy_frequency=20 is above simulation_frequency=15"):
         check_frequencies("highway-v0", {"policy_frequency": 20})
-    # what the check prevents: highway-env simulates no frame a step, and nothing moves
-    env = make_raw_env("highway-fast-v0", {"policy_frequency": 10, "duration": 3})
+    # what the check prevents (make_raw_env refuses it too): highway-env itself simulates no
+    # frame a step, and nothing moves
+    with pytest.raises(EnvError, match="policy_frequency=10 is above"):
+        make_raw_env("highway-fast-v0", {"policy_frequency": 10, "duration": 3})
+    env = gym.make("highway-fast-v0", config={"policy_frequency": 10, "duration": 3})
     env.reset(seed=0)
     x = float(env.unwrapped.vehicle.position[0])
     env.step(3)

@@ -700,14 +700,12 @@ def test_cells_option_runs_only_the_chosen_cells(tmp_path, capsys):
 LLAMA_MODEL = Path(__file__).parents[1] / "models" / "SmolLM2-135M-Instruct.Q4_1.gguf"
 
 
-def _server_grid(tmp_path: Path, broken: bool = False) -> Path:
+def _server_grid(tmp_path: Path) -> Path:
     # one answer per step (mode one) in every cell, so the cells share their cache rows
     cells = [{"name": "c1", "reward": {"name": "combined"}},
              {"name": "c2", "reward": {"name": "absolute"}},
              {"name": "c3", "reward": {"name": "combined", "weights": {"c": 2.0}}},
              {"name": "c4", "reward": {"name": "combined", "weights": {"a": 2.0}}}]
-    if broken:  # fails when its model is built, after the grid has started
-        cells[1]["hyperparams"] = {"policy_kwargs": {"optimizer_kwargs": {"no_such_arg": 1}}}
     grid = tmp_path / "served.yml"
     grid.write_text(yaml.safe_dump({
         "name": "served", "seeds": [0], "episodes": 1, "video": False,
@@ -762,11 +760,20 @@ def test_one_llm_server_for_a_grid_loads_the_model_once_and_stops(tmp_path, caps
                     reason="needs the bundled model and the server extra")
 @pytest.mark.slow
 def test_the_llm_server_stops_when_a_cell_fails(tmp_path, capsys):
+    from offline_llmrl.experiments import runner
+
+    def train(cfg, run, **kw):  # c2 fails once the grid has started (its settings are good)
+        if Path(run).name.startswith("c2__"):
+            raise RuntimeError("the run broke")
+        return real_train(cfg, run, **kw)
+
+    real_train = runner.train
     out = tmp_path / "out"
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OFFLINE_LLMRL_CACHE", str(tmp_path / "decisions.sqlite"))
         mp.delenv("OPENAI_API_KEY", raising=False)
-        code = cli("experiment", _server_grid(tmp_path, broken=True), "--out", out,
+        mp.setattr(runner, "train", train)
+        code = cli("experiment", _server_grid(tmp_path), "--out", out,
                    "--llm-server", "auto", "--cells", "c1,c2")
     captured = capsys.readouterr()
     assert code == 1 and "1 of 2 runs failed; first: c2 seed 0" in captured.err

@@ -420,12 +420,20 @@ def train_config(cell: Cell, seed: int) -> TrainConfig:
 
 
 def validate(grid: Grid) -> None:
-    """Every cell's config is valid (algo, backend, reward, prompt, env) and trains on seeds
-    outside the evaluation seeds, before anything runs."""
+    """Every cell's config is valid (algo, backend, reward, prompt, every env setting on the
+    sim that trains it and the one that evaluates it), its hyperparameters are ones SB3 takes
+    and let a DQN learn within its timesteps, and it trains on seeds outside the evaluation
+    seeds: the whole grid is refused in one line naming the first bad cell, before any run."""
+    from offline_llmrl.hyperparams import check_learning_starts
+    from offline_llmrl.train import hyperparams as run_hyperparams
+
     for c in grid.cells:
         try:
             cfg = train_config(c, grid.seeds[0])
             cfg.validate()
+            hp = run_hyperparams(cfg.algo, cfg.env_id, cfg.hyperparams,
+                                 cfg.reward.spec.per == "episode")
+            check_learning_starts(hp, cfg.timesteps, where="hyperparams")
             for seed in c.seeds(grid.seeds):
                 check_held_out(seed, cfg.n_envs, grid.eval_seed, grid.episodes, what="the grid")
         except OfflineLLMRLError as e:
