@@ -124,14 +124,14 @@ def test_the_bundled_model_finds_its_shipped_student(adapter_file, prompt):
     assert found is not None and found.name == shipped_name(ident), ident
     assert RewardStudent.load(found, ident).labels > 1000
     # a run that asks for it starts from it, and its summary says so (as does a run folder's
-    # config.yml written before fresh was the default: student null); one that names no
-    # student starts fresh
+    # config.yml written before fresh was the default: student null, and one that names no
+    # student: shipped is the default again); fresh starts untrained
     from offline_llmrl.build import build_labeller
     from offline_llmrl.config import TrainConfig
 
     shipped = f"shipped {found.name}"
     for llm, origin in (({"student": "shipped"}, shipped), ({"student": None}, shipped),
-                        ({}, "fresh"), ({"student": "fresh"}, "fresh")):
+                        ({}, shipped), ({"student": "fresh"}, "fresh")):
         cfg = TrainConfig.from_dict({"reward": {"name": "combined"}, "llm": {
             "backend": "llama", "prompt": prompt, **llm}})
         labeller = build_labeller(cfg, _Backend(model_id))

@@ -311,8 +311,8 @@ def test_where_a_reward_student_starts_counts_only_in_a_run_that_has_one(tmp_pat
 
     for backend, reward, amortized in (("llama", "combined", True), ("none", "env", False),
                                        ("rules", "combined", False)):
-        cfg = TrainConfig.from_dict({"reward": {"name": reward}, "llm": {"backend": backend}})
-        assert cfg.llm.student == "fresh"
+        cfg = TrainConfig.from_dict({"reward": {"name": reward}, "llm": {"backend": backend,
+                                                                        "student": "fresh"}})
         assert cfg.llm.amortized(cfg.reward.spec) == amortized
         run = folder(f"{backend}-{reward}", cfg)
         assert TrainConfig.from_dict(yaml.safe_load((run / "config.yml").read_text())

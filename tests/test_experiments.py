@@ -206,7 +206,18 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     assert default_weights(base.reward.weights)["c"] == 3.0
     assert base.llm.prompt == models.DEFAULT_PROMPT == default_prompt(None, "llama")
     plain = TrainConfig.from_dict({"reward": {"name": "combined"}, "llm": {"backend": "llama"}})
-    assert base.reward == plain.reward and base.llm.student == plain.llm.student == "fresh"
+    # the defaults grid measured the former default: an untrained student, the look-ahead twin
+    # standing in, the budget pace; the provenance grid measures today's beside it
+    assert base.reward == plain.reward and base.llm.student == "fresh"
+    assert (base.llm.stand_in, base.llm.pace, plain.llm.stand_in, plain.llm.pace,
+            plain.llm.student) == ("twin", "budget", "none", "faithful", "shipped")
+    prov = X.load_grid("provenance")
+    X.validate(prov)
+    cells = {c.name: X.train_config(c, 0) for c in prov.cells}
+    assert cells["dqn-llm-former"].to_dict() == base.to_dict()
+    now = plain.to_dict()
+    assert cells["dqn-llm"].to_dict() == {**base.to_dict(), "llm": {
+        **now["llm"], "prompt": base.llm.prompt, "cache": False}}
     # a new machine's decision cache is empty; the grid runs without one, so its runs do not
     # depend on what this machine asked the model before
     assert not base.llm.cache and plain.llm.cache
