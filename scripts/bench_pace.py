@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--parallel", default="1,4", help="requests in flight, comma-separated")
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--out", type=Path, default=Path("results/bench/pace"))
+    ap.add_argument("--out", type=Path, default=Path("results/reported/bench/pace"))
     ap.add_argument("--no-at-once", action="store_true", help="skip the at-once server's runs")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
