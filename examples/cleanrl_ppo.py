@@ -6,8 +6,9 @@
 The loop is cleanrl's ``ppo.py`` (rollout, GAE, clipped surrogate, value loss, entropy bonus)
 for one env. The one addition an LLM-shaped reward asks for: an answer that arrives after its
 step (the reward student's LLM calls, a proxy verdict) is handed out by
-``env.take_corrections()`` as ``(info["llm_step"], delta)``; before computing advantages the
-loop waits for the rollout's last answers and adds each ``delta`` to its step's reward.
+``env.take_corrections()`` as ``(step_id, delta)``, where ``step_id`` is ``env.t`` after that
+step; before computing advantages the loop waits for the rollout's last answers and adds each
+``delta`` to its step's reward.
 """
 
 from __future__ import annotations
@@ -98,8 +99,7 @@ def main(argv: list[str] | None = None) -> dict:
             values[step], actions[step], logprobs[step] = value.flatten(), action, logprob
             o, reward, terminated, truncated, info = env.step(action.item())
             rewards[step] = float(reward)
-            if "llm_step" in info:
-                where[info["llm_step"]] = step
+            where[env.t] = step  # the id of the step just taken
             if "episode_stats" in info:
                 returns_seen.append(info["episode_stats"]["env_return"])
             next_done = torch.tensor(float(terminated or truncated))

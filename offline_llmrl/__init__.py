@@ -5,10 +5,13 @@ The public API, for a training loop of your own (``offline_llmrl.api``):
 - ``make_env(env_id, backend=..., reward=..., prompt=..., llm_budget=..., **options)``: the
   training env of ``offline-llmrl train``, the amortized reward included;
 - ``make_backend(name, prompt=..., **options)``: a decision backend as ``train`` builds it;
-- ``evaluate(agent, env_id, ...)``: the held-out evaluation protocol for a run folder, an SB3
-  model or any ``obs -> action`` callable;
+- ``evaluate(agent, env, ...)``: the held-out evaluation protocol for a run folder, an SB3
+  model or any ``obs -> action`` callable, on an env id or an env of your own;
 - ``make_config(...)``: the checked ``TrainConfig`` behind them;
-- ``DeferredLabels``: the SB3 callback that writes late answers into the stored rewards;
+- ``DeferredLabels``: the SB3 callback that writes late answers into the stored rewards
+  (DQN's replay buffer, PPO's rollout before its advantages), finding the env's shaping
+  wrappers itself;
+- ``DeferredRolloutBuffer``: PPO's rollout buffer with the hook ``DeferredLabels`` installs;
 - ``OfflineLLMRLError``: the base of every error a user can fix.
 
 They are imported on first use, so ``import offline_llmrl`` stays light. The evaluation
@@ -29,17 +32,17 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
 
-__all__ = ["DeferredLabels", "OfflineLLMRLError", "__version__", "evaluate", "make_backend",
-           "make_config", "make_env"]
+__all__ = ["DeferredLabels", "DeferredRolloutBuffer", "OfflineLLMRLError", "__version__",
+           "evaluate", "make_backend", "make_config", "make_env"]
 
 if TYPE_CHECKING:
     from offline_llmrl.api import evaluate, make_backend, make_config, make_env
     from offline_llmrl.errors import OfflineLLMRLError
-    from offline_llmrl.train import DeferredLabels
+    from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
 
 _LAZY = {"evaluate": "offline_llmrl.api", "make_env": "offline_llmrl.api",
          "make_backend": "offline_llmrl.api", "make_config": "offline_llmrl.api",
-         "DeferredLabels": "offline_llmrl.train",
+         "DeferredLabels": "offline_llmrl.train", "DeferredRolloutBuffer": "offline_llmrl.train",
          "OfflineLLMRLError": "offline_llmrl.errors"}
 
 

@@ -7,6 +7,8 @@ seed once (env ``k`` of ``n_envs``: seed + k) and draws every later episode from
 random stream, so its seeds stay far below ``EVAL_SEED``; a run or grid whose training seeds
 fall in the evaluation range is refused (``check_held_out``).
 ``eval.json`` keeps every episode (``per_episode``), so any statistic can be recomputed.
+The env played is highway-env's (or EnvPool's port), unshaped; ``offline_llmrl.evaluate`` also
+plays one under wrappers of your own (``check_protocol_env``), by the same protocol.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from offline_llmrl.junction import success as scenario_success
 from offline_llmrl.rewards.judges import JUDGES, make_judge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
+from offline_llmrl.rewards.shaping import LLMRewardWrapper
 from offline_llmrl.runs import Policy, RunFolder
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -36,7 +39,8 @@ from offline_llmrl.scene import (
     time_headway,
 )
 
-__all__ = ["EVAL_EPISODES", "EVAL_SEED", "EvalError", "check_held_out", "compare_evaluations",
+__all__ = ["EVAL_EPISODES", "EVAL_SEED", "EvalError", "check_held_out", "check_protocol_env",
+           "compare_evaluations",
            "eval_seeds", "evaluate_policy", "evaluate_run", "judge_run", "judged_episodes",
            "missing_figures", "rollout_verdicts", "yes_rate"]
 
@@ -45,7 +49,8 @@ EVAL_EPISODES = 50  # evaluation episodes per run (the paper's 5: --episodes 5)
 
 
 class EvalError(OfflineLLMRLError):
-    """An evaluation that would replay a training run's own episodes."""
+    """An evaluation the protocol refuses: one that would replay a training run's own episodes,
+    or an env it cannot play (``check_protocol_env``)."""
 
 
 def eval_seeds(seed: int, episodes: int) -> str:
@@ -76,6 +81,24 @@ def evaluate_run(run: Path, episodes: int = EVAL_EPISODES, seed: int = EVAL_SEED
                                STYLE_HEADWAYS.get(cfg.template.style, DEFAULT_HEADWAYS))
     finally:
         env.close()
+
+
+def check_protocol_env(env: gym.Env) -> None:
+    """Refuse an env the protocol cannot play: one that is not highway-env's (or EnvPool's port
+    of it), whose scene the metrics read, and one that pays the LLM-shaped reward, which is not
+    the env reward the protocol measures. Wrappers of your own (of the observation, say) are
+    fine: the policy sees what they return."""
+    inner = env
+    while isinstance(inner, gym.Wrapper):
+        if isinstance(inner, (LLMRewardWrapper, ProxyRewardWrapper)):
+            raise EvalError(f"{type(inner).__name__} pays the LLM-shaped reward; the protocol "
+                            "plays the unshaped env: give its env id, or your env without the "
+                            "shaping wrapper (make_env's env is for training)")
+        inner = inner.env
+    if not hasattr(env.unwrapped, "vehicle"):  # highway-env's (None before a reset), EnvPool's
+        raise EvalError(f"{type(env.unwrapped).__name__} is not a highway-env env: the "
+                        "protocol reads the ego vehicle and its road (give a highway-env env "
+                        "under your own wrappers)")
 
 
 def _mean(xs: list[float]) -> float | None:

@@ -95,7 +95,7 @@ def test_make_env_is_trains_env():
         for attr in ("reward", "mode", "weights"):
             assert getattr(env, attr) == getattr(ref, attr), attr
         assert env.reward == TrainConfig().reward.name == "combined"
-        assert env.prompt.name == ref.prompt.name == "default"
+        assert env.prompt.name == ref.prompt.name == TrainConfig().llm.prompt == "paper"
         assert env.backend.name == "rules" and env.labeller is None
         obs, _ = env.reset(seed=0)
         ref_obs, _ = ref.reset(seed=0)
@@ -160,9 +160,9 @@ def test_make_env_proxy():
 def test_make_env_amortized_for_a_model_backend():
     """A model backend under the default budget gets the reward student, as in ``train``."""
     pytest.importorskip("openai")
-    url = "http://127.0.0.1:9/v1"  # never asked: nothing is stepped
-    env = offline_llmrl.make_env(backend="openai", base_url=url, settings={"llm": {"cache": False}},
-                                 env_config=SHORT)
+    url = "http://127.0.0.1:9/v1"  # never asked: nothing is stepped, nothing warmed up
+    env = offline_llmrl.make_env(backend="openai", base_url=url, env_config=SHORT,
+                                 settings={"llm": {"cache": False, "warmup_labels": 0}})
     try:
         assert isinstance(env.labeller, AmortizedLabeller)
         assert env.labeller.budget == pytest.approx(0.05)
@@ -223,3 +223,91 @@ def test_evaluate_policy_is_the_protocol():
     finally:
         env.close()
     assert offline_llmrl.evaluate(lambda obs: 3, episodes=2, env_config=SHORT) == ref
+
+
+class _Same(gym.ObservationWrapper):
+    """An observation wrapper of a user's own that changes nothing; it records its close."""
+
+    closed = False
+
+    def observation(self, observation):
+        return observation
+
+    def close(self):
+        self.closed = True
+        super().close()
+
+
+def _reads_obs(obs) -> int:
+    """A policy that acts on what it sees (the first neighbour's lateral offset)."""
+    return int(abs(float(obs.reshape(-1)[7]) * 100)) % 5
+
+
+def test_evaluate_plays_an_env_of_your_own_under_the_protocol():
+    """A gymnasium env under a user's wrapper, or a function that makes one: the same protocol
+    (episode i from seed 10000 + i, every episode kept, the same figures); with a wrapper that
+    changes nothing, the result is the env id's to the last figure."""
+    from offline_llmrl.env import make_raw_env
+
+    by_id = offline_llmrl.evaluate(_reads_obs, "highway-fast-v0", episodes=2, env_config=SHORT)
+    env = _Same(make_raw_env("highway-fast-v0", SHORT))
+    try:
+        assert offline_llmrl.evaluate(_reads_obs, env, episodes=2) == by_id
+        assert not env.closed  # yours to close
+    finally:
+        env.close()
+    made: list[_Same] = []
+
+    def make() -> gym.Env:
+        made.append(_Same(make_raw_env("highway-fast-v0", SHORT)))
+        return made[-1]
+
+    assert offline_llmrl.evaluate(_reads_obs, make, episodes=2) == by_id
+    assert len(made) == 1 and made[0].closed
+    assert offline_llmrl.evaluate(_reads_obs, env_id="highway-fast-v0", episodes=2,
+                                  env_config=SHORT) == by_id
+
+    # a wrapper that changes what the agent sees: a model that reads a flat vector
+    flat = gym.wrappers.FlattenObservation(make_raw_env("highway-fast-v0", SHORT))
+    try:
+        model = DQN("MlpPolicy", flat, learning_starts=10, buffer_size=200,
+                    policy_kwargs={"net_arch": [8]}, seed=0)
+        seen: list[tuple[int, ...]] = []
+
+        def flat_policy(obs) -> int:
+            seen.append(obs.shape)
+            return int(model.predict(obs, deterministic=True)[0])
+
+        res = offline_llmrl.evaluate(flat_policy, flat, episodes=2)
+        assert offline_llmrl.evaluate(model, flat, episodes=2) == res
+    finally:
+        flat.close()
+    assert set(seen) == {(25,)}
+    assert [r["seed"] for r in res["per_episode"]] == [EVAL_SEED, EVAL_SEED + 1]
+    assert set(res) == set(by_id) and res["episodes"] == 2
+    assert sum(r["length"] for r in res["per_episode"]) == len(seen)
+
+
+def test_evaluate_refuses_what_the_protocol_cannot_play():
+    from offline_llmrl.env import make_raw_env
+
+    shaped = offline_llmrl.make_env(backend="rules", env_config=SHORT)
+    try:
+        with pytest.raises(OfflineLLMRLError, match="pays the LLM-shaped reward"):
+            offline_llmrl.evaluate(_reads_obs, _Same(shaped), episodes=1)
+    finally:
+        shaped.close()
+    env = make_raw_env("highway-fast-v0", SHORT)
+    try:
+        with pytest.raises(OfflineLLMRLError, match="env_config sets up an env id"):
+            offline_llmrl.evaluate(_reads_obs, env, episodes=1, env_config={"duration": 2})
+    finally:
+        env.close()
+    cartpole = gym.make("CartPole-v1")
+    with pytest.raises(OfflineLLMRLError, match="is not a highway-env env"):
+        offline_llmrl.evaluate(lambda obs: 0, cartpole, episodes=1)
+    cartpole.close()
+    with pytest.raises(OfflineLLMRLError, match="a function that makes one, not int"):
+        offline_llmrl.evaluate(_reads_obs, lambda: 42, episodes=1)
+    with pytest.raises(OfflineLLMRLError, match="not both"):
+        offline_llmrl.evaluate(_reads_obs, "highway-v0", env_id="highway-fast-v0")

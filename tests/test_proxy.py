@@ -325,7 +325,7 @@ def _run_episode(env, seed=0):
     while not done:
         _, r, term, trunc, info = env.step(ACTION_INDEX["IDLE"])
         rewards.append(r)
-        infos.append(info)
+        infos.append({**info, "step_id": env.t})  # the id take_corrections names
         done = term or trunc
     return rewards, infos
 
@@ -358,7 +358,7 @@ def test_spread_credit_pays_every_step_and_hands_the_rewrites_over_once():
                                O.Objective.load("conservative"), w_env=0.5, credit="spread")
     rewards, infos = _run_episode(env)
     env_r = [i["env_reward"] for i in infos]
-    ids = [i["llm_step"] for i in infos]
+    ids = [i["step_id"] for i in infos]
     fixes = env.take_corrections()
     env.close()
     assert ids == list(range(1, len(infos) + 1)) and len(ids) > 1
@@ -404,7 +404,7 @@ def test_a_worker_judges_while_the_next_episode_runs():
     fixes = env.take_corrections()
     env.close()
     pool.shutdown()
-    assert [i for i, _ in fixes] == [i["llm_step"] for i in infos]
+    assert [i for i, _ in fixes] == [i["step_id"] for i in infos]
     assert {r for _, r in fixes} == {1.0}
     assert len(late) == 1 and late[0]["shaped_return"] == len(rewards)
     assert late[0]["proxy_verdict"] == 1.0 and late[0]["length"] == len(rewards)
@@ -424,7 +424,7 @@ def test_a_late_verdict_with_last_credit_is_added_to_the_last_step_only():
     fixes = env.take_corrections()
     env.close()
     pool.shutdown()
-    assert fixes == [(infos[-1]["llm_step"], 1.0)]
+    assert fixes == [(infos[-1]["step_id"], 1.0)]
     assert late[0]["shaped_return"] == 1.0
 
 

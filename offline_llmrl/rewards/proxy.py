@@ -11,8 +11,8 @@ Where the verdict is paid (``credit``):
   train with gamma 0.97 (0.41 there; 0.8 ** 29 is 0.0015), from ``configs/<algo>.yml``.
 - ``spread``: every transition of the episode is paid the verdict once it is known.
 
-Either way the verdict may come after the episode: the wrapper tells the trainer each step's id
-(``info["llm_step"]``) and hands it what the verdict adds to each stored reward
+Either way the verdict may come after the episode: each step has an id (the wrapper's ``t``
+after the step) and the wrapper hands the trainer what the verdict adds to each stored reward
 (``take_corrections``), which ``train.DeferredLabels`` writes into DQN's replay buffer or PPO's
 rollout before its advantages; so a model judge answers in a worker thread while the agent
 drives on.
@@ -69,7 +69,7 @@ class ProxyRewardWrapper(gym.Wrapper):
         self.stats = EpisodeStats()
         self.last_verdict: Verdict | None = None
         self.last_text = ""
-        self.t = 0  # step id over the wrapper's life (``info["llm_step"]``)
+        self.t = 0  # step id over the wrapper's life: after a step, that step's (not in ``info``)
         self._ids: list[int] = []  # the running episode's step ids
         self.corrections: list[tuple[int, float]] = []
         self._pending: list[tuple[Future, Episode, list[int], EpisodeStats]] = []
@@ -99,7 +99,6 @@ class ProxyRewardWrapper(gym.Wrapper):
         self._scene = after
         self.t += 1
         self._ids.append(self.t)
-        info["llm_step"] = self.t
         reward = self.w_env * float(env_reward)
         done = terminated or truncated
         st = self.stats
