@@ -306,9 +306,10 @@ class TrainConfig:
                            f"{llm.parallel!r}")
         amortized = llm.amortized(spec)
         if llm.stand_in != "none" and not amortized:
+            every = " under --llm-budget 1" if llm.backend in LLM_BACKENDS else ""
             raise RunError(f"--stand-in {llm.stand_in} pays for a model's reward student; the "
-                           f"{llm.backend} backend{' under --llm-budget 1' if llm.backend in LLM_BACKENDS else ''} "
-                           "answers every step itself: drop --stand-in")
+                           f"{llm.backend} backend{every} answers every step itself: drop "
+                           "--stand-in")
         if llm.warmup_labels and not amortized:
             raise RunError(f"--warmup-labels fits a model's reward student; the {llm.backend} "
                            "backend answers every step itself: drop --warmup-labels")

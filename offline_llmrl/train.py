@@ -37,8 +37,8 @@ from offline_llmrl.hyperparams import check_hyperparams, check_learning_starts
 from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.episode import SOURCES
-from offline_llmrl.rewards.settings import WARN_AGREEMENT, WARN_STAND_IN
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
+from offline_llmrl.rewards.settings import WARN_AGREEMENT, WARN_STAND_IN
 from offline_llmrl.rewards.shaping import LLMRewardWrapper
 from offline_llmrl.rewards.step import WEIGHTED, default_weights
 from offline_llmrl.runs import ALGOS, RunFolder, load_algo

@@ -7,7 +7,7 @@ import random
 import re
 
 import pytest
-from conftest import Counting, Gated, cold_llama_config, budget_labeller
+from conftest import Counting, Gated, budget_labeller, cold_llama_config
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -17,7 +17,6 @@ from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.probe import rollout_scenes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
-from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.shaping import make_shaped_env
 from offline_llmrl.rewards.student import (
     N_FEATURES,

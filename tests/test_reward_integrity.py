@@ -17,14 +17,13 @@ import time
 import numpy as np
 import pytest
 import torch
-from conftest import Counting, Gated, cold_llama_config, budget_labeller
+from conftest import Counting, Gated, budget_labeller, cold_llama_config
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.cli import main
 from offline_llmrl.prompts import PromptTemplate
-from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.judges import Verdict
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import make_proxy_env

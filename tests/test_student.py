@@ -14,7 +14,6 @@ from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.cache import CachedBackend, DecisionCache
 from offline_llmrl.probe import rollout_scenes
 from offline_llmrl.prompts import PromptTemplate
-from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.student import (
     RewardStudent,
     _Member,

@@ -244,7 +244,6 @@ def test_late_answers_are_written_into_the_column_of_the_env_that_asked():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from offline_llmrl.prompts import PromptTemplate
-    from offline_llmrl.rewards.amortized import AmortizedLabeller
     from offline_llmrl.rewards.shaping import make_shaped_env
     from offline_llmrl.rewards.student import RewardStudent
     from offline_llmrl.train import DeferredLabels
