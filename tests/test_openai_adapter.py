@@ -204,6 +204,7 @@ def test_train_cli_against_llama_server(llama_server: LlamaServer, tmp_path: Pat
     run = tmp_path / "run"
     res = _cli("train", "--backend", "openai", "--base-url", llama_server.url,
                "--prompt", "compact", "--env-config", str(tmp_path / "env.yaml"),
+               "--warmup-labels", "0",  # no warm-up: each step waits for the server instead
                "--hyperparams", str(tmp_path / "hp.yaml"), "--timesteps", "40", "--no-progress",
                "--checkpoint-every", "0", "--out", str(run), tmp_path=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
