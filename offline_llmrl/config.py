@@ -35,10 +35,11 @@ from offline_llmrl.rewards.settings import (
     DEFAULT_CREDIT,
     DEFAULT_WARMUP,
     LEGACY_COLD,
-    PACES,
     STAND_INS,
     check_audit_share,
     check_credit,
+    check_pace,
+    check_stand_in,
     proxy_weights,
 )
 from offline_llmrl.rewards.step import WEIGHTED
@@ -297,10 +298,8 @@ class TrainConfig:
                                               isinstance(llm.warmup_labels, int)
                                               or llm.warmup_labels < 0):
             raise RunError(f"--warmup-labels must be a whole number >= 0, got {llm.warmup_labels!r}")
-        if llm.stand_in not in STAND_INS:
-            raise RunError(f"unknown --stand-in {llm.stand_in!r}; choose one of {', '.join(STAND_INS)}")
-        if llm.pace not in PACES:
-            raise RunError(f"unknown --llm-pace {llm.pace!r}; choose one of {', '.join(PACES)}")
+        check_stand_in(llm.stand_in)
+        check_pace(llm.pace)
         if isinstance(llm.parallel, bool) or not isinstance(llm.parallel, int) or llm.parallel < 1:
             raise RunError(f"--llm-parallel must be a whole number of requests >= 1, got "
                            f"{llm.parallel!r}")

@@ -29,14 +29,13 @@ from offline_llmrl.finetune.pipeline import WORK_FILE, read_work  # noqa: E402
 from offline_llmrl.models import default_model_path  # noqa: E402
 from offline_llmrl.probe import probe  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
+from offline_llmrl.rewards.amortized import wilson as interval  # noqa: E402
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
-    if not n:
-        return [0.0, 1.0]
-    p = k / n
-    mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return [round((mid - half) / (1 + z * z / n), 3), round((mid + half) / (1 + z * z / n), 3)]
+    """``amortized.wilson``, rounded to 3 places; [0, 1] for no states."""
+    ci = interval(k, n, z)
+    return [0.0, 1.0] if ci is None else [round(ci[0], 3), round(ci[1], 3)]
 
 
 def mcnemar_exact(b: int, c: int) -> float:
