@@ -63,7 +63,10 @@ BEHAVIOUR_METRICS = ("lane_changes_per_episode", "mean_time_headway", "share_hea
 METRIC_ALIASES = {"llm_agreement": "rules_agreement"}
 
 _GRID_KEYS = {"name", "title", "description", "seeds", "episodes", "eval_seed", "defaults",
-              "hyperparams", "cells", "tables", "figures", "video", "judges", "reference"}
+              "hyperparams", "cells", "tables", "figures", "video", "judges", "reference",
+              "equivalence"}
+# what an ``equivalence:`` block may bound: the return IQM of runs, and the rates over episodes
+EQUIVALENCE_METRICS = ("return_iqm", "collision_rate", "lane_changes_per_episode")
 _CELL_META = {"name", "label", "sweep", "hyperparams", "max_seeds", "reference"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
@@ -130,6 +133,8 @@ class Grid:
     source: str = ""
     judges: dict[str, Any] | None = None  # {objective, by: [judge, ...]}: verdicts at evaluation
     reference: str | None = None  # the cell the others are compared with; None: the first
+    # pre-registered equivalence tests: {confidence, margins: {metric: m}, pairs: [[X, Y], ...]}
+    equivalence: dict[str, Any] | None = None
 
     @property
     def reference_cell(self) -> Cell:
@@ -241,6 +246,42 @@ def _expand(raw: dict[str, Any], where: str) -> list[tuple[str, str, dict[str, A
     return out
 
 
+def _equivalence(raw: Any, names: list[str], source: str) -> dict[str, Any] | None:
+    """An ``equivalence:`` block: margins stated before the runs, the pairs they judge, and the
+    confidence of the difference's interval (0.90: two one-sided tests at 0.05)."""
+    if raw is None:
+        return None
+    where = f"{source}: equivalence"
+    if not isinstance(raw, dict) or set(raw) - {"confidence", "margins", "pairs", "min_runs"}:
+        raise ExperimentError(f"{where}: a mapping of confidence, margins, pairs and min_runs")
+    conf = raw.get("confidence", 0.90)
+    if isinstance(conf, bool) or not isinstance(conf, (int, float)) or not 0.5 <= conf < 1:
+        raise ExperimentError(f"{where}: confidence must be in [0.5, 1), got {conf!r}")
+    margins = raw.get("margins")
+    if not isinstance(margins, dict) or not margins:
+        raise ExperimentError(f"{where}: margins maps a metric to its margin, e.g. return_iqm: 1.0")
+    for k, v in margins.items():
+        if k not in EQUIVALENCE_METRICS:
+            raise ExperimentError(f"{where}: margins: unknown metric {k!r}; choose from "
+                                  f"{', '.join(EQUIVALENCE_METRICS)}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
+            raise ExperimentError(f"{where}: margins: {k} must be a positive number, got {v!r}")
+    pairs = raw.get("pairs")
+    if (not isinstance(pairs, list) or not pairs
+            or not all(isinstance(p, list) and len(p) == 2 for p in pairs)):
+        raise ExperimentError(f"{where}: pairs is a list of [X, Y] cell names")
+    for x, y in pairs:
+        for c in (x, y):
+            if c not in names:
+                raise ExperimentError(f"{where}: pairs: no cell is named {c!r}; cells: "
+                                      f"{', '.join(names)}")
+    min_runs = raw.get("min_runs", 10)
+    if isinstance(min_runs, bool) or not isinstance(min_runs, int) or min_runs < 2:
+        raise ExperimentError(f"{where}: min_runs must be a whole number, at least 2")
+    return {"confidence": float(conf), "margins": {k: float(v) for k, v in margins.items()},
+            "pairs": [[str(x), str(y)] for x, y in pairs], "min_runs": min_runs}
+
+
 def parse_grid(data: Any, source: str = "<grid>") -> Grid:
     """A grid from its YAML mapping; errors name the file, the cell and the valid choices."""
     if not isinstance(data, dict):
@@ -328,6 +369,7 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
     if reference is not None and reference not in names:
         raise ExperimentError(f"{source}: reference: no cell is named {reference!r}; "
                               f"cells: {', '.join(names)}")
+    equivalence = _equivalence(data.get("equivalence"), names, source)
     episodes, eval_seed = data.get("episodes", EVAL_EPISODES), data.get("eval_seed", EVAL_SEED)
     for key, v, least in (("episodes", episodes, 1), ("eval_seed", eval_seed, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < least:
@@ -337,7 +379,7 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
                 description=str(data.get("description", "")).strip(), seeds=list(seeds),
                 episodes=episodes, eval_seed=eval_seed,
                 cells=cells, tables=tables, figures=figures, video=bool(data.get("video", True)),
-                source=source, judges=judges, reference=reference)
+                source=source, judges=judges, reference=reference, equivalence=equivalence)
 
 
 def load_grid(name_or_path: str | Path) -> Grid:
