@@ -104,7 +104,7 @@ def default_sim(env_id: str) -> str:
     """What trains a run that names no sim: EnvPool's port for the envs in ``PORTED`` where
     EnvPool is installed (the default set-up installs it), else highway-env. Its agents drive
     no worse on highway-env's evaluation than highway-env's own (``experiments/sim.yml``,
-    ``scripts/sim_parity.py``), at a fraction of the wall time. The run's ``config.yml``
+    ``offline-llmrl compare parity``), at a fraction of the wall time. The run's ``config.yml``
     records the sim it resolved to."""
     return "envpool" if env_id in PORTED and envpool_available() else DEFAULT_SIM
 

@@ -26,7 +26,13 @@ def test_a_rate_interval_includes_the_spread_between_seeds():
 def test_one_run_is_still_an_interval_over_its_episodes():
     iv = stats.rate([[1.0] * 10 + [0.0] * 30])
     assert iv.value == 0.25 and 0.05 < iv.low < 0.25 < iv.high < 0.45
-    assert stats.rate([[0.0] * 10, [0.0] * 10]) == stats.Interval(0.0, 0.0, 0.0, 20)
+    # no event in 20 episodes: the exact bound, not an interval of no width
+    none = stats.rate([[0.0] * 10, [0.0] * 10])
+    assert (none.value, none.low, none.n) == (0.0, 0.0, 20)
+    assert none.high == pytest.approx(1 - 0.025 ** (1 / 20))
+    # the same two runs counted once: 10 distinct episodes
+    assert stats.rate([[0.0] * 10, [0.0] * 10], distinct=1).high == pytest.approx(
+        1 - 0.025 ** (1 / 10))
     assert stats.rate([]) is None
 
 
@@ -53,8 +59,12 @@ def test_the_difference_interval_of_a_known_case():
     cmp = stats.compare_scores([5.0, 5.0, 5.0], [1.0, 2.0, 3.0], "higher")
     assert cmp.difference.value == pytest.approx(3.0)
     assert (cmp.difference.low, cmp.difference.high) == pytest.approx((2.0, 4.0))
-    assert cmp.verdict == "reproduced" and cmp.reproduced
-    assert stats.compare_scores([5.0] * 3, [1.0, 2.0, 3.0], "lower").verdict == "reversed"
+    # 3 runs a cell: an interval, but no verdict (MIN_RUNS)
+    assert cmp.verdict == "not judged (3 and 3 runs; a verdict needs 5 runs a cell)"
+    assert not cmp.reproduced
+    five = stats.compare_scores([5.0] * 5, [1.0, 2.0, 3.0, 2.0, 1.0], "higher")
+    assert five.verdict == "reproduced" and five.reproduced
+    assert stats.compare_scores([5.0] * 5, [1.0, 2.0, 3.0, 2.0, 1.0], "lower").verdict == "reversed"
     # P(improvement) is all-or-nothing here, with no width: beside the verdict, never its basis
     assert (cmp.improvement.value, cmp.improvement.low, cmp.improvement.high) == (1.0, 1.0, 1.0)
 
@@ -69,7 +79,7 @@ def test_a_verdict_needs_the_difference_interval_to_exclude_zero():
     assert cmp.difference.low <= 0 < cmp.difference.high
     assert cmp.verdict == "not reproduced (the interval of the difference covers 0)"
     assert cmp.improvement.low < 0.5 < cmp.improvement.high  # reported beside it
-    assert stats.compare_scores([1.0], [0.0]).verdict.startswith("not measured")
+    assert stats.compare_scores([1.0], [0.0]).verdict.startswith("not judged")
     assert stats.compare_scores(x + 5, y, "higher", reps=1000).verdict == "reproduced"
 
 
@@ -103,8 +113,9 @@ def _ev(episodes=EPS, seed=10_000, records=None):
 def test_a_cell_mixing_protocols_is_refused_naming_the_runs():
     stats.check_protocol({"a__seed0": _ev(), "a__seed1": _ev()})
     with pytest.raises(stats.StatsError, match=r"cell a mixes evaluation protocols "
-                       r"\(a__seed0, a__seed2: 50 episodes from seed 10000; a__seed1: 30 "
-                       r"episodes from seed 10000\)"):
+                       r"\(a__seed0, a__seed2: 50 episodes from seed 10000, trained on highway-env, "
+                       r"evaluated on highway-env; a__seed1: 30 episodes from seed 10000, "
+                       r"trained on highway-env, evaluated on highway-env\)"):
         stats.check_protocol({"a__seed0": _ev(), "a__seed1": _ev(30), "a__seed2": _ev()},
                              what="cell a")
     with pytest.raises(stats.StatsError, match="a__seed1: 50 episodes from seed 100"):

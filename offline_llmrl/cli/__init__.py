@@ -18,7 +18,7 @@ from offline_llmrl.cli.app import app
 from offline_llmrl.errors import OfflineLLMRLError, Terminated
 
 # each module adds its commands; this order is the order of `--help`
-from offline_llmrl.cli import runs, models, experiments, judge, finetune  # noqa: F401, E402  # isort: skip
+from offline_llmrl.cli import runs, models, experiments, compare, judge, finetune  # noqa: F401, E402  # isort: skip
 
 
 _signalled: list[int] = []  # SIGTERM seen: Typer turns the interrupt into exit 130, main makes it 143

@@ -53,6 +53,12 @@ STATS_COLUMNS = ("grid", "cell", "label", "env_id", "sim", "eval_sim", "runs", "
                  "reference", *(f"{k}{s}" for k in STATS_ESTIMATES for s in ("", "_low", "_high")),
                  "collision_episodes")
 
+# the table's figures kept per episode in eval.json: each shown as a rate over runs x episodes
+EPISODE_KEYS = {"collision_rate": "crashed", "lane_changes_per_episode": "lane_changes",
+                "mean_speed": "mean_speed", "mean_time_headway": "mean_time_headway",
+                "share_headway_under_1s": "share_headway_under_1s",
+                "rules_agreement": "rules_agreement"}
+
 
 def require_matplotlib() -> None:
     try:
@@ -188,25 +194,41 @@ class Estimates:
         """The finite per-run values of ``metric`` (one per seed)."""
         return [x for x in (_num(r.get(metric)) for r in self.rows.get(cell, [])) if x is not None]
 
-    def crashes(self, cell: str) -> list[list[float]] | None:
-        """Runs x evaluation episodes, 1 for a crash; None if a run's eval.json has no
-        per-episode records (written before they were kept)."""
+    def episodes(self, cell: str, key: str) -> list[list[float]] | None:
+        """Runs x evaluation episodes of a per-episode figure (``crashed`` as 0/1); None if a
+        run's eval.json has no per-episode records of it (written before they were kept)."""
         matrix = []
         for r in self.rows.get(cell, []):
             ev = RunFolder(self.out / r["run"]).evaluation() or {}
             eps = ev.get("per_episode")
-            if not eps:
+            if not eps or any(e.get(key) is None for e in eps):
                 return None
-            matrix.append([float(bool(e.get("crashed"))) for e in eps])
+            matrix.append([float(e[key]) for e in eps])
         return matrix or None
 
+    def evaluations(self, cell: str) -> dict[str, dict]:
+        """run name -> its eval.json, for the cell's finished runs."""
+        return {r["run"]: RunFolder(self.out / r["run"]).evaluation() or {}
+                for r in self.rows.get(cell, [])}
+
+    def flags(self, cell: str) -> list[str]:
+        """What makes the cell's runs less than they look (``stats.degenerate``)."""
+        return self._once((cell, "flags"), lambda: stats.degenerate(self.evaluations(cell)))
+
+    def crashes(self, cell: str) -> list[list[float]] | None:
+        """Runs x evaluation episodes, 1 for a crash (``episodes`` of ``crashed``)."""
+        return self.episodes(cell, "crashed")
+
     def metric(self, cell: str, metric: str) -> stats.Interval | None:
-        """The mean over runs; the collision rate over all episodes of all runs."""
-        if metric == "collision_rate":
-            matrix = self.crashes(cell)
+        """A per-episode figure as a rate over all episodes of all runs (runs, then episodes
+        within each drawn run: ``stats.INTERVALS``); any other figure the mean over runs."""
+        key = EPISODE_KEYS.get(metric)
+        if key is not None:
+            matrix = self.episodes(cell, key)
             if matrix is not None:
                 names = [r["run"] for r in self.rows.get(cell, [])]
-                return self._once((cell, metric), lambda: stats.rate(matrix, names=names))
+                return self._once((cell, metric), lambda: stats.rate(
+                    matrix, names=names, distinct=stats.distinct_runs(self.evaluations(cell))))
         return self._once((cell, metric), lambda: stats.mean(self.values(cell, metric)))
 
     def iqm(self, cell: str) -> stats.Interval | None:
@@ -306,11 +328,10 @@ def _setup_line(grid: Grid, rows: list[dict[str, Any]]) -> str:
             f"{', '.join(map(str, grid.seeds))}{screens}); {'/'.join(map(str, steps))} training steps; "
             f"backends {', '.join(backends)}; evaluation: {grid.episodes} episodes per run on the "
             f"unshaped env, seeds {eval_seeds(grid.eval_seed, grid.episodes)} (held out: no "
-            f"training run resets with them). Cells show the estimate over runs with its "
-            f"{stats.CONFIDENCE:.0%} stratified bootstrap interval (rliable, {stats.REPS} "
-            f"resamples), value [low, high]: the mean over runs; {RETURN_IQM}: the interquartile "
-            f"mean of the runs' mean returns; collision rate: over all episodes of all runs, "
-            f"resampling runs and then episodes within each drawn run; "
+            f"training run resets with them). Cells show value [low, high]. Intervals: "
+            f"{stats.INTERVALS} {RETURN_IQM}: the interquartile mean of the runs' mean returns; "
+            f"the figures kept per episode (collision rate, lane changes, speed, headway, rules "
+            f"agreement): over all episodes of all runs; train time: the mean over runs; "
             f"{poi_header(grid)}: the probability that a run of the cell returns more than a "
             f"run of {references_note(grid)} (0.5: no difference). "
             f"One run: the value alone. {iqm}.")
@@ -325,6 +346,14 @@ def write_markdown(grid: Grid, rows: list[dict[str, Any]], est: Estimates, path:
         lines += [f"## {title}", "", "| " + " | ".join(header) + " |",
                   "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(b.replace("|", "\\|") for b in row) + " |" for row in body]
+        lines.append("")
+    flagged = [(c.name, est.flags(c.name)) for c in grid.cells]
+    if any(f for _, f in flagged):
+        lines += ["## Flagged cells", "", "Runs that are byte-identical or share a training seed "
+                  "are not independent measurements: these cells' intervals count them as one "
+                  "where it matters (an exact bound over distinct episodes) and no verdict "
+                  "should rest on them.", ""]
+        lines += [f"- `{name}`: {'; '.join(f)}" for name, f in flagged if f]
         lines.append("")
     path.write_text("\n".join(lines))
 
