@@ -5,7 +5,7 @@
 name: local-vs-rules
 title: "The bundled model's reward against its rules teacher's"
 description: >
-  DQN, combined reward, prompt student-default, 1500 steps: the llama backend (bundled base +
+  DQN, combined reward, prompt adapter-default, 1500 steps: the llama backend (bundled base +
   shipped adapter) against the rules backend. Every agent is evaluated on the unshaped env with
   fixed seeds.
 seeds: [0, 1, 2]
@@ -18,7 +18,7 @@ defaults:
   timesteps: 1500
   algo: dqn
   reward: {name: combined, weights: {c: 1.0}}  # the paper's weights, as released
-  llm: {prompt: student-default}
+  llm: {prompt: adapter-default}
   checkpoint_every: 0
 hyperparams: {}
 cells:

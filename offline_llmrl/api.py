@@ -56,7 +56,7 @@ def make_config(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str =
            **options: Any) -> TrainConfig:
     """The ``TrainConfig`` that ``make_env`` and ``make_backend`` build from, checked.
 
-    The arguments are those of ``make_env``. ``offline_llmrl.train.train(cfg, out)`` trains
+    The arguments are those of ``make_env``. ``offline_llmrl.train(cfg, out)`` trains
     the SB3 run of this config into the run folder ``out``, as ``offline-llmrl train`` does.
     """
     llm: dict[str, Any] = {"backend": backend, "options": dict(options),
@@ -100,7 +100,7 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
             ``proxy``
             (an episode verdict).
         prompt: a prompt variant's name or folder; ``None`` gives ``train``'s default
-            (``student-lookahead-conservative`` for the bundled llama model with its adapter, else
+            (``adapter-lookahead-conservative`` for the bundled llama model with its adapter, else
             ``paper``, the paper's prompt, once named ``default``).
         llm_budget: the share of steps that may ask the model; ``None`` gives ``train``'s
             default (0.05 for a model backend, with the reward student answering the rest;
@@ -146,7 +146,7 @@ def make_env(env_id: str = DEFAULT_ENV, backend: str = "rules", reward: str = "c
     cfg = make_config(env_id, backend, reward, prompt, llm_budget, seed=seed, sim=sim,
                       env_config=env_config, weights=weights, objective=objective,
                       settings=settings, **options)
-    # the composition of train.train: backend, then reward student, then env
+    # the composition of training.train: backend, then reward student, then env
     per_step = cfg.reward.spec.per != "episode"
     backend_ = build_backend(cfg) if per_step else None
     folder = cfg.llm.student_folder

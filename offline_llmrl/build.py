@@ -1,6 +1,6 @@
 """The builders of a run's env: its backend, reward student, judge and training env.
 
-``train.train`` and the public ``offline_llmrl.make_env`` compose a run's env from the same
+``training.train`` and the public ``offline_llmrl.make_env`` compose a run's env from the same
 functions, in the same order: ``build_backend`` (the per-step decision backend, under the
 decision cache), ``build_labeller`` (the reward student and its LLM budget, for a model backend
 under a budget below 1) and ``build_env`` (the shaped env of a per-step reward, or the proxy env

@@ -131,7 +131,7 @@ def _bundled(model: str | Path | None) -> bool:
 def default_prompt(prompt: str | None, backend: str, model: str | Path | None = None,
                    adapter: str | None = None) -> str:
     """The prompt when none is given: the one the shipped adapter learned where it is applied
-    (``student-lookahead-conservative``; ``student-default`` for the rules-taught adapter), else
+    (``adapter-lookahead-conservative``; ``adapter-default`` for the rules-taught adapter), else
     ``paper`` (the paper's prompt, once named ``default``)."""
     if prompt is not None:
         return prompt
@@ -145,7 +145,7 @@ def default_prompt(prompt: str | None, backend: str, model: str | Path | None = 
 def llm_options(backend: str, prompt: str | None, options: dict[str, Any]) -> dict[str, Any]:
     """The options a backend is built from: the bundled model with no adapter named gets the
     shipped adapter that learned ``prompt`` (``models.adapter_file_for``), so a run on a
-    ``student-<style>`` prompt keeps the rules-taught adapter it was taught on."""
+    ``adapter-<style>`` prompt keeps the rules-taught adapter it was taught on."""
     if backend != "llama" or options.get("adapter") is not None or not _bundled(options.get("model")):
         return options
     file = adapter_file_for(prompt)

@@ -232,7 +232,7 @@ def _relations(where: str, hp: dict[str, Any], algo: str | None, n_envs: int | N
 def check_hyperparams(hp: dict[str, Any], where: str = "--hyperparams", algo: str | None = None,
                       n_envs: int | None = None) -> dict[str, Any]:
     """``hp`` with numeric strings read as numbers; a value out of its type or range is a
-    ``HyperparamError``. Keys are checked against SB3's signature before (``train.hyperparams``).
+    ``HyperparamError``. Keys are checked against SB3's signature before (``training.hyperparams``).
     With ``algo`` (``dqn``, ``ppo``) and ``n_envs``, what that algorithm's policy and buffers
     take and the relations SB3 asserts are checked too."""
     if not isinstance(hp, dict):

@@ -223,13 +223,13 @@ def check_gguf(path: Path) -> None:
 
 
 ADAPTER_FILE = "highway-135m-lookahead.gguf"  # the driving decision, taught by the look-ahead
-RULES_ADAPTER_FILE = "highway-135m.gguf"  # the same, taught by the rules driver (student-<style>)
+RULES_ADAPTER_FILE = "highway-135m.gguf"  # the same, taught by the rules driver (adapter-<style>)
 # what a run on the default adapter reads when it names no prompt: the conservative style of
 # the look-ahead prompts it learned (the safest of RQ3's, and on held-out training seeds)
-DEFAULT_PROMPT = "student-lookahead-conservative"
-JUDGE_ADAPTER_FILE = "highway-135m-judge.gguf"  # the episode verdict (proxy/student-* prompts)
+DEFAULT_PROMPT = "adapter-lookahead-conservative"
+JUDGE_ADAPTER_FILE = "highway-135m-judge.gguf"  # the episode verdict (proxy/adapter-* prompts)
 # the prompt a run on each shipped decision adapter gets when it names none (the one it learned)
-ADAPTER_PROMPTS = {ADAPTER_FILE: DEFAULT_PROMPT, RULES_ADAPTER_FILE: "student-default"}
+ADAPTER_PROMPTS = {ADAPTER_FILE: DEFAULT_PROMPT, RULES_ADAPTER_FILE: "adapter-default"}
 
 
 def default_adapter_path(file: str = ADAPTER_FILE) -> Path | None:
@@ -255,11 +255,13 @@ def adapter_by_name(adapter: str | Path) -> Path:
 
 def adapter_file_for(prompt: str | None) -> str:
     """The shipped decision adapter that learned ``prompt``: the rules-taught one for the
-    ``student-<style>`` prompts, the look-ahead-taught default for ``student-lookahead-<style>``
-    and every other prompt."""
+    ``adapter-<style>`` prompts, the look-ahead-taught default for ``adapter-lookahead-<style>``
+    and every other prompt (the same for their old names, ``student-...``, read until the next
+    release)."""
     name = Path(str(prompt)).name if prompt else ""
-    if name.startswith("student-") and not name.startswith("student-lookahead-"):
-        return RULES_ADAPTER_FILE
+    for prefix in ("adapter-", "student-"):
+        if name.startswith(prefix) and not name.startswith(f"{prefix}lookahead-"):
+            return RULES_ADAPTER_FILE
     return ADAPTER_FILE
 
 

@@ -47,8 +47,15 @@ PLACEHOLDERS = {"last_action", "last_action_text"}
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 BASE = "paper"  # the paper's prompt: every part a variant lacks comes from it
 BASE_STYLE = "default"  # the driving style the paper's prompt asks for (the rules' default)
+ADAPTER_PREFIX = "adapter-"  # the compact prompts the shipped LoRA adapters learned
+ADAPTER_STYLES = ("default", "conservative", "aggressive", "lookahead-default",
+                  "lookahead-conservative", "lookahead-aggressive")
+# the adapter prompts' names before they were ``adapter-*``: reward students and reports were
+# made under them, so a student's identity keeps the old name (``identity_name``)
+ADAPTER_RENAMED = {f"student-{s}": f"{ADAPTER_PREFIX}{s}" for s in ADAPTER_STYLES}
 # old variant names, still read (with a DeprecationWarning) until the next release
-RENAMED = {"default": BASE}
+RENAMED = {"default": BASE, **ADAPTER_RENAMED}
+IDENTITY_NAMES = {new: old for old, new in ADAPTER_RENAMED.items()}
 
 
 class PromptError(OfflineLLMRLError):
@@ -56,8 +63,8 @@ class PromptError(OfflineLLMRLError):
 
 
 def current_name(name: str) -> str:
-    """``name``, or the new name of a renamed variant (``default`` -> ``paper``), with a
-    one-line ``DeprecationWarning``."""
+    """``name``, or the new name of a renamed variant (``default`` -> ``paper``,
+    ``student-<style>`` -> ``adapter-<style>``), with a one-line ``DeprecationWarning``."""
     new = RENAMED.get(name)
     if new is None:
         return name
@@ -73,8 +80,11 @@ def paper_variant(style: str) -> str:
 
 
 def variants() -> list[str]:
+    """The shipped variants' names; a folder left under a renamed variant's old name (an
+    older installation's) is not one of them: the old name reads as the new."""
     root = data_dir("prompts")
-    return sorted(p.name for p in root.iterdir() if p.is_dir() and p.name != "proxy")
+    return sorted(p.name for p in root.iterdir()
+                  if p.is_dir() and p.name != "proxy" and p.name not in RENAMED)
 
 
 @dataclass(frozen=True)
@@ -126,6 +136,14 @@ class PromptTemplate:
         style = next((_settings(d).get("style") for d in chain[:-1] if _settings(d).get("style")),
                      BASE_STYLE if path.resolve() == (root / BASE).resolve() else path.name)
         return cls(name=path.name, parts=parts, scene_format=fmt, style=str(style))
+
+    @property
+    def identity_name(self) -> str:
+        """The name a reward student of this prompt is fitted and found under
+        (``rewards.amortized.student_identity``): the name itself, or for an adapter prompt
+        the one it had when the shipped students were fitted (``student-<style>``), so the old
+        name and the new find the same student."""
+        return IDENTITY_NAMES.get(self.name, self.name)
 
     @property
     def headways(self) -> Headways:

@@ -41,7 +41,7 @@ from offline_llmrl.decision import ParseError, parse_answer  # noqa: E402
 from offline_llmrl.models import DEFAULT_PROMPT  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
-from offline_llmrl.train import hyperparams  # noqa: E402
+from offline_llmrl.training import hyperparams  # noqa: E402
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -108,7 +108,7 @@ def amortized_throughput(steps: int, seed: int, threads: int) -> dict:
     from stable_baselines3 import DQN
 
     from offline_llmrl.build import build_labeller
-    from offline_llmrl.train import DeferredLabels
+    from offline_llmrl.training import DeferredLabels
 
     torch.set_num_threads(1)
     base = {"env_id": "highway-fast-v0", "algo": "dqn", "timesteps": steps, "seed": seed,
@@ -122,7 +122,7 @@ def amortized_throughput(steps: int, seed: int, threads: int) -> dict:
 
     os.environ["OFFLINE_LLMRL_CACHE"] = str(Path(tempfile.mkdtemp()) / "cold-cache.sqlite")
     cfg = TrainConfig.from_dict({**base, "reward": {"name": "combined"},
-                                 "llm": {"backend": "llama", "prompt": "student-default",
+                                 "llm": {"backend": "llama", "prompt": "adapter-default",
                                          "options": {"n_threads": threads}}})
     t0 = time.perf_counter()
     backend = build_backend(cfg)
@@ -178,7 +178,7 @@ def rule_backend_latency(n: int, seed: int) -> dict:
 
 def sim_throughput(steps: int, seed: int, threads: int) -> dict:
     """Wall time of the same ``train`` run on highway-env and on EnvPool, per reward."""
-    from offline_llmrl.train import train
+    from offline_llmrl.training import train
 
     spent = {"s": 0.0}
     decide = LlamaBackend.decide
@@ -275,7 +275,7 @@ def main() -> None:
 
     # the shipped configuration: bundled base + adapter, on the prompt the adapter learned;
     # merged into the base when `models fetch` built the merged file, else applied at load
-    student = PromptTemplate.load("student-default")
+    student = PromptTemplate.load("adapter-default")
     req_student = [student.render(s, "IDLE") for s in scenes]
     base_s, _, prefill_s = ours_latency(backend, req_student)
     tuned = LlamaBackend(model=args.model, n_threads=args.threads)
@@ -306,7 +306,7 @@ def main() -> None:
         cache = DecisionCache(Path(tempfile.mkdtemp()) / "bench-cache.sqlite")
         cached = CachedBackend(tuned, cache)
         sps_llama, shares = train_throughput(
-            config(backend="llama", reward="combined", prompt="student-default"), cached)
+            config(backend="llama", reward="combined", prompt="adapter-default"), cached)
         train = {
             "train_steps": args.train_steps,
             "steps_per_s_env": round(sps_env, 2),

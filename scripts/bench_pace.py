@@ -32,7 +32,7 @@ from eager_server import EagerServer  # noqa: E402
 
 from offline_llmrl.config import TrainConfig  # noqa: E402
 from offline_llmrl.evaluation import evaluate_run  # noqa: E402
-from offline_llmrl.train import train  # noqa: E402
+from offline_llmrl.training import train  # noqa: E402
 
 
 def one_run(out: Path, delay_s: float, parallel: int, timesteps: int, seed: int,

@@ -25,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.config import TrainConfig  # noqa: E402
-from offline_llmrl.train import train  # noqa: E402
+from offline_llmrl.training import train  # noqa: E402
 
 
 class SlowServer:

@@ -1,7 +1,7 @@
 """Fit the reward student shipped for the bundled model under one prompt, on its own labels.
 
-    python scripts/fit_student.py --prompt student-lookahead-default --states 3000
-    python scripts/fit_student.py --prompt student-lookahead-default --mode two   (next-best)
+    python scripts/fit_student.py --prompt adapter-lookahead-default --states 3000
+    python scripts/fit_student.py --prompt adapter-lookahead-default --mode two   (next-best)
 
 The bundled model is fixed, so its reward student can be fit once and shipped: an amortized run
 then pays a faithful reward from its first step instead of an untrained student's guess. This
@@ -78,7 +78,7 @@ def episodes(n_states: int, seed: int, env_id: str, template: PromptTemplate):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--prompt", default="student-lookahead-default")
+    ap.add_argument("--prompt", default="adapter-lookahead-default")
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--env", default="highway-fast-v0")

@@ -7,7 +7,7 @@ Episodes come from ``finetune.judge.HELD_OUT_DRIVERS`` (kinds and noise levels o
 ``TRAIN_DRIVERS``) and from trained agents (``--agents RUN ...``), on seeds drawn from
 ``HELD_OUT_SEED``; the rules judge of each objective labels them. The judge with the shipped
 judge adapter and the base model without it both answer every episode on the
-``student-<objective>`` prompt (2 threads, no cache, so the latency is the model's).
+``adapter-<objective>`` prompt (2 threads, no cache, so the latency is the model's).
 ``--fixture``: also write a small balanced set (``--fixture-per-verdict`` episodes per verdict
 and objective) that the test suite judges again.
 """

@@ -34,7 +34,7 @@ import torch
 from offline_llmrl.config import TrainConfig
 from offline_llmrl.evaluation import judge_run, yes_rate
 from offline_llmrl.runs import RunFolder
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 # configs/dqn.yml's gamma, and its proxy entry's; one-step returns unless an option says so
 G08, G097 = {"gamma": 0.8, "n_steps": 1}, {"gamma": 0.97, "n_steps": 1}

@@ -26,7 +26,7 @@ from offline_llmrl.evaluation import judge_run, rollout_verdicts, yes_rate
 from offline_llmrl.rewards.judges import RulesJudge
 from offline_llmrl.rewards.objectives import Objective
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 REASONS = ("collision", "headway", "lane changes", "mean speed")
 

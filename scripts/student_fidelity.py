@@ -1,6 +1,6 @@
 """How many labels the reward student needs to copy a backend, on states it never trained on.
 
-    python scripts/student_fidelity.py --backend llama --prompt student-default --states 200
+    python scripts/student_fidelity.py --backend llama --prompt adapter-default --states 200
 
 Labels ``--states`` scenes from epsilon-random rollouts with the backend (decision cache off),
 trains fresh students on the first 50 / 100 / 150 of them and scores each on the rest, against
@@ -28,7 +28,7 @@ from offline_llmrl.rewards.student import RewardStudent, available_mask, scene_f
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backend", default="llama")
-    ap.add_argument("--prompt", default="student-default")
+    ap.add_argument("--prompt", default="adapter-default")
     ap.add_argument("--states", type=int, default=200)
     ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args()

@@ -1,6 +1,6 @@
 """How many warm-up labels a reward student needs: its held-out agreement against the label count.
 
-    python scripts/warmup_curve.py --teacher lookahead --prompt student-lookahead-conservative \
+    python scripts/warmup_curve.py --teacher lookahead --prompt adapter-lookahead-conservative \
         --counts 50,100,200,400,800,1600 --held-out 500 --json
 
 A teacher backend (a deterministic driver, which answers in microseconds, standing in for a
@@ -37,7 +37,7 @@ from offline_llmrl.rewards.student import RewardStudent, n_features  # noqa: E40
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--teacher", default="lookahead")
-    ap.add_argument("--prompt", default="student-lookahead-conservative")
+    ap.add_argument("--prompt", default="adapter-lookahead-conservative")
     ap.add_argument("--counts", default="50,100,200,400,800,1600")
     ap.add_argument("--held-out", type=int, default=500)
     ap.add_argument("--seeds", default="0,1,2")

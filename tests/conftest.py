@@ -113,7 +113,7 @@ def env_scenes() -> list[Scene]:
 @pytest.fixture(scope="session")
 def trained_run(tmp_path_factory) -> Path:
     """One tiny DQN run (rules backend, combined reward), shared read-only."""
-    from offline_llmrl.train import TrainConfig, train
+    from offline_llmrl.training import TrainConfig, train
 
     root = tmp_path_factory.mktemp("shared_run")
     with pytest.MonkeyPatch.context() as mp:
@@ -244,7 +244,7 @@ def cold_llama_config(tmp_path: Path, monkeypatch, hyperparams: dict, checkpoint
         "timesteps": 120, "hyperparams": hyperparams, "checkpoint_every": checkpoint_every,
         "progress_bar": False, "env_config": {"duration": 10}, "reward": {"name": "combined"},
         "sim": "highway-env",  # the episodes these runs' counts were sized on
-        "llm": {"backend": "llama", "prompt": "student-default", "budget": 0.2,
+        "llm": {"backend": "llama", "prompt": "adapter-default", "budget": 0.2,
                 "student": "fresh", "pace": "budget", "stand_in": "twin"}})
 
 

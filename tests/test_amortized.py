@@ -24,7 +24,7 @@ from offline_llmrl.rewards.student import (
     available_mask,
     scene_features,
 )
-from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
+from offline_llmrl.training import DeferredLabels, DeferredRolloutBuffer
 
 TEMPLATE = PromptTemplate.load("default")
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 1000}
@@ -257,7 +257,7 @@ def test_a_student_of_another_prompt_is_refused(tmp_path):
 @pytest.mark.llama
 def test_amortized_llama_run_resumes_its_student(tmp_path, monkeypatch):
     """A real run on the bundled model: the student is saved, reported, and continued."""
-    from offline_llmrl.train import train
+    from offline_llmrl.training import train
 
     cfg = cold_llama_config(tmp_path, monkeypatch, DQN_TINY)
     run = tmp_path / "run"
@@ -304,7 +304,7 @@ def test_a_lookahead_prompts_student_reads_each_actions_projection():
     from offline_llmrl.projection import LEVELS, rank_projections
     from offline_llmrl.rewards.student import N_LOOKAHEAD, PER_ACTION, feature_spec, n_features
 
-    look = PromptTemplate.load("student-lookahead-default")
+    look = PromptTemplate.load("adapter-lookahead-default")
     assert n_features(look) == N_FEATURES + N_LOOKAHEAD and n_features(TEMPLATE) == N_FEATURES
     for scene, last in rollout_scenes(40, seed=2):
         x = scene_features(scene, last, *feature_spec(look))

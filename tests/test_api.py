@@ -22,7 +22,7 @@ from offline_llmrl.evaluation import EVAL_EPISODES, EVAL_SEED, evaluate_policy
 from offline_llmrl.rewards.amortized import AmortizedLabeller
 from offline_llmrl.rewards.proxy import ProxyRewardWrapper
 from offline_llmrl.rewards.shaping import LLMRewardWrapper
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 SHORT = {"duration": 4}
 

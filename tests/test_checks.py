@@ -55,7 +55,7 @@ class _Backend:
 
 
 def test_the_student_identity_holds_the_prompts_style_and_last_action_line():
-    base = PromptTemplate.load("student-default")
+    base = PromptTemplate.load("adapter-default")
     b = _Backend("m:abc")
     ident = student_identity(b, base, "one")
     other_style = replace(base, style="conservative")
@@ -101,7 +101,10 @@ def test_a_model_file_is_named_by_its_content(tmp_path):
 
 
 @pytest.mark.parametrize("adapter_file,prompt", [
-    (models.ADAPTER_FILE, models.DEFAULT_PROMPT), (models.ADAPTER_FILE, "student-lookahead-default"),
+    (models.ADAPTER_FILE, models.DEFAULT_PROMPT), (models.ADAPTER_FILE, "adapter-lookahead-default"),
+    (models.RULES_ADAPTER_FILE, "adapter-default"),
+    # their names before the rename, read until the next release: the same students
+    (models.ADAPTER_FILE, "student-lookahead-conservative"),
     (models.RULES_ADAPTER_FILE, "student-default")])
 def test_the_bundled_model_finds_its_shipped_student(adapter_file, prompt):
     """The bundled model (by its content: the sha256 its wheel is checked by) with each shipped

@@ -15,7 +15,7 @@ from offline_llmrl.build import build_backend, build_env
 from offline_llmrl.config import TrainConfig, default_prompt, llm_options
 from offline_llmrl.paths import data_dir
 from offline_llmrl.rewards.step import default_weights
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 
 def test_the_shipped_weights_are_the_files():
@@ -109,18 +109,18 @@ def test_the_bundled_model_takes_the_adapter_its_prompt_was_taught_on():
         pytest.skip("the shipped adapters are not in this installation")
     rules = str(models.default_adapter_path(models.RULES_ADAPTER_FILE))
     # the look-ahead-taught default reads its own prompt: nothing to add, the backend's default
-    assert default_prompt(None, "llama") == models.DEFAULT_PROMPT == "student-lookahead-conservative"
+    assert default_prompt(None, "llama") == models.DEFAULT_PROMPT == "adapter-lookahead-conservative"
     assert llm_options("llama", models.DEFAULT_PROMPT, {"n_threads": 2}) == {"n_threads": 2}
-    assert llm_options("llama", "student-lookahead-aggressive", {}) == {}
-    # a student-<style> prompt was learned by the rules-taught adapter: that one is loaded
-    for prompt in ("student-default", "student-conservative", "student-aggressive"):
+    assert llm_options("llama", "adapter-lookahead-aggressive", {}) == {}
+    # an adapter-<style> prompt was learned by the rules-taught adapter: that one is loaded
+    for prompt in ("adapter-default", "adapter-conservative", "adapter-aggressive"):
         assert llm_options("llama", prompt, {}) == {"adapter": rules}
-    assert default_prompt(None, "llama", adapter=rules) == "student-default"
+    assert default_prompt(None, "llama", adapter=rules) == "adapter-default"
     # a named adapter, another model, or another backend: left as given
-    assert llm_options("llama", "student-default", {"adapter": "none"}) == {"adapter": "none"}
-    assert llm_options("llama", "student-default", {"model": "other.gguf"}) == {"model": "other.gguf"}
-    assert llm_options("openai", "student-default", {}) == {}
-    assert models.adapter_file_for(str(Path("prompts") / "student-default")) == models.RULES_ADAPTER_FILE
+    assert llm_options("llama", "adapter-default", {"adapter": "none"}) == {"adapter": "none"}
+    assert llm_options("llama", "adapter-default", {"model": "other.gguf"}) == {"model": "other.gguf"}
+    assert llm_options("openai", "adapter-default", {}) == {}
+    assert models.adapter_file_for(str(Path("prompts") / "adapter-default")) == models.RULES_ADAPTER_FILE
     assert models.adapter_file_for("default") == models.ADAPTER_FILE
 
 

@@ -164,12 +164,12 @@ def test_named_grids_are_shipped_and_parse():
     assert len({c.config["llm"]["backend"] for c in rq3.cells}) == 1
     local = X.load_grid("rq3-local")
     assert sorted(c.config["llm"]["prompt"] for c in local.cells) == [
-        "student-aggressive", "student-conservative", "student-default"]
+        "adapter-aggressive", "adapter-conservative", "adapter-default"]
     assert {c.config["llm"]["backend"] for c in local.cells} == {"llama"}
     versus = X.load_grid("local-vs-rules")
     assert {c.name: c.config["llm"]["backend"] for c in versus.cells} == {
         "dqn-llama": "llama", "dqn-rules": "rules"}
-    assert {c.config["llm"]["prompt"] for c in versus.cells} == {"student-default"}
+    assert {c.config["llm"]["prompt"] for c in versus.cells} == {"adapter-default"}
     for g in (rq1, rq2, rq3, local, versus):
         X.validate(g)
 
@@ -198,7 +198,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
             cfg = X.train_config(c, 0)
             assert (cfg.timesteps, cfg.sim, cfg.eval_sim) == (20000, "envpool", "highway-env")
             if cfg.llm.backend == "llama":
-                assert cfg.llm.prompt.startswith("student-lookahead-")
+                assert cfg.llm.prompt.startswith("adapter-lookahead-")
             else:  # the model-free backends only in the safety grid
                 assert cfg.llm.backend == "none" or name == "safety-10"
             cfgs[name, c.name] = cfg
@@ -230,7 +230,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         **base.to_dict(), "llm": {**llm, "cache": True}}
     former = cfgs["rq3-10", "student-lookahead-default"]
     assert former.to_dict() == {**base.to_dict(), "llm": {
-        **llm, "prompt": "student-lookahead-default", "student": "shipped", "cache": True}}
+        **llm, "prompt": "adapter-lookahead-default", "student": "shipped", "cache": True}}
     for twin in (cfgs["rq2-10", "combined-c3"], cfgs["safety-10", "dqn-llm"]):
         assert twin.to_dict() == former.to_dict()
     assert cfgs["safety-10", "dqn-env"].to_dict() == cfgs["defaults", "dqn-env"].to_dict()
@@ -277,7 +277,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
             continue
         base, _, style = c.name.rpartition("-")
         twin = pairs[base]
-        prompt = f"student-lookahead-{style}"
+        prompt = f"adapter-lookahead-{style}"
         assert style != "conservative" and cfg["llm"]["prompt"] == prompt, c.name
         assert cfg == {**twin, "llm": {**twin["llm"], "prompt": prompt}}
         assert screens.reference_of(c.name).name == base.replace("-llm", "-env")
@@ -299,7 +299,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
             assert style is not None, c.name
             assert cfg["reward"]["weights"] == {"c": 1.0}, c.name
             assert cfg == {**twin, "reward": {**twin["reward"], "weights": {"c": 1.0}},
-                           "llm": {**twin["llm"], "prompt": f"student-lookahead-{style}"}}, c.name
+                           "llm": {**twin["llm"], "prompt": f"adapter-lookahead-{style}"}}, c.name
             assert weights.reference_of(c.name).name == f"{scenario}-env"
     # the intersection on the env reward less a cost off the answer: the scenarios grid's cell
     # but for the reward (and the aggressive style), its env cell the scenarios grid's
@@ -309,7 +309,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
     cells = {c.name: X.train_config(c, 0).to_dict() for c in env_llm.cells}
     assert cells.pop("intersection-env") == pairs["intersection-env"]
     twin = pairs["intersection-llm"]
-    aggressive = {**twin, "llm": {**twin["llm"], "prompt": "student-lookahead-aggressive"}}
+    aggressive = {**twin, "llm": {**twin["llm"], "prompt": "adapter-lookahead-aggressive"}}
     assert cells == {
         "intersection-env-llm-aggressive": {**aggressive,
                                             "reward": {**twin["reward"], "name": "env-llm"}},
@@ -332,7 +332,7 @@ def test_the_ten_seed_grids_measure_the_settled_defaults():
         twin = pairs[f"{scenario}-llm"]
         assert cells[f"{scenario}-env-llm-{style}"] == {
             **twin, "reward": {**twin["reward"], "name": "env-llm"},
-            "llm": {**twin["llm"], "prompt": f"student-lookahead-{style}"}}
+            "llm": {**twin["llm"], "prompt": f"adapter-lookahead-{style}"}}
         assert others.reference_of(f"{scenario}-env-llm-{style}").name == f"{scenario}-env"
     # the conservative prompt read again on training seeds no grid above used, under the same
     # protocol: its cells are rq3-10's conservative style and the defaults grid's env DQN
@@ -722,7 +722,7 @@ def _server_grid(tmp_path: Path) -> Path:
         "name": "served", "seeds": [0], "episodes": 1, "video": False,
         # highway-env trains: its first scenes differ step to step, so c1 meets no cached one
         "defaults": {"timesteps": 8, "env_config": {"duration": 4}, "sim": "highway-env",
-                     "llm": {"backend": "llama", "prompt": "student-default", "budget": 1.0}},
+                     "llm": {"backend": "llama", "prompt": "adapter-default", "budget": 1.0}},
         # learning_starts below the 8 steps: a DQN that never learns is refused
         "hyperparams": {**TINY, "dqn": {**TINY["dqn"], "learning_starts": 4}}, "cells": cells}))
     return grid

@@ -29,7 +29,7 @@ from offline_llmrl.fastsim import (
 )
 from offline_llmrl.models import default_model_path
 from offline_llmrl.scene import Scene
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 pytestmark = pytest.mark.skipif(not envpool_available(),
                                 reason="EnvPool not installed (pip install '.[envpool]')")
@@ -155,7 +155,7 @@ def test_every_reward_trains_on_envpool(tmp_path, reward):
 def test_the_bundled_model_amortized_on_envpool(tmp_path):
     if not default_model_path().exists():
         pytest.skip("bundled model not fetched")
-    summary = train(_cfg(steps=200, backend="llama", prompt="student-default", budget=0.05),
+    summary = train(_cfg(steps=200, backend="llama", prompt="adapter-default", budget=0.05),
                     tmp_path / "run")
     st = summary["reward_student"]
     assert st["steps"] == 200

@@ -14,8 +14,8 @@ pytest.importorskip("peft", reason="peft is not installed")
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
 from offline_llmrl.finetune.check import agreement, last_logits_hf, last_logits_llama  # noqa: E402
 from offline_llmrl.finetune.data import (  # noqa: E402
+    ADAPTER_VARIANTS,
     HOLDOUT_SEED,
-    STUDENT_VARIANTS,
     FinetuneError,
     build_examples,
     collect_states,
@@ -37,7 +37,7 @@ from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 
 # measured 0.87, 0.93, 0.93 on sample_states(30, HOLDOUT_SEED); the floors sit a little below
-SHIPPED_FLOOR = {"student-default": 0.8, "student-conservative": 0.85, "student-aggressive": 0.85}
+SHIPPED_FLOOR = {"adapter-default": 0.8, "adapter-conservative": 0.85, "adapter-aggressive": 0.85}
 # where the conservative and aggressive teachers disagree (9 of those 30 states), the student's
 # answers under the two prompts differ on 8 of 9
 STYLE_SPLIT_FLOOR = 0.75
@@ -45,10 +45,10 @@ STYLE_SPLIT_FLOOR = 0.75
 pytestmark = pytest.mark.slow  # loads the bundled model or trains: the slow tier
 
 
-def test_student_variants_map_to_rules_styles():
-    for variant, style in STUDENT_VARIANTS.items():
+def test_adapter_variants_map_to_rules_styles():
+    for variant, style in ADAPTER_VARIANTS.items():
         assert teacher_style(variant) == style
-        lookahead = variant.startswith("student-lookahead-")
+        lookahead = variant.startswith("adapter-lookahead-")
         assert variant_for(f"lookahead-{style}" if lookahead else style) == variant
         t = PromptTemplate.load(variant)
         assert t.scene_format == ("lookahead" if lookahead else "compact")
@@ -68,7 +68,7 @@ def test_tiny_finetune_exports_an_adapter_llama_applies(tmp_path):
         pytest.skip("bundled model not fetched")
     scenes = collect_states(6, seed=1)
     plain = LlamaBackend(model, adapter="none")
-    variants = ["student-conservative", "student-aggressive"]
+    variants = ["adapter-conservative", "adapter-aggressive"]
     examples = build_examples(scenes, variants, plain.format_chat, seed=1)
     assert all(ex.context.endswith(prefill_for(("IDLE",))) for ex in examples)
     hf, tok = load_hf(model)
@@ -96,7 +96,7 @@ def test_tiny_finetune_exports_an_adapter_llama_applies(tmp_path):
 
 
 def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
-    """The rules-taught adapter, on the student-<style> prompts it learned."""
+    """The rules-taught adapter, on the adapter-<style> prompts it learned."""
     adapter = default_adapter_path(RULES_ADAPTER_FILE)
     if adapter is None or not default_model_path().exists():
         pytest.skip("no shipped adapter or bundled model")
@@ -115,8 +115,8 @@ def test_shipped_adapter_agrees_with_its_teachers_and_reads_the_style():
 # the look-ahead adapter on the same 30 states, against the look-ahead teacher of each style:
 # measured 0.90, 0.93, 0.97; the floors sit a little below
 LOOKAHEAD_ADAPTER = Path(__file__).parents[1] / "models" / "adapters" / ADAPTER_FILE
-LOOKAHEAD_FLOOR = {"student-lookahead-default": 0.8, "student-lookahead-conservative": 0.85,
-                   "student-lookahead-aggressive": 0.85}
+LOOKAHEAD_FLOOR = {"adapter-lookahead-default": 0.8, "adapter-lookahead-conservative": 0.85,
+                   "adapter-lookahead-aggressive": 0.85}
 
 
 def test_lookahead_adapter_agrees_with_the_lookahead_teacher():
@@ -138,7 +138,7 @@ def test_a_model_teacher_labels_the_examples_with_its_own_answers(tmp_path):
     if not model.exists():
         pytest.skip("bundled model not fetched")
     scenes = collect_states(4, seed=5)
-    variants = ["student-conservative", "student-aggressive"]
+    variants = ["adapter-conservative", "adapter-aggressive"]
     teachers = make_teachers(variants, "llama", "student", {"model": str(model), "adapter": "none"})
     plain = LlamaBackend(model, adapter="none")
     asked: dict[str, str] = {}
@@ -189,12 +189,12 @@ def test_a_model_teacher_reads_the_paper_prompt_of_its_style(tmp_path):
     if not model.exists():
         pytest.skip("bundled model not fetched")
     scene = collect_states(2, seed=6)[1]
-    teachers = make_teachers(["student-conservative"], "llama", None,
+    teachers = make_teachers(["adapter-conservative"], "llama", None,
                              {"model": str(model), "adapter": "none"})
-    teacher = teachers["student-conservative"]
+    teacher = teachers["adapter-conservative"]
     assert teacher.model_id.endswith("@conservative")
     seen = _record_requests(teacher, tmp_path / "fresh.sqlite")
-    student_request = PromptTemplate.load("student-conservative").render(scene, "SLOWER")
+    student_request = PromptTemplate.load("adapter-conservative").render(scene, "SLOWER")
     paper_request = PromptTemplate.load("conservative").render(scene, "SLOWER")
     assert student_request.messages != paper_request.messages
     teacher.decide(student_request)
@@ -205,9 +205,9 @@ def test_a_model_teacher_reads_the_paper_prompt_of_its_style(tmp_path):
 
 def test_unknown_teacher_names_the_choices():
     with pytest.raises(FinetuneError, match="rules, lookahead, llama, openai, transformers"):
-        make_teachers(["student-default"], "gpt-9")
+        make_teachers(["adapter-default"], "gpt-9")
     with pytest.raises(FinetuneError, match="student, paper"):
-        make_teachers(["student-default"], "llama", "long")
+        make_teachers(["adapter-default"], "llama", "long")
 
 
 # the shipped judge adapter on tests/data/judge_heldout.json: 32 episodes of drivers and trained
@@ -244,7 +244,7 @@ def test_shipped_judge_agrees_with_the_rules_judge_on_held_out_episodes():
 
     def bundled(obj: Objective):
         # the judge a proxy run gets: the bundled model, its judge adapter, no cache
-        name = obj.name.removeprefix("student-")
+        name = obj.name.removeprefix("adapter-")
         judges[name] = make_judge("llama", Objective.load(name), cache=False)
         assert judges[name].objective.name == obj.name
         return Recorded(name, judges[name])
@@ -289,9 +289,9 @@ def test_judge_examples_come_from_recorded_drivers_and_the_rules_verdicts():
     renderer = LlamaBackend(default_model_path(), adapter="none")
     examples = judge_examples(data, renderer.format_chat, balance=1.0)
     for ex in examples:
-        assert ex.answer in ("Yes", "No") and ex.variant.startswith("student-")
+        assert ex.answer in ("Yes", "No") and ex.variant.startswith("adapter-")
         assert ex.context.endswith("<|im_start|>assistant\n") and "Checks: " in ex.context
-    for v in ("student-conservative", "student-aggressive"):
+    for v in ("adapter-conservative", "adapter-aggressive"):
         mine = [ex.answer for ex in examples if ex.variant == v]
         if "Yes" in mine:  # capped at the rarer verdict's count (balance 1.0)
             assert mine.count("Yes") == mine.count("No")

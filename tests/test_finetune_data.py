@@ -12,8 +12,8 @@ from offline_llmrl.finetune.data import Example, FinetuneError, cap_examples
 
 def _examples() -> list[Example]:
     out = []
-    for variant, counts in (("student-default", {"IDLE": 40, "SLOWER": 12, "LANE_LEFT": 3}),
-                            ("student-aggressive", {"FASTER": 25, "LANE_RIGHT": 2})):
+    for variant, counts in (("adapter-default", {"IDLE": 40, "SLOWER": 12, "LANE_LEFT": 3}),
+                            ("adapter-aggressive", {"FASTER": 25, "LANE_RIGHT": 2})):
         for action, n in counts.items():
             out += [Example(f"{variant}/{action}/{i}", action + '"}', variant, action)
                     for i in range(n)]
@@ -23,9 +23,9 @@ def _examples() -> list[Example]:
 def test_the_cap_cuts_each_style_and_target_on_its_own_and_keeps_the_rare_ones():
     capped = cap_examples(_examples(), 10, seed=1)
     counts = Counter((e.variant, e.action) for e in capped)
-    assert counts == {("student-default", "IDLE"): 10, ("student-default", "SLOWER"): 10,
-                      ("student-default", "LANE_LEFT"): 3, ("student-aggressive", "FASTER"): 10,
-                      ("student-aggressive", "LANE_RIGHT"): 2}
+    assert counts == {("adapter-default", "IDLE"): 10, ("adapter-default", "SLOWER"): 10,
+                      ("adapter-default", "LANE_LEFT"): 3, ("adapter-aggressive", "FASTER"): 10,
+                      ("adapter-aggressive", "LANE_RIGHT"): 2}
     # a seeded draw, in the original order
     assert capped == cap_examples(_examples(), 10, seed=1)
     assert cap_examples(_examples(), 10, seed=2) != capped
@@ -139,7 +139,7 @@ def test_a_lora_run_stopped_after_a_checkpoint_goes_on_to_the_weights_of_an_unbr
 
     from offline_llmrl.finetune import lora
 
-    examples = [Example(f"state {i}: lane {i % 3}, gap {7 * i} m. ", a + '"}', "student-default", a)
+    examples = [Example(f"state {i}: lane {i % 3}, gap {7 * i} m. ", a + '"}', "adapter-default", a)
                for i, a in enumerate(["IDLE", "FASTER", "SLOWER", "LANE_LEFT"] * 2)]
     settings = lora.TrainSettings(lr=1e-2, batch=2, seed=0, threads=1, bf16=False)
     tok = _CharTokenizer()
@@ -182,7 +182,7 @@ def test_a_work_folder_gives_back_its_states_and_examples_and_refuses_other_sett
 
     tagged = collect_mixed_states(4, ["highway-fast-v0", "intersection-v0"], seed=1)
     examples = _examples()[:5]
-    key = {"styles": ["student-default"], "states": 4, "envs": ["highway-fast-v0",
+    key = {"styles": ["adapter-default"], "states": 4, "envs": ["highway-fast-v0",
            "intersection-v0"], "seed": 1, "settings": {"rank": 8, "batch": 8}}
     work = tmp_path / "work"
     assert load_work(work, key) is None
@@ -197,8 +197,8 @@ def test_a_work_folder_gives_back_its_states_and_examples_and_refuses_other_sett
     from offline_llmrl.finetune.data import make_teachers
     from offline_llmrl.prompts import PromptTemplate
 
-    teacher = make_teachers(["student-lookahead-default"], "lookahead")["student-lookahead-default"]
-    template = PromptTemplate.load("student-lookahead-default")
+    teacher = make_teachers(["adapter-lookahead-default"], "lookahead")["adapter-lookahead-default"]
+    template = PromptTemplate.load("adapter-lookahead-default")
     assert [teacher.decide(template.render(s, "IDLE")).scores for _, s in train + held] == [
         teacher.decide(template.render(s, "IDLE")).scores for _, s in tagged]
     with pytest.raises(FinetuneError, match="another seed .*--work-dir"):
@@ -213,7 +213,7 @@ def test_a_work_folder_of_another_run_is_refused_in_one_line_before_any_work(tmp
     from offline_llmrl.finetune.pipeline import load_work, save_work
 
     work = tmp_path / "work"
-    key = {"styles": ["student-default"], "states": 8}
+    key = {"styles": ["adapter-default"], "states": 8}
     save_work(work, key, [], [], _examples()[:2])
     before = (work / "run.json").read_bytes()
     out = tmp_path / "adapter"
@@ -248,12 +248,12 @@ def test_the_previous_action_in_a_mixed_examples_prompt_is_one_its_env_acts_with
         return {re.search(r"Last action: (\w+)", ex.context).group(1) for ex in examples}
 
     own = [env_action_names("intersection-v0")] * len(crossing)
-    assert last_actions(build_examples(crossing, ["student-default"], chat, seed=4,
+    assert last_actions(build_examples(crossing, ["adapter-default"], chat, seed=4,
                                        actions=own)) <= {"IDLE", "FASTER", "SLOWER"}
-    assert last_actions(build_examples(crossing, ["student-default"], chat, seed=4)) & {
+    assert last_actions(build_examples(crossing, ["adapter-default"], chat, seed=4)) & {
         "LANE_LEFT", "LANE_RIGHT"}  # the draw over the five
-    plain = build_examples(highway, ["student-default"], chat, seed=4)
-    assert plain == build_examples(highway, ["student-default"], chat, seed=4,
+    plain = build_examples(highway, ["adapter-default"], chat, seed=4)
+    assert plain == build_examples(highway, ["adapter-default"], chat, seed=4,
                                    actions=[ACTIONS] * len(highway))
     assert last_actions(plain) & {"LANE_LEFT", "LANE_RIGHT"}
 
@@ -283,7 +283,7 @@ def test_a_mixed_fine_tune_reports_each_envs_agreement_and_skips_the_base_when_t
     assert sum(r["states"] for r in by_env.values()) == 4
     assert set(by_env) <= {"highway-fast-v0", "intersection-v0"}
     out = capsys.readouterr().out
-    assert "student-lookahead-default agreement" in out and "(base" not in out
+    assert "adapter-lookahead-default agreement" in out and "(base" not in out
     for env in by_env:
         assert env in out
 

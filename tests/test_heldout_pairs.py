@@ -43,7 +43,7 @@ def test_adapters_are_paired_state_by_state(tmp_path):
     if not default_model_path().exists() or default_adapter_path() is None:
         pytest.skip("bundled model or its adapter missing (offline-llmrl models fetch)")
     held = collect_mixed_states(8, ["highway-fast-v0", "intersection-v0"], seed=3)
-    key = {"styles": ["student-lookahead-default"], "teacher": "lookahead",
+    key = {"styles": ["adapter-lookahead-default"], "teacher": "lookahead",
            "teacher_prompt": None, "teacher_options": {}}
     save_work(tmp_path, key, [], held, [])
     with pytest.raises(SystemExit, match="no held-out state of merge-v0"):
@@ -55,7 +55,7 @@ def test_adapters_are_paired_state_by_state(tmp_path):
     assert set(res["envs"]) == {"highway-fast-v0", "intersection-v0"}
     assert "+highway-135m-lookahead.gguf:" in res["backends"]["highway-135m-lookahead.gguf"]
     for env, row in res["envs"].items():
-        cell = row["student-lookahead-default"]
+        cell = row["adapter-lookahead-default"]
         a, b = cell["highway-135m-lookahead.gguf"], cell["none"]
         assert a["states"] == b["states"] == 4, env
         only = cell["paired"]

@@ -21,7 +21,7 @@ from offline_llmrl.decision import Decision  # noqa: E402
 from offline_llmrl.models import SMOLLM2, ModelError, default_model_path, fetch  # noqa: E402
 from offline_llmrl.probe import sample_states  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
-from offline_llmrl.train import TrainConfig, train  # noqa: E402
+from offline_llmrl.training import TrainConfig, train  # noqa: E402
 
 CLI = [sys.executable, "-m", "offline_llmrl.cli"]
 
@@ -65,7 +65,7 @@ def test_logits_after_a_held_prefix_are_a_fresh_evaluations_bit_for_bit(backend,
     from offline_llmrl.finetune.check import last_logits_llama
 
     llm = backend.llm
-    template = PromptTemplate.load("student-lookahead-default")
+    template = PromptTemplate.load("adapter-lookahead-default")
     contexts = [backend.format_chat(template.render(s, "IDLE").messages) for s in scenes[:3]]
 
     def fresh(context: str) -> np.ndarray:

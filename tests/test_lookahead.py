@@ -1,5 +1,5 @@
 """The ``lookahead`` backend: its projection on hand-built scenes, its invariants on real states,
-its marks in the ``student-lookahead-*`` prompts, and a run trained on it."""
+its marks in the ``adapter-lookahead-*`` prompts, and a run trained on it."""
 
 from __future__ import annotations
 
@@ -158,8 +158,8 @@ def test_driving_by_its_own_answers_crashes_less_than_the_rules_driver():
 
 
 def test_lookahead_marks_carry_the_decision(env_scenes):
-    """Reading the ``student-lookahead-*`` text by its own rule gives the backend's answer."""
-    t = PromptTemplate.load("student-lookahead-conservative")
+    """Reading the ``adapter-lookahead-*`` text by its own rule gives the backend's answer."""
+    t = PromptTemplate.load("adapter-lookahead-conservative")
     assert (t.scene_format, t.style) == ("lookahead", "conservative")
     order = ("FASTER", "IDLE", "more room", "LANE_LEFT", "LANE_RIGHT", "SLOWER")
     checked = all_crash = 0
@@ -207,7 +207,7 @@ def test_lookahead_is_a_rule_backend_and_a_teacher():
     b = backend_from_name("lookahead", style="aggressive")
     assert b.model_id == "lookahead-aggressive"
     v = variant_for("lookahead-conservative")
-    assert v == "student-lookahead-conservative" and teacher_style(v) == "conservative"
+    assert v == "adapter-lookahead-conservative" and teacher_style(v) == "conservative"
     teachers = make_teachers([v], "lookahead")
     assert teachers[v].model_id == "lookahead-conservative"
 
@@ -216,7 +216,7 @@ def test_lookahead_is_a_rule_backend_and_a_teacher():
 def test_train_on_the_lookahead_backend(tmp_path):
     """A tiny DQN run on the combined reward with the look-ahead: decisions reach every step."""
     from offline_llmrl.config import TrainConfig
-    from offline_llmrl.train import train
+    from offline_llmrl.training import train
 
     tiny = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
 

@@ -34,7 +34,7 @@ from offline_llmrl.env import make_raw_env  # noqa: E402
 from offline_llmrl.experiments.llm_server import LlamaServer  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 from offline_llmrl.scene import Scene  # noqa: E402
-from offline_llmrl.train import TrainConfig, train  # noqa: E402
+from offline_llmrl.training import TrainConfig, train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "SmolLM2-135M-Instruct.Q4_1.gguf"

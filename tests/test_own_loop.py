@@ -23,7 +23,7 @@ from offline_llmrl.build import shaped_envs
 from offline_llmrl.env import make_raw_env
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.rewards.shaping import LLMRewardWrapper
-from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
+from offline_llmrl.training import DeferredLabels, DeferredRolloutBuffer
 
 SHORT = {"duration": 10}
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}

@@ -201,7 +201,7 @@ def test_a_slow_served_model_unlike_every_stand_in_pays_for_its_run(tmp_path):
     ask for."""
     from eager_server import EagerServer
 
-    from offline_llmrl.train import train
+    from offline_llmrl.training import train
 
     server = EagerServer(1.5)
     try:

@@ -27,8 +27,9 @@ HEADERS = ["Lane Information:", "Other Vehicles in all the Lanes:",
 
 
 def test_variants_are_the_prompt_folders():
+    # a folder under a renamed variant's old name (an older installation's) is not a variant
     folders = sorted(p.name for p in data_dir("prompts").iterdir() if p.is_dir())
-    assert variants() == [f for f in folders if f != "proxy"]
+    assert variants() == [f for f in folders if f != "proxy" and f not in prompts.RENAMED]
     assert set(SHIPPED) <= set(variants())
 
 

@@ -25,7 +25,7 @@ from offline_llmrl.rewards import episode_text as T
 from offline_llmrl.rewards import judges as J
 from offline_llmrl.rewards import objectives as O
 from offline_llmrl.rewards import proxy as P
-from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer, train
+from offline_llmrl.training import DeferredLabels, DeferredRolloutBuffer, train
 
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
 TIMELINE = re.compile(r"^Time \d+:\d\d(-\d+:\d\d)? - [A-Z][A-Za-z ]+ - Speed \d+ mph( - .+)?$")
@@ -188,25 +188,25 @@ def test_compact_rho3_keeps_the_events_and_sums_a_verdict_turns_on(scene_factory
         "(ok).")
     rule = O.RuleThresholds(allow_collision=True, min_headway_s=1.0, max_close_steps=3,
                             max_lane_changes_per_min=20, min_mean_speed_mph=40)
-    obj = dataclasses.replace(O.Objective.load("student-conservative"), rule=rule)
+    obj = dataclasses.replace(O.Objective.load("adapter-conservative"), rule=rule)
     assert "(not allowed)" not in obj.episode_text(ep) and "(under)" not in obj.episode_text(ep)
     assert J.RulesJudge(rule).judge(ep).yes
 
 
-def test_student_objectives_extend_the_shipped_ones_and_read_the_marked_text(tmp_path):
+def test_adapter_objectives_extend_the_shipped_ones_and_read_the_marked_text(tmp_path):
     for name in ("conservative", "aggressive"):
-        full, student = O.Objective.load(name), O.Objective.load(name).student()
-        assert student.name == f"student-{name}" and student.episode_format == "marked"
-        assert student.rule == full.rule and student.question == full.question
-        assert student.student() is student and len(student.objective) < len(full.objective) / 3
+        full, taught = O.Objective.load(name), O.Objective.load(name).adapter()
+        assert taught.name == f"adapter-{name}" and taught.episode_format == "marked"
+        assert taught.rule == full.rule and taught.question == full.question
+        assert taught.adapter() is taught and len(taught.objective) < len(full.objective) / 3
         # the thresholds are written from rule.yml, never copied
         r = full.rule
         for value in (r.min_headway_s, r.max_close_steps, r.max_lane_changes_per_min,
                       r.min_mean_speed_mph):
-            assert f"{value:g}" in student.objective
-        assert "{" not in student.objective
+            assert f"{value:g}" in taught.objective
+        assert "{" not in taught.objective
     d = _objective_dir(tmp_path / "o")
-    assert O.Objective.load(d).student().name == "o"  # no student version: itself
+    assert O.Objective.load(d).adapter().name == "o"  # no adapter version: itself
     (d / "objective.yml").write_text("episode: short\n")
     with pytest.raises(O.ProxyError, match="episode must be one of timeline, compact, marked"):
         O.Objective.load(d)
@@ -246,7 +246,8 @@ def test_shipped_objectives_load_and_their_examples_use_the_rho3_format(name):
 
 
 def test_objective_errors_name_the_file(tmp_path):
-    with pytest.raises(O.ProxyError, match="unknown objective 'nope'; choose one of aggressive"):
+    with pytest.raises(O.ProxyError, match="unknown objective 'nope'; choose one of "
+                                           "adapter-aggressive, adapter-conservative, aggressive"):
         O.Objective.load("nope")
     d = _objective_dir(tmp_path / "o")
     (d / "question.txt").unlink()
@@ -429,7 +430,7 @@ def test_a_late_verdict_with_last_credit_is_added_to_the_last_step_only():
 
 
 def test_proxy_runs_train_with_the_discount_fit_for_an_episode():
-    from offline_llmrl.train import hyperparams
+    from offline_llmrl.training import hyperparams
 
     assert hyperparams("dqn", "highway-fast-v0")["gamma"] == 0.8
     assert hyperparams("dqn", "highway-fast-v0", per_episode=True)["gamma"] == 0.97

@@ -120,7 +120,7 @@ def test_a_signal_during_a_save_waits_for_the_save(tmp_path, sig):
     """A checkpoint's save is written whole, and the interrupt arrives after it (one inside
     torch's zip writer left a half-written file whose error replaced the interrupt)."""
     from offline_llmrl.errors import Terminated
-    from offline_llmrl.train import _save_atomic
+    from offline_llmrl.training import _save_atomic
 
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("signals reach the main thread only")
@@ -210,7 +210,7 @@ def test_every_offered_env_trains_end_to_end(tmp_path, hp_file):
     """Each id `train --env` accepts runs a few steps of a shaped DQN and evaluates."""
     from offline_llmrl.config import TrainConfig
     from offline_llmrl.evaluation import evaluate_run
-    from offline_llmrl.train import train
+    from offline_llmrl.training import train
 
     for env_id in env_ids():
         short = {"duration": 4} if "duration" in default_config(env_id) else {}

@@ -30,7 +30,7 @@ from offline_llmrl.rewards.proxy import make_proxy_env
 from offline_llmrl.rewards.shaping import make_shaped_env
 from offline_llmrl.rewards.step import step_reward
 from offline_llmrl.rewards.student import RewardStudent
-from offline_llmrl.train import DeferredLabels, DeferredRolloutBuffer
+from offline_llmrl.training import DeferredLabels, DeferredRolloutBuffer
 
 TEMPLATE = PromptTemplate.load("default")
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 2000}
@@ -318,7 +318,7 @@ def test_a_killed_amortized_run_resumes_its_student_and_counters_from_the_checkp
                                                                                    monkeypatch):
     """Killed with kill -9 (no model.zip, no student saved at the end): the checkpoint holds the
     student and its counters, so the resumed run's budget and summary count the whole run."""
-    from offline_llmrl.train import train
+    from offline_llmrl.training import train
 
     cfg = cold_llama_config(tmp_path, monkeypatch, DQN_TINY, checkpoint_every=50)
     run = tmp_path / "run"

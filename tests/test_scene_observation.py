@@ -127,7 +127,7 @@ def test_lanes_say_how_far_behind_they_were_observed(states):
 @pytest.mark.slow
 def test_no_prompt_claims_a_lane_clear_behind_unobserved(states):
     empty = next(s for _, _, _, s in states if all(lv.behind is None for lv in s.lanes))
-    for name in ("default", "student-default", "student-lookahead-default"):
+    for name in ("default", "adapter-default", "adapter-lookahead-default"):
         text = PromptTemplate.load(name).render(empty, None).messages[-1]["content"]
         assert "no car behind" not in text
         assert "There is no car driving" not in text or name != "default"

@@ -304,7 +304,7 @@ GOOD_HYPERPARAMS = [
 
 @pytest.mark.parametrize(("algo", "hp"), GOOD_HYPERPARAMS, ids=[str(h) for _, h in GOOD_HYPERPARAMS])
 def test_good_hyperparameters_pass_and_sb3_builds_them(algo, hp):
-    from offline_llmrl.train import hyperparams
+    from offline_llmrl.training import hyperparams
 
     cfg = TrainConfig.from_dict({"algo": algo, "hyperparams": hp, "timesteps": 50,
                                  "sim": "highway-env", "progress_bar": False,

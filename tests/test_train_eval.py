@@ -18,7 +18,7 @@ from offline_llmrl.env import EnvError, make_raw_env
 from offline_llmrl.evaluation import evaluate_policy, evaluate_run
 from offline_llmrl.runs import ALGOS, RunFolder
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 TINY = {
     "dqn": {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500},

@@ -14,7 +14,7 @@ import yaml
 
 from offline_llmrl.config import RunError, TrainConfig
 from offline_llmrl.models import default_model_path
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
 PPO_TINY = {"policy_kwargs": {"net_arch": [8]}, "n_steps": 16, "batch_size": 16, "n_epochs": 1}
@@ -60,7 +60,7 @@ def test_two_envs_train_with_every_offline_backend(tmp_path, algo, backend):
     default), one reward student for both envs."""
     if _missing(backend):
         pytest.skip(_missing(backend))
-    llm = {"prompt": "student-default"} if backend == "llama" else {}
+    llm = {"prompt": "adapter-default"} if backend == "llama" else {}
     if backend == "transformers":
         llm = {"prompt": "compact", "options": {"model": str(default_model_path())}}
     summary = train(_cfg(algo, backend, **llm), tmp_path / "run")
@@ -194,7 +194,7 @@ def test_two_envs_share_one_reward_student_and_no_late_answer_is_lost(tmp_path):
     the buffer column of the env that asked is read from the buffer in the next test."""
     if not default_model_path().exists():
         pytest.skip("bundled model not fetched")
-    cfg = _cfg("dqn", "llama", steps=160, prompt="student-default", budget=0.2)
+    cfg = _cfg("dqn", "llama", steps=160, prompt="adapter-default", budget=0.2)
     cfg.hyperparams = {**DQN_TINY, "buffer_size": 1000}
     summary = train(cfg, tmp_path / "run")
     st = summary["reward_student"]
@@ -246,7 +246,7 @@ def test_late_answers_are_written_into_the_column_of_the_env_that_asked():
     from offline_llmrl.prompts import PromptTemplate
     from offline_llmrl.rewards.shaping import make_shaped_env
     from offline_llmrl.rewards.student import RewardStudent
-    from offline_llmrl.train import DeferredLabels
+    from offline_llmrl.training import DeferredLabels
 
     template = PromptTemplate.load("default")
     backend = Gated()

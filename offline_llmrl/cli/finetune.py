@@ -30,9 +30,9 @@ def finetune(
                                                     "teacher (default: OPENAI_BASE_URL)"),
     teacher_prompt: str = typer.Option(None, help="what a model teacher reads: paper (the "
                                                   "style's paper-length prompt, default) or "
-                                                  "student (the student's compact prompt)"),
+                                                  "adapter (the adapter's own compact prompt)"),
     styles: str = typer.Option("default,conservative,aggressive",
-                               help="comma-separated rules styles; each trains student-<style>"),
+                               help="comma-separated rules styles; each trains adapter-<style>"),
     states: int = typer.Option(300, help="varied states to sample (train plus held out)"),
     envs: str = typer.Option(None, "--envs",
                              help="decide: sample the states from these envs, comma-separated "

@@ -141,6 +141,6 @@ DeviceOpt = typer.Option(None, "--device", help="transformers: cpu (default) | c
 OnErrorOpt = typer.Option(None, help="openai: fallback | zero | fail after retries")
 SceneOpt = typer.Option(None, "--scene", help="scene text: paper | compact (default: the variant's)")
 PromptOpt = typer.Option(None, help="prompt variant name or folder (default: `paper`, the paper's; "
-                         "`student-lookahead-conservative` for the bundled model with its adapter)")
+                         "`adapter-lookahead-conservative` for the bundled model with its adapter)")
 NoCacheOpt = typer.Option(False, "--no-cache", help="bypass the decision cache")
 JsonOpt = typer.Option(False, "--json", help="one JSON object")

@@ -260,11 +260,11 @@ def train(
     # SB3 and torch load only once the settings are known good: a bad one is refused in about
     # two seconds, not five (train validates again; the second costs one env construction)
     cfg.validate()
-    from offline_llmrl.train import train as run_train
+    from offline_llmrl.training import train as run_train
 
     summary = run_train(cfg, out_dir, resume=resume is not None, argv=sys.argv,
                         log_line=lambda m: typer.echo(m, err=True))
-    from offline_llmrl.train import provenance_lines
+    from offline_llmrl.training import provenance_lines
 
     typer.echo(json.dumps(summary, indent=2))
     for line in provenance_lines(summary):
@@ -332,7 +332,7 @@ def probe(
                                                     "discrete-action highway-env env)"),
     teacher: str = typer.Option("rules", help="what the answers are compared with, in the "
                                               "prompt's style: rules | lookahead (the teacher "
-                                              "of the student-lookahead-* prompts)"),
+                                              "of the adapter-lookahead-* prompts)"),
     threads: int = ThreadsOpt,
     scene: str = SceneOpt,
     gpu_layers: int = GpuLayersOpt,

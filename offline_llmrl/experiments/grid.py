@@ -467,7 +467,7 @@ def validate(grid: Grid) -> None:
     and let a DQN learn within its timesteps, and it trains on seeds outside the evaluation
     seeds: the whole grid is refused in one line naming the first bad cell, before any run."""
     from offline_llmrl.hyperparams import check_learning_starts
-    from offline_llmrl.train import hyperparams as run_hyperparams
+    from offline_llmrl.training import hyperparams as run_hyperparams
 
     for c in grid.cells:
         try:

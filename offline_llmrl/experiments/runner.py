@@ -34,7 +34,7 @@ from offline_llmrl.experiments.grid import (
 )
 from offline_llmrl.experiments.report import build_report, render_cell_video, require_matplotlib
 from offline_llmrl.runs import RunFolder
-from offline_llmrl.train import train
+from offline_llmrl.training import train
 
 
 def _leaves(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:

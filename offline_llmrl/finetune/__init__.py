@@ -2,7 +2,7 @@
 
 One idea per module, each importing only the ones above it:
 
-- ``data``: state sampling and the train/held-out split, the student variants and their styles,
+- ``data``: state sampling and the train/held-out split, the adapter prompts and their styles,
   the teachers, and the examples rendered as the llama backend renders them; ``FinetuneError``.
 - ``lora``: the Hugging Face copy of the GGUF base, tokenizing, and the LoRA training loop.
 - ``export``: the LoRA as a GGUF adapter, or folded into a Hugging Face folder.

@@ -120,7 +120,7 @@ def agreement(scenes: list[Scene], variants: list[str], model: Path, adapter: Pa
             res["by_group"][g] = {"states": len(idx), "styles": {
                 v: {"agreement": sum(pairs[v][i][0] == pairs[v][i][1] for i in idx) / len(idx)}
                 for v in variants}}
-    cons, aggr = "student-conservative", "student-aggressive"
+    cons, aggr = "adapter-conservative", "adapter-aggressive"
     if cons in variants and aggr in variants:
         split = [i for i, (c, a) in enumerate(zip(pairs[cons], pairs[aggr], strict=True))
                  if c[1] != a[1]]

@@ -1,4 +1,4 @@
-"""Training data for the LoRA student: states, the teachers that label them, and the examples.
+"""Training data for the LoRA adapter: states, the teachers that label them, and the examples.
 
 Each example is rendered exactly as the llama backend renders it (chat template plus the
 grammar's pre-filled JSON prefix), so the loss falls only on the tokens the backend generates:
@@ -8,6 +8,7 @@ the action name and the closing ``"}``.
 from __future__ import annotations
 
 import random
+import warnings
 from contextlib import closing
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -20,23 +21,30 @@ from offline_llmrl.decision import answer_grammar
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import cache_path
 from offline_llmrl.probe import random_action, sample_states, varied_episodes
-from offline_llmrl.prompts import PromptTemplate, paper_variant
+from offline_llmrl.prompts import (
+    ADAPTER_PREFIX,
+    ADAPTER_RENAMED,
+    PromptTemplate,
+    current_name,
+    paper_variant,
+)
 from offline_llmrl.scene import Scene
 
-# The student prompt variants the adapter is trained on, with the style their variant.yml names;
-# the style sentence is the only part of the prompt that differs, so the student has to read it.
-STUDENT_VARIANTS: dict[str, str] = {
-    "student-default": "default",
-    "student-conservative": "conservative",
-    "student-aggressive": "aggressive",
+# The adapter prompt variants the adapter is trained on, with the style their variant.yml names;
+# the style sentence is the only part of the prompt that differs, so the adapter has to read it.
+ADAPTER_VARIANTS: dict[str, str] = {
+    "adapter-default": "default",
+    "adapter-conservative": "conservative",
+    "adapter-aggressive": "aggressive",
     # the same styles with look-ahead marks (teacher: --teacher lookahead)
-    "student-lookahead-default": "default",
-    "student-lookahead-conservative": "conservative",
-    "student-lookahead-aggressive": "aggressive",
+    "adapter-lookahead-default": "default",
+    "adapter-lookahead-conservative": "conservative",
+    "adapter-lookahead-aggressive": "aggressive",
 }
 HOLDOUT_SEED = 7919  # fresh rollouts for the shipped adapter's check, disjoint from training seeds
 TEACHERS = tuple(REGISTRY)  # any backend that decides can teach
-TEACHER_PROMPTS = ("student", "paper")
+TEACHER_PROMPTS = ("adapter", "paper")
+RENAMED_TEACHER_PROMPTS = {"student": "adapter"}  # old names, read until the next release
 
 
 T = TypeVar("T")  # a state, or a judged episode: what a split keeps whole
@@ -47,11 +55,13 @@ class FinetuneError(OfflineLLMRLError):
 
 
 def variant_for(style: str) -> str:
-    """``conservative`` -> ``student-conservative``; a variant name passes through."""
-    name = style if style.startswith("student-") else f"student-{style}"
-    if name not in STUDENT_VARIANTS:
+    """``conservative`` -> ``adapter-conservative``; a variant name passes through (an old
+    one, ``student-conservative``, as its new name, with a ``DeprecationWarning``)."""
+    name = current_name(style) if style in ADAPTER_RENAMED else style
+    name = name if name.startswith(ADAPTER_PREFIX) else f"{ADAPTER_PREFIX}{name}"
+    if name not in ADAPTER_VARIANTS:
         raise FinetuneError(f"unknown style {style!r}; choose from "
-                            f"{', '.join(s.removeprefix('student-') for s in STUDENT_VARIANTS)}")
+                            f"{', '.join(s.removeprefix(ADAPTER_PREFIX) for s in ADAPTER_VARIANTS)}")
     return name
 
 
@@ -129,7 +139,8 @@ def prefill_for(allowed: tuple[str, ...]) -> str:
 
 
 class Reprompted:
-    """A teacher that reads its own prompt variant of the student's scene and last action."""
+    """A teacher that reads its own prompt variant of the adapter prompt's scene and last
+    action."""
 
     def __init__(self, backend: Any, template: PromptTemplate) -> None:
         self.backend, self.template = backend, template
@@ -143,25 +154,31 @@ class Reprompted:
 
 def make_teachers(variants: list[str], teacher: str = "rules", prompt: str | None = None,
                   options: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Each student variant's teacher.
+    """Each adapter prompt variant's teacher.
 
-    ``rules`` or ``lookahead``: that backend in the variant's style, on the student prompt
+    ``rules`` or ``lookahead``: that backend in the variant's style, on the adapter prompt
     (they read the scene, not the text). Any other
     backend (one instance, its answers cached like a training run's) reads ``prompt``:
     ``paper`` (default), the paper-length variant of the same style (``paper`` for the
     default style, ``conservative``, ``aggressive``), which a capable model reads best; or
-    ``student``, the student's own compact prompt.
+    ``adapter``, the adapter's own compact prompt (``student`` before, read as ``adapter``
+    with a ``DeprecationWarning`` until the next release).
     """
     if teacher not in TEACHERS:
         raise FinetuneError(f"unknown teacher {teacher!r}; choose from {', '.join(TEACHERS)}")
     if teacher in RULE_BACKENDS:
         return {v: backend_class(teacher)(style=teacher_style(v)) for v in variants}
     prompt = prompt or "paper"
+    if prompt in RENAMED_TEACHER_PROMPTS:
+        new = RENAMED_TEACHER_PROMPTS[prompt]
+        warnings.warn(f"the teacher prompt {prompt!r} is now called {new!r}; {prompt!r} is read "
+                      f"as {new!r} until the next release", DeprecationWarning, stacklevel=2)
+        prompt = new
     if prompt not in TEACHER_PROMPTS:
         raise FinetuneError(f"unknown teacher prompt {prompt!r}; choose from "
                             f"{', '.join(TEACHER_PROMPTS)}")
     backend = CachedBackend(backend_from_name(teacher, **(options or {})), DecisionCache(cache_path()))
-    if prompt == "student":
+    if prompt == "adapter":
         return dict.fromkeys(variants, backend)
     return {v: Reprompted(backend, PromptTemplate.load(paper_variant(teacher_style(v))))
             for v in variants}

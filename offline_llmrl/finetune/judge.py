@@ -1,5 +1,5 @@
 """Teaching the bundled model to judge: episodes from varied drivers, a teacher's verdict per
-objective, and the examples the LoRA learns from (the ``student-<objective>`` prompts).
+objective, and the examples the LoRA learns from (the ``adapter-<objective>`` prompts).
 
 A driver is named ``KIND[-STYLE][@EPSILON]``: ``random``, ``idle``, ``slow``, ``weave``,
 ``rules-<style>``, ``lookahead-<style>`` or ``cruise-<style>`` (the look-ahead's projections,
@@ -175,7 +175,7 @@ def label_episodes(recorded: list[tuple[str, int, Episode]], teacher: str = "rul
 
 def judge_examples(data: list[JudgedEpisode], format_chat: Callable[[list[dict[str, str]]], str],
                    seed: int = 0, balance: float = BALANCE) -> list[Example]:
-    """One example per episode and objective on the ``student-<objective>`` prompt, the
+    """One example per episode and objective on the ``adapter-<objective>`` prompt, the
     teacher's Yes or No as the target; repeats dropped, the commoner verdict capped at
     ``balance`` times the other, per objective.
 
@@ -188,21 +188,21 @@ def judge_examples(data: list[JudgedEpisode], format_chat: Callable[[list[dict[s
     names = sorted({n for d in data for n in d.verdicts})
     for name in names:
         objective = Objective.load(name)
-        student = objective.student()
+        taught = objective.adapter()
         rules = RulesJudge(objective.rule) if objective.rule is not None else None
         by_answer: dict[str, dict[tuple[str, ...], list[Example]]] = {"Yes": {}, "No": {}}
         seen: set[str] = set()
         for d in data:
             if name not in d.verdicts:
                 continue
-            context = format_chat(student.messages(student.episode_text(d.episode)))
+            context = format_chat(taught.messages(taught.episode_text(d.episode)))
             if context in seen:
                 continue
             seen.add(context)
             answer = "Yes" if d.verdicts[name] else "No"
             kind = tuple(sorted(k for k, _ in rules.broken(d.episode))) if rules else ()
             by_answer[answer].setdefault(kind, []).append(
-                Example(context, answer, student.name, answer))
+                Example(context, answer, taught.name, answer))
         sizes = [sum(map(len, groups.values())) for groups in by_answer.values()]
         few = min(sizes)
         cap = max(1, int(few * balance)) if few else None
@@ -238,7 +238,7 @@ def evaluate_judge(data: list[JudgedEpisode], judge_for: Callable[[Objective], J
     the same on a subset where the teacher says Yes and No equally often."""
     res: dict[str, Any] = {}
     for name in objectives:
-        obj = Objective.load(name).student()
+        obj = Objective.load(name).adapter()
         judge = judge_for(obj)
         rows = [d for d in data if name in d.verdicts]
         got, lat, invalid = [], [], 0

@@ -226,7 +226,7 @@ def finetune_judge(episodes: int, out: Path, model: Path, seed: int = 0, holdout
                    data_out: Path | None = None,
                    episodes_files: list[Path] | None = None) -> dict[str, Any]:
     """Record ``episodes`` from the training drivers, label each under every objective by
-    ``teacher``, train the LoRA on the ``student-<objective>`` prompts, export it and measure
+    ``teacher``, train the LoRA on the ``adapter-<objective>`` prompts, export it and measure
     it against the teacher on the held-out share; returns a report."""
     from offline_llmrl.backends.llama import LlamaBackend
     from offline_llmrl.finetune.judge import (

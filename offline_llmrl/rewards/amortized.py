@@ -66,9 +66,11 @@ def prompt_digest(template: PromptTemplate, mode: str) -> str:
 
 def student_identity(backend: Any, template: PromptTemplate, mode: str) -> str:
     """What a student learned: the backend's model (by content, ``model_id``), the prompt's
-    name, scene format and style (the style sets the scene's safety marks and the student's
-    headway features) and the exact fixed text it read, and the answer mode."""
-    return (f"{backend.name}:{backend.model_id}:{template.name}:{template.scene_format}:"
+    name (``identity_name``: a renamed adapter prompt's name when the students were fitted,
+    ``student-<style>``, under either name), scene format and style (the style sets the
+    scene's safety marks and the student's headway features) and the exact fixed text it read,
+    and the answer mode."""
+    return (f"{backend.name}:{backend.model_id}:{template.identity_name}:{template.scene_format}:"
             f"{template.style}:{prompt_digest(template, mode)}:{mode}")
 
 

@@ -186,13 +186,13 @@ def make_judge(kind: str, objective: Objective, options: dict[str, Any] | None =
     reads = None
     if "adapter" in backend_class(kind).options and opts.get("adapter") is None:
         # the bundled model judges with the adapter taught to judge, on the prompt it learned
-        # (prompts/proxy/student-<objective>); any other model reads the objective as given
+        # (prompts/proxy/adapter-<objective>); any other model reads the objective as given
         bundled = opts.get("model") is None or \
             Path(opts["model"]).resolve() == default_model_path().resolve()
         taught = default_judge_adapter_path() if bundled else None
         opts["adapter"] = str(taught) if taught is not None else "none"
         if taught is not None:
-            reads = objective.student()
+            reads = objective.adapter()
     backend = backend_from_name(kind, **opts)
     if cache:
         backend = CachedBackend(backend, DecisionCache(cache_path()))

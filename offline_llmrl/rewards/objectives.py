@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,9 @@ OBJECTIVE_FILES = ("task", "objective", "question")
 GRAMMAR_FILE = "yes_no.gbnf"
 # rho3: the paper's timeline; the short one; the short one with each sum set against its limit
 EPISODE_FORMATS = ("timeline", "compact", "marked")
-STUDENT_PREFIX = "student-"  # prompts/proxy/student-<objective>: what the bundled judge learned
+ADAPTER_PREFIX = "adapter-"  # prompts/proxy/adapter-<objective>: what the bundled judge learned
+# old objective names, still read (with a DeprecationWarning) until the next release
+RENAMED_OBJECTIVES = {f"student-{o}": f"{ADAPTER_PREFIX}{o}" for o in ("conservative", "aggressive")}
 
 
 class ProxyError(PromptError):
@@ -69,7 +72,8 @@ class RuleThresholds:
 
 def objectives() -> list[str]:
     root = data_dir("prompts") / "proxy"
-    return sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    return sorted(p.name for p in root.iterdir() if p.is_dir() and p.name not in RENAMED_OBJECTIVES
+                  ) if root.is_dir() else []
 
 
 @dataclass(frozen=True)
@@ -122,11 +126,18 @@ class Objective:
                              f"{', '.join(EPISODE_FORMATS)}, got {fmt!r}")
         return cls(name=path.name, rule=rule, episode_format=fmt, **parts)
 
-    def student(self) -> Objective:
-        """The shipped ``student-<name>`` version of this objective, else this one itself."""
-        name = STUDENT_PREFIX + self.name
-        return self if self.name.startswith(STUDENT_PREFIX) or name not in objectives() \
+    def adapter(self) -> Objective:
+        """The shipped ``adapter-<name>`` version of this objective (the compact one the judge
+        adapter learned), else this one itself."""
+        name = ADAPTER_PREFIX + self.name
+        return self if self.name.startswith(ADAPTER_PREFIX) or name not in objectives() \
             else Objective.load(name)
+
+    def student(self) -> Objective:
+        """``adapter()``, by its old name, until the next release."""
+        warnings.warn("Objective.student() is now Objective.adapter(); student() is read as "
+                      "adapter() until the next release", DeprecationWarning, stacklevel=2)
+        return self.adapter()
 
     def episode_text(self, episode: Episode) -> str:
         """rho3 in this objective's format; ``compact`` counts close steps at its own headway."""
@@ -154,6 +165,12 @@ def _objective_dir(name_or_dir: str | Path) -> Path:
     path = Path(name_or_dir)
     if path.is_dir():
         return path
+    new = RENAMED_OBJECTIVES.get(str(name_or_dir))
+    if new is not None:
+        warnings.warn(f"the objective {str(name_or_dir)!r} is now called {new!r}; "
+                      f"{str(name_or_dir)!r} is read as {new!r} until the next release",
+                      DeprecationWarning, stacklevel=3)
+        name_or_dir = new
     if str(name_or_dir) not in objectives():
         raise ProxyError(f"unknown objective {str(name_or_dir)!r}; choose one of "
                          f"{', '.join(objectives())} or give a folder")

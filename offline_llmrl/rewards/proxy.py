@@ -13,7 +13,7 @@ Where the verdict is paid (``credit``):
 
 Either way the verdict may come after the episode: each step has an id (the wrapper's ``t``
 after the step) and the wrapper hands the trainer what the verdict adds to each stored reward
-(``take_corrections``), which ``train.DeferredLabels`` writes into DQN's replay buffer or PPO's
+(``take_corrections``), which ``training.DeferredLabels`` writes into DQN's replay buffer or PPO's
 rollout before its advantages; so a model judge answers in a worker thread while the agent
 drives on.
 """

@@ -1,4 +1,4 @@
-# Compact scene with a one-line style, short so the LoRA student trains on few tokens; teacher: rules style "default".
+# Compact scene with a one-line style, short so the LoRA adapter trains on few tokens; teacher: rules style "default".
 extends: compact
 scene: compact
 style: default

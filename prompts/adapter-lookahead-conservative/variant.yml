@@ -1,5 +1,5 @@
-# The student prompt of style "conservative" with look-ahead marks: each action marked with what a
+# The adapter prompt of style "conservative" with look-ahead marks: each action marked with what a
 # projection a few seconds ahead shows (the look-ahead backend's levels); teacher: lookahead.
-extends: student-conservative
+extends: adapter-conservative
 scene: lookahead
 style: conservative
