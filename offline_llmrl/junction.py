@@ -379,3 +379,209 @@ def success(uenv: Any) -> bool | None:
     if type(uenv).__name__.startswith("Merge"):
         return ego.lane_index[0] == "c" and not ego.crashed
     return None
+
+
+
+GOAL_RANGE = 600.0  # [m] how far ahead along the ego's road an exit or a merge's end is found
+# [m] into a roundabout's exit road before the ego is on it: at its start the ring's outer lane
+# is still the nearest (highway-env's ``lane_index``, which ``success`` reads)
+ON_EXIT = 5.0
+
+
+@dataclass(frozen=True)
+class Goal:
+    """What the scenario asks of the ego beyond not crashing (``success``), and what is left of
+    the way there: where the goal is reached, the lane changes still to make and by when, and
+    the time left. The straight highway and two-way traffic have none."""
+
+    kind: str  # "exit" | "merge" | "roundabout" | "intersection"
+    distance: float  # [m] along the ego's way to where the goal is reached; 0: reached
+    lanes: int = 0  # lane changes still to make towards ``side``
+    # "right" | "left": where the goal's lanes lie (an exit's, those that go on past a ramp's
+    # end); a lane change the other way moves away from them
+    side: str | None = None
+    lanes_within: float | None = None  # [m] the lane changes must be made before here
+    opens_in: float | None = None  # [m] the last of them can be made from here on (where an
+    # exit lane begins); None: now
+    time_left: float | None = None  # [s] left in the episode, where the scenario has a limit
+    period: float = 1.0  # [s] between two decisions (the env's policy period)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def _turns_off(network: Any, lane: Any, after: dict) -> bool:
+    """Whether another road starts where ``lane`` stops (an exit), not nothing (a lane end)."""
+    end = np.asarray(lane.position(lane.length, 0.0))
+    return any(np.linalg.norm(np.asarray(o.position(0.0, 0.0)) - end) < 1.0
+               for lanes in after.values() for o in lanes)
+
+
+def _stops(network: Any, road: tuple, k: int) -> bool:
+    """Whether lane ``k`` of ``road`` has no lane of its index on any road after it, where
+    roads do go on (the whole road's end is no lane's)."""
+    after = network.graph.get(road[1], {})
+    return bool(after) and not any(len(lanes) > k for lanes in after.values())
+
+
+def exit_lane(network: Any, lane_index: tuple, s_ego: float
+              ) -> tuple[int, float | None, float] | None:
+    """The first lane along the ego's road that turns off it (another road starts where it
+    stops: exit-v0's exit lane), as ``(its index, metres to where it begins or None where it
+    runs beside the ego already, metres to where it turns off)``, within ``GOAL_RANGE``; None
+    where there is none. The road is followed while it goes on as one road (its lanes, less
+    the lane that turned off)."""
+    road = tuple(lane_index[:2])
+    at = -float(s_ego)  # metres from the ego to the start of ``road``
+    while at <= GOAL_RANGE:
+        lanes = network.graph[road[0]][road[1]]
+        after = network.graph.get(road[1], {})
+        for k, lane in enumerate(lanes):
+            if _stops(network, road, k) and _turns_off(network, lane, after):
+                opens = None if at <= 0 and k > 0 else round(at, 3)
+                return k, opens, round(at + float(lane.length), 3)
+        onward = [n for n, ls in after.items() if len(ls) > 1]
+        if len(onward) != 1:
+            return None
+        at += float(lanes[0].length)
+        road = (road[1], onward[0])
+    return None
+
+
+def merge_end(network: Any, ego: Any) -> tuple[float, tuple, int] | None:
+    """Where a lane of the ego's road ends ahead (a merge ramp's end; the road goes on with
+    fewer lanes), as ``(metres along the ego's path to it, the road, the lane)``, within
+    ``GOAL_RANGE``; None where no lane ends."""
+    at = 0.0
+    for index, s_from, s_to in _segments(network, ego, GOAL_RANGE):
+        road = tuple(index[:2])
+        at += s_to - s_from
+        after = network.graph.get(road[1], {})
+        for k, lane in enumerate(network.graph[road[0]][road[1]]):
+            if _stops(network, road, k) and not _turns_off(network, lane, after):
+                return round(at, 3), road, k
+    return None
+
+
+def _along(network: Any, ego: Any, done: Any) -> float | None:
+    """Metres along the ego's path (its lane, then its route) to the start of the first
+    segment for which ``done(road)`` holds, within ``GOAL_RANGE``; None where none does."""
+    at = 0.0
+    for index, s_from, s_to in _segments(network, ego, GOAL_RANGE):
+        if done(tuple(index[:2])):
+            return round(at, 3)
+        at += s_to - s_from
+    return None
+
+
+def _exit_distance(uenv: Any) -> float:
+    """How far into the road out of the intersection ``has_arrived`` counts arrival."""
+    import inspect
+
+    try:
+        return float(inspect.signature(uenv.has_arrived).parameters["exit_distance"].default)
+    except (KeyError, TypeError, ValueError):
+        return 25.0
+
+
+def goal(uenv: Any) -> Goal | None:
+    """The ego's goal where the scenario's ``success`` is more than not crashing, read from
+    highway-env's road, the ego's route and the env's clock: the intersection crossed (on the
+    road out of it, ``has_arrived``'s ``exit_distance`` metres in), the roundabout left (on a
+    road out of the ring, by the ego's route), the exit taken (into the lane that turns off
+    the road: exit-v0's ``_is_success``), the merge passed (beyond the ramp's end, out of the
+    lane that ends). None on the straight highway, two-way traffic, u-turn-v0, EnvPool's ports
+    and where the goal is out of reach (the exit passed)."""
+    road = getattr(uenv, "road", None)
+    if road is None:
+        return None
+    ego, network = uenv.vehicle, road.network
+    config = getattr(uenv, "config", None) or {}
+    period = 1.0 / float(config.get("policy_frequency") or 1)
+    duration = config.get("duration")
+    clock = (None if duration is None
+             else round(max(float(duration) - float(getattr(uenv, "time", 0.0)), 0.0), 3))
+    done = bool(success(uenv))
+    here = tuple(followed_lane(ego))
+    if callable(getattr(uenv, "has_arrived", None)):
+        if done:
+            return Goal("intersection", 0.0, time_left=clock, period=period)
+        into = _exit_distance(uenv)
+        if "il" in here[0] and "o" in here[1]:  # on the road out, not yet far enough
+            s = float(network.get_lane(here).local_coordinates(ego.position)[0])
+            return Goal("intersection", round(max(into - s, 0.0), 3), time_left=clock,
+                        period=period)
+        d = _along(network, ego, lambda r: "il" in r[0] and "o" in r[1])
+        return None if d is None else Goal("intersection", round(d + into, 3),
+                                           time_left=clock, period=period)
+    ring = _ring(network)
+    if ring:
+        if done:
+            return Goal("roundabout", 0.0, time_left=clock, period=period)
+        nodes = {a for a, _b in ring}
+        out = {(a, b) for a, nexts in network.graph.items() for b in nexts
+               if a in nodes and (a, b) not in ring}
+        d = _along(network, ego, lambda r: r in out)
+        return None if d is None else Goal("roundabout", round(d + ON_EXIT, 3),
+                                           time_left=clock, period=period)
+    name = type(uenv).__name__
+    if name.startswith("Exit"):
+        if done:
+            return Goal("exit", 0.0, side="right", time_left=clock, period=period)
+        lane_index = tuple(ego.lane_index)
+        s = float(network.get_lane(lane_index).local_coordinates(ego.position)[0])
+        found = exit_lane(network, lane_index, s)
+        if found is None:
+            return None
+        k, opens, within = found
+        target = tuple(getattr(ego, "target_lane_index", None) or lane_index)
+        lane = target[2] if target[:2] == lane_index[:2] else lane_index[2]
+        return Goal("exit", 0.0 if opens is None else max(opens, 0.0),
+                    lanes=max(k - int(lane), 0), side="right", lanes_within=within,
+                    opens_in=opens, time_left=clock, period=period)
+    if name.startswith("Merge"):
+        end = merge_end(network, ego)
+        if end is None:  # past it
+            return Goal("merge", 0.0, side="left", period=period)
+        at, ending_road, k = end
+        in_it = here[:2] == ending_road and here[2] == k
+        return Goal("merge", at, lanes=int(in_it), side="left",
+                    lanes_within=at if in_it else None, period=period)
+    return None
+
+
+def joining(road: Any, ego: Any, skip: set[int], length: float = 200.0
+            ) -> list[tuple[Any, int]]:
+    """Vehicles off the ego's road whose path leads into a lane of a road ahead on the ego's
+    path that ends there (merge-v0's ramp, before its car reaches the ego's road): each with
+    the lane of the ego's road it will merge into, the lane beside the ending one on the side
+    where the road goes on; within ``length`` of the ego, whose path is followed twice as far.
+    ``skip``: the lanes' neighbours. Only a road with a lane that ends has any."""
+    network = road.network
+    ends = {}  # (road, ending lane) -> the lane it merges into
+    own = tuple(ego.lane_index[:2])
+    for index, _a, _b in _segments(network, ego, 2 * length):  # the roads it drives onto
+        r = tuple(index[:2])
+        lanes = network.graph[r[0]][r[1]]
+        after = network.graph.get(r[1], {})
+        for k, lane in enumerate(lanes):
+            if _stops(network, r, k) and not _turns_off(network, lane, after):
+                into = k - 1 if k > 0 and not _stops(network, r, k - 1) else k + 1
+                if 0 <= into < len(network.graph[own[0]][own[1]]):
+                    ends[(r, k)] = into
+    if not ends:
+        return []
+    out = []
+    for v in road.vehicles:
+        if v is ego or id(v) in skip or not hasattr(v, "lane_index"):
+            continue
+        if tuple(v.lane_index[:2]) == own:
+            continue  # on the ego's road: its lanes show it
+        if np.linalg.norm(np.asarray(v.position) - np.asarray(ego.position)) > length:
+            continue
+        for index, _a, _b in _segments(network, v, length):
+            key = (tuple(index[:2]), int(index[2]))
+            if key in ends:
+                out.append((v, ends[key]))
+                break
+    return out

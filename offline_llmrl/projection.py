@@ -9,6 +9,7 @@ lanes. No env copy is stepped, so a projection costs well under a millisecond.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 from offline_llmrl.scene import VEHICLE_LENGTH, Neighbour, Scene, lane_end
@@ -262,19 +263,112 @@ def project(scene: Scene, action: str, horizon: Horizon = Horizon()) -> Projecti
 
 PREFERENCE = ("FASTER", "IDLE", "LANE_LEFT", "LANE_RIGHT", "SLOWER")  # ties, in this order
 
+# The route (``Scene.goal``): the spare an action must leave to keep the goal comfortably
+# within reach, in seconds of the time limit and in decisions for the lane changes still to
+# make before the exit lane turns off; an action that leaves less is late, the later the
+# worse, and one more than ``ROUTE_HOPELESS_S`` behind gives the goal up (every action that
+# does ranks as without a goal: nothing is gained by risk)
+ROUTE_SLACK_S = 1.5
+ROUTE_SLACK_DECISIONS = 2
+ROUTE_HOPELESS_S = 2.0
+ROUTE_STEP_S = 0.25  # [s] spare differing by less than this ties
+# the worst level at which the route may rank an action above a better-marked one that gives
+# the route up: 2, very tight; a projected crash never outranks an action clear of one
+ROUTE_LEVEL = 2
+KEEPS, LATE, GIVES_UP = 0, 1, 2  # an action's route cost
+
 
 def _room(scene: Scene, lane: int) -> float:
     lv = scene.lane(lane)
     return lv.ahead.distance if lv is not None and lv.ahead is not None else 1e6
 
 
-def rank_projections(scene: Scene, horizon: Horizon = Horizon()) -> list[Projection]:
+def _one_period(scene: Scene, action: str, period: float) -> tuple[float, float]:
+    """``(metres moved, speed)`` after one decision period of ``action`` (the projection's own
+    first-order speed response)."""
+    v, x, t, v_target = scene.ego.speed, 0.0, 0.0, target_speed(scene, action)
+    while t < period - 1e-9:
+        v = max(v + KP_A * (v_target - v) * DT, 0.0)
+        x += v * DT
+        t += DT
+    return x, v
+
+
+def toward(scene: Scene, action: str) -> int:
+    """+1 for a lane change towards the goal's side, -1 away from it, 0 otherwise (no goal,
+    no side, no lane change the road allows)."""
+    g = scene.goal
+    lane = target_lane(scene, action)
+    if g is None or g.side is None or lane == scene.ego.lane:
+        return 0
+    right = lane > scene.ego.lane
+    return 1 if right == (g.side == "right") else -1
+
+
+def route_spare(scene: Scene, action: str) -> float:
+    """[s] How much spare ``action`` leaves for the scene's goal after one decision, beyond
+    the slack it should keep (``ROUTE_SLACK_S``, ``ROUTE_SLACK_DECISIONS``): >= 0 keeps the
+    goal comfortably within reach. Time: the time left less the time the distance left takes
+    at the ego's top target speed, and reaching that speed (the first-order lag); lane changes:
+    the decisions left before their deadline at the speed the action leaves (the last one
+    after its lane opens) less the lane changes still to make, in decision periods. A goal
+    reached is kept (infinite spare) by all but a lane change away from its lane. Infinite
+    where the scene has no goal."""
+    g = scene.goal
+    if g is None:
+        return math.inf
+    way = toward(scene, action)
+    if g.distance <= 0 and g.lanes == 0 and g.lanes_within is None:
+        return -math.inf if way < 0 else math.inf  # reached: leaving its lane gives it up
+    moved, v1 = _one_period(scene, action, g.period)
+    lanes = max(g.lanes - way, 0)
+    spare = math.inf
+    if g.time_left is not None:
+        v_max = max(max(target_speeds(scene)), 0.1)
+        rest = max(g.distance - moved, 0.0)
+        need = (rest + max(v_max - v1, 0.0) / KP_A) / v_max + (g.period if lanes else 0.0)
+        spare = g.time_left - g.period - need - ROUTE_SLACK_S
+    if lanes and g.lanes_within is not None:
+        step = max(v1, 0.1) * g.period  # metres a decision
+        decisions = math.floor((g.lanes_within - moved) / step)
+        if g.time_left is not None:
+            decisions = min(decisions, math.floor((g.time_left - g.period) / g.period))
+        last = math.floor((g.lanes_within - max(g.opens_in or 0.0, moved)) / step)
+        if last < 1:
+            return -math.inf
+        spare = min(spare, (decisions - lanes - ROUTE_SLACK_DECISIONS) * g.period)
+    return spare
+
+
+def route_cost(scene: Scene, action: str) -> int:
+    """``KEEPS`` (``route_spare`` >= 0, and for every action where the scene has no goal),
+    ``LATE`` (less spare, not more than ``ROUTE_HOPELESS_S`` behind), ``GIVES_UP``."""
+    spare = route_spare(scene, action)
+    return KEEPS if spare >= 0 else LATE if spare >= -ROUTE_HOPELESS_S else GIVES_UP
+
+
+def route_key(scene: Scene, action: str) -> tuple[int, float]:
+    """``(route_cost, lateness)``, lower first: among late actions the one with most spare,
+    to ``ROUTE_STEP_S``."""
+    spare = route_spare(scene, action)
+    cost = KEEPS if spare >= 0 else LATE if spare >= -ROUTE_HOPELESS_S else GIVES_UP
+    return cost, (-round(spare / ROUTE_STEP_S) if cost == LATE else 0)
+
+
+def rank_projections(scene: Scene, horizon: Horizon = Horizon(), route: bool = True
+                     ) -> list[Projection]:
     """The available actions' projections, best first.
 
     Lexicographic, so that a text with each action's level (clear, tight, very tight, crash)
     and which lane has most room carries the whole decision: the lowest level first (among
     crashes, the latest), then the most speed kept, then keeping the lane, then the lane with
     more free road ahead, then ``PREFERENCE``.
+
+    Where the scene has a goal (``Scene.goal``; ``route``: use it), a projected crash still
+    ranks last, but among the others an action that keeps the goal within reach
+    (``route_cost``) ranks above one that is late for it or gives it up, up to ``ROUTE_LEVEL``
+    (very tight); then the level, then a lane change away from the goal's lanes last, then as
+    above. Without a goal the ranking is the one above, whatever ``route`` says.
     """
     avail = [a for a in PREFERENCE if a in scene.available_actions]
     projections = [project(scene, a, horizon) for a in avail]
@@ -283,4 +377,15 @@ def rank_projections(scene: Scene, horizon: Horizon = Horizon()) -> list[Project
         return (p.level, -(p.crash_s or 0.0), -round(p.mean_speed, 1), p.lane_change,
                 -_room(scene, target_lane(scene, p.action)), PREFERENCE.index(p.action))
 
-    return sorted(projections, key=key)
+    if not route or scene.goal is None:
+        return sorted(projections, key=key)
+    costs = {p.action: route_key(scene, p.action) for p in projections}
+    hopeless = all(c[0] == GIVES_UP for c in costs.values())
+
+    def by_route(p: Projection) -> tuple:
+        over = p.level > ROUTE_LEVEL
+        cost = (0, 0) if hopeless else costs[p.action]
+        return (over, p.level if over else 0, -(p.crash_s or 0.0), cost, p.level,
+                toward(scene, p.action) < 0) + key(p)[2:]
+
+    return sorted(projections, key=by_route)

@@ -13,7 +13,16 @@ import numpy as np
 
 from offline_llmrl.actions import ACTIONS, env_actions
 from offline_llmrl.fastsim import CHANGING_LANE_VY, LANE_WIDTH, ON_LANE, V_RANGE, X_RANGE
-from offline_llmrl.junction import Crossing, Route, crossings, has_junction, route
+from offline_llmrl.junction import (
+    Crossing,
+    Goal,
+    Route,
+    crossings,
+    goal,
+    has_junction,
+    joining,
+    route,
+)
 
 VEHICLE_LENGTH = 5.0  # [m], the reference code's L
 VIEW_RANGE = 200.0  # [m], neighbours farther than this are not reported
@@ -114,6 +123,9 @@ class Scene:
     # whose paths meet the ego's outside its lanes; a road without junctions has neither
     route: Route | None = None
     crossings: tuple[Crossing, ...] = ()
+    # where the scenario asks the ego to go (an exit, a merge's end, out of a roundabout or an
+    # intersection in time) and what is left of the way; None on the straight highway
+    goal: Goal | None = None
 
     @property
     def current(self) -> LaneView:
@@ -139,6 +151,7 @@ class Scene:
             ],
             **({} if self.route is None else {"route": self.route.to_dict()}),
             **({"crossings": [c.to_dict() for c in self.crossings]} if self.crossings else {}),
+            **({} if self.goal is None else {"goal": self.goal.to_dict()}),
             "safety": asdict(self.safety),
             "available_actions": list(self.available_actions),
         }
@@ -159,6 +172,7 @@ class Scene:
             available_actions=tuple(data["available_actions"]),
             route=Route(**{"exit_number": None, **data["route"]}) if data.get("route") else None,
             crossings=tuple(Crossing(**c) for c in data.get("crossings", ())),
+            goal=Goal(**data["goal"]) if data.get("goal") else None,
         )
 
     @classmethod
@@ -198,11 +212,13 @@ class Scene:
                     exit_in=exit_in,
                 )
             )
+        junction = has_junction(network)
+        if junction:  # traffic that will merge into the ego's lanes (a ramp's, a lane's end)
+            lanes = _merge_into(lanes, road, ego, ego_lane_index, ids, in_lanes, merging)
         lanes_t = tuple(lanes)
         ego_v = Ego(lane=ego_lane_index[2], x=float(ego.position[0]), speed=float(ego.speed))
         names = env_actions(uenv)  # the env's own indices (intersection-v0: 0 is SLOWER)
         available = tuple(names[a] for a in sorted(uenv.get_available_actions()))
-        junction = has_junction(network)
         crossing = crossings(road, ego, ids, in_lanes) if junction else ()
         return cls(
             ego=ego_v,
@@ -213,6 +229,7 @@ class Scene:
             extra=_controls(ego, merging),
             route=route(road, ego) if junction else None,
             crossings=crossing,
+            goal=goal(uenv) if junction else None,
         )
 
 
@@ -268,6 +285,40 @@ class Scene:
         return cls(ego=ego_v, lanes=lanes_t, safety=assess(ego_v, lanes_t, headways),
                    available_actions=tuple(a for a in ACTIONS if a in set(available)),
                    crashed=bool(crashed), extra=extra)
+
+
+def _merge_into(lanes: list[LaneView], road: Any, ego: Any, ego_lane_index: tuple,
+                ids: dict[int, str], in_lanes: set[int], merging: dict[str, int]
+                ) -> list[LaneView]:
+    """The lanes with the traffic that will merge into them: a car ahead in a lane that ends
+    is changing into the lane beside it (``merging``), and a car on a road that joins the
+    ego's road in a lane that ends (merge-v0's ramp, ``junction.joining``) counts in the lane
+    it will merge into, at its distance along that lane, where it is nearer than that lane's
+    own car; one level with the ego (less than a length off) is left out: it merges behind or
+    ahead of the ego, not into it. A road without an ending lane has neither."""
+    views = {lv.index: lv for lv in lanes}
+    for lv in lanes:
+        into = lv.index - 1 if lv.index - 1 in views else lv.index + 1
+        if (lv.ends_in is not None and lv.ahead is not None and into in views
+                and lv.ahead.distance >= VEHICLE_LENGTH):
+            merging.setdefault(lv.ahead.id, into)
+    for v, into in joining(road, ego, in_lanes):
+        if into not in views:
+            continue
+        lane = road.network.get_lane((ego_lane_index[0], ego_lane_index[1], into))
+        gap = float(lane.local_coordinates(v.position)[0] - lane.local_coordinates(
+            ego.position)[0])
+        if abs(gap) < VEHICLE_LENGTH or abs(gap) > VIEW_RANGE:
+            continue
+        nb = Neighbour(id=ids.get(id(v), "veh-1"), distance=round(abs(gap), 3),
+                       speed=round(float(v.speed), 3))
+        lv = views[into]
+        where = "ahead" if gap > 0 else "behind"
+        now = getattr(lv, where)
+        if now is None or nb.distance < now.distance:
+            views[into] = replace(lv, **{where: nb})
+            in_lanes.add(id(v))
+    return [views[lv.index] for lv in lanes]
 
 
 def _observed(v: tuple | None) -> Neighbour | None:
@@ -488,3 +539,44 @@ def time_headway(scene: Scene) -> float | None:
     if lead is None or scene.ego.speed <= MIN_HEADWAY_SPEED:
         return None
     return lead.distance / scene.ego.speed
+
+
+def _metres(d: float) -> str:
+    return f"{d:.0f} m"
+
+
+def _lanes_text(n: int, side: str | None) -> str:
+    return f"{n} lane{'s' if n != 1 else ''} to the {side}"
+
+
+def describe_goal(scene: Scene, gap: Any = _metres) -> str | None:
+    """The scene's goal in one line, distances written by ``gap`` (the compact scene's bands,
+    say), for a prompt to name beside the lanes: "take the exit: 3 lanes to the right, the exit
+    lane begins in 120 m and turns off in 220 m; 9 s left". None where the scene has no goal
+    (the straight highway)."""
+    g = scene.goal
+    if g is None:
+        return None
+    left = "" if g.time_left is None else f"; {g.time_left:.0f} s left"
+    if g.kind == "exit":
+        if g.distance <= 0 and g.lanes == 0 and g.lanes_within is None:
+            return "exit taken: keep to the exit lane"
+        if g.lanes == 0:
+            return f"take the exit: you are in the exit lane, it turns off in " \
+                   f"{gap(g.lanes_within)}{left}"
+        where = ("the exit lane is beside you" if g.opens_in is None
+                 else f"the exit lane begins in {gap(g.opens_in)}")
+        return (f"take the exit: {_lanes_text(g.lanes, g.side)}, {where} and turns off in "
+                f"{gap(g.lanes_within)}{left}")
+    if g.kind == "merge":
+        if g.distance <= 0:
+            return "merge passed"
+        text = f"pass the merge: the ramp's lane ends in {gap(g.distance)}"
+        if g.lanes:
+            text += f", your lane: move {_lanes_text(g.lanes, g.side)} before it ends"
+        return text
+    if g.distance <= 0:
+        return f"{g.kind} {'left' if g.kind == 'roundabout' else 'crossed'}"
+    what = "leave the roundabout by your exit" if g.kind == "roundabout" else (
+        "cross the intersection")
+    return f"{what}: {gap(g.distance)} to go{left}"

@@ -4,11 +4,19 @@
     python scripts/teacher_drive.py --styles default --envs roundabout-v0,intersection-v0
     python scripts/teacher_drive.py --styles default --envs exit-v0 \
         --drivers rules,lookahead,rules-exit,lookahead-exit
+    python scripts/teacher_drive.py --styles default --envs merge-v0,exit-v0 \
+        --drivers lookahead-plain,lookahead,rules-plain,rules --json --out results.json
 
 How safe a teacher is bounds how safe an agent shaped towards it can be. Same seeded episodes
 for every driver; the metrics are the evaluation's (env return, collisions, lane changes,
 speed, the scenario's own success where it has one: ``offline_llmrl.junction.success``), the
 share of steps begun standing, and the time each decision took.
+
+``rules`` and ``lookahead`` are the teachers as the backends rank: where the scene has a goal
+(``Scene.goal``: an exit to take, a merge to pass, a roundabout to leave or an intersection to
+cross in time) they keep it within reach, safety first. The ``-plain`` drivers are the same
+teachers ranking without the goal (what they ranked before the route was known; the scene,
+with the traffic that merges into the ego's lanes, is today's).
 
 The ``-exit`` drivers are probes, not teachers: each is its teacher with one rule added, move
 right wherever that is safe (rules) or projects no worse than tight (look-ahead), and never
@@ -54,13 +62,14 @@ def _keep_right(order: list[str], right_ok: bool) -> list[str]:
 def _rules_exit(style: str):
     def rank(scene: Scene) -> list[str]:
         safety = safety_with(scene, STYLE_HEADWAYS[style])
-        return _keep_right(rules_rank(scene, STYLE_HEADWAYS[style]), bool(safety.lane_right))
+        return _keep_right(rules_rank(scene, STYLE_HEADWAYS[style], route=False),
+                           bool(safety.lane_right))
     return rank
 
 
 def _lookahead_exit(style: str):
     def rank(scene: Scene) -> list[str]:
-        ranked = rank_projections(scene, STYLE_HORIZONS[style])
+        ranked = rank_projections(scene, STYLE_HORIZONS[style], route=False)
         right = [p for p in ranked if p.action == "LANE_RIGHT"]
         return _keep_right([p.action for p in ranked],
                            bool(right) and right[0].level <= min(ranked[0].level, 1))
@@ -70,6 +79,10 @@ def _lookahead_exit(style: str):
 DRIVERS = {
     "rules": lambda style: (lambda scene: rules_rank(scene, STYLE_HEADWAYS[style])),
     "lookahead": lambda style: (lambda scene: lookahead_rank(scene, STYLE_HORIZONS[style])),
+    "rules-plain": lambda style: (lambda scene: rules_rank(scene, STYLE_HEADWAYS[style],
+                                                           route=False)),
+    "lookahead-plain": lambda style: (lambda scene: lookahead_rank(
+        scene, STYLE_HORIZONS[style], route=False)),
     "rules-exit": _rules_exit,
     "lookahead-exit": _lookahead_exit,
 }
@@ -130,12 +143,15 @@ def main() -> None:
     ap.add_argument("--drivers", default="rules,lookahead",
                     help=f"comma-separated, of {', '.join(DRIVERS)}")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--out", type=Path, help="write the JSON here too")
     args = ap.parse_args()
     drivers_asked = args.drivers.split(",")
     unknown = [d for d in drivers_asked if d not in DRIVERS]
     if unknown:
         ap.error(f"unknown driver {unknown[0]!r}; choose from {', '.join(DRIVERS)}")
     res: dict = {"machine": f"{platform.machine()} {os.cpu_count()} cores",
+                 "python": platform.python_version(),
+                 "command": " ".join(["python", *sys.argv]),
                  "seed": args.seed, "envs": {}}
     for env_id in args.envs.split(","):
         drivers = res["envs"].setdefault(env_id, {})
@@ -143,6 +159,9 @@ def main() -> None:
             for name in drivers_asked:
                 drivers[f"{name}-{style}"] = drive(DRIVERS[name](style), args.episodes,
                                                    args.seed, env_id)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(res, indent=2) + "\n")
     if args.json:
         print(json.dumps(res, indent=2))
         return

@@ -10,17 +10,28 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from offline_llmrl.actions import env_action_index
 from offline_llmrl.backends.lookahead import rank as lookahead_rank
 from offline_llmrl.backends.rules import rank as rules_rank
-from offline_llmrl.env import make_raw_env
-from offline_llmrl.projection import STYLE_HORIZONS
+from offline_llmrl.env import episode_steps, make_raw_env
+from offline_llmrl.junction import ON_EXIT, Goal, success
+from offline_llmrl.projection import (
+    GIVES_UP,
+    KEEPS,
+    STYLE_HORIZONS,
+    project,
+    rank_projections,
+    route_cost,
+)
 from offline_llmrl.prompts import describe, describe_compact, describe_lookahead
-from offline_llmrl.scene import STYLE_HEADWAYS, Scene
+from offline_llmrl.scene import STYLE_HEADWAYS, Scene, describe_goal, safe_actions
+from tests.conftest import build_scene
 
 RECORDED = Path(__file__).parent / "data" / "highway_rankings.txt"
 STYLES = ("default", "conservative", "aggressive")
@@ -64,8 +75,207 @@ def test_the_straight_highway_ranks_and_reads_as_before():
     want = RECORDED.read_text().split("\n")[1:-1]
     got = [fingerprint(s) for s in highway_scenes()]
     assert len(got) == len(want)
-    diff = [i for i, (g, w) in enumerate(zip(got, want)) if g != w]
+    diff = [i for i, (g, w) in enumerate(zip(got, want, strict=True)) if g != w]
     assert not diff, f"{len(diff)} states differ, first {diff[0]}: {got[diff[0]]} != {want[diff[0]]}"
+
+
+
+def _drive(env_id: str, seed: int, route: bool = True) -> tuple[bool, bool]:
+    """One seeded episode driven by the look-ahead's first answer: (success, crashed)."""
+    env = make_raw_env(env_id)
+    index = env_action_index(env)
+    try:
+        for _ in episode_steps(env, lambda _o: index[lookahead_rank(Scene.from_env(env),
+                                                                    route=route)[0]], seed):
+            pass
+        return bool(success(env.unwrapped)), bool(env.unwrapped.vehicle.crashed)
+    finally:
+        env.close()
+
+
+def _exit_scene(right_lane: dict | None = None, within: float = 70.0, lanes: int = 1):
+    """Ego in lane 4 of 6 at 24 m/s, the exit lane (lane 5) beside it, turning off in
+    ``within`` metres; nobody around unless ``right_lane`` says so."""
+    scene = build_scene(ego_lane=4, speed=24.0, n_lanes=6,
+                        vehicles={5: right_lane} if right_lane else None)
+    goal = Goal("exit", 0.0, lanes=lanes, side="right", lanes_within=within, time_left=6.0)
+    return replace(scene, extra={"target_speeds": (18.0, 24.0, 30.0), "target_speed": 24.0},
+                   goal=goal)
+
+
+def test_near_the_exit_with_a_clear_right_lane_both_teachers_move_right():
+    scene = _exit_scene()
+    assert lookahead_rank(scene)[0] == "LANE_RIGHT"
+    assert rules_rank(scene)[0] == "LANE_RIGHT"
+    # without the route, nothing steers there: the lane the ego is in is free
+    assert lookahead_rank(scene, route=False)[0] != "LANE_RIGHT"
+    assert rules_rank(scene, route=False)[0] != "LANE_RIGHT"
+    assert route_cost(scene, "LANE_RIGHT") == KEEPS
+    assert route_cost(scene, "IDLE") != KEEPS
+
+
+def test_far_from_the_exit_the_route_changes_only_lane_changes_away_from_it():
+    """With the exit far, every action keeps it within reach: the first answer is the plain
+    teacher's; a lane change away from the exit's side only moves behind the others."""
+    scene = _exit_scene(within=2000.0)
+    assert {route_cost(scene, a) for a in scene.available_actions} == {KEEPS}
+    for rank, plain in ((lookahead_rank(scene), lookahead_rank(scene, route=False)),
+                        (rules_rank(scene), rules_rank(scene, route=False))):
+        assert rank[0] == plain[0]
+        assert [a for a in rank if a != "LANE_LEFT"] == [a for a in plain if a != "LANE_LEFT"]
+        assert rank[-1] == "LANE_LEFT"
+
+
+def test_a_car_beside_in_the_exit_lane_keeps_the_ego_out_of_it():
+    """Safety first: the lane change would hit the car beside; however late the exit."""
+    scene = _exit_scene(right_lane={"ahead": (2.0, 24.0)}, within=30.0)
+    assert project(scene, "LANE_RIGHT").crashes
+    assert lookahead_rank(scene)[0] != "LANE_RIGHT"
+    assert rules_rank(scene)[-1] == "LANE_RIGHT" or not safe_actions(scene)["LANE_RIGHT"]
+    assert rules_rank(scene)[0] != "LANE_RIGHT"
+
+
+def test_the_exit_taken_is_kept():
+    scene = replace(_exit_scene(), goal=Goal("exit", 0.0, side="right", time_left=4.0))
+    assert route_cost(scene, "LANE_LEFT") == GIVES_UP
+    assert lookahead_rank(scene)[-1] == "LANE_LEFT"
+
+
+def _scenario_states(env_id: str, seeds: range, check=None) -> list[Scene]:
+    """The scenes of seeded episodes driven by the route-aware look-ahead; ``check(scene,
+    uenv)`` runs at each while the env is in that state."""
+    env = make_raw_env(env_id)
+    index = env_action_index(env)
+    out = []
+    try:
+        for seed in seeds:
+            env.reset(seed=seed)
+            done = False
+            while not done:
+                scene = Scene.from_env(env)
+                out.append(scene)
+                if check is not None:
+                    check(scene, env.unwrapped)
+                _, _, term, trunc, _ = env.step(index[lookahead_rank(scene)[0]])
+                done = term or trunc
+    finally:
+        env.close()
+    return out
+
+
+def test_exit_v0_goal_is_read_from_its_road():
+    """exit-v0: 6 lanes to x = 400, a seventh (the exit lane, index 6) to x = 500 where it
+    turns off the road; the ego starts in lane 0."""
+    env = make_raw_env("exit-v0")
+    env.reset(seed=3)
+    x = float(env.unwrapped.vehicle.position[0])
+    g = Scene.from_env(env).goal
+    env.close()
+    assert (g.kind, g.lanes, g.side) == ("exit", 6, "right")
+    assert g.opens_in == pytest.approx(400 - x, abs=1e-2)
+    assert g.distance == g.opens_in
+    assert g.lanes_within == pytest.approx(500 - x, abs=1e-2)
+    assert g.time_left == 18.0
+    text = describe_goal(Scene.from_env(env))
+    assert text.startswith("take the exit: 6 lanes to the right, the exit lane begins in")
+
+
+def test_junction_goals_follow_the_route():
+    """The roundabout's goal lies a few metres into the route's exit road, the intersection's
+    ``has_arrived``'s 25 m into the road out; both count the episode's time left."""
+    env = make_raw_env("roundabout-v0")
+    env.reset(seed=0)
+    scene = Scene.from_env(env)
+    assert scene.goal.kind == "roundabout"
+    assert scene.goal.distance == pytest.approx(scene.route.leave_in + ON_EXIT, abs=1e-2)
+    assert scene.goal.time_left == 11.0
+    env.close()
+    env = make_raw_env("intersection-v0")
+    env.reset(seed=0)
+    scene = Scene.from_env(env)
+    assert scene.goal.kind == "intersection"
+    assert scene.goal.distance == pytest.approx(scene.route.leave_in + 25.0, abs=1e-2)
+    assert scene.goal.time_left == 13.0
+    assert Scene.from_dict(json.loads(json.dumps(scene.to_dict()))).goal == scene.goal
+    env.close()
+
+
+@pytest.mark.parametrize("env_id,seed", [("roundabout-v0", 302), ("exit-v0", 300),
+                                         ("intersection-v0", 300)])
+def test_the_route_reaches_the_goal_where_the_plain_teacher_does_not(env_id, seed):
+    """Seeded episodes where the look-ahead without the route waits (at the roundabout's or
+    the intersection's entry until the time is up) or stays in its lane (exit-v0), and with it
+    leaves the ring, crosses, takes the exit, crashing nowhere."""
+    assert _drive(env_id, seed, route=False) == (False, False)
+    assert _drive(env_id, seed) == (True, False)
+
+
+def test_near_its_exit_in_the_ring_with_little_time_left_it_drives_on():
+    """roundabout-v0, driven by the route: wherever the ego is in the ring with the exit near
+    and the time short, it does not stop (SLOWER ranks below driving on)."""
+    checked = 0
+    for scene in _scenario_states("roundabout-v0", range(301, 303)):
+        g = scene.goal
+        if scene.route is None or scene.route.enter_in is not None or g.distance <= 0:
+            continue
+        if g.distance > 30 or g.time_left > 4:
+            continue
+        order = lookahead_rank(scene)
+        if "SLOWER" in order and not project(scene, order[0]).crashes:
+            assert order.index("SLOWER") > 0, (order, g)
+            checked += 1
+    assert checked
+
+
+@pytest.mark.parametrize("env_id", ["merge-v0", "roundabout-v0", "exit-v0", "intersection-v0"])
+def test_never_a_projected_crash_above_a_clear_action(env_id):
+    """On seeded scenario states: the route may lift a tight action over a clear one, never a
+    projected crash; the rules never put an unsafe action above a safe one."""
+    pairs = 0
+    for scene in _scenario_states(env_id, range(300, 302)):
+        level = {p.action: p.level for p in rank_projections(scene)}
+        order = lookahead_rank(scene)
+        for i, a in enumerate(order):
+            for b in order[i + 1:]:
+                assert not (level[a] == 3 and level[b] == 0), (order, level, scene.goal)
+                pairs += level[b] == 3
+        safe = safe_actions(scene)
+        ranked = rules_rank(scene)
+        flags = [safe[a] for a in ranked]
+        assert flags == sorted(flags, reverse=True), (ranked, safe)
+    assert pairs, "no state had a crash-projected action"
+
+
+def test_merge_ramp_traffic_counts_in_the_lane_it_joins():
+    """merge-v0, seed 301: the car on the ramp, ahead of the ego, is the car ahead in lane 1
+    (the lane it merges into) before it reaches the ego's road; driving by the look-ahead the
+    ego then lets it in instead of running into it as it merges (as the look-ahead did when
+    the ramp was out of its scene)."""
+    seen = []
+
+    def check(scene, u):
+        ego = u.vehicle
+        for v in u.road.vehicles:
+            on_ramp = v.lane_index[:2] in {("j", "k"), ("k", "b")}
+            gap = v.position[0] - ego.position[0]
+            if on_ramp and ego.lane_index[:2] == ("a", "b") and 5 < gap < 100:
+                ahead = scene.lane(1).ahead
+                assert ahead is not None and ahead.distance <= gap + 1e-2
+                seen.append(ahead.id)
+
+    _scenario_states("merge-v0", range(301, 302), check)
+    assert seen
+    assert _drive("merge-v0", 301) == (True, False)
+
+
+def test_the_goal_in_a_line():
+    scene = _exit_scene(lanes=2)
+    scene = replace(scene, goal=replace(scene.goal, opens_in=120.0, lanes_within=220.0))
+    assert describe_goal(scene) == ("take the exit: 2 lanes to the right, the exit lane begins "
+                                    "in 120 m and turns off in 220 m; 6 s left")
+    assert describe_goal(replace(scene, goal=None)) is None
+    assert describe_goal(replace(scene, goal=Goal("roundabout", 42.0, time_left=5.0))) == (
+        "leave the roundabout by your exit: 42 m to go; 5 s left")
 
 
 if __name__ == "__main__":

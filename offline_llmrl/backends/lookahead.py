@@ -7,9 +7,10 @@ from offline_llmrl.projection import STYLE_HORIZONS, Horizon, rank_projections
 from offline_llmrl.scene import Scene
 
 
-def rank(scene: Scene, horizon: Horizon = Horizon()) -> list[str]:
-    """Available actions, best first: no projected crash, then margins, then speed kept."""
-    return [p.action for p in rank_projections(scene, horizon)]
+def rank(scene: Scene, horizon: Horizon = Horizon(), route: bool = True) -> list[str]:
+    """Available actions, best first: no projected crash, then (where the scene has a goal,
+    and ``route``) keeping the goal within reach, then margins, then speed kept."""
+    return [p.action for p in rank_projections(scene, horizon, route)]
 
 
 class LookaheadBackend(RankingBackend):

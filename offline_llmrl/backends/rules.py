@@ -6,6 +6,7 @@ import time
 
 from offline_llmrl.backends.base import BackendError
 from offline_llmrl.decision import Decision, DecisionRequest
+from offline_llmrl.projection import route_key, toward
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
     STYLE_HEADWAYS,
@@ -21,12 +22,17 @@ from offline_llmrl.scene import (
 STYLES: dict[str, Headways] = STYLE_HEADWAYS
 
 
-def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
+def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS, route: bool = True) -> list[str]:
     """Available actions, best first.
 
     IDLE by default; FASTER when accelerating is safe; a lane change only when the current
     lane is blocked (accelerating is unsafe) and the target lane is safe and freer; SLOWER when
     keeping speed is unsafe. Safe actions always rank above unsafe ones.
+
+    Where the scene has a goal (``Scene.goal``; ``route``: use it), within the safe actions and
+    within the unsafe ones, an action that keeps the goal within reach
+    (``projection.route_cost``) comes first, a lane change away from the goal's lanes last,
+    the order above within each; without one the order above.
     """
     safety = safety_with(scene, headways)
     safe = safe_actions(scene, safety)
@@ -49,7 +55,12 @@ def rank(scene: Scene, headways: Headways = DEFAULT_HEADWAYS) -> list[str]:
         if a in avail and a not in order:
             order.append(a)
     # safe first, keeping the preference order within each group
-    return [a for a in order if safe.get(a)] + [a for a in order if not safe.get(a)]
+    ranked = [a for a in order if safe.get(a)] + [a for a in order if not safe.get(a)]
+    if not route or scene.goal is None:
+        return ranked
+    cost = {a: route_key(scene, a) for a in ranked}
+    return sorted(ranked, key=lambda a: (not safe.get(a), cost[a], toward(scene, a) < 0,
+                                         ranked.index(a)))
 
 
 class RankingBackend:
