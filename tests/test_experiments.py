@@ -426,7 +426,7 @@ def test_safety_grid_names_its_backends_and_screens_on_one_seed():
     backend = {n: c.config["llm"]["backend"] for n, c in cells.items()}
     assert backend["dqn-env"] == "none" and backend["combined-rules"] == "rules"
     assert backend["combined-lookahead"] == "lookahead" and backend["llama-lookahead"] == "llama"
-    assert cells["llama-lookahead"].config["llm"]["prompt"] == "student-lookahead-default"
+    assert cells["llama-lookahead"].config["llm"]["prompt"] == "adapter-lookahead-default"
     assert X.train_config(cells["dqn-env"], 0).timesteps == 20000 and safety.seeds == [0, 1, 2]
     screens = {n for n, c in cells.items() if c.max_seeds == 1}
     assert screens == {"combined-lookahead-b4", "combined-lookahead-c3"}

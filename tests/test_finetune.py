@@ -206,7 +206,7 @@ def test_a_model_teacher_reads_the_paper_prompt_of_its_style(tmp_path):
 def test_unknown_teacher_names_the_choices():
     with pytest.raises(FinetuneError, match="rules, lookahead, llama, openai, transformers"):
         make_teachers(["adapter-default"], "gpt-9")
-    with pytest.raises(FinetuneError, match="student, paper"):
+    with pytest.raises(FinetuneError, match="adapter, paper"):
         make_teachers(["adapter-default"], "llama", "long")
 
 

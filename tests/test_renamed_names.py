@@ -272,6 +272,27 @@ def test_a_released_grid_skips_its_finished_runs_on_either_prompt_name(name, nam
     assert kept >= 9
 
 
+def test_a_grid_recorded_under_the_old_prompt_names_is_run_on_in_chunks_of_seeds(tmp_path):
+    """A grid run in chunks of seeds (``--seeds 0-4``, then ``--seeds 5-9``) whose first chunk
+    recorded the old prompt names in grid.yml: the next chunk, with the new names, is the same
+    grid, so the record keeps both chunks' seeds."""
+    from offline_llmrl.experiments import grid as X
+    from offline_llmrl.experiments.runner import recorded_grid
+
+    def grid(seeds):
+        return X.parse_grid({"name": "g", "seeds": seeds, "cells": [
+            {"name": "a", "llm": {"backend": "llama", "prompt": "adapter-lookahead-default"}},
+            {"name": "b", "llm": {"backend": "none"}, "reward": "env"}]}, "g.yml")
+
+    first = grid([0, 1]).to_dict()
+    first["cells"][0]["config"]["llm"]["prompt"] = "student-lookahead-default"  # as written then
+    (tmp_path / "grid.yml").write_text(yaml.safe_dump(first, sort_keys=False))
+    assert recorded_grid(grid([2, 3]), tmp_path)["seeds"] == [0, 1, 2, 3]
+    first["cells"][0]["config"]["llm"]["prompt"] = "adapter-lookahead-aggressive"  # another grid
+    (tmp_path / "grid.yml").write_text(yaml.safe_dump(first, sort_keys=False))
+    assert recorded_grid(grid([2, 3]), tmp_path)["seeds"] == [2, 3]
+
+
 def test_a_released_run_on_an_old_prompt_name_loads_and_evaluates():
     import offline_llmrl
 

@@ -33,6 +33,7 @@ from offline_llmrl.experiments.grid import (
     validate,
 )
 from offline_llmrl.experiments.report import build_report, render_cell_video, require_matplotlib
+from offline_llmrl.prompts import RENAMED
 from offline_llmrl.runs import RunFolder
 from offline_llmrl.training import train
 
@@ -326,11 +327,19 @@ _REPORT_ONLY = {"seeds", "title", "description", "reference", "tables", "figures
 
 
 def _what_runs(recorded: dict[str, Any]) -> dict[str, Any]:
-    """A recorded grid less what only its report reads: what its runs were made with."""
+    """A recorded grid less what only its report reads: what its runs were made with. A prompt
+    recorded under a renamed variant's old name is the same prompt (``prompts.RENAMED``)."""
     out = {k: v for k, v in recorded.items() if k not in _REPORT_ONLY}
-    out["cells"] = [{k: v for k, v in c.items() if k not in ("label", "reference")}
+    out["cells"] = [_current_prompt({k: v for k, v in c.items() if k not in ("label", "reference")})
                     for c in recorded.get("cells") or [] if isinstance(c, dict)]
     return out
+
+
+def _current_prompt(cell: dict[str, Any]) -> dict[str, Any]:
+    llm = (cell.get("config") or {}).get("llm") if isinstance(cell.get("config"), dict) else None
+    if not isinstance(llm, dict) or llm.get("prompt") not in RENAMED:
+        return cell
+    return {**cell, "config": {**cell["config"], "llm": {**llm, "prompt": RENAMED[llm["prompt"]]}}}
 
 
 def run_grid(grid: Grid, out: Path, jobs: int = 1, executor: str = "local",
