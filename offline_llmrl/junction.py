@@ -438,7 +438,7 @@ def exit_lane(network: Any, lane_index: tuple, s_ego: float
         after = network.graph.get(road[1], {})
         for k, lane in enumerate(lanes):
             if _stops(network, road, k) and _turns_off(network, lane, after):
-                opens = None if at <= 0 and k > 0 else round(at, 3)
+                opens = None if at <= 0 else round(at, 3)
                 return k, opens, round(at + float(lane.length), 3)
         onward = [n for n, ls in after.items() if len(ls) > 1]
         if len(onward) != 1:
