@@ -17,11 +17,15 @@ from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.errors import OfflineLLMRLError
 from offline_llmrl.paths import data_dir
 from offline_llmrl.projection import (
+    GIVES_UP,
+    KEEPS,
     LEVELS,
+    ROUTE_STEP_S,
     STYLE_HORIZONS,
     Horizon,
     horizon_for,
     rank_projections,
+    route_key,
 )
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -34,6 +38,7 @@ from offline_llmrl.scene import (
     Scene,
     arrival_times,
     crossing_clear,
+    describe_goal,
     room,
     safe_actions,
     safety_with,
@@ -267,6 +272,9 @@ def describe(scene: Scene) -> str:
             lines.append(f"- lane_{lv.index}: There is no car driving on lane_{lv.index}, "
                          "this lane is safe")
     lines += _junction_lines(scene)
+    goal = describe_goal(scene, lambda d: f"{d:.1f} m")
+    if goal is not None:
+        lines += ["", "Goal:", f"- {goal}"]
     lines += [
         "",
         "Safety Assessment for Lane Changes:",
@@ -387,16 +395,25 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
     ahead shows (clear, tight, very tight, crash; see ``projection``), and the freer of two
     lane changes marked "more room": the marks carry the whole of the look-ahead's decision.
     Where every action crashes, each crash names when ("crash in 1.5 s"): the look-ahead then
-    takes the latest, which the bare marks would not say."""
+    takes the latest, which the bare marks would not say. Where the scene has a goal (an exit,
+    the roundabout's exit road, the intersection's far side, the merge's end) each action also
+    says what it does to it: "on route", "late for the goal by 0.5 s", "gives up the goal"."""
     lines = _compact_lanes(scene)
     ranked = {p.action: p for p in rank_projections(scene, horizon)}
     changes = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in ranked}
     all_crash = all(p.crashes for p in ranked.values())
+    routes = ({a: route_key(scene, a) for a in ranked} if scene.goal is not None else {})
+    if routes and all(c == GIVES_UP for c, _ in routes.values()):
+        routes = {}  # the goal out of reach whatever the ego does: the marks say nothing of it
     marks = []
     for a in scene.available_actions:
         mark = LEVELS[ranked[a].level]
         if all_crash:
             mark += f" in {round(ranked[a].crash_s, 2):g} s"
+        if a in routes:
+            cost, late = routes[a]
+            mark += (", on route" if cost == KEEPS else ", gives up the goal" if cost == GIVES_UP
+                     else f", late for the goal by {late * ROUTE_STEP_S:g} s")
         if len(changes) == 2 and a in changes and changes[a] > min(changes.values()):
             mark += ", more room"
         marks.append(f"{a} ({mark})")
@@ -428,6 +445,9 @@ def _compact_lanes(scene: Scene) -> list[str]:
         lines.append(f"{label}: {'; '.join(parts)}.")
     if scene.route is not None:
         lines.append(f"Route: {_route_text(scene.route, _gap)}.")
+    goal = describe_goal(scene, _gap)
+    if goal is not None:
+        lines.append(f"Goal: {goal}.")
     hazards = [c for c in scene.crossings if not c.gives_way]
     for c in hazards[:COMPACT_CROSSINGS]:
         if c.ahead:
