@@ -278,6 +278,25 @@ def test_the_goal_in_a_line():
         "leave the roundabout by your exit: 42 m to go; 5 s left")
 
 
+
+def test_the_prompts_say_the_goal_and_what_each_action_does_to_it():
+    """Every scene format names the goal; the look-ahead text marks the lane change into the
+    exit lane on route and staying put late or given up, so a model can read the route."""
+    scene = _exit_scene()
+    goal = describe_goal(scene, lambda d: f"{d:.1f} m")
+    assert f"- {goal}" in describe(scene).split("Goal:", 1)[1]
+    assert "Goal: take the exit: you are" not in describe_compact(scene)
+    assert "Goal: take the exit:" in describe_compact(scene)
+    last = describe_lookahead(scene).splitlines()[-1]
+    assert "LANE_RIGHT (clear, on route)" in last, last
+    idle = last.split("IDLE (", 1)[1].split(")", 1)[0]
+    assert "late for the goal by" in idle or "gives up the goal" in idle, last
+    # no goal: no Goal line and no route mark (the straight highway reads as before)
+    plain = replace(scene, goal=None)
+    assert "Goal" not in describe(plain) and "Goal" not in describe_compact(plain)
+    assert "route" not in describe_lookahead(plain).splitlines()[-1]
+
+
 if __name__ == "__main__":
     lines = [fingerprint(s) for s in highway_scenes()]
     RECORDED.write_text("# rules default/conservative/aggressive, look-ahead likewise, "
