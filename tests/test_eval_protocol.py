@@ -236,7 +236,9 @@ def test_intervals_contain_the_estimate_and_shrink_with_more_data(monkeypatch):
     one_run = stats.rate(one)  # one seed: still an interval over its episodes, the binomial's
     p = float(one.mean())
     assert one_run.width == pytest.approx(2 * 1.96 * math.sqrt(p * (1 - p) / 200), rel=0.15)
-    assert stats.rate([[0.0] * 10, [0.0] * 10]) == stats.Interval(0.0, 0.0, 0.0, 20)
+    # no crash in 20 episodes: the exact upper bound, never an interval of no width
+    none = stats.rate([[0.0] * 10, [0.0] * 10])
+    assert (none.value, none.low) == (0.0, 0.0) and none.high == pytest.approx(1 - 0.025 ** (1 / 20))
 
     same = stats.probability_of_improvement(few, few)
     assert same.value == 0.5 and same.low < 0.5 < same.high
