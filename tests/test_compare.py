@@ -343,3 +343,17 @@ def test_claims_md_is_regenerated_byte_for_byte_from_the_committed_runs(tmp_path
     out = tmp_path / "CLAIMS.md"
     assert cli(*args[1:], "--out", out) == 0
     assert out.read_text() == text
+
+
+def test_the_released_parity_grid_reads_its_pre_registered_margins():
+    """experiments/sim.yml states its margins; the released 10-against-10 runs are judged by
+    them (what docs/simulators.md reports: not shown equivalent for either agent)."""
+    from offline_llmrl.experiments.grid import load_grid
+
+    eq = load_grid("sim").equivalence
+    assert eq["margins"] == {"return_iqm": 1.0, "collision_rate": 0.1}
+    assert eq["confidence"] == 0.9 and eq["min_runs"] == 10
+    cells = cmp.load_cells(ROOT / "results" / "reported" / "sim")
+    assert all(len(cells[c]) == 10 for pair in eq["pairs"] for c in pair)
+    _, out = cmp.parity(ROOT / "results" / "reported" / "sim", reps=500)
+    assert out == {"env-envpool - env-highway-env": False, "llm-envpool - llm-highway-env": False}

@@ -10,6 +10,11 @@ seeds:
 - 2
 - 3
 - 4
+- 5
+- 6
+- 7
+- 8
+- 9
 episodes: 50
 eval_seed: 10000
 cells:
@@ -29,6 +34,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: null
 - name: env-envpool
   label: DQN, env reward, trained on EnvPool
   config:
@@ -45,6 +51,7 @@ cells:
       backend: none
     hyperparams: {}
   max_seeds: null
+  reference: null
 - name: llm-highway-env
   label: DQN, combined reward (bundled model), trained on highway-env
   config:
@@ -60,8 +67,13 @@ cells:
     llm:
       backend: llama
       prompt: student-lookahead-default
+      student: shipped
+      stand_in: twin
+      pace: budget
+      warmup_labels: 0
     hyperparams: {}
   max_seeds: null
+  reference: null
 - name: llm-envpool
   label: DQN, combined reward (bundled model), trained on EnvPool
   config:
@@ -77,8 +89,13 @@ cells:
     llm:
       backend: llama
       prompt: student-lookahead-default
+      student: shipped
+      stand_in: twin
+      pace: budget
+      warmup_labels: 0
     hyperparams: {}
   max_seeds: null
+  reference: null
 tables:
 - title: Training sim against evaluation on highway-env
   cells:
@@ -97,3 +114,14 @@ video: false
 source: /work/main/experiments/sim.yml
 judges: null
 reference: env-highway-env
+equivalence:
+  confidence: 0.9
+  margins:
+    return_iqm: 1.0
+    collision_rate: 0.1
+  pairs:
+  - - env-envpool
+    - env-highway-env
+  - - llm-envpool
+    - llm-highway-env
+  min_runs: 10
