@@ -357,3 +357,27 @@ def test_the_released_parity_grid_reads_its_pre_registered_margins():
     assert all(len(cells[c]) == 10 for pair in eq["pairs"] for c in pair)
     _, out = cmp.parity(ROOT / "results" / "reported" / "sim", reps=500)
     assert out == {"env-envpool - env-highway-env": False, "llm-envpool - llm-highway-env": False}
+
+
+def test_the_scenario_target_reads_each_episodes_success(tmp_path):
+    """configs/targets-scenarios.yml: success at least the env DQN's, no more crashes, 0.9x the
+    return; an agent that never reaches the goal misses the success target at P = 0."""
+    rng = np.random.default_rng(8)
+    targets = cmp.load_targets(ROOT / "configs" / "targets-scenarios.yml")
+    assert [t.metric for t in targets] == ["success_rate", "collision_rate", "return_iqm"]
+
+    def scenario(name, success, crash, ret):
+        runs = cell(rng, name, 5, crash, ret)
+        for ev in runs.values():
+            for e in ev["per_episode"]:
+                e["success"] = bool(rng.random() < success) and not e["crashed"]
+        return runs
+
+    env = scenario("env", 0.6, 0.2, 10.0)
+    stays = scenario("stays", 0.0, 0.0, 10.5)   # safe, but never leaves the ring
+    goes = scenario("goes", 0.9, 0.02, 10.5)
+    got = {r.target.metric: r for r in cmp.judge_targets(stays, {"env": env}, targets, REPS)}
+    assert got["success_rate"].met is False and got["success_rate"].probability == 0.0
+    assert got["collision_rate"].met and got["return_iqm"].met
+    got = {r.target.metric: r for r in cmp.judge_targets(goes, {"env": env}, targets, REPS)}
+    assert all(r.met for r in got.values()) and got["success_rate"].probability > 0.95

@@ -44,7 +44,8 @@ def targets(
     env: str = typer.Option(..., "--env", help="NAME=GRID:CELL[,...]: the env DQN, the baseline"),
     ppo: str = typer.Option(None, "--ppo", help="NAME=GRID:CELL[,...]: the env PPO"),
     file: Path = typer.Option(None, "--targets", help="a targets YAML (default: the shipped "
-                              "configs/targets.yml)"),
+                              "configs/targets.yml; configs/targets-scenarios.yml for the "
+                              "scenarios)"),
     reps: int = typer.Option(2000, help=REPS_HELP),
 ):
     """The targets of the defaults for one pool against its baselines, each on the point

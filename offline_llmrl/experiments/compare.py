@@ -136,12 +136,13 @@ def returns(runs: Runs) -> list[float]:
 
 # a per-episode figure a table may show beside the return: (column, eval.json key, digits)
 COLUMNS = {"collision": ("collision rate", "crashed", 3),
+           "success": ("success rate", "success", 3),
            "lanes": ("lane changes / ep", "lane_changes", 2),
            "headway": ("time headway [s]", "mean_time_headway", 2),
            "speed": ("speed [m/s]", "mean_speed", 2)}
 # the metrics of targets and equivalence margins: their per-episode key (None: the return IQM)
 METRIC_KEYS = {"return_iqm": None, "collision_rate": "crashed",
-               "lane_changes_per_episode": "lane_changes"}
+               "lane_changes_per_episode": "lane_changes", "success_rate": "success"}
 
 
 def protocol(cells: Mapping[str, Runs]) -> tuple[int, int]:
@@ -360,8 +361,10 @@ def target_rows(x: Pool, baselines: Mapping[str, Pool], targets: Sequence[Target
     lines = cell_table(cells, list(cells), ("collision", "lanes"), reps)
     lines += ["| target | verdict on the point estimates | P(holds) over the bootstrap |",
               "| --- | --- | --- |"]
+    bad = bool(degenerate(x.runs))
     for r in results:
-        said = "not measured" if r.met is None else ("met" if r.met else "missed")
+        said = ("flagged" if bad else "not measured" if r.met is None
+                else "met" if r.met else "missed")
         p = "–" if r.probability is None else f"{r.probability:.2f}"
         lines.append(f"| {r.target.text} | {said} ({r.figure}) | {p} |")
     return lines + ([""] + flags(cells) if flags(cells) else []) + [
