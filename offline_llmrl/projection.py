@@ -343,7 +343,10 @@ def route_spare(scene: Scene, action: str) -> float:
 def route_cost(scene: Scene, action: str) -> int:
     """``KEEPS`` (``route_spare`` >= 0, and for every action where the scene has no goal),
     ``LATE`` (less spare, not more than ``ROUTE_HOPELESS_S`` behind), ``GIVES_UP``."""
-    spare = route_spare(scene, action)
+    return _cost(route_spare(scene, action))
+
+
+def _cost(spare: float) -> int:
     return KEEPS if spare >= 0 else LATE if spare >= -ROUTE_HOPELESS_S else GIVES_UP
 
 
@@ -351,7 +354,7 @@ def route_key(scene: Scene, action: str) -> tuple[int, float]:
     """``(route_cost, lateness)``, lower first: among late actions the one with most spare,
     to ``ROUTE_STEP_S``."""
     spare = route_spare(scene, action)
-    cost = KEEPS if spare >= 0 else LATE if spare >= -ROUTE_HOPELESS_S else GIVES_UP
+    cost = _cost(spare)
     return cost, (-round(spare / ROUTE_STEP_S) if cost == LATE else 0)
 
 

@@ -4,7 +4,6 @@ targets, parity); ``offline_llmrl.experiments.compare`` does the work."""
 from __future__ import annotations
 
 import shlex
-import sys
 from pathlib import Path
 
 import typer
@@ -100,8 +99,8 @@ def claims(
     """The paper's claims, point by point, with a Holm-adjusted verdict beside each."""
     from offline_llmrl.experiments.compare import claims_text
 
-    args = [a for a in sys.argv[1:] if a]
-    at = args.index("compare") if "compare" in args else 0
-    command = "offline-llmrl " + " ".join(shlex.quote(a) for a in args[at:] if a != str(out)
-                                          and a != "--out")
+    given = [("--headline", headline), ("--rq1", rq1), ("--rq2", rq2), ("--rq3", rq3),
+             ("--reps", None if reps == 2000 else reps)]
+    command = "offline-llmrl compare claims " + " ".join(
+        f"{flag} {shlex.quote(str(v))}" for flag, v in given if v is not None)
     _write(claims_text(rq1, rq2, rq3, reps, command, Path.cwd(), headline), out)

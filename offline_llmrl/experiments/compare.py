@@ -54,6 +54,7 @@ from offline_llmrl.experiments.stats import (
     rate_samples,
 )
 from offline_llmrl.paths import data_dir
+from offline_llmrl.runs import RunFolder
 
 Runs = Mapping[str, Mapping[str, Any]]  # run name -> its eval.json (with env_id)
 
@@ -66,14 +67,11 @@ class CompareError(ExperimentError):
 
 
 def _env_id(run: Path) -> str | None:
-    cfg = run / "config.yml"
-    if not cfg.is_file():
+    """The env the run trained on, from its ``config.yml`` (None without one)."""
+    folder = RunFolder(run)
+    if not folder.config_file.is_file():
         return None
-    try:
-        data = yaml.safe_load(cfg.read_text()) or {}
-    except yaml.YAMLError:
-        return None
-    return data.get("env_id") if isinstance(data, dict) else None
+    return folder.saved_config().get("env_id")
 
 
 def load_cells(grid: Path) -> dict[str, dict[str, dict]]:
@@ -361,13 +359,14 @@ def target_rows(x: Pool, baselines: Mapping[str, Pool], targets: Sequence[Target
     lines = cell_table(cells, list(cells), ("collision", "lanes"), reps)
     lines += ["| target | verdict on the point estimates | P(holds) over the bootstrap |",
               "| --- | --- | --- |"]
-    bad = bool(degenerate(x.runs))
+    flagged = bool(degenerate(x.runs))
     for r in results:
-        said = ("flagged" if bad else "not measured" if r.met is None
+        said = ("flagged" if flagged else "not measured" if r.met is None
                 else "met" if r.met else "missed")
         p = "–" if r.probability is None else f"{r.probability:.2f}"
         lines.append(f"| {r.target.text} | {said} ({r.figure}) | {p} |")
-    return lines + ([""] + flags(cells) if flags(cells) else []) + [
+    bad = flags(cells)
+    return lines + ([""] + bad if bad else []) + [
         "", "P: the share of bootstrap resamples (each pool resampled on its own, as its "
         "intervals) in which the target holds.", "", f"Intervals: {INTERVALS}"]
 
@@ -490,15 +489,16 @@ def parity(grid: Path, reps: int | None = None) -> tuple[list[str], dict[str, bo
             lines += [f"not measured ({len(rx)} and {len(ry)} runs)", ""]
             out[pair] = None
             continue
-        protocol({x: _unsim(rx), y: _unsim(ry)})  # two training sims by design, one protocol
+        ux, uy = _unsim(rx), _unsim(ry)
+        protocol({x: ux, y: uy})  # two training sims by design, one protocol
         lines += cell_table({x: rx, y: ry}, (x, y), ("collision", "lanes"), reps)
         lines += [f"| {pair} | {conf:.0%} interval | margin | equivalent | 95 % interval | "
                   "difference |", "| --- | --- | --- | --- | --- | --- |"]
         verdicts = []
         for metric, m in margins.items():
             key = METRIC_KEYS[metric]
-            cmp90 = compare(_unsim(rx), _unsim(ry), key, "higher", reps, confidence=conf)
-            cmp95 = compare(_unsim(rx), _unsim(ry), key, "higher", reps)
+            cmp90 = compare(ux, uy, key, "higher", reps, confidence=conf)
+            cmp95 = compare(ux, uy, key, "higher", reps)
             inside = -m < cmp90.difference.low and cmp90.difference.high < m
             verdicts.append(inside)
             d95 = cmp95.difference
@@ -557,7 +557,8 @@ def grid_header(grid: Path, cells: Mapping[str, Runs]) -> list[str]:
     if n and min(n.values()) < MIN_RUNS:
         lines += [f"With {min(n.values())} run{'' if min(n.values()) == 1 else 's'} a cell, no "
                   f"verdict: one needs {MIN_RUNS} runs a cell.", ""]
-    return lines + (flags(cells) + [""] if flags(cells) else [])
+    bad = flags(cells)
+    return lines + (bad + [""] if bad else [])
 
 
 def claim_rows(claims: Sequence[Claim], adjusted: Sequence[float]) -> list[str]:

@@ -198,8 +198,7 @@ class Estimates:
         """Runs x evaluation episodes of a per-episode figure (``crashed`` as 0/1); None if a
         run's eval.json has no per-episode records of it (written before they were kept)."""
         matrix = []
-        for r in self.rows.get(cell, []):
-            ev = RunFolder(self.out / r["run"]).evaluation() or {}
+        for ev in self.evaluations(cell).values():
             eps = ev.get("per_episode")
             if not eps or any(e.get(key) is None for e in eps):
                 return None
@@ -207,9 +206,10 @@ class Estimates:
         return matrix or None
 
     def evaluations(self, cell: str) -> dict[str, dict]:
-        """run name -> its eval.json, for the cell's finished runs."""
-        return {r["run"]: RunFolder(self.out / r["run"]).evaluation() or {}
-                for r in self.rows.get(cell, [])}
+        """run name -> its eval.json, for the cell's finished runs (each file read once)."""
+        return self._once((cell, "evaluations"), lambda: {
+            r["run"]: RunFolder(self.out / r["run"]).evaluation() or {}
+            for r in self.rows.get(cell, [])})
 
     def flags(self, cell: str) -> list[str]:
         """What makes the cell's runs less than they look (``stats.degenerate``)."""

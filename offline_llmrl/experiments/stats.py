@@ -464,23 +464,25 @@ def training_seed(name: str, ev: Mapping[str, Any]) -> int | None:
     return int(tail) if tail.isdigit() else None
 
 
+def _alike(runs: Mapping[str, Mapping[str, Any]]) -> list[list[str]]:
+    """``runs`` (name -> its ``eval.json``) grouped by their episode records, byte for byte."""
+    same: dict[str, list[str]] = {}
+    for name, ev in runs.items():
+        same.setdefault(json.dumps(ev.get("per_episode"), sort_keys=True), []).append(name)
+    return list(same.values())
+
+
 def distinct_runs(runs: Mapping[str, Mapping[str, Any]]) -> int:
     """How many of ``runs`` (name -> its ``eval.json``) differ in their episode records."""
-    return len({json.dumps(ev.get("per_episode"), sort_keys=True) for ev in runs.values()})
+    return len(_alike(runs))
 
 
 def degenerate(runs: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """What makes ``runs`` (one cell or pool: name -> its ``eval.json``) less than it looks,
     each naming its runs: runs whose episodes are byte-identical, and runs of one training
     seed (the same run counted twice, e.g. a cell copied into two grids). Empty: none."""
-    out = []
-    same: dict[str, list[str]] = {}
-    for name, ev in runs.items():
-        key = json.dumps(ev.get("per_episode"), sort_keys=True)
-        same.setdefault(key, []).append(name)
-    for names in same.values():
-        if len(names) > 1:
-            out.append(f"byte-identical episodes: {', '.join(names)}")
+    out = [f"byte-identical episodes: {', '.join(names)}" for names in _alike(runs)
+           if len(names) > 1]
     seeds: dict[int, list[str]] = {}
     for name, ev in runs.items():
         k = training_seed(name, ev)
