@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from offline_llmrl.experiments.grid import ExperimentError
+from offline_llmrl.experiments.grid import ExperimentError, parse_equivalence
 from offline_llmrl.experiments.stats import (
     INTERVALS,
     MIN_RUNS,
@@ -464,11 +464,9 @@ def parity(grid: Path, reps: int | None = None) -> tuple[list[str], dict[str, bo
     pair X, Y and each margin m, the interval of X - Y at the stated confidence inside -m..+m.
     Returns the lines and, per pair, True (equivalent on every margin), False (not shown), or
     None (not judged: too few runs, or flagged runs)."""
-    from offline_llmrl.experiments.grid import _equivalence
-
     spec = grid_spec(grid)
     names = [c["name"] for c in spec.get("cells", [])]
-    eq = _equivalence(spec.get("equivalence"), names, f"{grid}/grid.yml")
+    eq = parse_equivalence(spec.get("equivalence"), names, f"{grid}/grid.yml")
     if eq is None:
         raise CompareError(f"{grid}/grid.yml pre-registers no equivalence: block (margins, pairs); "
                            "add one before the runs, as experiments/sim.yml does")

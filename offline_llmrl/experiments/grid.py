@@ -246,7 +246,7 @@ def _expand(raw: dict[str, Any], where: str) -> list[tuple[str, str, dict[str, A
     return out
 
 
-def _equivalence(raw: Any, names: list[str], source: str) -> dict[str, Any] | None:
+def parse_equivalence(raw: Any, names: list[str], source: str) -> dict[str, Any] | None:
     """An ``equivalence:`` block: margins stated before the runs, the pairs they judge, and the
     confidence of the difference's interval (0.90: two one-sided tests at 0.05)."""
     if raw is None:
@@ -369,7 +369,7 @@ def parse_grid(data: Any, source: str = "<grid>") -> Grid:
     if reference is not None and reference not in names:
         raise ExperimentError(f"{source}: reference: no cell is named {reference!r}; "
                               f"cells: {', '.join(names)}")
-    equivalence = _equivalence(data.get("equivalence"), names, source)
+    equivalence = parse_equivalence(data.get("equivalence"), names, source)
     episodes, eval_seed = data.get("episodes", EVAL_EPISODES), data.get("eval_seed", EVAL_SEED)
     for key, v, least in (("episodes", episodes, 1), ("eval_seed", eval_seed, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < least:
