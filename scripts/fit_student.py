@@ -2,6 +2,8 @@
 
     python scripts/fit_student.py --prompt adapter-lookahead-default --states 3000
     python scripts/fit_student.py --prompt adapter-lookahead-default --mode two   (next-best)
+    python scripts/fit_student.py --prompt adapter-lookahead-conservative \
+        --adapter highway-135m-mix.gguf --envs highway-fast-v0,merge-v0,roundabout-v0,...
 
 The bundled model is fixed, so its reward student can be fit once and shipped: an amortized run
 then pays a faithful reward from its first step instead of an untrained student's guess. This
@@ -9,7 +11,10 @@ labels ``--states`` states with the backend (through the decision cache, so a re
 a machine that labelled them once), from episodes of the training env driven three ways (random
 actions, the rules driver with 30 % random actions, and a driver that mostly speeds up, so the
 fast, close states a learning agent meets are there), split by episode: the student is fit on
-the first 80 % of the episodes and scored on the rest. It writes
+the first 80 % of the episodes and scored on the rest. ``--envs`` takes the episodes from
+several envs in turn (the mix adapter's student: the scenarios' states with their goals);
+``--adapter`` names the adapter the bundled model runs with (default: the one shipped for the
+prompt), as a run's ``llm.options.adapter`` does. It writes
 ``models/students/<identity hash>.pt`` and ``.report.json`` beside it. ``--mode two`` fits the
 student of the next-best reward, which asks the model for its answer and a second one: the
 student learns both, and the report scores the second answer too.
@@ -48,15 +53,17 @@ from offline_llmrl.scene import Scene  # noqa: E402
 DRIVERS = ("random", "rules-eps", "faster")
 
 
-def episodes(n_states: int, seed: int, env_id: str, template: PromptTemplate):
-    """(episode index, scene, last action) of seeded episodes until ``n_states`` are seen."""
+def episodes(n_states: int, seed: int, env_ids: list[str], template: PromptTemplate):
+    """(episode index, scene, last action) of seeded episodes until ``n_states`` are seen,
+    the envs of ``env_ids`` in turn."""
     rng = random.Random(seed)
     rules = RulesBackend(style=template.style)
-    env = make_raw_env(env_id)
+    envs = [make_raw_env(e) for e in env_ids]
     seen, ep = 0, 0
     try:
         while seen < n_states:
             driver = DRIVERS[ep % len(DRIVERS)]
+            env = envs[ep % len(envs)]
             env.reset(seed=seed * 100_000 + ep)
             last, done = "IDLE", False
             while not done and seen < n_states:
@@ -73,7 +80,8 @@ def episodes(n_states: int, seed: int, env_id: str, template: PromptTemplate):
                 last, done = a, term or trunc
             ep += 1
     finally:
-        env.close()
+        for env in envs:
+            env.close()
 
 
 def main() -> None:
@@ -81,7 +89,10 @@ def main() -> None:
     ap.add_argument("--prompt", default="adapter-lookahead-default")
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--env", default="highway-fast-v0")
+    ap.add_argument("--envs", "--env", dest="envs", default="highway-fast-v0",
+                    help="comma-separated envs whose episodes are labelled in turn")
+    ap.add_argument("--adapter", default=None,
+                    help="the adapter the model runs with (default: the prompt's shipped one)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--fit-steps", type=int, default=1500)
     ap.add_argument("--mode", choices=("one", "two"), default="one",
@@ -92,13 +103,15 @@ def main() -> None:
     args = ap.parse_args()
     template = PromptTemplate.load(args.prompt)
     # the shipped adapter that learned the prompt, as a training run picks it
-    options = llm_options("llama", template.name, {"n_threads": args.threads})
+    env_ids = [e.strip() for e in args.envs.split(",") if e.strip()]
+    options = llm_options("llama", template.name, {
+        "n_threads": args.threads, **({"adapter": args.adapter} if args.adapter else {})})
     backend = CachedBackend(backend_from_name("llama", style=template.style, **options),
                             DecisionCache(cache_path()))
     identity = student_identity(backend, template, args.mode)
     t0 = time.perf_counter()
     rows = []
-    for i, (ep, scene, last) in enumerate(episodes(args.states, args.seed, args.env, template)):
+    for i, (ep, scene, last) in enumerate(episodes(args.states, args.seed, env_ids, template)):
         d = backend.decide(template.render(scene, last, args.mode))
         if d.valid:
             rows.append((ep, scene_features(scene, last, *feature_spec(template)),
@@ -129,7 +142,9 @@ def main() -> None:
         "identity": identity, "file": name, "prompt": template.name,
         "states": len(rows), "train_states": len(train), "held_out_states": len(held),
         "episodes": rows[-1][0] + 1, "held_out_from_episode": cut,
-        "drivers": list(DRIVERS), "env_id": args.env, "seed": args.seed,
+        "drivers": list(DRIVERS),
+        **({"env_id": env_ids[0]} if len(env_ids) == 1 else {"env_ids": env_ids}),
+        "seed": args.seed,
         "fit_steps": args.fit_steps, "label_wall_s": round(label_s, 1),
         "held_out_agreement": round(agree, 4),
         "held_out_confident_share": round(len(confident) / len(held), 4),

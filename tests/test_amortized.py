@@ -14,6 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.config import RunError, TrainConfig
+from offline_llmrl.decision import DecisionRequest
 from offline_llmrl.probe import rollout_scenes
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
@@ -302,13 +303,21 @@ def test_a_lookahead_prompts_student_reads_each_actions_projection():
     """The look-ahead scene's marks are in its student's features: each action's projected
     level, after the compact layout, which stays as it was."""
     from offline_llmrl.projection import LEVELS, rank_projections
-    from offline_llmrl.rewards.student import N_LOOKAHEAD, PER_ACTION, feature_spec, n_features
+    from offline_llmrl.rewards.student import (
+        N_LOOKAHEAD,
+        N_ROUTE,
+        PER_ACTION,
+        feature_spec,
+        n_features,
+    )
 
     look = PromptTemplate.load("adapter-lookahead-default")
-    assert n_features(look) == N_FEATURES + N_LOOKAHEAD and n_features(TEMPLATE) == N_FEATURES
+    assert n_features(look) == N_FEATURES + N_LOOKAHEAD + N_ROUTE
+    assert n_features(TEMPLATE) == N_FEATURES
     for scene, last in rollout_scenes(40, seed=2):
         x = scene_features(scene, last, *feature_spec(look))
-        assert x.shape == (N_FEATURES + N_LOOKAHEAD,)
+        assert x.shape == (N_FEATURES + N_LOOKAHEAD + N_ROUTE,)
+        assert not x[N_FEATURES + N_LOOKAHEAD:].any()  # the highway has no goal
         assert list(x[:N_FEATURES]) == list(scene_features(scene, last, look.headways))
         levels = {p.action: p.level for p in rank_projections(scene, look.horizon)}
         for i, a in enumerate(ACTIONS):
@@ -321,6 +330,14 @@ def test_a_lookahead_prompts_student_reads_each_actions_projection():
     with pytest.raises(RewardError, match=f"reads {N_FEATURES} features"):
         budget_labeller(RulesBackend(), RewardStudent("t"), look)
     lab = budget_labeller(RulesBackend(), RewardStudent("t", n_features=n_features(look)), look)
+    lab.close()
+    # a route-blind look-ahead student (the layout fitted before the route block) still
+    # answers, on the features before the block
+    blind = RewardStudent("t", n_features=N_FEATURES + N_LOOKAHEAD)
+    lab = budget_labeller(RulesBackend(), blind, look)
+    scene, last = rollout_scenes(1, seed=2)[0]
+    x, _ = lab._features(DecisionRequest([], scene, last_action=last))
+    assert x.shape == (N_FEATURES + N_LOOKAHEAD,)
     lab.close()
 
 

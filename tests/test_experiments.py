@@ -884,3 +884,22 @@ def test_results_csv_gives_the_weights_a_run_trained_with():
     assert [rows["merge-llm"][f"weight_{k}"] for k in "abc"] == [1.0, 1.0, 3.0]
     assert rows["intersection-llm-aggressive-c1"]["weight_c"] == 1.0
     assert [rows["dqn-llm"][f"weight_{k}"] for k in "abc"] == [1.0, 1.0, 1.0]
+
+
+def test_a_released_run_without_its_model_counts_as_done_and_a_killed_one_trains(tmp_path):
+    """A release keeps every run's eval.json and summary.json but model.zip for a few seeds
+    only: copied into a new grid's folder such a run is finished (the runner skips it), not
+    trained again; without its summary (killed before the end) it trains."""
+    from offline_llmrl.config import TrainConfig
+    from offline_llmrl.experiments.runner import run_status
+    from offline_llmrl.runs import RunFolder
+
+    src = Path(__file__).resolve().parents[1] / "results/reported/scenarios/cells/merge-env__seed3"
+    run = tmp_path / "merge-env__seed3"
+    shutil.copytree(src, run)
+    assert not (run / "model.zip").exists()
+    cfg = TrainConfig.from_dict(RunFolder(run).saved_config())
+    assert run_status(run, cfg, 50, 10000) == "done"
+    assert run_status(run, cfg, 20, 10000) == "train"  # other episodes, no model to evaluate
+    (run / "summary.json").unlink()
+    assert run_status(run, cfg, 50, 10000) == "train"

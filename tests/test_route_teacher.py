@@ -302,3 +302,35 @@ if __name__ == "__main__":
     RECORDED.write_text("# rules default/conservative/aggressive, look-ahead likewise, "
                         "text hash\n" + "\n".join(lines) + "\n")
     print(len(lines), "states written to", RECORDED, file=sys.stderr)
+
+
+def test_the_reward_students_route_block_reads_the_look_aheads_route_marks():
+    """A look-ahead student sees each action's route cost where the scene has a goal: the
+    block says the goal is there, and an action the look-ahead calls late for the goal or
+    giving it up is marked so in its features (on exit-v0, states met on the way)."""
+    from offline_llmrl.actions import ACTIONS
+    from offline_llmrl.probe import rollout_scenes
+    from offline_llmrl.projection import GIVES_UP, LATE, route_cost
+    from offline_llmrl.prompts import PromptTemplate
+    from offline_llmrl.rewards.student import (
+        N_FEATURES,
+        N_LOOKAHEAD,
+        PER_ROUTE,
+        feature_spec,
+        scene_features,
+    )
+
+    look = PromptTemplate.load("adapter-lookahead-conservative")
+    marked = 0
+    for scene, last in rollout_scenes(60, seed=3, env_id="exit-v0"):
+        block = scene_features(scene, last, *feature_spec(look))[N_FEATURES + N_LOOKAHEAD:]
+        assert block[0] == (scene.goal is not None)
+        for i, a in enumerate(ACTIONS):
+            cell = block[1 + i * PER_ROUTE:1 + (i + 1) * PER_ROUTE]
+            if scene.goal is None or a not in scene.available_actions:
+                assert not cell.any()
+                continue
+            cost = route_cost(scene, a)
+            assert (cell[0], cell[1]) == (float(cost == LATE), float(cost == GIVES_UP))
+            marked += cost != 0
+    assert marked  # some action on the way to the exit is late for it or gives it up

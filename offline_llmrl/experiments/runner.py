@@ -78,17 +78,20 @@ def run_status(run: Path, cfg: TrainConfig, episodes: int, eval_seed: int,
             k = diff[0]
             raise ExperimentError(f"{folder.path} was run with {k}={saved.get(k)!r}, the grid "
                                   f"asks for {want[k]!r}; pick a new --out or delete that folder")
-    if folder.is_finished():
+    summary = folder.summary()
+    trained = (summary is not None and not summary.get("interrupted")
+               and int(summary.get("timesteps", 0)) >= cfg.timesteps)
+    # a released run keeps its eval.json and summary.json, its model.zip only for a few seeds
+    if folder.is_evaluated() and (folder.model_file.is_file() or trained):
         ev = folder.evaluation() or {}
         judged = judges is None or (ev.get("judge_objective") == judges["objective"] and all(
             f"yes_rate_{j}" in ev for j in judges["by"]))
         if ev.get("episodes") == episodes and ev.get("eval_seed", eval_seed) == eval_seed \
                 and "per_episode" in ev and judged:
             return "done"
-        return "eval"
-    summary = folder.summary()
-    if (folder.model_file.is_file() and summary is not None and not summary.get("interrupted")
-            and int(summary.get("timesteps", 0)) >= cfg.timesteps):
+        if folder.model_file.is_file():
+            return "eval"
+    if folder.model_file.is_file() and trained:
         return "eval"
     return "train"
 

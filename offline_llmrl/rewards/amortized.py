@@ -53,6 +53,7 @@ from offline_llmrl.rewards.student import (
     available_mask,
     feature_spec,
     n_features,
+    reads,
     scene_features,
 )
 
@@ -132,7 +133,7 @@ class AmortizedLabeller:
         self.backend = backend
         self.student = student
         self.headways, self.horizon = feature_spec(template)
-        if student.n_features != n_features(template):
+        if not reads(template, student.n_features):
             raise RewardError(f"the reward student reads {student.n_features} features, the "
                               f"{template.scene_format} scene of prompt {template.name!r} gives "
                               f"{n_features(template)}; use a student made for this prompt")
@@ -162,8 +163,8 @@ class AmortizedLabeller:
         self.trust_changes: list[tuple[int, bool]] = []  # (step, trusted from then on)
 
     def _features(self, request: DecisionRequest) -> tuple[np.ndarray, np.ndarray]:
-        return (scene_features(request.scene, request.last_action, self.headways, self.horizon),
-                available_mask(request.scene))
+        x = scene_features(request.scene, request.last_action, self.headways, self.horizon)
+        return x[: self.student.n_features], available_mask(request.scene)
 
     def _lookup(self, request: DecisionRequest) -> Decision | None:
         return self.backend.lookup(request) if isinstance(self.backend, CachedBackend) else None

@@ -19,7 +19,15 @@ from torch import nn
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.paths import data_dir
-from offline_llmrl.projection import LEVELS, Horizon, rank_projections
+from offline_llmrl.projection import (
+    GIVES_UP,
+    LATE,
+    LEVELS,
+    Horizon,
+    rank_projections,
+    route_cost,
+    route_spare,
+)
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
 from offline_llmrl.scene import (
@@ -38,6 +46,12 @@ FEATURES_VERSION = 1  # bump when the layout below changes: older students are r
 # headway and "more room" mark: what that prompt shows); its own version, so the students of
 # the other scene formats stay valid when it changes
 LOOKAHEAD_VERSION = 1
+# and after that the route block (where the scene has a goal, each action's route cost and
+# spare: what the look-ahead's "on route" / "late for the goal" / "gives up the goal" marks
+# say; zeros without a goal). A student saved before it (``N_FEATURES + N_LOOKAHEAD``) still
+# loads and reads the features before it: it is route-blind, as it was fitted
+ROUTE_VERSION = 1
+ROUTE_SPARE_SCALE = 4.0  # [s]
 TTC_SCALE = 10.0  # [s]
 HEADWAY_SCALE = 5.0  # [s]
 SPEED_SCALE = 30.0  # [m/s]
@@ -71,11 +85,28 @@ def lookahead_features(scene: Scene, horizon: Horizon) -> list[float]:
     return x
 
 
+def route_features(scene: Scene) -> list[float]:
+    """The scene has a goal; then per action (``ACTIONS`` order) late for it, gives it up, and
+    its spare (clipped to ``ROUTE_SPARE_SCALE`` either way, scaled); zeros for an unavailable
+    action and for a scene without a goal."""
+    if scene.goal is None:
+        return [0.0] * N_ROUTE
+    x = [1.0]
+    for a in ACTIONS:
+        if a not in scene.available_actions:
+            x += [0.0] * PER_ROUTE
+            continue
+        cost, spare = route_cost(scene, a), route_spare(scene, a)
+        clipped = max(-ROUTE_SPARE_SCALE, min(ROUTE_SPARE_SCALE, spare))
+        x += [float(cost == LATE), float(cost == GIVES_UP), clipped / ROUTE_SPARE_SCALE]
+    return x
+
+
 def scene_features(scene: Scene, last_action: str | None,
                    headways: Headways = DEFAULT_HEADWAYS, horizon: Horizon | None = None
                    ) -> np.ndarray:
     """The student's input for one state (``N_FEATURES`` floats; with ``horizon``, a
-    ``lookahead`` scene's, ``N_LOOKAHEAD`` more)."""
+    ``lookahead`` scene's, ``N_LOOKAHEAD`` and ``N_ROUTE`` more)."""
     ego = scene.ego
     x = [ego.speed / SPEED_SCALE, float(ego.lane == 0), float(ego.lane == len(scene.lanes) - 1)]
     for offset in (-1, 0, 1):
@@ -92,13 +123,18 @@ def scene_features(scene: Scene, last_action: str | None,
     x += [float(a in scene.available_actions) for a in ACTIONS]
     x += [float(last_action == a) for a in LAST_ACTIONS]
     if horizon is not None:
-        x += lookahead_features(scene, horizon)
+        x += lookahead_features(scene, horizon) + route_features(scene)
     return np.asarray(x, dtype=np.float32)
 
 
 N_FEATURES = 3 + 3 * 7 + 5 + 2 + len(ACTIONS) + len(LAST_ACTIONS)
 PER_ACTION = len(LEVELS) + 3
 N_LOOKAHEAD = len(ACTIONS) * PER_ACTION
+PER_ROUTE = 3
+N_ROUTE = 1 + len(ACTIONS) * PER_ROUTE
+# the layouts a student may read: the plain scene's, a look-ahead scene's before the route
+# block (route-blind, as the students fitted before it), and with it
+LAYOUTS = (N_FEATURES, N_FEATURES + N_LOOKAHEAD, N_FEATURES + N_LOOKAHEAD + N_ROUTE)
 
 
 def feature_spec(template: PromptTemplate) -> tuple[Headways, Horizon | None]:
@@ -108,7 +144,15 @@ def feature_spec(template: PromptTemplate) -> tuple[Headways, Horizon | None]:
 
 
 def n_features(template: PromptTemplate) -> int:
-    return N_FEATURES + (N_LOOKAHEAD if feature_spec(template)[1] is not None else 0)
+    """What a new student of ``template`` reads."""
+    return N_FEATURES + (N_LOOKAHEAD + N_ROUTE if feature_spec(template)[1] is not None else 0)
+
+
+def reads(template: PromptTemplate, n: int) -> bool:
+    """A student of ``n`` features can answer for ``template``: the layout a new one gets,
+    or a look-ahead scene's route-blind one (the first ``n`` of its features)."""
+    return n == n_features(template) or (
+        n == N_FEATURES + N_LOOKAHEAD and feature_spec(template)[1] is not None)
 
 
 def available_mask(scene: Scene) -> np.ndarray:
@@ -205,9 +249,9 @@ class RewardStudent:
 
     def __init__(self, identity: str, members: int = 5, hidden: int = 32, lr: float = 3e-3,
                  seed: int = 0, n_features: int = N_FEATURES) -> None:
-        if n_features not in (N_FEATURES, N_FEATURES + N_LOOKAHEAD):
-            raise RewardError(f"a reward student reads {N_FEATURES} or "
-                              f"{N_FEATURES + N_LOOKAHEAD} features, not {n_features}")
+        if n_features not in LAYOUTS:
+            raise RewardError(f"a reward student reads {', '.join(map(str, LAYOUTS))} "
+                              f"features, not {n_features}")
         self.identity = identity
         self.n_features = n_features
         self.config = {"members": members, "hidden": hidden, "lr": lr, "seed": seed,
@@ -299,6 +343,7 @@ class RewardStudent:
 
     def state(self) -> dict[str, Any]:
         return {"version": FEATURES_VERSION, "lookahead_version": LOOKAHEAD_VERSION,
+                **({"route_version": ROUTE_VERSION} if self.n_features == LAYOUTS[2] else {}),
                 "n_features": self.n_features, "identity": self.identity,
                 "config": self.config, "weights": self.members.member_state(),
                 "opt": _opt_to_members(self.opt.state_dict(), self.members.size),
@@ -364,5 +409,6 @@ def _current_layout(st: dict[str, Any]) -> bool:
     """A saved student of this version's feature layout (its look-ahead block's too)."""
     n = st.get("n_features")
     return st.get("version") == FEATURES_VERSION and (
-        n == N_FEATURES or (n == N_FEATURES + N_LOOKAHEAD
-                            and st.get("lookahead_version") == LOOKAHEAD_VERSION))
+        n == N_FEATURES or (n in LAYOUTS[1:]
+                            and st.get("lookahead_version") == LOOKAHEAD_VERSION
+                            and (n == LAYOUTS[1] or st.get("route_version") == ROUTE_VERSION)))
