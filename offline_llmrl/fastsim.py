@@ -34,16 +34,26 @@ PORTED = ("highway-fast-v0", "highway-v0")  # EnvPool ports whose scene the obse
 # observe (their observation is fixed: none takes an ``observation`` setting)
 NOT_READ = {
     "merge-v0": ("its observation is 5 vehicles of Kinematics with the ego's x clipped at "
-                 "200 m: the ramp and where it ends (230-310 m) are not in it"),
-    "roundabout-v0": ("its observation is 5 vehicles of Kinematics: neither the ring nor the "
-                      "route of each car (which exit it takes), so no crossing can be found"),
+                 "200 m: the ramp and where it ends (230-310 m) are not in it (its "
+                 "debug_states() hold every vehicle's absolute state, from which a shadow of "
+                 "highway-env's road could read the scene; that reading is not built)"),
+    "roundabout-v0": ("its port starts every episode from one fixed scene whatever the seed "
+                      "(the ego and 4 cars at set places, speeds and exits, no random draw; "
+                      "highway-env draws them), so an agent trained on it learns one episode; "
+                      "and its observation is 5 vehicles of Kinematics, without the ring or "
+                      "the cars' routes"),
     "exit-v0": ("its port starts every episode from one fixed scene whatever the seed (the "
                 "ego at 30 m in the left lane, 20 cars at set places and speeds), so an agent "
                 "trained on it learns one episode, not highway-env's random traffic"),
-    "intersection-v0": ("its observation is 15 vehicles of Kinematics with headings but not "
-                        "their routes, so whose path crosses the ego's is not in it"),
-    "two-way-v0": ("its observation is a 3 x 3 x 5 time-to-collision grid: no vehicle, so no "
-                   "oncoming car, is in it"),
+    "intersection-v0": ("its port starts every episode from one fixed scene whatever the seed "
+                        "(5 cars at set places with set destinations, none spawned later; "
+                        "highway-env starts 10 and spawns more), so an agent trained on it "
+                        "learns one episode; and its observation is 15 vehicles of Kinematics "
+                        "with headings but not their routes"),
+    "two-way-v0": ("its port starts every episode from one fixed scene whatever the seed "
+                   "(highway-env draws the cars' places), so an agent trained on it learns one "
+                   "episode; and its observation is a 3 x 3 x 5 time-to-collision grid, with "
+                   "no vehicle, so no oncoming car, in it"),
     "u-turn-v0": ("its observation is a 3 x 3 x 16 time-to-collision grid: no vehicle is in "
                   "it"),
 }

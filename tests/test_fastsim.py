@@ -231,29 +231,41 @@ def test_a_setting_envpool_lacks_is_one_line_and_no_run_folder(tmp_path, config,
     assert not run.exists()
 
 
-def test_envpools_exit_port_starts_every_episode_from_one_scene():
-    """Why exit-v0 is refused although its observation places the ego relative to the exit:
-    EnvPool's port draws nothing at reset, so envs of different seeds, and each env's next
-    episode, start from the same scene and, under the same actions, stay in it (highway-env's
-    exit-v0 draws its traffic). Were that to change, the reading could be built."""
+@pytest.mark.parametrize("env_id", ["exit-v0", "roundabout-v0", "intersection-v0",
+                                    "two-way-v0"])
+def test_envpools_fixed_ports_start_every_episode_from_one_scene(env_id):
+    """Why exit-v0, roundabout-v0, intersection-v0 and two-way-v0 are refused whatever their
+    observation holds: EnvPool's port draws nothing at reset, so envs of different seeds, and
+    each env's next episode, start from the same scene and, under the same actions, stay in
+    it (highway-env's draws its traffic). Were that to change, the reading could be built."""
     import envpool
 
-    assert "one fixed scene" in NOT_READ["exit-v0"]
+    assert "one fixed scene" in NOT_READ[env_id]
+    # the intersection acts with 3 actions (0: slower, 1: idle, 2: faster)
+    actions = ((2, 1, 0) if env_id.startswith("intersection") else
+               (ACTION_INDEX["FASTER"], ACTION_INDEX["LANE_RIGHT"], ACTION_INDEX["IDLE"]))
+    def states(env) -> np.ndarray:
+        """Every vehicle's absolute place and speed in each env (EnvPool's debug states: the
+        two-way port's time-to-collision grid barely moves in a few steps)."""
+        return np.array([[(v.x, v.y, v.speed) for v in d.vehicles] for d in env.debug_states()])
+
     runs = []
     for seed in (0, 1, 12345):
-        env = envpool.make("exit-v0", env_type="gymnasium", num_envs=2, seed=seed)
-        obs, _ = env.reset()
-        frames = [obs]
-        for a in (ACTION_INDEX["FASTER"], ACTION_INDEX["LANE_RIGHT"], ACTION_INDEX["IDLE"]) * 3:
-            obs, *_ = env.step(np.array([a, a]))
-            frames.append(obs)
-        frames.append(env.reset()[0])  # the next episode
+        env = envpool.make(env_id, env_type="gymnasium", num_envs=2, seed=seed)
+        env.reset()
+        frames = [states(env)]
+        for a in actions * 3:
+            env.step(np.array([a, a]))
+            frames.append(states(env))
+        env.reset()  # the next episode
+        frames.append(states(env))
         env.close()
         runs.append(np.stack(frames))
     assert all(np.array_equal(run[:, 0], run[:, 1]) for run in runs)  # envs of one pool
     assert all(np.array_equal(runs[0], run) for run in runs[1:])  # pools of other seeds
     assert np.array_equal(runs[0][0], runs[0][-1])  # the next episode starts as the first
-    assert not np.array_equal(runs[0][0], runs[0][5])  # and the scene moves: a real episode
+    # and the scene moves: a real episode (two-way's may end and start again within these)
+    assert any(not np.array_equal(runs[0][0], f) for f in runs[0][1:-1])
     # highway-fast-v0's port draws its traffic: seeds give other scenes
     a, b = (envpool.make("highway-fast-v0", env_type="gymnasium", num_envs=1, seed=s).reset()[0]
             for s in (0, 1))
