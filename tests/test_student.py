@@ -130,3 +130,40 @@ def test_a_cache_hit_the_student_already_answers_is_kept_but_fits_nothing(tmp_pa
         lab.label(r)
     lab.close()
     assert fresh.updates == (len(requests) // lab.fit_every) * lab.fit_steps
+
+
+@pytest.mark.slow
+def test_fit_student_labels_the_scenarios_with_an_adapter_and_reads_their_route(tmp_path):
+    """``scripts/fit_student.py --envs A,B --adapter X``: the bundled model with that adapter
+    labels episodes of both envs in turn, and the student it writes has the look-ahead
+    layout with the route block, under the identity a run with that adapter asks for."""
+    import json
+    import subprocess
+    import sys
+
+    from offline_llmrl.backends import backend_from_name
+    from offline_llmrl.config import llm_options
+    from offline_llmrl.models import default_adapter_path, default_model_path
+    from offline_llmrl.rewards.amortized import student_identity
+    from offline_llmrl.rewards.student import LAYOUTS, RewardStudent, shipped_name
+
+    if not default_model_path().exists() or default_adapter_path("highway-135m-mix.gguf") is None:
+        pytest.skip("the bundled model or the mix adapter is not in this installation")
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "students"
+    res = subprocess.run(
+        [sys.executable, str(root / "scripts/fit_student.py"), "--prompt",
+         "adapter-lookahead-conservative", "--adapter", "highway-135m-mix.gguf", "--envs",
+         "exit-v0,roundabout-v0", "--states", "40", "--fit-steps", "20", "--out", str(out)],
+        capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    (report,) = [json.loads(p.read_text()) for p in out.glob("*.report.json")]
+    assert report["env_ids"] == ["exit-v0", "roundabout-v0"] and report["states"] >= 30
+    assert "highway-135m-mix.gguf" in report["identity"]
+    template = PromptTemplate.load("adapter-lookahead-conservative")
+    options = llm_options("llama", template.name, {"adapter": "highway-135m-mix.gguf"})
+    backend = backend_from_name("llama", style=template.style, **options)
+    identity = student_identity(backend, template, "one")
+    assert report["identity"] == identity and report["file"] == shipped_name(identity)
+    student = RewardStudent.load(out / report["file"], identity)
+    assert student.n_features == LAYOUTS[2]
