@@ -343,10 +343,11 @@ def route_spare(scene: Scene, action: str) -> float:
 def route_cost(scene: Scene, action: str) -> int:
     """``KEEPS`` (``route_spare`` >= 0, and for every action where the scene has no goal),
     ``LATE`` (less spare, not more than ``ROUTE_HOPELESS_S`` behind), ``GIVES_UP``."""
-    return _cost(route_spare(scene, action))
+    return spare_cost(route_spare(scene, action))
 
 
-def _cost(spare: float) -> int:
+def spare_cost(spare: float) -> int:
+    """The route cost of ``spare`` seconds (``route_spare``)."""
     return KEEPS if spare >= 0 else LATE if spare >= -ROUTE_HOPELESS_S else GIVES_UP
 
 
@@ -354,7 +355,7 @@ def route_key(scene: Scene, action: str) -> tuple[int, float]:
     """``(route_cost, lateness)``, lower first: among late actions the one with most spare,
     to ``ROUTE_STEP_S``."""
     spare = route_spare(scene, action)
-    cost = _cost(spare)
+    cost = spare_cost(spare)
     return cost, (-round(spare / ROUTE_STEP_S) if cost == LATE else 0)
 
 

@@ -25,8 +25,8 @@ from offline_llmrl.projection import (
     LEVELS,
     Horizon,
     rank_projections,
-    route_cost,
     route_spare,
+    spare_cost,
 )
 from offline_llmrl.prompts import PromptTemplate
 from offline_llmrl.rewards import RewardError
@@ -96,7 +96,8 @@ def route_features(scene: Scene) -> list[float]:
         if a not in scene.available_actions:
             x += [0.0] * PER_ROUTE
             continue
-        cost, spare = route_cost(scene, a), route_spare(scene, a)
+        spare = route_spare(scene, a)
+        cost = spare_cost(spare)
         clipped = max(-ROUTE_SPARE_SCALE, min(ROUTE_SPARE_SCALE, spare))
         x += [float(cost == LATE), float(cost == GIVES_UP), clipped / ROUTE_SPARE_SCALE]
     return x
