@@ -397,7 +397,8 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
     Where every action crashes, each crash names when ("crash in 1.5 s"): the look-ahead then
     takes the latest, which the bare marks would not say. Where the scene has a goal (an exit,
     the roundabout's exit road, the intersection's far side, the merge's end) each action also
-    says what it does to it: "on route", "late for the goal by 0.5 s", "gives up the goal"."""
+    says what it does to it: "on route", "late for the goal by 0.5 s", "gives up the goal",
+    and a last line (``ROUTE_RULE``) says how the look-ahead ranks them then."""
     lines = _compact_lanes(scene)
     ranked = {p.action: p for p in rank_projections(scene, horizon)}
     changes = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in ranked}
@@ -419,7 +420,16 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
         marks.append(f"{a} ({mark})")
     seconds = horizon_for(scene, horizon).seconds  # longer where crossing traffic is
     lines.append(f"Actions, {seconds:g} s ahead: " + ", ".join(marks) + ".")
+    if scene.goal is not None:  # hopeless too: a lane change away from it still ranks last
+        lines.append(ROUTE_RULE)
     return "\n".join(lines)
+
+
+# The look-ahead's order where the scene has a goal (``projection.rank_projections``), said
+# where the marks say the route: the prompts' "How to decide" is the order without one.
+ROUTE_RULE = ("With the goal: of the actions not marked crash, on route first, then the least "
+              "late, then gives up the goal; then the best mark; a lane change away from the "
+              "goal after the others.")
 
 
 def _compact_lanes(scene: Scene) -> list[str]:

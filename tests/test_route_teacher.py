@@ -24,12 +24,13 @@ from offline_llmrl.junction import ON_EXIT, Goal, success
 from offline_llmrl.projection import (
     GIVES_UP,
     KEEPS,
+    LEVELS,
     STYLE_HORIZONS,
     project,
     rank_projections,
     route_cost,
 )
-from offline_llmrl.prompts import describe, describe_compact, describe_lookahead
+from offline_llmrl.prompts import ROUTE_RULE, describe, describe_compact, describe_lookahead
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene, describe_goal, safe_actions
 from tests.conftest import build_scene
 
@@ -287,7 +288,9 @@ def test_the_prompts_say_the_goal_and_what_each_action_does_to_it():
     assert f"- {goal}" in describe(scene).split("Goal:", 1)[1]
     assert "Goal: take the exit: you are" not in describe_compact(scene)
     assert "Goal: take the exit:" in describe_compact(scene)
-    last = describe_lookahead(scene).splitlines()[-1]
+    text = describe_lookahead(scene).splitlines()
+    assert text[-1] == ROUTE_RULE  # how the look-ahead ranks them where there is a goal
+    last = text[-2]
     assert "LANE_RIGHT (clear, on route)" in last, last
     idle = last.split("IDLE (", 1)[1].split(")", 1)[0]
     assert "late for the goal by" in idle or "gives up the goal" in idle, last
@@ -295,6 +298,70 @@ def test_the_prompts_say_the_goal_and_what_each_action_does_to_it():
     plain = replace(scene, goal=None)
     assert "Goal" not in describe(plain) and "Goal" not in describe_compact(plain)
     assert "route" not in describe_lookahead(plain).splitlines()[-1]
+    assert ROUTE_RULE not in describe_lookahead(plain)
+
+
+READ_ORDER = ("FASTER", "IDLE", "more room", "LANE_LEFT", "LANE_RIGHT", "SLOWER")
+
+
+def read_lookahead_text(text: str, actions: tuple[str, ...]) -> str:
+    """The action a reader of the look-ahead text picks by the rules it states: the prompt's
+    "How to decide" (the best mark; among crashes the latest; then FASTER, IDLE, the lane
+    change with more room, the other, SLOWER) and, where there is a goal, the route rule's line
+    before it (no crash; on route, the least late, gives up; then the mark; a lane change away
+    from the goal after the others). It knows the goal's side from the Goal line only."""
+    lines = text.splitlines()
+    line = next(x for x in lines if x.startswith("Actions, "))
+    goal = next((x for x in lines if x.startswith("Goal: ")), "")
+    away = ("LANE_LEFT" if " to the right" in goal else
+            "LANE_RIGHT" if " to the left" in goal else None)
+    ruled = ROUTE_RULE in lines
+    keys = {}
+    for a in actions:
+        mark = line.split(f"{a} (", 1)[1].split(")", 1)[0]
+        level_text, _, when = mark.split(",")[0].partition(" in ")  # "crash in 1.5 s"
+        level, later = LEVELS.index(level_text), -float(when.removesuffix(" s") or 0)
+        order = READ_ORDER.index("more room" if "more room" in mark else a)
+        if "late for the goal by " in mark:
+            route = (1, float(mark.split("late for the goal by ")[1].split(" s")[0]))
+        else:
+            route = (2, 0.0) if "gives up the goal" in mark else (0, 0.0)
+        keys[a] = ((level == len(LEVELS) - 1, later, route, level, a == away, order) if ruled
+                   else (level, later, order))
+    return min(actions, key=keys.__getitem__)
+
+
+def test_the_look_ahead_text_carries_its_decision_on_every_scenario():
+    """Where the scene has a goal the look-ahead ranks by the route before the mark, which the
+    prompts' "How to decide" alone does not say (read by it, about a quarter of these states
+    go wrong); the route rule's line says it, so that the text and the rules it states give the
+    look-ahead's answer on every state, in every style, as on the straight highway. A model can
+    then learn the decision from the text, and a capable one reading it cold can follow it."""
+    checked, without_rule = 0, 0
+    for env_id in ("exit-v0", "roundabout-v0", "intersection-v0", "merge-v0"):
+        env = make_raw_env(env_id)
+        index = env_action_index(env)
+        for seed in range(3):
+            rng = np.random.default_rng(seed)
+            env.reset(seed=500 + seed)
+            for _ in range(40):
+                scene = Scene.from_env(env)
+                for style in STYLES if scene.goal is not None else ():  # past merge's end
+                    horizon = STYLE_HORIZONS[style]
+                    text = describe_lookahead(scene, horizon)
+                    want = rank_projections(scene, horizon)[0].action
+                    assert read_lookahead_text(text, scene.available_actions) == want, text
+                    bare = "\n".join(x for x in text.splitlines() if x != ROUTE_RULE)
+                    without_rule += read_lookahead_text(bare, scene.available_actions) != want
+                    checked += 1
+                a = (lookahead_rank(scene)[0] if rng.random() < 0.7 else
+                     scene.available_actions[int(rng.integers(len(scene.available_actions)))])
+                _, _, term, trunc, _ = env.step(index[a])
+                if term or trunc:
+                    break
+        env.close()
+    assert checked >= 400, checked
+    assert without_rule >= checked // 10, (without_rule, checked)  # the line is needed
 
 
 if __name__ == "__main__":
