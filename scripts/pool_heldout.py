@@ -52,10 +52,10 @@ def from_pairs(path: Path, adapter: str) -> dict[str, dict[str, tuple[int, int]]
 
 def pool(sets: list[dict[str, dict[str, tuple[int, int]]]]) -> dict:
     envs = list(dict.fromkeys(e for s in sets for e in s))
+    styles = list(dict.fromkeys(v for s in sets for e in s.values() for v in e))
     res: dict = {}
     for env in envs + ["all"]:
         row = res[env] = {}
-        styles = dict.fromkeys(v for s in sets for e in s.values() for v in e)
         for v in styles:
             k = n = 0
             for s in sets:
