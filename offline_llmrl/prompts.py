@@ -26,6 +26,7 @@ from offline_llmrl.projection import (
     horizon_for,
     rank_projections,
     route_key,
+    toward,
 )
 from offline_llmrl.scene import (
     DEFAULT_HEADWAYS,
@@ -398,7 +399,9 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
     takes the latest, which the bare marks would not say. Where the scene has a goal (an exit,
     the roundabout's exit road, the intersection's far side, the merge's end) each action also
     says what it does to it: "on route", "late for the goal by 0.5 s", "gives up the goal",
-    and a last line (``ROUTE_RULE``) says how the look-ahead ranks them then."""
+    a lane change away from the goal's side says so ("away from the goal", also where the goal
+    is out of reach and the route marks say nothing), and a last line (``ROUTE_RULE``) says how
+    the look-ahead ranks them then."""
     lines = _compact_lanes(scene)
     ranked = {p.action: p for p in rank_projections(scene, horizon)}
     changes = {a: target_room(scene, a) for a in ("LANE_LEFT", "LANE_RIGHT") if a in ranked}
@@ -415,6 +418,8 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
             cost, late = routes[a]
             mark += (", on route" if cost == KEEPS else ", gives up the goal" if cost == GIVES_UP
                      else f", late for the goal by {late * ROUTE_STEP_S:g} s")
+        if scene.goal is not None and toward(scene, a) < 0:
+            mark += ", away from the goal"
         if len(changes) == 2 and a in changes and changes[a] > min(changes.values()):
             mark += ", more room"
         marks.append(f"{a} ({mark})")
@@ -428,7 +433,7 @@ def describe_lookahead(scene: Scene, horizon: Horizon = Horizon()) -> str:
 # The look-ahead's order where the scene has a goal (``projection.rank_projections``), said
 # where the marks say the route: the prompts' "How to decide" is the order without one.
 ROUTE_RULE = ("With the goal: of the actions not marked crash, on route first, then the least "
-              "late, then gives up the goal; then the best mark; a lane change away from the "
+              "late, then gives up the goal; then the best mark; an action marked away from the "
               "goal after the others.")
 
 

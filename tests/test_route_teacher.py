@@ -309,12 +309,9 @@ def read_lookahead_text(text: str, actions: tuple[str, ...]) -> str:
     "How to decide" (the best mark; among crashes the latest; then FASTER, IDLE, the lane
     change with more room, the other, SLOWER) and, where there is a goal, the route rule's line
     before it (no crash; on route, the least late, gives up; then the mark; a lane change away
-    from the goal after the others). It knows the goal's side from the Goal line only."""
+    from the goal after the others), which it knows by its mark only."""
     lines = text.splitlines()
     line = next(x for x in lines if x.startswith("Actions, "))
-    goal = next((x for x in lines if x.startswith("Goal: ")), "")
-    away = ("LANE_LEFT" if " to the right" in goal else
-            "LANE_RIGHT" if " to the left" in goal else None)
     ruled = ROUTE_RULE in lines
     keys = {}
     for a in actions:
@@ -326,7 +323,8 @@ def read_lookahead_text(text: str, actions: tuple[str, ...]) -> str:
             route = (1, float(mark.split("late for the goal by ")[1].split(" s")[0]))
         else:
             route = (2, 0.0) if "gives up the goal" in mark else (0, 0.0)
-        keys[a] = ((level == len(LEVELS) - 1, later, route, level, a == away, order) if ruled
+        away = "away from the goal" in mark
+        keys[a] = ((level == len(LEVELS) - 1, later, route, level, away, order) if ruled
                    else (level, later, order))
     return min(actions, key=keys.__getitem__)
 
@@ -363,6 +361,35 @@ def test_the_look_ahead_text_carries_its_decision_on_every_scenario():
     assert checked >= 400, checked
     assert without_rule >= checked // 10, (without_rule, checked)  # the line is needed
 
+
+
+def test_the_away_mark_decides_where_the_goal_is_out_of_reach():
+    """Where the exit is out of reach the route marks say nothing, yet the look-ahead still
+    ranks a lane change away from the exit's side after the others: the "away from the goal"
+    mark says which that is, and on some seeded exit states it decides (the text without it
+    reads as the prompts' order, a lane change before SLOWER)."""
+    env = make_raw_env("exit-v0")
+    index = env_action_index(env)
+    decided = 0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        env.reset(seed=500 + seed)
+        for _ in range(40):
+            scene = Scene.from_env(env)
+            for style in STYLES:
+                horizon = STYLE_HORIZONS[style]
+                text = describe_lookahead(scene, horizon)
+                want = rank_projections(scene, horizon)[0].action
+                assert read_lookahead_text(text, scene.available_actions) == want, text
+                bare = text.replace(", away from the goal", "")
+                decided += read_lookahead_text(bare, scene.available_actions) != want
+            a = (lookahead_rank(scene)[0] if rng.random() < 0.4 else
+                 scene.available_actions[int(rng.integers(len(scene.available_actions)))])
+            _, _, term, trunc, _ = env.step(index[a])
+            if term or trunc:
+                break
+    env.close()
+    assert decided >= 1
 
 if __name__ == "__main__":
     lines = [fingerprint(s) for s in highway_scenes()]
