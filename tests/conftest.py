@@ -21,6 +21,8 @@ import pytest
 from offline_llmrl.backends.rules import RulesBackend
 from offline_llmrl.decision import Decision, DecisionRequest
 from offline_llmrl.env import make_raw_env
+from offline_llmrl.projection import LEVELS
+from offline_llmrl.prompts import ROUTE_RULE
 from offline_llmrl.scene import DEFAULT_HEADWAYS, Ego, Headways, LaneView, Neighbour, Scene, assess
 
 DQN_TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 10, "buffer_size": 500}
@@ -127,6 +129,35 @@ def trained_run(tmp_path_factory) -> Path:
 def _snapshot(folder: Path) -> dict[str, tuple[int, int, bytes]]:
     return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns, p.read_bytes())
             for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+READ_ORDER = ("FASTER", "IDLE", "more room", "LANE_LEFT", "LANE_RIGHT", "SLOWER")
+
+
+def read_lookahead_text(text: str, actions: tuple[str, ...]) -> str:
+    """The action a reader of the look-ahead text picks by the rules it states: the prompt's
+    "How to decide" (the best mark; among crashes the latest; then FASTER, IDLE, the lane
+    change with more room, the other, SLOWER) and, where there is a goal, the route rule's line
+    before it (no crash; on route, the least late, gives up; then the mark; a lane change away
+    from the goal after the others), which it knows by its mark only. The prompts' own rule
+    is the text without the route rule's line (``read_lookahead_text(text)`` on the highway)."""
+    lines = text.splitlines()
+    line = next(x for x in lines if x.startswith("Actions, "))
+    ruled = ROUTE_RULE in lines
+    keys = {}
+    for a in actions:
+        mark = line.split(f"{a} (", 1)[1].split(")", 1)[0]
+        level_text, _, when = mark.split(",")[0].partition(" in ")  # "crash in 1.5 s"
+        level, later = LEVELS.index(level_text), -float(when.removesuffix(" s") or 0)
+        order = READ_ORDER.index("more room" if "more room" in mark else a)
+        if "late for the goal by " in mark:
+            route = (1, float(mark.split("late for the goal by ")[1].split(" s")[0]))
+        else:
+            route = (2, 0.0) if "gives up the goal" in mark else (0, 0.0)
+        away = "away from the goal" in mark
+        keys[a] = ((level == len(LEVELS) - 1, later, route, level, away, order) if ruled
+                   else (level, later, order))
+    return min(actions, key=keys.__getitem__)
 
 
 @pytest.fixture

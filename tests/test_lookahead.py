@@ -13,9 +13,10 @@ from offline_llmrl.backends import LLM_BACKENDS, RULE_BACKENDS, backend_from_nam
 from offline_llmrl.backends.lookahead import LookaheadBackend, rank
 from offline_llmrl.env import episode_steps, make_raw_env
 from offline_llmrl.finetune.data import make_teachers, teacher_style, variant_for
-from offline_llmrl.projection import LEVELS, STYLE_HORIZONS, Horizon, project, rank_projections
+from offline_llmrl.projection import STYLE_HORIZONS, Horizon, project, rank_projections
 from offline_llmrl.prompts import PromptTemplate, describe_lookahead
 from offline_llmrl.scene import Scene
+from tests.conftest import read_lookahead_text
 
 
 def _decide(scene, mode="one", style="default"):
@@ -161,19 +162,13 @@ def test_lookahead_marks_carry_the_decision(env_scenes):
     """Reading the ``adapter-lookahead-*`` text by its own rule gives the backend's answer."""
     t = PromptTemplate.load("adapter-lookahead-conservative")
     assert (t.scene_format, t.style) == ("lookahead", "conservative")
-    order = ("FASTER", "IDLE", "more room", "LANE_LEFT", "LANE_RIGHT", "SLOWER")
     checked = all_crash = 0
     for scene in env_scenes:
-        line = describe_lookahead(scene, t.horizon).splitlines()[-1]
+        text = describe_lookahead(scene, t.horizon)
+        line = text.splitlines()[-1]
         assert line.startswith("Actions, 4 s ahead: ")
-        parsed = {}
-        for a in scene.available_actions:
-            mark = line.split(f"{a} (", 1)[1].split(")", 1)[0]
-            level, _, when = mark.split(",")[0].partition(" in ")  # "crash in 1.5 s"
-            parsed[a] = (LEVELS.index(level), -float(when.removesuffix(" s") or 0),
-                         order.index("more room") if "more room" in mark else order.index(a))
         expected = rank_projections(scene, t.horizon)
-        assert min(scene.available_actions, key=parsed.__getitem__) == expected[0].action, line
+        assert read_lookahead_text(text, scene.available_actions) == expected[0].action, line
         checked += 1
         all_crash += expected[0].level == 3  # every action crashes: the times decide
     assert checked >= 60 and all_crash >= 1, (checked, all_crash)

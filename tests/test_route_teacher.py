@@ -24,7 +24,6 @@ from offline_llmrl.junction import ON_EXIT, Goal, success
 from offline_llmrl.projection import (
     GIVES_UP,
     KEEPS,
-    LEVELS,
     STYLE_HORIZONS,
     project,
     rank_projections,
@@ -32,7 +31,7 @@ from offline_llmrl.projection import (
 )
 from offline_llmrl.prompts import ROUTE_RULE, describe, describe_compact, describe_lookahead
 from offline_llmrl.scene import STYLE_HEADWAYS, Scene, describe_goal, safe_actions
-from tests.conftest import build_scene
+from tests.conftest import build_scene, read_lookahead_text
 
 RECORDED = Path(__file__).parent / "data" / "highway_rankings.txt"
 STYLES = ("default", "conservative", "aggressive")
@@ -301,32 +300,6 @@ def test_the_prompts_say_the_goal_and_what_each_action_does_to_it():
     assert ROUTE_RULE not in describe_lookahead(plain)
 
 
-READ_ORDER = ("FASTER", "IDLE", "more room", "LANE_LEFT", "LANE_RIGHT", "SLOWER")
-
-
-def read_lookahead_text(text: str, actions: tuple[str, ...]) -> str:
-    """The action a reader of the look-ahead text picks by the rules it states: the prompt's
-    "How to decide" (the best mark; among crashes the latest; then FASTER, IDLE, the lane
-    change with more room, the other, SLOWER) and, where there is a goal, the route rule's line
-    before it (no crash; on route, the least late, gives up; then the mark; a lane change away
-    from the goal after the others), which it knows by its mark only."""
-    lines = text.splitlines()
-    line = next(x for x in lines if x.startswith("Actions, "))
-    ruled = ROUTE_RULE in lines
-    keys = {}
-    for a in actions:
-        mark = line.split(f"{a} (", 1)[1].split(")", 1)[0]
-        level_text, _, when = mark.split(",")[0].partition(" in ")  # "crash in 1.5 s"
-        level, later = LEVELS.index(level_text), -float(when.removesuffix(" s") or 0)
-        order = READ_ORDER.index("more room" if "more room" in mark else a)
-        if "late for the goal by " in mark:
-            route = (1, float(mark.split("late for the goal by ")[1].split(" s")[0]))
-        else:
-            route = (2, 0.0) if "gives up the goal" in mark else (0, 0.0)
-        away = "away from the goal" in mark
-        keys[a] = ((level == len(LEVELS) - 1, later, route, level, away, order) if ruled
-                   else (level, later, order))
-    return min(actions, key=keys.__getitem__)
 
 
 def test_the_look_ahead_text_carries_its_decision_on_every_scenario():
