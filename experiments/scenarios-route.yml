@@ -4,7 +4,8 @@
 # no stand-in) with the shipped mix adapter of the route-aware round (highway-135m-mix.gguf once
 # a round taught on the look-ahead that knows the scenario's goal reaches 0.95 held out on every
 # scenario and is shipped under that name: models/adapters/README.md; not before; its text is
-# the look-ahead text with the route rule's last line, prompts.ROUTE_RULE) and the reward student
+# the look-ahead text with the route rule's last line, prompts.ROUTE_RULE, and a lane change
+# away from the goal's side marked so) and the reward student
 # fitted for it (models/students, `scripts/fit_student.py --adapter highway-135m-mix.gguf
 # --envs ...`), trained and evaluated on highway-env, 20k steps, 50 held-out episodes a run.
 # Nothing in a cell is chosen per scenario: every LLM cell is the same settings on another
