@@ -91,6 +91,12 @@ def rollout_scenes(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
     return out
 
 
+def drawn_last(i: int, actions: tuple[str, ...]) -> str:
+    """The previous action ``probe`` gives the ``i``-th state: IDLE every third, else the env's
+    actions in turn, so that every adapter and teacher reads the same prompts."""
+    return actions[i % len(actions)] if i % 3 else "IDLE"
+
+
 def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
           teacher: Any | None = None, record: list[tuple[str, str]] | None = None
           ) -> dict[str, Any]:
@@ -105,8 +111,7 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
     answers: Counter[str] = Counter()
     latencies, agree, unavailable = [], 0, 0
     for i, scene in enumerate(scenes):
-        last = actions[i % len(actions)] if i % 3 else "IDLE"
-        request = template.render(scene, last)
+        request = template.render(scene, drawn_last(i, actions))
         t0 = time.perf_counter()
         d = backend.decide(request)
         latencies.append(time.perf_counter() - t0)

@@ -9,7 +9,8 @@ figures are paired: per env and style, each adapter's agreement with a Wilson 95
 for the first two adapters the states only one of them gets right (the discordant pairs an
 exact McNemar test reads). The teacher is the folder's (its key's ``teacher``), in each
 prompt's style. Each state's previous action is drawn by its index in the env's list, as
-``probe`` draws it, the same for every adapter.
+``probe`` draws it, the same for every adapter. ``--misses`` writes every state an adapter gets
+wrong, with its prompt's scene text, its answer and the teacher's, to read what it misses.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from offline_llmrl.actions import ACTIONS  # noqa: E402
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
 from offline_llmrl.finetune.data import make_teachers  # noqa: E402
 from offline_llmrl.finetune.pipeline import WORK_FILE, read_work  # noqa: E402
 from offline_llmrl.models import default_model_path  # noqa: E402
-from offline_llmrl.probe import probe  # noqa: E402
+from offline_llmrl.probe import drawn_last, probe  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 from offline_llmrl.rewards.amortized import wilson as interval  # noqa: E402
 
@@ -55,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--envs", default=None, help="comma-separated env ids (default: every env)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None, help="write the JSON here too")
+    ap.add_argument("--misses", type=Path, default=None,
+                    help="write the states an adapter gets wrong here (JSON)")
     args = ap.parse_args(argv)
     path = args.work / WORK_FILE
     saved = read_work(args.work)
@@ -109,7 +113,32 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text + "\n")
+    if args.misses:
+        args.misses.parent.mkdir(parents=True, exist_ok=True)
+        args.misses.write_text(json.dumps(misses(held, envs, variants, answers), indent=1) + "\n")
     return 0
+
+
+def misses(held: list, envs: list[str], variants: list[str],
+           answers: dict[str, dict[str, dict[str, list[tuple[str, str]]]]]) -> list[dict]:
+    """Each (adapter, env, style, state) where the adapter's answer is not the teacher's: the
+    state's index in the env's list, both answers and the user text of its prompt (the previous
+    action drawn as ``probe`` draws it)."""
+    out = []
+    for env in envs:
+        scenes = [s for e, s in held if e == env]
+        offered = {a for scene in scenes for a in scene.available_actions}
+        actions = tuple(a for a in ACTIONS if a in offered) or ACTIONS
+        for v in variants:
+            template = PromptTemplate.load(v)
+            for adapter, by_env in answers.items():
+                for i, (got, want) in enumerate(by_env[env][v]):
+                    if got != want:
+                        user = template.render(scenes[i], drawn_last(i, actions))
+                        user = user.messages[-1]["content"]
+                        out.append({"adapter": adapter, "env": env, "style": v, "state": i,
+                                    "answer": got, "teacher": want, "text": user})
+    return out
 
 
 if __name__ == "__main__":

@@ -48,9 +48,9 @@ def test_adapters_are_paired_state_by_state(tmp_path):
     save_work(tmp_path, key, [], held, [])
     with pytest.raises(SystemExit, match="no held-out state of merge-v0"):
         pairs.main([str(tmp_path), "--adapters", "none", "--envs", "merge-v0"])
-    out = tmp_path / "pairs.json"
+    out, missed = tmp_path / "pairs.json", tmp_path / "misses.json"
     assert pairs.main([str(tmp_path), "--adapters", "highway-135m-lookahead.gguf,none",
-                       "--threads", "2", "--out", str(out)]) == 0
+                       "--threads", "2", "--out", str(out), "--misses", str(missed)]) == 0
     res = json.loads(out.read_text())
     assert set(res["envs"]) == {"highway-fast-v0", "intersection-v0"}
     assert "+highway-135m-lookahead.gguf:" in res["backends"]["highway-135m-lookahead.gguf"]
@@ -63,3 +63,12 @@ def test_adapters_are_paired_state_by_state(tmp_path):
         assert (only["only highway-135m-lookahead.gguf"] - only["only none"]
                 == a["agree"] - b["agree"]), env
         assert a["wilson95"] == pairs.wilson(a["agree"], 4)
+    # every state an adapter gets wrong is listed once, with the prompt it was asked
+    wrong = json.loads(missed.read_text())
+    for env, row in res["envs"].items():
+        for adapter in ("highway-135m-lookahead.gguf", "none"):
+            cell = row["adapter-lookahead-default"][adapter]
+            listed = [m for m in wrong if (m["adapter"], m["env"]) == (adapter, env)]
+            assert len(listed) == cell["states"] - cell["agree"], (env, adapter)
+            assert len({m["state"] for m in listed}) == len(listed)
+    assert all(m["answer"] != m["teacher"] and "Actions, " in m["text"] for m in wrong)
