@@ -91,6 +91,13 @@ def rollout_scenes(n: int, seed: int = 0, env_id: str = "highway-fast-v0",
     return out
 
 
+def offered_actions(scenes: list[Scene]) -> tuple[str, ...]:
+    """The env's own actions (intersection-v0: SLOWER, IDLE, FASTER), as the states offer them,
+    in ``ACTIONS`` order: what ``drawn_last`` draws from."""
+    offered = {a for scene in scenes for a in scene.available_actions}
+    return tuple(a for a in ACTIONS if a in offered) or ACTIONS
+
+
 def drawn_last(i: int, actions: tuple[str, ...]) -> str:
     """The previous action ``probe`` gives the ``i``-th state: IDLE every third, else the env's
     actions in turn, so that every adapter and teacher reads the same prompts."""
@@ -104,9 +111,7 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
     matrix (teacher rows, backend columns), each action's share and entropy, latency.
     ``record``, when given, gets each state's ``(answer, teacher's answer)`` in order."""
     teacher = teacher or RulesBackend(style=template.style)
-    # the env's own actions (intersection-v0: SLOWER, IDLE, FASTER), as the states offer them
-    offered = {a for scene in scenes for a in scene.available_actions}
-    actions = tuple(a for a in ACTIONS if a in offered) or ACTIONS
+    actions = offered_actions(scenes)
     pairs: list[tuple[str, str]] = []
     answers: Counter[str] = Counter()
     latencies, agree, unavailable = [], 0, 0
@@ -123,7 +128,7 @@ def probe(backend: Any, scenes: list[Scene], template: PromptTemplate,
         agree += d.best == ref
         unavailable += d.best not in scene.available_actions
     n = len(scenes)
-    seen = offered | {a for pair in pairs for a in pair}
+    seen = set(actions) | {a for pair in pairs for a in pair}
     keys = [a for a in ACTIONS if a in seen]
     confusion = {a: dict.fromkeys(keys, 0) for a in keys}
     for ref, got in pairs:

@@ -24,12 +24,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from offline_llmrl.actions import ACTIONS  # noqa: E402
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
 from offline_llmrl.finetune.data import make_teachers  # noqa: E402
 from offline_llmrl.finetune.pipeline import WORK_FILE, read_work  # noqa: E402
 from offline_llmrl.models import default_model_path  # noqa: E402
-from offline_llmrl.probe import drawn_last, probe  # noqa: E402
+from offline_llmrl.probe import drawn_last, offered_actions, probe  # noqa: E402
 from offline_llmrl.prompts import PromptTemplate  # noqa: E402
 from offline_llmrl.rewards.amortized import wilson as interval  # noqa: E402
 
@@ -127,8 +126,7 @@ def misses(held: list, envs: list[str], variants: list[str],
     out = []
     for env in envs:
         scenes = [s for e, s in held if e == env]
-        offered = {a for scene in scenes for a in scene.available_actions}
-        actions = tuple(a for a in ACTIONS if a in offered) or ACTIONS
+        actions = offered_actions(scenes)
         for v in variants:
             template = PromptTemplate.load(v)
             for adapter, by_env in answers.items():

@@ -138,9 +138,9 @@ def read_lookahead_text(text: str, actions: tuple[str, ...]) -> str:
     """The action a reader of the look-ahead text picks by the rules it states: the prompt's
     "How to decide" (the best mark; among crashes the latest; then FASTER, IDLE, the lane
     change with more room, the other, SLOWER) and, where there is a goal, the route rule's line
-    before it (no crash; on route, the least late, gives up; then the mark; a lane change away
-    from the goal after the others), which it knows by its mark only. The prompts' own rule
-    is the text without the route rule's line (``read_lookahead_text(text)`` on the highway)."""
+    before it (no crash; on route, the least late, gives up; then the mark; an action marked
+    away from the goal after the others). A text without the route rule's line (the highway's,
+    or a scenario's with the line taken out) is read by "How to decide" alone."""
     lines = text.splitlines()
     line = next(x for x in lines if x.startswith("Actions, "))
     ruled = ROUTE_RULE in lines

@@ -300,6 +300,26 @@ def test_the_prompts_say_the_goal_and_what_each_action_does_to_it():
     assert ROUTE_RULE not in describe_lookahead(plain)
 
 
+def seeded_scenes(env_id: str, seeds: range, greedy: float):
+    """Each state of seeded ``env_id`` episodes (reset at 500 + seed, at most 40 decisions),
+    driven by the look-ahead's choice with probability ``greedy``, else by a random available
+    action."""
+    env = make_raw_env(env_id)
+    index = env_action_index(env)
+    try:
+        for seed in seeds:
+            rng = np.random.default_rng(seed)
+            env.reset(seed=500 + seed)
+            for _ in range(40):
+                scene = Scene.from_env(env)
+                yield scene
+                a = (lookahead_rank(scene)[0] if rng.random() < greedy else
+                     scene.available_actions[int(rng.integers(len(scene.available_actions)))])
+                _, _, term, trunc, _ = env.step(index[a])
+                if term or trunc:
+                    break
+    finally:
+        env.close()
 
 
 def test_the_look_ahead_text_carries_its_decision_on_every_scenario():
@@ -310,30 +330,17 @@ def test_the_look_ahead_text_carries_its_decision_on_every_scenario():
     then learn the decision from the text, and a capable one reading it cold can follow it."""
     checked, without_rule = 0, 0
     for env_id in ("exit-v0", "roundabout-v0", "intersection-v0", "merge-v0"):
-        env = make_raw_env(env_id)
-        index = env_action_index(env)
-        for seed in range(3):
-            rng = np.random.default_rng(seed)
-            env.reset(seed=500 + seed)
-            for _ in range(40):
-                scene = Scene.from_env(env)
-                for style in STYLES if scene.goal is not None else ():  # past merge's end
-                    horizon = STYLE_HORIZONS[style]
-                    text = describe_lookahead(scene, horizon)
-                    want = rank_projections(scene, horizon)[0].action
-                    assert read_lookahead_text(text, scene.available_actions) == want, text
-                    bare = "\n".join(x for x in text.splitlines() if x != ROUTE_RULE)
-                    without_rule += read_lookahead_text(bare, scene.available_actions) != want
-                    checked += 1
-                a = (lookahead_rank(scene)[0] if rng.random() < 0.7 else
-                     scene.available_actions[int(rng.integers(len(scene.available_actions)))])
-                _, _, term, trunc, _ = env.step(index[a])
-                if term or trunc:
-                    break
-        env.close()
+        for scene in seeded_scenes(env_id, range(3), greedy=0.7):
+            for style in STYLES if scene.goal is not None else ():  # past merge's end
+                horizon = STYLE_HORIZONS[style]
+                text = describe_lookahead(scene, horizon)
+                want = rank_projections(scene, horizon)[0].action
+                assert read_lookahead_text(text, scene.available_actions) == want, text
+                bare = "\n".join(x for x in text.splitlines() if x != ROUTE_RULE)
+                without_rule += read_lookahead_text(bare, scene.available_actions) != want
+                checked += 1
     assert checked >= 400, checked
     assert without_rule >= checked // 10, (without_rule, checked)  # the line is needed
-
 
 
 def test_the_away_mark_decides_where_the_goal_is_out_of_reach():
@@ -341,28 +348,17 @@ def test_the_away_mark_decides_where_the_goal_is_out_of_reach():
     ranks a lane change away from the exit's side after the others: the "away from the goal"
     mark says which that is, and on some seeded exit states it decides (the text without it
     reads as the prompts' order, a lane change before SLOWER)."""
-    env = make_raw_env("exit-v0")
-    index = env_action_index(env)
     decided = 0
-    for seed in range(12):
-        rng = np.random.default_rng(seed)
-        env.reset(seed=500 + seed)
-        for _ in range(40):
-            scene = Scene.from_env(env)
-            for style in STYLES:
-                horizon = STYLE_HORIZONS[style]
-                text = describe_lookahead(scene, horizon)
-                want = rank_projections(scene, horizon)[0].action
-                assert read_lookahead_text(text, scene.available_actions) == want, text
-                bare = text.replace(", away from the goal", "")
-                decided += read_lookahead_text(bare, scene.available_actions) != want
-            a = (lookahead_rank(scene)[0] if rng.random() < 0.4 else
-                 scene.available_actions[int(rng.integers(len(scene.available_actions)))])
-            _, _, term, trunc, _ = env.step(index[a])
-            if term or trunc:
-                break
-    env.close()
+    for scene in seeded_scenes("exit-v0", range(12), greedy=0.4):
+        for style in STYLES:
+            horizon = STYLE_HORIZONS[style]
+            text = describe_lookahead(scene, horizon)
+            want = rank_projections(scene, horizon)[0].action
+            assert read_lookahead_text(text, scene.available_actions) == want, text
+            bare = text.replace(", away from the goal", "")
+            decided += read_lookahead_text(bare, scene.available_actions) != want
     assert decided >= 1
+
 
 if __name__ == "__main__":
     lines = [fingerprint(s) for s in highway_scenes()]
