@@ -31,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from offline_llmrl.actions import ACTION_INDEX, ACTIONS  # noqa: E402
+from offline_llmrl.actions import ACTIONS, env_action_index  # noqa: E402
 from offline_llmrl.backends import backend_from_name  # noqa: E402
 from offline_llmrl.backends.rules import RulesBackend  # noqa: E402
 from offline_llmrl.cache import CachedBackend, DecisionCache  # noqa: E402
@@ -59,11 +59,12 @@ def episodes(n_states: int, seed: int, env_ids: list[str], template: PromptTempl
     rng = random.Random(seed)
     rules = RulesBackend(style=template.style)
     envs = [make_raw_env(e) for e in env_ids]
+    index = [env_action_index(env) for env in envs]  # the intersection acts with three
     seen, ep = 0, 0
     try:
         while seen < n_states:
             driver = DRIVERS[ep % len(DRIVERS)]
-            env = envs[ep % len(envs)]
+            env, acts = envs[ep % len(envs)], index[ep % len(envs)]
             env.reset(seed=seed * 100_000 + ep)
             last, done = "IDLE", False
             while not done and seen < n_states:
@@ -76,7 +77,7 @@ def episodes(n_states: int, seed: int, env_ids: list[str], template: PromptTempl
                     a = "FASTER" if rng.random() < 0.6 else rng.choice(scene.available_actions)
                 else:
                     a = rules.decide(template.render(scene, last)).best
-                _, _, term, trunc, _ = env.step(ACTION_INDEX[a])
+                _, _, term, trunc, _ = env.step(acts[a])
                 last, done = a, term or trunc
             ep += 1
     finally:

@@ -167,3 +167,24 @@ def test_fit_student_labels_the_scenarios_with_an_adapter_and_reads_their_route(
     assert report["identity"] == identity and report["file"] == shipped_name(identity)
     student = RewardStudent.load(out / report["file"], identity)
     assert student.n_features == LAYOUTS[2]
+
+
+def test_fit_students_drivers_act_with_each_envs_own_actions():
+    """``scripts/fit_student.py``'s episodes step the intersection (three actions: SLOWER, IDLE,
+    FASTER at 0-2) by its own indices: with the five-action index, FASTER (3) and SLOWER (4)
+    are no actions of it and highway-env raises in its first episode. Every driver's episode
+    runs and each state offers only the env's actions."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("fit_student", root / "scripts/fit_student.py")
+    fit = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fit)
+    template = PromptTemplate.load("adapter-lookahead-conservative")
+    got = list(fit.episodes(90, 3, ["intersection-v0"], template))
+    assert len(got) == 90
+    assert len({ep for ep, _, _ in got}) >= 3  # the random, rules and faster drivers' episodes
+    for _, scene, last in got:
+        assert set(scene.available_actions) <= {"SLOWER", "IDLE", "FASTER"}
+        assert last in {"SLOWER", "IDLE", "FASTER"}
+    assert {last for _, _, last in got} >= {"SLOWER", "FASTER"}
