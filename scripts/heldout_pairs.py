@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import platform
 import sys
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offline_llmrl.backends.llama import LlamaBackend  # noqa: E402
+from offline_llmrl.experiments.stats import mcnemar_exact  # noqa: E402
 from offline_llmrl.finetune.data import make_teachers  # noqa: E402
 from offline_llmrl.finetune.pipeline import WORK_FILE, read_work  # noqa: E402
 from offline_llmrl.models import default_model_path  # noqa: E402
@@ -37,15 +37,6 @@ def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
     """``amortized.wilson``, rounded to 3 places; [0, 1] for no states."""
     ci = interval(k, n, z)
     return [0.0, 1.0] if ci is None else [round(ci[0], 3), round(ci[1], 3)]
-
-
-def mcnemar_exact(b: int, c: int) -> float:
-    """Two-sided exact p of b against c discordant pairs (binomial, p = 1/2)."""
-    n = b + c
-    if not n:
-        return 1.0
-    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2 ** n
-    return min(1.0, 2 * tail)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -72,3 +72,39 @@ def test_adapters_are_paired_state_by_state(tmp_path):
             assert len(listed) == cell["states"] - cell["agree"], (env, adapter)
             assert len({m["state"] for m in listed}) == len(listed)
     assert all(m["answer"] != m["teacher"] and "Actions, " in m["text"] for m in wrong)
+
+
+def _one_run(folder: Path, name: str, adapter: str, wrong: dict[str, list[int]], n: int) -> str:
+    """A heldout_pairs output of one adapter on n highway states, and its misses file."""
+    env = "highway-fast-v0"
+    out = {"backends": {adapter: "id"}, "envs": {env: {
+        v: {adapter: {"states": n, "agree": n - len(w)}} for v, w in wrong.items()}}}
+    miss = [{"adapter": adapter, "env": env, "style": v, "state": i, "answer": "IDLE",
+             "teacher": "SLOWER", "text": ""} for v, w in wrong.items() for i in w]
+    (folder / f"{name}.json").write_text(json.dumps(out))
+    (folder / f"{name}-misses.json").write_text(json.dumps(miss))
+    return f"{folder / name}.json,{folder / name}-misses.json"
+
+
+def test_two_runs_of_one_adapter_each_are_paired_state_by_state(tmp_path, capsys):
+    """scripts/paired_misses.py: the states only one adapter gets right are counted by state
+    index, summed over the sets; states both miss are no discordant pair."""
+    spec2 = importlib.util.spec_from_file_location("paired_misses",
+                                                   ROOT / "scripts" / "paired_misses.py")
+    pm = importlib.util.module_from_spec(spec2)
+    spec2.loader.exec_module(pm)
+    s1 = _one_run(tmp_path, "a1", "A", {"s": [0, 1]}, 10) + "," + \
+        _one_run(tmp_path, "b1", "B", {"s": [1, 2, 3]}, 10)
+    s2 = _one_run(tmp_path, "a2", "A", {"s": []}, 5) + "," + \
+        _one_run(tmp_path, "b2", "B", {"s": [4]}, 5)
+    out = tmp_path / "paired.json"
+    assert pm.main(["--env", "highway-fast-v0", "--set", s1, "--set", s2, "--out", str(out)]) == 0
+    c = json.loads(out.read_text())["styles"]["s"]
+    # A misses {0, 1} and nothing; B misses {1, 2, 3} and {4}: only A right on 2, 3 and the
+    # second set's 4; only B right on 0; both miss 1
+    assert (c["states"], c["a"], c["b"], c["only_a"], c["only_b"]) == (15, 13, 11, 3, 1)
+    assert c["mcnemar_exact_p"] == round(pairs.mcnemar_exact(3, 1), 4)
+    bad = _one_run(tmp_path, "a3", "A", {"s": []}, 5) + "," + \
+        _one_run(tmp_path, "b3", "B", {"s": []}, 6)
+    with pytest.raises(SystemExit, match="hold other states"):
+        pm.main(["--env", "highway-fast-v0", "--set", bad])

@@ -35,6 +35,7 @@ bootstrap interval of no width; a verdict needs ``MIN_RUNS`` runs a cell.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -242,6 +243,17 @@ def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[flo
     lo = 0.0 if k == 0 else float(sp.beta.ppf(alpha / 2, k, n - k + 1))
     hi = 1.0 if k == n else float(sp.beta.ppf(1 - alpha / 2, k + 1, n - k))
     return lo, hi
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p of ``b`` against ``c`` discordant pairs (binomial, p = 1/2):
+    paired 0/1 outcomes of two methods on the same items, e.g. two adapters on the same
+    held-out states."""
+    n = b + c
+    if not n:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
 
 
 def exact_bounds(x: np.ndarray, confidence: float = CONFIDENCE,
