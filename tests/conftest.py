@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -14,6 +15,7 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 import sys
 import threading
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -307,3 +309,12 @@ def pytest_collection_modifyitems(config, items):
         if any(fd and fd[-1].scope == "module" and name not in CHEAP_SHARED
                for name, fd in defs.items()):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+
+def load_script(name: str) -> ModuleType:
+    """``scripts/<name>.py`` as a module (scripts/ is no package), run once per call."""
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -4,16 +4,13 @@ limit, or the env's goal before it), with the return each was paid."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("episode_ends", ROOT / "scripts" / "episode_ends.py")
-episode_ends = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(episode_ends)
+episode_ends = load_script("episode_ends")
 
 FIELDS = ["episode", "timesteps", "env_return", "shaped_return", "length", "collision"]
 

@@ -3,16 +3,13 @@ state by state, with intervals and the discordant pairs."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("heldout_pairs", ROOT / "scripts" / "heldout_pairs.py")
-pairs = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(pairs)
+pairs = load_script("heldout_pairs")
 
 
 def test_wilson_interval_and_exact_mcnemar():
@@ -89,10 +86,7 @@ def _one_run(folder: Path, name: str, adapter: str, wrong: dict[str, list[int]],
 def test_two_runs_of_one_adapter_each_are_paired_state_by_state(tmp_path, capsys):
     """scripts/paired_misses.py: the states only one adapter gets right are counted by state
     index, summed over the sets; states both miss are no discordant pair."""
-    spec2 = importlib.util.spec_from_file_location("paired_misses",
-                                                   ROOT / "scripts" / "paired_misses.py")
-    pm = importlib.util.module_from_spec(spec2)
-    spec2.loader.exec_module(pm)
+    pm = load_script("paired_misses")
     s1 = _one_run(tmp_path, "a1", "A", {"s": [0, 1]}, 10) + "," + \
         _one_run(tmp_path, "b1", "B", {"s": [1, 2, 3]}, 10)
     s2 = _one_run(tmp_path, "a2", "A", {"s": []}, 5) + "," + \

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("pool_heldout", ROOT / "scripts" / "pool_heldout.py")
-pooled = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(pooled)
+pooled = load_script("pool_heldout")
 
 STYLES = ("adapter-lookahead-default", "adapter-lookahead-conservative")
 

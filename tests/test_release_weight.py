@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import gzip
-import importlib.util
 import io
 import json
 import shutil
@@ -14,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import load_script
 
 from offline_llmrl.config import RunError
 from offline_llmrl.experiments.grid import load_experiment, run_dir
@@ -102,9 +102,7 @@ def test_the_release_size_counts_the_kept_files_only(tmp_path):
 
 
 def _slim_script():
-    spec = importlib.util.spec_from_file_location("slim_release", ROOT / "scripts" / "slim_release.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("slim_release")
     return mod
 
 
@@ -136,9 +134,7 @@ def test_slim_release_names_a_folder_that_is_no_released_grid(tmp_path, capsys):
 
 
 def test_episode_ends_reads_a_released_episodes_csv_gz(tmp_path):
-    spec = importlib.util.spec_from_file_location("episode_ends", ROOT / "scripts" / "episode_ends.py")
-    ends = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ends)
+    ends = load_script("episode_ends")
     data = _episodes_csv()
     plain, packed = tmp_path / "plain" / "cells", tmp_path / "packed" / "cells"
     (plain / "c__seed0").mkdir(parents=True)

@@ -3,19 +3,15 @@ to each episode's return (two-way-v0 does not normalize), and the replay matches
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 from offline_llmrl.experiments import grid as X
 from offline_llmrl.experiments.runner import run_grid
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("reward_terms", ROOT / "scripts" / "reward_terms.py")
-reward_terms = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(reward_terms)
+reward_terms = load_script("reward_terms")
 
 TINY = {"policy_kwargs": {"net_arch": [8]}, "learning_starts": 16, "buffer_size": 500,
         "batch_size": 8}

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import Counting, budget_labeller
+from conftest import Counting, budget_labeller, load_script
 
 from offline_llmrl.actions import ACTIONS
 from offline_llmrl.backends.rules import RulesBackend
@@ -174,12 +174,7 @@ def test_fit_students_drivers_act_with_each_envs_own_actions():
     FASTER at 0-2) by its own indices: with the five-action index, FASTER (3) and SLOWER (4)
     are no actions of it and highway-env raises in its first episode. Every driver's episode
     runs and each state offers only the env's actions."""
-    import importlib.util
-
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("fit_student", root / "scripts/fit_student.py")
-    fit = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fit)
+    fit = load_script("fit_student")
     template = PromptTemplate.load("adapter-lookahead-conservative")
     got = list(fit.episodes(90, 3, ["intersection-v0"], template))
     assert len(got) == 90
