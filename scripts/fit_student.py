@@ -59,12 +59,12 @@ def episodes(n_states: int, seed: int, env_ids: list[str], template: PromptTempl
     rng = random.Random(seed)
     rules = RulesBackend(style=template.style)
     envs = [make_raw_env(e) for e in env_ids]
-    index = [env_action_index(env) for env in envs]  # the intersection acts with three
     seen, ep = 0, 0
     try:
         while seen < n_states:
             driver = DRIVERS[ep % len(DRIVERS)]
-            env, acts = envs[ep % len(envs)], index[ep % len(envs)]
+            env = envs[ep % len(envs)]
+            acts = env_action_index(env)  # the env's own indices: the intersection has three
             env.reset(seed=seed * 100_000 + ep)
             last, done = "IDLE", False
             while not done and seen < n_states:

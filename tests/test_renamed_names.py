@@ -68,8 +68,8 @@ def test_each_shipped_students_prompt_still_has_the_identity_it_was_fitted_under
     if rec["prompt"] in RENAMED:  # fitted before the rename: the old name still loads, warned
         with pytest.deprecated_call():
             old = PromptTemplate.load(rec["prompt"])
-        assert old == t
-    assert t.name == new and rec["identity"].split(":")[-5] == t.identity_name
+        assert old == t and t.identity_name == rec["prompt"]
+    assert t.name == new
     mode = rec["identity"].rsplit(":", 1)[1]
     tail = f":{t.identity_name}:{t.scene_format}:{t.style}:{prompt_digest(t, mode)}:{mode}"
     assert rec["identity"].endswith(tail), (rec["identity"], tail)
