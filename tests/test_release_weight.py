@@ -91,6 +91,30 @@ def test_a_release_of_a_cell_with_5_seeds_keeps_3_models_and_every_runs_results(
     assert {p: p.read_bytes() for p in dest.rglob("cells/*/*")} == before
 
 
+def test_runs_copied_in_from_an_earlier_release_are_released_and_models_come_from_those_with_one(
+        tmp_path):
+    # a grid whose reference cell is an earlier grid's released runs, copied in: seeds 0 and 1
+    # have no model.zip and their episodes gzipped; the runner skips them, the release keeps them
+    out = _experiment(tmp_path / "out", [0, 1, 2, 3, 4])
+    for seed in (0, 1):
+        run = run_dir(out, "dqn-env", seed)
+        (run / "model.zip").unlink()
+        plain = run / "episodes.csv"
+        (run / "episodes.csv.gz").write_bytes(gzip.compress(plain.read_bytes(), mtime=0))
+        plain.unlink()
+    dest = tmp_path / "rel"
+    rel = release(out, dest, max_mb=0, log=lambda _: None)
+    assert rel.runs == 5
+    for seed in range(5):
+        src, run = run_dir(out, "dqn-env", seed), run_dir(dest, "dqn-env", seed)
+        assert json.loads((run / "eval.json").read_text())["seed"] == seed
+        assert (run / "model.zip").is_file() == (seed >= 2), seed
+        assert RunFolder(run).episode_rows() == RunFolder(src).episode_rows()
+        assert len(RunFolder(run).episode_rows()) == 5 + seed
+    with (dest / "results.csv").open() as fh:
+        assert sorted(int(r["seed"]) for r in csv.DictReader(fh)) == [0, 1, 2, 3, 4]
+
+
 def test_the_release_size_counts_the_kept_files_only(tmp_path):
     out = _experiment(tmp_path / "out", SEEDS)
     rel = plan_release(out, tmp_path / "rel")

@@ -122,8 +122,8 @@ def released_name(name: str, with_model: bool) -> str | None:
 
 
 def plan_release(out: Path, dest: Path, policy_only: bool = False) -> Release:
-    """The files of every finished run of the experiment folder ``out`` and where they go:
-    model.zip for the ``MODEL_SEEDS`` lowest finished seeds of each cell, episodes.csv gzipped
+    """The files of every evaluated run of the experiment folder ``out`` and where they go:
+    model.zip for the ``MODEL_SEEDS`` lowest seeds of each cell that have one, episodes.csv gzipped
     (``policy_only``: each model.zip's new bytes, without its optimizer's state)."""
     out, dest = Path(out), Path(dest)
     grid = load_experiment(out)
@@ -135,14 +135,21 @@ def plan_release(out: Path, dest: Path, policy_only: bool = False) -> Release:
                               f"not {grid.name!r}; pick another destination")
     files, runs = [], 0
     for c in grid.cells:
-        done = [s for s in c.seeds(grid.seeds) if RunFolder(run_dir(out, c.name, s)).is_finished()]
-        with_model = model_seeds(done)
+        # a run is in once evaluated, also one copied in from an earlier release without its
+        # model.zip (the runner skips those too); the models kept are the lowest seeds' that
+        # have one
+        runs_of = {s: RunFolder(run_dir(out, c.name, s)) for s in c.seeds(grid.seeds)}
+        done = [s for s, run in runs_of.items() if run.is_evaluated()]
+        with_model = model_seeds([s for s in done if runs_of[s].model_file.is_file()])
         for seed in done:
             runs += 1
             source, target = run_dir(out, c.name, seed), run_dir(dest, c.name, seed)
-            files += [(source / name, target / kept) for name in RELEASE_FILES
-                      if (source / name).is_file()
-                      and (kept := released_name(name, seed in with_model)) is not None]
+            for name in RELEASE_FILES:
+                src = source / name
+                if not src.is_file() and name in GZIPPED:  # released already: gzipped there
+                    src = source / GZIPPED[name]
+                if src.is_file() and (kept := released_name(name, seed in with_model)) is not None:
+                    files.append((src, target / kept))
     if not runs:
         raise ExperimentError(f"{out} has no finished run to release; run the grid first")
     rel = Release(dest=dest, runs=runs, files=files, bytes=0)

@@ -1,0 +1,31 @@
+env_id: intersection-v0
+algo: dqn
+timesteps: 20000
+seed: 1
+n_envs: 1
+env_config: {}
+sim: highway-env
+eval_sim: highway-env
+hyperparams: {}
+reward:
+  name: env
+  weights: {}
+  objective: conservative
+  proxy_weights: {}
+  credit: last
+llm:
+  backend: none
+  prompt: default
+  scene: null
+  options: {}
+  cache: true
+  overlap: true
+  budget: null
+  audit: 0.01
+  warmup_labels: 0
+  student: fresh
+  cold: rules
+checkpoint_every: 0
+save_replay_buffer: false
+torch_threads: 1
+progress_bar: false
