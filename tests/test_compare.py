@@ -381,3 +381,31 @@ def test_the_scenario_target_reads_each_episodes_success(tmp_path):
     assert got["collision_rate"].met and got["return_iqm"].met
     got = {r.target.metric: r for r in cmp.judge_targets(goes, {"env": env}, targets, REPS)}
     assert all(r.met for r in got.values()) and got["success_rate"].probability > 0.95
+
+
+def test_pools_of_a_scenario_with_a_goal_give_the_success_difference(tmp_path, capsys):
+    """``compare pools`` on runs whose episodes record success adds X - Y on the success rate;
+    runs without it (the highway, two-way) keep the three columns."""
+    rng = np.random.default_rng(9)
+
+    def scenario(name, success, crash, ret):
+        runs = cell(rng, name, 5, crash, ret)
+        for ev in runs.values():
+            for e in ev["per_episode"]:
+                e["success"] = bool(rng.random() < success) and not e["crashed"]
+        return runs
+
+    g = grid(tmp_path / "g", {"goes": scenario("goes", 0.9, 0.02, 10.5),
+                              "stays": scenario("stays", 0.0, 0.0, 10.5),
+                              "plain": cell(rng, "plain", 5, 0.02, 10.5)})
+    assert cli("compare", "pools", f"X={g}:goes", f"Y={g}:stays", "--reps", 300) == 0
+    lines = capsys.readouterr().out.splitlines()
+    head = next(line for line in lines if line.startswith("| difference |"))
+    assert head.split(" | ")[1:4] == ["return IQM", "collision rate", "success rate"]
+    row = next(line for line in lines if line.startswith("| X - Y |"))
+    success = row.split(" | ")[3]
+    assert success.endswith("(excludes 0)") and float(success.split()[0]) > 0.7
+    assert cli("compare", "pools", f"X={g}:goes", f"Y={g}:plain", "--reps", 300) == 0
+    head = next(line for line in capsys.readouterr().out.splitlines()
+                if line.startswith("| difference |"))
+    assert "success" not in head

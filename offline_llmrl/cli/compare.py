@@ -31,7 +31,8 @@ def pools(
     y: str = typer.Argument(..., metavar="Y", help="NAME=GRID:CELL[,GRID:CELL...]: the runs of Y"),
     reps: int = typer.Option(2000, help=REPS_HELP),
 ):
-    """X - Y between two pools of runs: the return IQM, the collision rate and lane changes."""
+    """X - Y between two pools of runs: the return IQM, the collision rate, the success rate
+    (scenarios with a goal) and lane changes."""
     from offline_llmrl.experiments.compare import load_pool, pool_rows
 
     typer.echo("\n".join(pool_rows(load_pool(x), load_pool(y), reps)))

@@ -212,20 +212,32 @@ def verdict(cmp: Comparison, degenerate_cells: bool = False) -> str:
 # ----------------------------------------------------------------------------- pools
 
 
+def records(runs: Runs, key: str) -> bool:
+    """Whether every episode of every run records ``key`` (``success``: a scenario with a
+    goal; the straight highway and two-way have none)."""
+    return bool(runs) and all(e.get(key) is not None
+                              for ev in runs.values() for e in ev["per_episode"])
+
+
 def pool_rows(x: Pool, y: Pool, reps: int | None = None) -> list[str]:
-    """Each pool's figures, then X - Y on the return IQM, the collision rate and lane changes
-    with the 95 % interval of the difference (each pool resampled on its own)."""
+    """Each pool's figures, then X - Y on the return IQM, the collision rate, the success rate
+    (where both pools' episodes record one) and lane changes, with the 95 % interval of the
+    difference (each pool resampled on its own)."""
     cells = {x.name: x.runs, y.name: y.runs}
     protocol(cells)
-    lines = cell_table(cells, (x.name, y.name), ("collision", "lanes"), reps)
-    lines += ["| difference | return IQM | collision rate | lane changes / ep |",
-              "| --- | --- | --- | --- |"]
-    diffs = [compare(x.runs, y.runs, None, "higher", reps),
-             compare(x.runs, y.runs, "crashed", "lower", reps),
-             compare(x.runs, y.runs, "lane_changes", "lower", reps)]
-    cols = [f"{format_interval(c.difference, 3 if i == 1 else 2)} "
-            f"({'covers 0' if c.difference.contains(0) else 'excludes 0'})"
-            for i, c in enumerate(diffs)]
+    success = records(x.runs, "success") and records(y.runs, "success")
+    figures = ("collision", "success", "lanes") if success else ("collision", "lanes")
+    lines = cell_table(cells, (x.name, y.name), figures, reps)
+    diffs = [(None, "higher", 2), ("crashed", "lower", 3),
+             *([("success", "higher", 3)] if success else []), ("lane_changes", "lower", 2)]
+    heads = ["return IQM", *(COLUMNS[k][0] for k in figures)]
+    lines += ["| difference | " + " | ".join(heads) + " |",
+              "| --- | " + " | ".join("---" for _ in heads) + " |"]
+    cols = []
+    for key, side, digits in diffs:
+        c = compare(x.runs, y.runs, key, side, reps)
+        cols.append(f"{format_interval(c.difference, digits)} "
+                    f"({'covers 0' if c.difference.contains(0) else 'excludes 0'})")
     lines.append(f"| {x.name} - {y.name} | " + " | ".join(cols) + " |")
     few = [f"{p.name} {len(p.runs)}" for p in (x, y) if len(p.runs) < MIN_RUNS]
     notes = flags(cells)
