@@ -42,6 +42,16 @@ def cell(rng, name: str, seeds: int, crash: float, ret: float, lanes: float = 4.
             for s in range(first, first + seeds)}
 
 
+def goal_cell(rng, name: str, success: float, crash: float, ret: float) -> dict[str, dict]:
+    """A scenario cell of 5 runs whose episodes record success: reached with probability
+    ``success`` where the episode did not crash."""
+    runs = cell(rng, name, 5, crash, ret)
+    for ev in runs.values():
+        for e in ev["per_episode"]:
+            e["success"] = bool(rng.random() < success) and not e["crashed"]
+    return runs
+
+
 def grid(root: Path, cells: dict[str, dict[str, dict]], spec: dict | None = None) -> Path:
     (root / "cells").mkdir(parents=True)
     spec = spec or {"title": "synthetic", "reference": next(iter(cells), None),
@@ -366,16 +376,9 @@ def test_the_scenario_target_reads_each_episodes_success(tmp_path):
     targets = cmp.load_targets(ROOT / "configs" / "targets-scenarios.yml")
     assert [t.metric for t in targets] == ["success_rate", "collision_rate", "return_iqm"]
 
-    def scenario(name, success, crash, ret):
-        runs = cell(rng, name, 5, crash, ret)
-        for ev in runs.values():
-            for e in ev["per_episode"]:
-                e["success"] = bool(rng.random() < success) and not e["crashed"]
-        return runs
-
-    env = scenario("env", 0.6, 0.2, 10.0)
-    stays = scenario("stays", 0.0, 0.0, 10.5)   # safe, but never leaves the ring
-    goes = scenario("goes", 0.9, 0.02, 10.5)
+    env = goal_cell(rng, "env", 0.6, 0.2, 10.0)
+    stays = goal_cell(rng, "stays", 0.0, 0.0, 10.5)   # safe, but never leaves the ring
+    goes = goal_cell(rng, "goes", 0.9, 0.02, 10.5)
     got = {r.target.metric: r for r in cmp.judge_targets(stays, {"env": env}, targets, REPS)}
     assert got["success_rate"].met is False and got["success_rate"].probability == 0.0
     assert got["collision_rate"].met and got["return_iqm"].met
@@ -388,15 +391,8 @@ def test_pools_of_a_scenario_with_a_goal_give_the_success_difference(tmp_path, c
     runs without it (the highway, two-way) keep the three columns."""
     rng = np.random.default_rng(9)
 
-    def scenario(name, success, crash, ret):
-        runs = cell(rng, name, 5, crash, ret)
-        for ev in runs.values():
-            for e in ev["per_episode"]:
-                e["success"] = bool(rng.random() < success) and not e["crashed"]
-        return runs
-
-    g = grid(tmp_path / "g", {"goes": scenario("goes", 0.9, 0.02, 10.5),
-                              "stays": scenario("stays", 0.0, 0.0, 10.5),
+    g = grid(tmp_path / "g", {"goes": goal_cell(rng, "goes", 0.9, 0.02, 10.5),
+                              "stays": goal_cell(rng, "stays", 0.0, 0.0, 10.5),
                               "plain": cell(rng, "plain", 5, 0.02, 10.5)})
     assert cli("compare", "pools", f"X={g}:goes", f"Y={g}:stays", "--reps", 300) == 0
     lines = capsys.readouterr().out.splitlines()

@@ -228,8 +228,8 @@ def pool_rows(x: Pool, y: Pool, reps: int | None = None) -> list[str]:
     success = records(x.runs, "success") and records(y.runs, "success")
     figures = ("collision", "success", "lanes") if success else ("collision", "lanes")
     lines = cell_table(cells, (x.name, y.name), figures, reps)
-    diffs = [(None, "higher", 2), ("crashed", "lower", 3),
-             *([("success", "higher", 3)] if success else []), ("lane_changes", "lower", 2)]
+    better = {"collision": "lower", "success": "higher", "lanes": "lower"}
+    diffs = [(None, "higher", 2), *((COLUMNS[k][1], better[k], COLUMNS[k][2]) for k in figures)]
     heads = ["return IQM", *(COLUMNS[k][0] for k in figures)]
     lines += ["| difference | " + " | ".join(heads) + " |",
               "| --- | " + " | ".join("---" for _ in heads) + " |"]

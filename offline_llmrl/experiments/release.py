@@ -143,7 +143,7 @@ def plan_release(out: Path, dest: Path, policy_only: bool = False) -> Release:
         with_model = model_seeds([s for s in done if runs_of[s].model_file.is_file()])
         for seed in done:
             runs += 1
-            source, target = run_dir(out, c.name, seed), run_dir(dest, c.name, seed)
+            source, target = runs_of[seed].path, run_dir(dest, c.name, seed)
             for name in RELEASE_FILES:
                 src = source / name
                 if not src.is_file() and name in GZIPPED:  # released already: gzipped there
